@@ -1,0 +1,132 @@
+"""The airspace environment: gymnax-style pure ``reset`` / ``step``, and an auto-reset wrapper.
+
+One ``AirspaceEnv`` holds only static limits; everything else is an explicit argument, so
+``jax.jit`` and ``jax.vmap`` (over keys, states, actions and params) work as usual::
+
+    env = AirspaceEnv(limits)
+    obs, state = env.reset(key, params)
+    obs, state, reward, terminated, truncated, info = env.step(key, state, action, params)
+
+Arrays are per UAV: ``action`` (U, 2) in [-1, 1] (scaled to +-0.3 g), ``obs`` (U, 8), ``reward``,
+``terminated`` (an event ended the UAV this step) and ``truncated`` (it timed out this step) (U,).
+Step order: dynamics -> events -> reward -> sensing (DESIGN.md, "Data flows one way").
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import jax
+import jax.numpy as jnp
+
+from jaxuam.airspace.dynamics import integrate_uavs, move_dynamic, sanitize_action
+from jaxuam.airspace.events import detect
+from jaxuam.airspace.geometry import unit
+from jaxuam.airspace.reward import destination_term, reward_eq8
+from jaxuam.airspace.scenario import reset_state
+from jaxuam.airspace.sensing import sense
+from jaxuam.airspace.state import FLYING, AirspaceState
+from jaxuam.config import EnvLimits, EnvParams
+
+StepResult = tuple[jax.Array, AirspaceState, jax.Array, jax.Array, jax.Array, dict]
+
+
+@dataclass(frozen=True)
+class AirspaceEnv:
+    """A batch-free airspace with static ``limits``; vmap it for many airspaces."""
+
+    limits: EnvLimits
+
+    def reset(self, key: jax.Array, params: EnvParams) -> tuple[jax.Array, AirspaceState]:
+        """Draw a fresh airspace. Returns (obs (U, 8), state)."""
+        state = reset_state(key, self.limits, params)
+        return sense(state, params).obs, state
+
+    def observe(self, state: AirspaceState, params: EnvParams) -> jax.Array:
+        """(U, 8) observation of ``state``."""
+        return sense(state, params).obs
+
+    def step(self, key: jax.Array, state: AirspaceState, action: jax.Array,
+             params: EnvParams) -> StepResult:
+        """Advance one ``dt_s`` step. ``key`` is unused here (the auto-reset wrapper uses it).
+
+        Returns ``(obs, state, reward, terminated, truncated, info)``. ``info`` holds, per UAV (U,):
+        ``flying`` (flying at the start of the step: the transition is real), one bool per event
+        (``arrived``, ``collided`` split into ``collided_static`` / ``collided_dynamic`` /
+        ``collided_uav``, ``entered_ppz``, ``exited``, ``timed_out``), ``bad_action`` (the action
+        was NaN or infinite and counted as zero), ``min_uav_separation_m`` and
+        ``nearest_obstacle_m``; and ``done`` (scalar: no UAV is flying any more).
+        """
+        del key
+        ph = params.physics
+        flying = state.status == FLYING
+        act, bad = sanitize_action(action)
+        pos1, vel1 = integrate_uavs(state.pos, state.vel, act, flying, ph)
+        offset1, dir1 = move_dynamic(
+            state.dyn_offset, state.dyn_dir, state.dyn_speed, state.dyn_half_path, ph
+        )
+        time1 = state.time + 1
+        moved = state.replace(pos=pos1, vel=vel1, dyn_offset=offset1, dyn_dir=dir1, time=time1)
+        ev = detect(
+            state.status, state.pos, pos1, state.dest, state.static_pos, state.static_active,
+            state.dyn_pos, moved.dyn_pos, state.dyn_active, state.ppz_pos, state.ppz_active,
+            time1, self.limits.area_m, params,
+        )
+        new_state = moved.replace(status=ev.status)
+        sensed = sense(new_state, params)
+        e_move = unit(pos1 - state.pos)
+        dest_r = destination_term(state.pos, pos1, state.dest, params.reward)
+        reward = jnp.where(flying, reward_eq8(ev, dest_r, sensed, e_move, params.reward), 0.0)
+        terminated = ev.collided | ev.entered_ppz | ev.exited | ev.arrived
+        info = {
+            "flying": flying,
+            "arrived": ev.arrived,
+            "collided": ev.collided,
+            "collided_static": ev.collided_static,
+            "collided_dynamic": ev.collided_dynamic,
+            "collided_uav": ev.collided_uav,
+            "entered_ppz": ev.entered_ppz,
+            "exited": ev.exited,
+            "timed_out": ev.timed_out,
+            "bad_action": bad & flying,
+            "min_uav_separation_m": ev.min_uav_separation_m,
+            "nearest_obstacle_m": sensed.nearest_obstacle_m,
+            "done": new_state.done,
+        }
+        return sensed.obs, new_state, reward.astype(jnp.float32), terminated, ev.timed_out, info
+
+
+@dataclass(frozen=True)
+class AutoResetEnv:
+    """Wraps an ``AirspaceEnv``: an airspace whose UAVs have all ended starts afresh.
+
+    ``step`` returns the reward, ``terminated``, ``truncated`` and ``info`` of the step that ended
+    the episode, but the observation and state of the new episode; the last observation of the
+    old episode is in ``info["final_obs"]`` (needed to bootstrap time-outs).
+    """
+
+    env: AirspaceEnv
+
+    @property
+    def limits(self) -> EnvLimits:
+        """The wrapped environment's static limits."""
+        return self.env.limits
+
+    def reset(self, key: jax.Array, params: EnvParams) -> tuple[jax.Array, AirspaceState]:
+        """Same as ``AirspaceEnv.reset``."""
+        return self.env.reset(key, params)
+
+    def step(self, key: jax.Array, state: AirspaceState, action: jax.Array,
+             params: EnvParams) -> StepResult:
+        """Step, then reset (with ``key``) if no UAV is flying any more."""
+        obs, new_state, reward, terminated, truncated, info = self.env.step(
+            key, state, action, params
+        )
+        reset_obs, reset_state_ = self.env.reset(key, params)
+        done = new_state.done
+        state_out = jax.tree_util.tree_map(
+            lambda r, s: jnp.where(done, r, s), reset_state_, new_state
+        )
+        obs_out = jnp.where(done, reset_obs, obs)
+        info = {**info, "final_obs": obs}
+        return obs_out, state_out, reward, terminated, truncated, info

@@ -1,0 +1,130 @@
+"""Per-UAV events of one step: collision, PPZ entry, exit, arrival and time-out; first event wins.
+
+All distance checks are swept: each body moves in a straight line during the step and the check
+uses the separation at closest approach (``geometry.closest_approach``), so a UAV at 70 m/s cannot
+tunnel through a 50 m safety zone or skip over its 100 m arrival circle between samples.
+
+* collision: closest approach < ``obstacle_safety_m`` to an active static or dynamic obstacle, or
+  to another UAV flying at the start of the step (both UAVs of such a pair collide);
+* PPZ entry: closest approach < ``ppz_safety_m`` to an active PPZ centre;
+* exit: the end-of-step position is outside ``[0, area_m]^2``;
+* arrival: closest approach < ``arrival_radius_m`` to the destination;
+* time-out: the step count reaches ``max_steps`` (a truncation, not a termination).
+
+When several happen in the same step, the first in that list (safety first) decides the status.
+A UAV that is not flying at the start of the step has no events: ended UAVs are frozen and are no
+longer obstacles to others.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from jaxuam.airspace.geometry import closest_approach
+from jaxuam.airspace.state import ARRIVED, COLLIDED, ENTERED_PPZ, EXITED, FLYING, TIMED_OUT
+from jaxuam.config import EnvParams
+
+
+@struct.dataclass
+class Events:
+    """Events of one step, per UAV (U,), each only for UAVs flying at the start of the step.
+
+    ``collided_*`` split a collision by what was hit; ``status`` is the status after the step.
+    ``min_uav_separation_m`` is the closest approach to any other flying UAV (inf if none).
+    """
+
+    arrived: jax.Array
+    collided: jax.Array
+    collided_static: jax.Array
+    collided_dynamic: jax.Array
+    collided_uav: jax.Array
+    entered_ppz: jax.Array
+    exited: jax.Array
+    timed_out: jax.Array
+    status: jax.Array
+    min_uav_separation_m: jax.Array
+
+
+def _any_within(rel0: jax.Array, rel1: jax.Array, mask: jax.Array, radius: jax.Array) -> jax.Array:
+    """(U,) whether any masked entity comes within ``radius``; rel* are (U, K, 2)."""
+    return jnp.any((closest_approach(rel0, rel1) < radius) & mask, axis=-1)
+
+
+def detect(
+    status: jax.Array,
+    pos0: jax.Array,
+    pos1: jax.Array,
+    dest: jax.Array,
+    static_pos: jax.Array,
+    static_active: jax.Array,
+    dyn_pos0: jax.Array,
+    dyn_pos1: jax.Array,
+    dyn_active: jax.Array,
+    ppz_pos: jax.Array,
+    ppz_active: jax.Array,
+    time1: jax.Array,
+    area_m: float,
+    params: EnvParams,
+) -> Events:
+    """Detect this step's events and the resulting status.
+
+    Args:
+        status: (U,) status at the start of the step.
+        pos0, pos1: (U, 2) UAV positions at the start and the end of the step (m).
+        dest: (U, 2) destinations (m).
+        static_pos, static_active: static obstacles (S, 2) and mask (S,).
+        dyn_pos0, dyn_pos1, dyn_active: dynamic obstacles at the start / end (D, 2), mask (D,).
+        ppz_pos, ppz_active: PPZ centres (P, 2) and mask (P,).
+        time1: step count after this step.
+        area_m: side of the airspace (m).
+        params: the model's numbers.
+    """
+    ph = params.physics
+    flying = status == FLYING
+    n = pos0.shape[0]
+    safety = ph.obstacle_safety_m
+    hit_static = _any_within(
+        static_pos[None] - pos0[:, None], static_pos[None] - pos1[:, None],
+        static_active[None], safety,
+    )
+    hit_dyn = _any_within(
+        dyn_pos0[None] - pos0[:, None], dyn_pos1[None] - pos1[:, None], dyn_active[None], safety
+    )
+    pair_sep = closest_approach(pos0[None] - pos0[:, None], pos1[None] - pos1[:, None])  # (U, U)
+    pair_on = flying[None, :] & flying[:, None] & ~jnp.eye(n, dtype=bool)
+    pair_sep = jnp.where(pair_on, pair_sep, jnp.inf)
+    min_sep = jnp.min(pair_sep, axis=-1, initial=jnp.inf)
+    hit_uav = min_sep < safety
+    ppz = _any_within(
+        ppz_pos[None] - pos0[:, None], ppz_pos[None] - pos1[:, None], ppz_active[None],
+        ph.ppz_safety_m,
+    )
+    x1, y1 = pos1[..., 0], pos1[..., 1]
+    out = (x1 < 0.0) | (x1 > area_m) | (y1 < 0.0) | (y1 > area_m)
+    arrived = closest_approach(dest - pos0, dest - pos1) < ph.arrival_radius_m
+    timed_out = jnp.broadcast_to(time1 >= ph.max_steps, (n,))
+
+    collided = flying & (hit_static | hit_dyn | hit_uav)
+    ppz = flying & ~collided & ppz
+    out = flying & ~collided & ~ppz & out
+    arrived = flying & ~collided & ~ppz & ~out & arrived
+    timed_out = flying & ~collided & ~ppz & ~out & ~arrived & timed_out
+    new_status = jnp.select(
+        [collided, ppz, out, arrived, timed_out],
+        [COLLIDED, ENTERED_PPZ, EXITED, ARRIVED, TIMED_OUT],
+        default=status,
+    ).astype(jnp.int32)
+    return Events(
+        arrived=arrived,
+        collided=collided,
+        collided_static=collided & hit_static,
+        collided_dynamic=collided & hit_dyn,
+        collided_uav=collided & hit_uav,
+        entered_ppz=ppz,
+        exited=out,
+        timed_out=timed_out,
+        status=new_status,
+        min_uav_separation_m=jnp.where(flying, min_sep, jnp.inf),
+    )

@@ -1,0 +1,65 @@
+"""The paper's two reward compositions: Eq. 5 (no obstacles) and Eq. 8 (obstacles and PPZs).
+
+The destination term is either the distance term (Eq. 6) or the dot-product term (Eq. 7), chosen
+by ``RewardParams.kind``. Eq. 8 adds the collision and PPZ-entry penalties (R3, R4) and the
+dot-product terms for moving away from the nearest obstacle (R6) and PPZ (R7). Without obstacles
+and PPZs, R3, R4, R6 and R7 are zero and Eq. 8 equals Eq. 5, so the environment always uses Eq. 8.
+Constants and the reasoning for their values are in ``config.RewardParams``.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from jaxuam.airspace.events import Events
+from jaxuam.airspace.geometry import dot as vdot
+from jaxuam.airspace.geometry import norm, unit
+from jaxuam.airspace.sensing import Sensed
+from jaxuam.config import REWARD_KINDS, RewardParams
+
+
+def dot_term(e_dest: jax.Array, e_move: jax.Array, rp: RewardParams) -> jax.Array:
+    """Eq. 7: ``alpha dot - beta`` if ``dot > threshold`` else ``gamma dot - beta``.
+
+    ``dot = e_F . e_d``: unit vector to the destination (start of step) times unit displacement.
+    A UAV that does not move has ``e_d = 0``, so ``dot = 0`` and the term is ``-beta``.
+    """
+    dot = vdot(e_dest, e_move)
+    return jnp.where(dot > rp.dot_threshold, rp.dot_alpha * dot, rp.dot_gamma * dot) - rp.dot_beta
+
+
+def distance_term(dist_to_dest_m: jax.Array, rp: RewardParams) -> jax.Array:
+    """Eq. 6: ``beta exp(-alpha D_F) - beta`` with ``D_F`` the distance to the destination (m)."""
+    return rp.dist_beta * jnp.exp(-rp.dist_alpha_per_m * dist_to_dest_m) - rp.dist_beta
+
+
+def destination_term(pos0: jax.Array, pos1: jax.Array, dest: jax.Array,
+                     rp: RewardParams) -> jax.Array:
+    """The destination term of Eq. 5 / R5 of Eq. 8, per UAV: Eq. 7 or Eq. 6 by ``rp.kind``."""
+    dot = dot_term(unit(dest - pos0), unit(pos1 - pos0), rp)
+    dist = distance_term(norm(dest - pos1), rp)
+    return jnp.where(rp.kind == REWARD_KINDS["dot"], dot, dist)
+
+
+def reward_eq5(events: Events, dest_term: jax.Array, rp: RewardParams) -> jax.Array:
+    """Eq. 5: ``T_reach R1 + T_exit R2 + R3_t`` (R3_t is the destination term)."""
+    return events.arrived * rp.r_arrive + events.exited * rp.r_exit + dest_term
+
+
+def reward_eq8(events: Events, dest_term: jax.Array, sensed: Sensed, e_move: jax.Array,
+               rp: RewardParams) -> jax.Array:
+    """Eq. 8: Eq. 5 plus ``T_collision R3 + T_PPZ R4 + R6 + R7``.
+
+    R6 / R7 = ``-w closeness (e_toward . e_d)``: positive when moving away from the nearest
+    obstacle / PPZ, negative toward it, scaled by how close it is (``sensed`` after the move).
+    """
+    r6 = -rp.w_obstacle * sensed.obstacle_closeness * vdot(sensed.toward_obstacle, e_move)
+    r7 = -rp.w_ppz * sensed.ppz_closeness * vdot(sensed.toward_ppz, e_move)
+    return (
+        reward_eq5(events, dest_term, rp)
+        + events.collided * rp.r_collide
+        + events.entered_ppz * rp.r_ppz
+        + r6
+        + r7
+    )

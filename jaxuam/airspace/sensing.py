@@ -1,0 +1,126 @@
+"""What each UAV senses: the nearest obstacle and PPZ, and the 8-value observation vector.
+
+Observation layout (the same for every stage, so any policy transfers to any stage; paper Eq. 3
+and the obstacle environment of Training):
+
+    [0:2] d_f / position_scale_m       vector to the destination
+    [2:4] e_O * closeness_O            nearest obstacle (static, dynamic or another flying UAV)
+    [4:6] e_PPZ * closeness_PPZ        nearest PPZ
+    [6:8] v / max_speed_mps            velocity
+
+``e`` is the unit vector from the UAV toward the entity. ``closeness = clip(1 - gap / range, 0, 1)``
+where ``gap`` is the distance to the entity's safety boundary (50 m for obstacles, 1000 m for PPZs)
+and ``range`` is ``obstacle_range_m`` or ``ppz_range_m``: 1 on the boundary, falling to 0 at the edge
+of sensing. **Sentinel:** an absent entity, or one beyond sensing range, reads (0, 0) -- the value an
+entity takes as it recedes out of range, so the observation is continuous when one comes into view.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from jaxuam.airspace.geometry import unit
+from jaxuam.airspace.state import AirspaceState
+from jaxuam.config import EnvParams
+
+OBS_SLICES = {"dest": slice(0, 2), "obstacle": slice(2, 4), "ppz": slice(4, 6), "vel": slice(6, 8)}
+"""Where each quantity sits in the observation vector."""
+
+SENTINEL = (0.0, 0.0)
+"""Value of the obstacle / PPZ slots when nothing is present or in range."""
+
+
+@struct.dataclass
+class Sensed:
+    """Sensing of every UAV of one airspace.
+
+    Attributes:
+        obs: (U, 8) observation vectors (layout in the module docstring).
+        toward_obstacle: (U, 2) unit vector to the nearest obstacle (zero if none).
+        obstacle_closeness: (U,) in [0, 1]; 0 when none is in range.
+        toward_ppz: (U, 2) unit vector to the nearest PPZ centre (zero if none).
+        ppz_closeness: (U,) in [0, 1]; 0 when none is in range.
+        nearest_obstacle_m: (U,) distance to the nearest obstacle, metres (inf if none).
+    """
+
+    obs: jax.Array
+    toward_obstacle: jax.Array
+    obstacle_closeness: jax.Array
+    toward_ppz: jax.Array
+    ppz_closeness: jax.Array
+    nearest_obstacle_m: jax.Array
+
+
+def _nearest(rel: jax.Array, mask: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Nearest masked entity per UAV. ``rel`` (U, K, 2) entity minus UAV; ``mask`` (U, K).
+
+    Returns (relative vector (U, 2), distance (U,) with inf where the mask is empty). Ties go to the
+    lowest index. Written with plain min-reductions and a one-hot select instead of argmin and a
+    gather, which XLA's CPU backend vectorises far better.
+    """
+    k = rel.shape[1]
+    if k == 0:
+        return jnp.zeros(rel.shape[:1] + (2,), rel.dtype), jnp.full(rel.shape[:1], jnp.inf)
+    rx, ry = rel[..., 0], rel[..., 1]
+    d2 = jnp.where(mask, rx * rx + ry * ry, jnp.inf)
+
+    def keep_nearer(a, b):
+        take_b = b[0] < a[0]
+        return tuple(jnp.where(take_b, bi, ai) for ai, bi in zip(a, b, strict=False))
+
+    d2_min, vx, vy = jax.lax.reduce(
+        (d2, rx, ry), (jnp.float32(jnp.inf), jnp.float32(0.0), jnp.float32(0.0)), keep_nearer, (1,)
+    )
+    return jnp.stack([vx, vy], axis=-1), jnp.sqrt(d2_min)
+
+
+def _closeness(dist: jax.Array, safety_m: jax.Array, range_m: jax.Array) -> jax.Array:
+    return jnp.where(jnp.isfinite(dist), jnp.clip(1.0 - (dist - safety_m) / range_m, 0.0, 1.0), 0.0)
+
+
+def obstacle_positions(state: AirspaceState) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """Everything a UAV must keep 50 m from: static, dynamic obstacles and the UAVs themselves.
+
+    Returns (positions (S + D + U, 2) m, entity mask (S + D + U,), is-UAV (S + D + U,) bool).
+    """
+    pos = jnp.concatenate([state.static_pos, state.dyn_pos, state.pos], axis=0)
+    mask = jnp.concatenate([state.static_active, state.dyn_active, state.flying], axis=0)
+    n_obs = state.static_pos.shape[0] + state.dyn_pos.shape[0]
+    is_uav = jnp.arange(pos.shape[0]) >= n_obs
+    return pos, mask, is_uav
+
+
+def sense(state: AirspaceState, params: EnvParams) -> Sensed:
+    """Sense every UAV's surroundings and build its observation. Absent UAVs read all zeros."""
+    ph, se = params.physics, params.sensing
+    n_uav = state.pos.shape[0]
+    ent_pos, ent_mask, _ = obstacle_positions(state)
+    rel = ent_pos[None, :, :] - state.pos[:, None, :]  # (U, K, 2)
+    n_other = ent_pos.shape[0] - n_uav
+    is_self = jnp.concatenate(
+        [jnp.zeros((n_uav, n_other), bool), jnp.eye(n_uav, dtype=bool)], axis=1
+    )
+    obs_vec, obs_dist = _nearest(rel, ent_mask[None, :] & ~is_self)
+    ppz_rel = state.ppz_pos[None, :, :] - state.pos[:, None, :]
+    ppz_vec, ppz_dist = _nearest(ppz_rel, jnp.broadcast_to(state.ppz_active, ppz_rel.shape[:2]))
+    c_obs = _closeness(obs_dist, ph.obstacle_safety_m, se.obstacle_range_m)
+    c_ppz = _closeness(ppz_dist, ph.ppz_safety_m, se.ppz_range_m)
+    e_obs, e_ppz = unit(obs_vec), unit(ppz_vec)
+    obs = jnp.concatenate(
+        [
+            (state.dest - state.pos) / se.position_scale_m,
+            e_obs * c_obs[:, None],
+            e_ppz * c_ppz[:, None],
+            state.vel / ph.max_speed_mps,
+        ],
+        axis=-1,
+    )
+    obs = jnp.where(state.active[:, None], obs, 0.0).astype(jnp.float32)
+    return Sensed(obs, e_obs, c_obs, e_ppz, c_ppz, obs_dist)
+
+
+def observe(state: AirspaceState, params: EnvParams) -> jax.Array:
+    """(U, 8) observation of every UAV (see the module docstring for the layout)."""
+    return sense(state, params).obs

@@ -1,0 +1,80 @@
+"""The airspace state pytree and the per-UAV status codes."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+# Per-UAV status (DESIGN.md, "Per-UAV status"). A UAV starts FLYING; its first event moves it to
+# one end state for good. Slots beyond the airspace's UAV count are ABSENT.
+FLYING = 0
+ARRIVED = 1
+COLLIDED = 2
+ENTERED_PPZ = 3
+EXITED = 4
+TIMED_OUT = 5
+ABSENT = 6
+STATUS_NAMES = ("flying", "arrived", "collided", "entered_ppz", "exited", "timed_out", "absent")
+END_STATES = (ARRIVED, COLLIDED, ENTERED_PPZ, EXITED, TIMED_OUT)
+
+
+@struct.dataclass
+class AirspaceState:
+    """One airspace. Shapes use the static maxima: U UAVs, S static, D dynamic obstacles, P PPZs.
+
+    Positions are metres in the airspace frame ([0, area_m]^2), velocities m/s.
+
+    Attributes:
+        time: steps taken since reset (int32 scalar).
+        pos, vel: (U, 2) UAV positions (m) and velocities (m/s).
+        origin, dest: (U, 2) UAV origins and destinations (m).
+        status: (U,) int32 status code (``FLYING`` ... ``ABSENT``).
+        static_pos: (S, 2) static-obstacle positions (m); ``static_active`` (S,) bool.
+        dyn_center: (D, 2) midpoint of each dynamic obstacle's path (m).
+        dyn_axis: (D, 2) unit vector of the path (perpendicular to the owner UAV's trip).
+        dyn_half_path: (D,) half-length of the path (m).
+        dyn_speed: (D,) speed along the path (m/s).
+        dyn_offset: (D,) signed position along the axis from the centre (m).
+        dyn_dir: (D,) +1 or -1, the current direction of travel along the axis.
+        dyn_active: (D,) bool.
+        ppz_pos: (P, 2) PPZ centres (m); ``ppz_active`` (P,) bool.
+    """
+
+    time: jax.Array
+    pos: jax.Array
+    vel: jax.Array
+    origin: jax.Array
+    dest: jax.Array
+    status: jax.Array
+    static_pos: jax.Array
+    static_active: jax.Array
+    dyn_center: jax.Array
+    dyn_axis: jax.Array
+    dyn_half_path: jax.Array
+    dyn_speed: jax.Array
+    dyn_offset: jax.Array
+    dyn_dir: jax.Array
+    dyn_active: jax.Array
+    ppz_pos: jax.Array
+    ppz_active: jax.Array
+
+    @property
+    def dyn_pos(self) -> jax.Array:
+        """(D, 2) current dynamic-obstacle positions, metres."""
+        return self.dyn_center + self.dyn_offset[..., None] * self.dyn_axis
+
+    @property
+    def flying(self) -> jax.Array:
+        """(U,) bool: UAVs still in flight."""
+        return self.status == FLYING
+
+    @property
+    def active(self) -> jax.Array:
+        """(U,) bool: UAV slots in use in this airspace (not ``ABSENT``)."""
+        return self.status != ABSENT
+
+    @property
+    def done(self) -> jax.Array:
+        """Scalar bool: no UAV of this airspace is flying any more."""
+        return ~jnp.any(self.flying, axis=-1)

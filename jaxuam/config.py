@@ -1,0 +1,350 @@
+"""Every constant of the airspace model, once, with the paper reference or the reason for its value.
+
+Two kinds of configuration (DESIGN.md, "Two config kinds"):
+
+* ``EnvLimits`` is a hashable frozen dataclass. It fixes array shapes (entity maxima, the
+  origin grid that depends on the airspace size) and therefore picks the compiled program.
+* ``EnvParams`` is a pytree of physics, scenario and reward numbers. Counts of entities live here
+  as data, so one compiled ``step`` serves every count up to the maxima, and params can be vmapped.
+
+The paper is ``shared/seeds/000_82bdf3fb09ed8175.txt`` ("A deep reinforcement learning approach
+to assess the low-altitude airspace capacity for urban air mobility").
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+G_MPS2 = 9.80665
+"""Standard gravity, m/s^2 (the paper states acceleration in units of g)."""
+
+OBS_SIZE = 8
+"""Observation width: d_f (2), nearest obstacle (2), nearest PPZ (2), velocity (2). Paper Eq. 3."""
+
+ACTION_SIZE = 2
+"""Action width: (ax, ay) in [-1, 1], scaled to +-0.3 g. Paper Eq. 4."""
+
+STAGES = ("free", "ppz", "dense", "crossing", "swarm")
+"""Stage presets (DESIGN.md, "Stages")."""
+
+REWARD_KINDS = {"dot": 0, "distance": 1}
+"""Destination-term of the reward: the dot-product term (Eq. 7) or the distance term (Eq. 6)."""
+
+
+@dataclass(frozen=True)
+class EnvLimits:
+    """Static limits: everything that fixes array shapes and so selects the compiled program.
+
+    Attributes:
+        max_uavs: UAV slots per airspace.
+        max_static: static-obstacle slots per airspace.
+        max_dynamic: dynamic-obstacle slots per airspace.
+        max_ppz: prior-permission-zone slots per airspace.
+        area_m: side of the square airspace, metres (paper, Results scenario 2: 10 km x 10 km).
+        origin_spacing_m: minimum distance between two UAV origins, metres (paper: 900 m).
+        edge_margin_m: origins and destinations are at least this far inside the border, metres;
+            chosen so that a UAV does not leave the airspace on its first steps.
+        origin_cell_factor: origin-grid cell side over ``origin_spacing_m``; the jitter inside a
+            cell is (cell - spacing) / 2 per axis, so any two origins are >= spacing apart. 1.25
+            keeps a visible random jitter (+-112 m) and still fits 64 origins in 10 km x 10 km.
+        destination_candidates: uniform draws per destination; the first one at least
+            ``min_trip_m`` from the origin is taken (no rejection loop; a farthest-corner
+            fallback covers the case where none qualifies).
+        placement_candidates: candidate placements per obstacle or PPZ; the first one clear of
+            every origin and destination is taken, otherwise the entity is left out (inactive).
+    """
+
+    max_uavs: int = 1
+    max_static: int = 0
+    max_dynamic: int = 0
+    max_ppz: int = 0
+    area_m: float = 10_000.0
+    origin_spacing_m: float = 900.0
+    edge_margin_m: float = 500.0
+    origin_cell_factor: float = 1.25
+    destination_candidates: int = 16
+    placement_candidates: int = 8
+
+    def __post_init__(self) -> None:
+        for name in ("max_uavs", "destination_candidates", "placement_candidates"):
+            _check_int(name, getattr(self, name), 1, None)
+        for name in ("max_static", "max_dynamic", "max_ppz"):
+            _check_int(name, getattr(self, name), 0, None)
+        for name in ("area_m", "origin_spacing_m"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+        if not 0 <= self.edge_margin_m < self.area_m / 2:
+            raise ValueError(
+                f"edge_margin_m must be in [0, area_m / 2) = [0, {self.area_m / 2}), "
+                f"got {self.edge_margin_m}"
+            )
+        if not self.origin_cell_factor >= 1.0:
+            raise ValueError(f"origin_cell_factor must be >= 1, got {self.origin_cell_factor}")
+
+    @property
+    def usable_m(self) -> float:
+        """Side of the square in which origins and destinations are drawn, metres."""
+        return self.area_m - 2.0 * self.edge_margin_m
+
+    @property
+    def origin_grid_per_axis(self) -> int:
+        """Origin-grid cells per axis (0 when not even one cell fits)."""
+        return int(math.floor(self.usable_m / (self.origin_spacing_m * self.origin_cell_factor)))
+
+    @property
+    def origin_slots(self) -> int:
+        """How many UAV origins fit ``origin_spacing_m`` apart on the origin grid.
+
+        A single UAV needs no spacing and always fits.
+        """
+        return max(self.origin_grid_per_axis**2, 1)
+
+
+@struct.dataclass
+class Physics:
+    """Kinematics, event distances and time (paper, Method and Table 1)."""
+
+    dt_s: float = 1.0  # Table 1: agent time step 1 s.
+    max_steps: int = 800  # Table 1: maximum steps of one episode (a truncation).
+    max_accel_mps2: float = 0.3 * G_MPS2  # Method and Eq. 4: +-0.3 g per axis.
+    max_speed_mps: float = 70.0  # Method: maximum velocity 70 m/s (norm clipped).
+    arrival_radius_m: float = 100.0  # Method: arrived within 100 m of the destination.
+    obstacle_safety_m: float = 50.0  # Method: safety distance from obstacles (and other UAVs).
+    ppz_safety_m: float = 1000.0  # Method: safety distance from a PPZ.
+    dyn_speed_min_mps: float = 20.0  # Method: dynamic obstacles move at 20-50 m/s.
+    dyn_speed_max_mps: float = 50.0
+    # Open in the paper: half-length of a dynamic obstacle's back-and-forth path. 500 m gives a
+    # 1 km sweep across the UAV's line: wide enough that timing matters, short enough that the
+    # obstacle stays near the line it guards.
+    dyn_half_path_m: float = 500.0
+
+
+@struct.dataclass
+class Scenario:
+    """Entity counts and where entities are placed (paper: Method, Training, Results).
+
+    Obstacles and PPZs are placed along their owner UAV's origin->destination line (owner of entity
+    ``k`` is UAV ``k mod n_uavs``) at a random fraction ``t`` of the trip and a random lateral
+    offset, so that they stand in the way of a straight flight (DESIGN.md: a straight-line
+    controller must fail often in ``ppz`` and ``dense``). The README reports how often it fails.
+    """
+
+    n_uavs: int = 1
+    n_static: int = 0
+    n_dynamic: int = 0
+    n_ppz: int = 0
+    # Open in the paper: minimum origin->destination distance. 4 km is a real trip (57 s at
+    # full speed) and leaves room for a PPZ (1 km safety distance) between the two ends.
+    min_trip_m: float = 4000.0
+    # Extra clearance between an origin or destination and any safety zone, metres, so that a
+    # UAV neither starts in a zone nor must enter one to arrive (arrival radius is 100 m).
+    endpoint_clearance_m: float = 200.0
+    static_t_lo: float = 0.1
+    static_t_hi: float = 0.9
+    static_lateral_m: float = 150.0  # a point obstacle with 50 m safety blocks 1/3 of the time
+    dyn_t_lo: float = 0.25
+    dyn_t_hi: float = 0.75
+    ppz_t_lo: float = 0.3  # 0.3 x 4 km = 1.2 km = PPZ safety (1 km) + endpoint clearance
+    ppz_t_hi: float = 0.7
+    ppz_lateral_m: float = 2000.0  # a 1 km-safety PPZ blocks the straight line half the time
+
+
+@struct.dataclass
+class Sensing:
+    """How the observation is normalised (DESIGN.md, observation row)."""
+
+    # Open in the paper (its conclusion mentions radar range as future work): an obstacle or UAV
+    # is seen when its safety zone is within 1000 m; braking from 70 m/s at 0.3 g takes 833 m.
+    obstacle_range_m: float = 1000.0
+    # A PPZ is seen when its 1 km safety boundary is within 2000 m: a PPZ must be rounded wide.
+    ppz_range_m: float = 2000.0
+    position_scale_m: float = 10_000.0  # d_f is divided by this (the paper's 10 km airspace)
+
+
+@struct.dataclass
+class RewardParams:
+    """Reward constants of Eq. 5-8. The paper names the terms but not their values.
+
+    Terminal terms (R1-R4) are 20 step-rewards large: with gamma = 0.9 (Table 1) the shaping terms
+    sum to at most ~10 over the effective horizon, so an event always outweighs them.
+    """
+
+    kind: int = REWARD_KINDS["dot"]  # 0: dot-product term (Eq. 7); 1: distance term (Eq. 6)
+    r_arrive: float = 20.0  # R1, Eq. 5 and 8
+    r_exit: float = -20.0  # R2
+    r_collide: float = -20.0  # R3, Eq. 8
+    r_ppz: float = -20.0  # R4, Eq. 8
+    # Eq. 7: alpha * dot - beta if dot > threshold else gamma * dot - beta. With alpha = 1,
+    # gamma = 0.5, beta = 0.1 a well-aimed step earns 0.8-0.9, any worse one at most 0.35, and
+    # hovering (no displacement, dot = 0) costs -0.1 per step.
+    dot_alpha: float = 1.0
+    dot_gamma: float = 0.5
+    dot_beta: float = 0.1
+    dot_threshold: float = 0.9  # Eq. 7: "close to the shortest path"
+    # Eq. 6: beta * exp(-alpha * D_F) - beta; with alpha = 1 / 2 km the term is -0.86 at 4 km, -0.39
+    # at 1 km and 0 at the destination.
+    dist_alpha_per_m: float = 1.0 / 2000.0
+    dist_beta: float = 1.0
+    # Eq. 8 R6 / R7: -w * closeness * (e_toward . e_displacement): rewarded for moving away from
+    # the nearest obstacle / PPZ, in proportion to how close it is (closeness in [0, 1]).
+    w_obstacle: float = 1.0
+    w_ppz: float = 1.0
+
+
+@struct.dataclass
+class EnvParams:
+    """Every traced number of the model: a pytree that ``jax.vmap`` can batch."""
+
+    physics: Physics = Physics()
+    scenario: Scenario = Scenario()
+    sensing: Sensing = Sensing()
+    reward: RewardParams = RewardParams()
+
+
+def _check_int(name: str, value: object, lo: int, hi: int | None) -> None:
+    """Raise ``ValueError`` unless ``value`` is an integer in ``[lo, hi]`` (``hi=None``: no cap)."""
+    arr = np.asarray(value)
+    if arr.dtype.kind not in "iu" and not (
+        arr.dtype.kind == "f" and np.all(np.isfinite(arr)) and np.all(arr == np.round(arr))
+    ):
+        raise ValueError(f"{name} must be an integer, got {value!r}")
+    bad = arr < lo if hi is None else (arr < lo) | (arr > hi)
+    if np.any(bad):
+        allowed = f">= {lo}" if hi is None else f"in [{lo}, {hi}]"
+        raise ValueError(f"{name} must be {allowed}, got {value!r}")
+
+
+def _check_positive(name: str, value: object) -> None:
+    arr = np.asarray(value, dtype=np.float64)
+    if not np.all(np.isfinite(arr)) or np.any(arr <= 0):
+        raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+
+
+def _check_fraction_range(name: str, lo: object, hi: object) -> None:
+    lo_a, hi_a = np.asarray(lo, np.float64), np.asarray(hi, np.float64)
+    if np.any(lo_a < 0) or np.any(hi_a > 1) or np.any(lo_a > hi_a):
+        raise ValueError(f"{name}_t_lo / {name}_t_hi must satisfy 0 <= lo <= hi <= 1, got {lo}, {hi}")
+
+
+def validate(limits: EnvLimits, params: EnvParams) -> None:
+    """Check a configuration in Python, before anything compiles.
+
+    Works on concrete (possibly batched) params. Raises ``ValueError`` naming the field and its
+    allowed range: counts over the maxima, non-positive sizes, impossible placements.
+    """
+    sc, ph = params.scenario, params.physics
+    _check_int("n_uavs", sc.n_uavs, 1, limits.max_uavs)
+    _check_int("n_static", sc.n_static, 0, limits.max_static)
+    _check_int("n_dynamic", sc.n_dynamic, 0, limits.max_dynamic)
+    _check_int("n_ppz", sc.n_ppz, 0, limits.max_ppz)
+    _check_int("max_steps", ph.max_steps, 1, None)
+    for name in (
+        "dt_s", "max_accel_mps2", "max_speed_mps", "arrival_radius_m", "obstacle_safety_m",
+        "ppz_safety_m", "dyn_speed_min_mps", "dyn_half_path_m",
+    ):
+        _check_positive(name, getattr(ph, name))
+    if np.any(np.asarray(ph.dyn_speed_max_mps) < np.asarray(ph.dyn_speed_min_mps)):
+        raise ValueError("dyn_speed_max_mps must be >= dyn_speed_min_mps")
+    for name in ("obstacle_range_m", "ppz_range_m", "position_scale_m"):
+        _check_positive(name, getattr(params.sensing, name))
+    _check_positive("min_trip_m", sc.min_trip_m)
+    for name in ("static", "dyn", "ppz"):
+        _check_fraction_range(name, getattr(sc, f"{name}_t_lo"), getattr(sc, f"{name}_t_hi"))
+    n_max = int(np.max(np.asarray(sc.n_uavs)))
+    if n_max > 1 and n_max > limits.origin_slots:
+        raise ValueError(
+            f"n_uavs={n_max} cannot be placed: origins {limits.origin_spacing_m:g} m apart fit "
+            f"{limits.origin_slots} UAVs in a {limits.area_m / 1000:g} x {limits.area_m / 1000:g} km "
+            f"airspace with a {limits.edge_margin_m:g} m edge margin; n_uavs must be in "
+            f"[1, {limits.origin_slots}] here (or enlarge area_m)"
+        )
+    # The farthest corner of the usable square is at least usable * sqrt(2) / 2 from any point in
+    # it: that is the longest trip the destination draw can always honour.
+    longest_sure_trip = limits.usable_m * math.sqrt(2.0) / 2.0
+    if np.any(np.asarray(sc.min_trip_m) > longest_sure_trip):
+        raise ValueError(
+            f"min_trip_m must be in (0, {longest_sure_trip:.0f}] for a {limits.area_m:g} m airspace, "
+            f"got {sc.min_trip_m}"
+        )
+
+
+def _stage_defaults(stage: str) -> tuple[dict, dict]:
+    """(limits fields, scenario fields) of a stage preset."""
+    if stage == "free":  # paper, Training: environment without obstacles
+        return {}, {}
+    if stage == "ppz":  # paper, Training: 3 obstacles and 3 PPZs (the transfer source task)
+        return (
+            {"max_static": 3, "max_ppz": 3},
+            {"n_static": 3, "n_ppz": 3},
+        )
+    if stage == "dense":  # paper, Training: 18 static, 2 dynamic obstacles and 3 PPZs
+        return (
+            {"max_static": 18, "max_dynamic": 2, "max_ppz": 3},
+            # 18 obstacles spread wider (+-300 m) so that they form a field, not a single wall.
+            {"n_static": 18, "n_dynamic": 2, "n_ppz": 3, "static_lateral_m": 300.0},
+        )
+    if stage == "crossing":  # paper, Results scenario 1: one PPZ between origin and destination
+        return (
+            {"max_ppz": 1},
+            {"n_ppz": 1, "ppz_t_lo": 0.4, "ppz_t_hi": 0.6, "ppz_lateral_m": 500.0},
+        )
+    if stage == "swarm":  # paper, Results scenario 2: N UAVs, no PPZs, origins 900 m apart
+        return {"max_uavs": 20}, {"n_uavs": 10}
+    raise ValueError(f"unknown stage {stage!r}; choose one of {', '.join(STAGES)}")
+
+
+def make_stage(
+    stage: str,
+    *,
+    reward: str = "dot",
+    limits_overrides: dict | None = None,
+    scenario_overrides: dict | None = None,
+) -> tuple[EnvLimits, EnvParams]:
+    """Build and validate the limits and params of a stage preset.
+
+    Args:
+        stage: one of ``STAGES``.
+        reward: ``"dot"`` (Eq. 7) or ``"distance"`` (Eq. 6) for the destination term.
+        limits_overrides: fields of ``EnvLimits`` to change (e.g. ``{"max_uavs": 50}``).
+        scenario_overrides: fields of ``Scenario`` to change (e.g. ``{"n_uavs": 20}``).
+
+    Raises:
+        ValueError: unknown stage or reward, or an invalid or unplaceable configuration.
+    """
+    if reward not in REWARD_KINDS:
+        raise ValueError(f"unknown reward {reward!r}; choose one of {', '.join(REWARD_KINDS)}")
+    limit_fields, scenario_fields = _stage_defaults(stage)
+    limit_fields = {**limit_fields, **(limits_overrides or {})}
+    scenario_fields = {**scenario_fields, **(scenario_overrides or {})}
+    _reject_unknown("limits", limit_fields, EnvLimits)
+    _reject_unknown("scenario", scenario_fields, Scenario)
+    limits = EnvLimits(**limit_fields)
+    params = EnvParams(
+        scenario=Scenario(**scenario_fields),
+        reward=RewardParams(kind=REWARD_KINDS[reward]),
+    )
+    validate(limits, params)
+    return limits, as_float32(params)
+
+
+def _reject_unknown(what: str, fields: dict, cls: type) -> None:
+    known = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(fields) - known)
+    if unknown:
+        raise ValueError(f"unknown {what} field(s) {unknown}; known: {sorted(known)}")
+
+
+def as_float32(params: EnvParams) -> EnvParams:
+    """Params with every leaf a 0-d (or batched) jnp array of float32 / int32, for stable tracing."""
+    def cast(x):
+        arr = jnp.asarray(x)
+        return arr.astype(jnp.int32) if arr.dtype.kind in "iub" else arr.astype(jnp.float32)
+
+    return jax.tree_util.tree_map(cast, params)
