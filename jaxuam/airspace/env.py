@@ -119,10 +119,11 @@ class AutoResetEnv:
     def step(self, key: jax.Array, state: AirspaceState, action: jax.Array,
              params: EnvParams) -> StepResult:
         """Step, then reset (with ``key``) if no UAV is flying any more."""
+        key_step, key_reset = jax.random.split(key)
         obs, new_state, reward, terminated, truncated, info = self.env.step(
-            key, state, action, params
+            key_step, state, action, params
         )
-        reset_obs, reset_state_ = self.env.reset(key, params)
+        reset_obs, reset_state_ = self.env.reset(key_reset, params)
         done = new_state.done
         state_out = jax.tree_util.tree_map(
             lambda r, s: jnp.where(done, r, s), reset_state_, new_state

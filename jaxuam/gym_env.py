@@ -1,0 +1,221 @@
+"""A ``gymnasium.Env`` adapter: one UAV in one airspace, numpy in and out.
+
+``JaxUamEnv`` wraps ``AirspaceEnv`` for single-agent libraries (Stable-Baselines3, CleanRL,
+gymnasium's vector wrappers). It is the slow, one-airspace-at-a-time path: for training at scale
+use ``AirspaceEnv`` directly under ``jax.vmap``. Install the extra with ``pip install jaxuam[gym]``::
+
+    from jaxuam.gym_env import JaxUamEnv
+
+    env = JaxUamEnv("dense")
+    obs, info = env.reset(seed=0)
+    obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+
+``terminated`` is an event (arrival, collision, PPZ entry, exit); ``truncated`` is the time-out at
+``max_steps``. The jitted ``reset`` / ``step`` are compiled once per ``EnvLimits`` and shared by
+every instance (params are traced arguments, so both reward kinds share one program).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from collections.abc import Callable
+from typing import Any
+
+import jax
+import numpy as np
+
+try:
+    import gymnasium as gym
+    from gymnasium import spaces
+except ImportError as exc:  # pragma: no cover - exercised only without the extra installed
+    raise ImportError(
+        "jaxuam.gym_env needs gymnasium, which is not installed: pip install jaxuam[gym]"
+    ) from exc
+
+from jaxuam.airspace.env import AirspaceEnv
+from jaxuam.airspace.sensing import OBS_SLICES
+from jaxuam.airspace.state import STATUS_NAMES, AirspaceState
+from jaxuam.config import ACTION_SIZE, OBS_SIZE, EnvLimits, EnvParams, make_stage
+
+EVENT_KEYS = (
+    "arrived", "collided", "collided_static", "collided_dynamic", "collided_uav", "entered_ppz",
+    "exited", "timed_out", "bad_action",
+)
+"""Boolean flags of ``step``'s info dict (for the single UAV, this step)."""
+
+
+@functools.cache
+def _compiled(limits: EnvLimits) -> tuple[Callable, Callable]:
+    """Jitted (reset, step) for ``limits``, each returning only what the adapter needs.
+
+    ``reset(key, params) -> (key', obs (U, 8), state)`` and
+    ``step(key, state, action, params) -> (key', obs, state, reward, terminated, truncated, info)``.
+    Each splits the key it is given and hands back the unused half, so no key is used twice.
+    """
+    env = AirspaceEnv(limits)
+
+    def reset(key: jax.Array, params: EnvParams):
+        key, sub = jax.random.split(key)
+        obs, state = env.reset(sub, params)
+        return key, obs, state
+
+    def step(key: jax.Array, state: AirspaceState, action: jax.Array, params: EnvParams):
+        key, sub = jax.random.split(key)
+        obs, state, reward, terminated, truncated, info = env.step(sub, state, action, params)
+        info = {k: info[k] for k in (*EVENT_KEYS, "nearest_obstacle_m")}
+        return key, obs, state, reward, terminated, truncated, info
+
+    return jax.jit(reset), jax.jit(step)
+
+
+class JaxUamEnv(gym.Env):
+    """One UAV flying to its destination in one airspace of a stage preset.
+
+    Observation (8,) float32 (layout in ``jaxuam.airspace.sensing``): destination vector, nearest
+    obstacle, nearest PPZ, velocity. Action (2,) float32 in [-1, 1]: acceleration per axis as a
+    fraction of 0.3 g (NaN / infinite actions count as zero and set ``info["bad_action"]``).
+
+    Attributes:
+        stage: the stage preset's name.
+        limits: the static ``EnvLimits`` of the stage.
+        params: the ``EnvParams`` of the stage (float32 leaves).
+    """
+
+    metadata: dict[str, Any] = {"render_modes": [], "render_fps": 1}
+
+    def __init__(
+        self,
+        stage: str = "free",
+        reward: str = "dot",
+        render_mode: str | None = None,
+        *,
+        limits_overrides: dict | None = None,
+        scenario_overrides: dict | None = None,
+    ) -> None:
+        """Build the stage with ``jaxuam.config.make_stage``.
+
+        Args:
+            stage: ``"free"``, ``"ppz"``, ``"dense"`` or ``"crossing"`` (``"swarm"`` is multi-UAV
+                and refused).
+            reward: ``"dot"`` (Eq. 7) or ``"distance"`` (Eq. 6) destination term.
+            render_mode: must be ``None``; this adapter does not render.
+            limits_overrides: ``EnvLimits`` fields to change (``max_uavs`` must stay 1).
+            scenario_overrides: ``Scenario`` fields to change (``n_uavs`` must stay 1).
+
+        Raises:
+            ValueError: a multi-UAV stage or configuration, an unknown stage, reward or field, or
+                a render mode other than ``None``.
+        """
+        if stage == "swarm":
+            raise ValueError(
+                "JaxUamEnv is single-agent: stage 'swarm' flies several UAVs per airspace; use "
+                "jaxuam.AirspaceEnv for multi-UAV airspaces, or one of 'free', 'ppz', 'dense', "
+                "'crossing'"
+            )
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode {render_mode!r} is not supported; JaxUamEnv does not render")
+        limits, params = make_stage(
+            stage, reward=reward, limits_overrides=limits_overrides,
+            scenario_overrides=scenario_overrides,
+        )
+        n_uavs = int(np.asarray(params.scenario.n_uavs))
+        if limits.max_uavs != 1 or n_uavs != 1:
+            raise ValueError(
+                f"JaxUamEnv is single-agent: needs max_uavs == 1 and n_uavs == 1, got "
+                f"max_uavs={limits.max_uavs}, n_uavs={n_uavs}; use jaxuam.AirspaceEnv instead"
+            )
+        self.stage = stage
+        self.render_mode = render_mode
+        self.limits: EnvLimits = limits
+        self.params: EnvParams = params
+        self._reset_fn, self._step_fn = _compiled(limits)
+        self._key: jax.Array | None = None
+        self._state: AirspaceState | None = None
+        self._done = True
+        # Raw key words of the default PRNG implementation (2 uint32 for threefry).
+        self._key_shape = jax.random.key_data(jax.random.key(0)).shape
+
+        ph, se = params.physics, params.sensing
+        # Destination slots d_f = (dest - pos) / position_scale_m. The destination lies inside
+        # [0, area_m]^2; a flying UAV too, except on the step that ends it by exiting, which moves
+        # it at most max_speed_mps * dt_s (70 m) past the border (the trapezoidal step moves
+        # (|v| + |v'|) / 2 * dt <= v_max * dt). So |d_f| <= sqrt(2) (area_m + v_max dt) / scale
+        # (about 1.42 for the 10 km airspace): a bound on the norm, hence on each component, with
+        # ample margin over the tighter per-axis bound (area_m - edge_margin_m + v_max dt) / scale.
+        reach_m = limits.area_m + float(ph.max_speed_mps) * float(ph.dt_s)
+        d_max = math.sqrt(2.0) * reach_m / float(se.position_scale_m)
+        high = np.ones(OBS_SIZE, np.float32)  # obstacle, PPZ: unit vector x closeness in [0, 1];
+        high[OBS_SLICES["dest"]] = d_max  # velocity: v / max_speed_mps, |v| capped at v_max.
+        self._obs_high = high
+        self.observation_space = spaces.Box(-high, high, (OBS_SIZE,), np.float32)
+        self.action_space = spaces.Box(-1.0, 1.0, (ACTION_SIZE,), np.float32)
+
+    @property
+    def state(self) -> AirspaceState:
+        """The JAX state of the current episode (for ``jaxuam.control`` controllers, rendering)."""
+        if self._state is None:
+            raise RuntimeError("call reset() first")
+        return self._state
+
+    def _to_numpy_obs(self, obs: np.ndarray) -> np.ndarray:
+        # The unit vectors and the speed cap are computed in float32: a component may come out
+        # one ulp beyond +-1. Clipping to the declared bounds removes only that rounding (the
+        # bounds hold exactly in real arithmetic, see __init__), and returns a fresh array.
+        return np.clip(np.asarray(obs, np.float32)[0], -self._obs_high, self._obs_high)
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Start a new episode: a new airspace (origin, destination, obstacles, PPZs).
+
+        The JAX key of the episode is drawn from ``self.np_random`` (seeded by ``seed``), so the
+        same seed gives the same episode, and later unseeded resets continue that stream.
+        ``options`` is accepted for API compatibility and ignored.
+
+        Returns:
+            (observation (8,) float32, info) with info ``{"time": 0, "status": "flying"}``.
+        """
+        super().reset(seed=seed)
+        del options
+        words = self.np_random.integers(0, 2**32, size=self._key_shape, dtype=np.uint32)
+        key = jax.random.wrap_key_data(words)
+        self._key, obs, self._state = self._reset_fn(key, self.params)
+        self._done = False
+        return self._to_numpy_obs(jax.device_get(obs)), {"time": 0, "status": STATUS_NAMES[0]}
+
+    def step(
+        self, action: np.ndarray
+    ) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        """Advance one ``dt_s`` (1 s) step with ``action`` (2,) in [-1, 1] (clipped beyond).
+
+        Returns:
+            ``(obs, reward, terminated, truncated, info)``: ``terminated`` when an event ended the
+            flight (arrival, collision, PPZ entry, exit), ``truncated`` at the time-out. ``info``
+            holds python scalars: one bool per event in ``EVENT_KEYS`` (``bad_action``: the action
+            was NaN or infinite and counted as zero), ``nearest_obstacle_m`` (float, inf when
+            none), ``time`` (steps taken) and ``status`` (a name from ``STATUS_NAMES``).
+
+        Raises:
+            RuntimeError: before ``reset`` or after the episode has ended.
+            ValueError: an action that is not 2 numbers.
+        """
+        if self._state is None or self._key is None:
+            raise RuntimeError("call reset() before step()")
+        if self._done:
+            raise RuntimeError("the episode has ended (terminated or truncated): call reset()")
+        act = np.asarray(action, dtype=np.float32)
+        if act.size != ACTION_SIZE:
+            raise ValueError(f"action must have {ACTION_SIZE} values, got shape {act.shape}")
+        out = self._step_fn(self._key, self._state, act.reshape(1, ACTION_SIZE), self.params)
+        self._key, self._state = out[0], out[2]
+        obs, reward, terminated, truncated, info, time, status = jax.device_get(
+            (out[1], out[3], out[4], out[5], out[6], self._state.time, self._state.status)
+        )
+        terminated, truncated = bool(terminated[0]), bool(truncated[0])
+        self._done = terminated or truncated
+        info_out: dict[str, Any] = {k: bool(info[k][0]) for k in EVENT_KEYS}
+        info_out["nearest_obstacle_m"] = float(info["nearest_obstacle_m"][0])
+        info_out["time"] = int(time)
+        info_out["status"] = STATUS_NAMES[int(status[0])]
+        return self._to_numpy_obs(obs), float(reward[0]), terminated, truncated, info_out
