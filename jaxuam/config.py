@@ -252,6 +252,14 @@ def validate(limits: EnvLimits, params: EnvParams) -> None:
         _check_positive(name, getattr(ph, name))
     if np.any(np.asarray(ph.dyn_speed_max_mps) < np.asarray(ph.dyn_speed_min_mps)):
         raise ValueError("dyn_speed_max_mps must be >= dyn_speed_min_mps")
+    # A dynamic obstacle turns back at most once per step (dynamics.move_dynamic).
+    min_half_path = np.asarray(ph.dyn_speed_max_mps) * np.asarray(ph.dt_s) / 2.0
+    if np.any(np.asarray(ph.dyn_half_path_m) < min_half_path):
+        raise ValueError(
+            f"dyn_half_path_m must be >= dyn_speed_max_mps * dt_s / 2 = {np.max(min_half_path):g} m "
+            f"(one turn-back per step), got {ph.dyn_half_path_m}"
+        )
+    _check_int("reward kind", params.reward.kind, 0, len(REWARD_KINDS) - 1)
     for name in ("obstacle_range_m", "ppz_range_m", "position_scale_m"):
         _check_positive(name, getattr(params.sensing, name))
     _check_positive("min_trip_m", sc.min_trip_m)

@@ -74,8 +74,10 @@ class AirspaceEnv:
         )
         new_state = moved.replace(status=ev.status)
         sensed = sense(new_state, params)
-        e_move = unit(pos1 - state.pos)
-        dest_r = destination_term(state.pos, pos1, state.dest, params.reward)
+        # The step's direction from the integrated displacement, not pos1 - pos0: positions near
+        # 10 km hold ~1e-3 m in float32, too coarse for the direction of a slow UAV.
+        e_move = unit(jnp.where(flying[:, None], 0.5 * (state.vel + vel1), 0.0))
+        dest_r = destination_term(state.pos, pos1, e_move, state.dest, params.reward)
         reward = jnp.where(flying, reward_eq8(ev, dest_r, sensed, e_move, params.reward), 0.0)
         terminated = ev.collided | ev.entered_ppz | ev.exited | ev.arrived
         info = {

@@ -11,6 +11,9 @@ tunnel through a 50 m safety zone or skip over its 100 m arrival circle between 
 * arrival: closest approach < ``arrival_radius_m`` to the destination;
 * time-out: the step count reaches ``max_steps`` (a truncation, not a termination).
 
+A dynamic obstacle that turns back during the step is taken to move straight from its start to its
+end position (it can cut the turn by at most ``speed * dt / 2``, 25 m at 50 m/s).
+
 When several happen in the same step, the first in that list (safety first) decides the status.
 A UAV that is not flying at the start of the step has no events: ended UAVs are frozen and are no
 longer obstacles to others.

@@ -34,10 +34,14 @@ def distance_term(dist_to_dest_m: jax.Array, rp: RewardParams) -> jax.Array:
     return rp.dist_beta * jnp.exp(-rp.dist_alpha_per_m * dist_to_dest_m) - rp.dist_beta
 
 
-def destination_term(pos0: jax.Array, pos1: jax.Array, dest: jax.Array,
+def destination_term(pos0: jax.Array, pos1: jax.Array, e_move: jax.Array, dest: jax.Array,
                      rp: RewardParams) -> jax.Array:
-    """The destination term of Eq. 5 / R5 of Eq. 8, per UAV: Eq. 7 or Eq. 6 by ``rp.kind``."""
-    dot = dot_term(unit(dest - pos0), unit(pos1 - pos0), rp)
+    """The destination term of Eq. 5 / R5 of Eq. 8, per UAV: Eq. 7 or Eq. 6 by ``rp.kind``.
+
+    ``pos0`` / ``pos1`` are the positions before / after the step (m), ``e_move`` the unit
+    displacement of the step.
+    """
+    dot = dot_term(unit(dest - pos0), e_move, rp)
     dist = distance_term(norm(dest - pos1), rp)
     return jnp.where(rp.kind == REWARD_KINDS["dot"], dot, dist)
 
