@@ -17,7 +17,6 @@ import dataclasses
 import math
 from dataclasses import dataclass
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 from flax import struct
@@ -36,6 +35,14 @@ STAGES = ("free", "ppz", "dense", "crossing", "swarm")
 
 REWARD_KINDS = {"dot": 0, "distance": 1}
 """Destination-term of the reward: the dot-product term (Eq. 7) or the distance term (Eq. 6)."""
+
+
+def _check_shape_int(name: str, value: object, lo: int) -> None:
+    """Shape-setting fields must be genuine Python ints (not floats, not bools)."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise ValueError(f"{name} must be a Python int >= {lo}, got {value!r}")
+    if value < lo:
+        raise ValueError(f"{name} must be >= {lo}, got {value!r}")
 
 
 @dataclass(frozen=True)
@@ -74,9 +81,9 @@ class EnvLimits:
 
     def __post_init__(self) -> None:
         for name in ("max_uavs", "destination_candidates", "placement_candidates"):
-            _check_int(name, getattr(self, name), 1, None)
+            _check_shape_int(name, getattr(self, name), 1)
         for name in ("max_static", "max_dynamic", "max_ppz"):
-            _check_int(name, getattr(self, name), 0, None)
+            _check_shape_int(name, getattr(self, name), 0)
         for name in ("area_m", "origin_spacing_m"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
@@ -350,9 +357,21 @@ def _reject_unknown(what: str, fields: dict, cls: type) -> None:
 
 
 def as_float32(params: EnvParams) -> EnvParams:
-    """Params with every leaf a 0-d (or batched) jnp array of float32 / int32, for stable tracing."""
-    def cast(x):
-        arr = jnp.asarray(x)
-        return arr.astype(jnp.int32) if arr.dtype.kind in "iub" else arr.astype(jnp.float32)
+    """Params with every leaf a jnp array whose dtype follows its field: int32 or float32.
 
-    return jax.tree_util.tree_map(cast, params)
+    The dtype comes from the field's declared type, not from the Python value, so ``n_static=2.0``
+    becomes int32 and ``ppz_lateral_m=1500`` float32, and all params share one jit signature.
+    """
+
+    def cast(obj):
+        changes = {}
+        for f in dataclasses.fields(obj):
+            value = getattr(obj, f.name)
+            if dataclasses.is_dataclass(value):
+                changes[f.name] = cast(value)
+            else:
+                dtype = jnp.int32 if f.type in ("int", int) else jnp.float32
+                changes[f.name] = jnp.asarray(value).astype(dtype)
+        return obj.replace(**changes)
+
+    return cast(params)

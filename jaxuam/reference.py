@@ -32,8 +32,9 @@ Step rules, as implemented below (``U`` UAV slots, ``dt`` the step):
 3. *Dynamic obstacles*: ``offset' = offset + dir * speed * dt``; passing an end of the path by
    ``e`` metres puts the obstacle ``e`` metres back inside and flips ``dir`` (repeated while it is
    outside, which only matters for a path shorter than one step).
-4. *Events* (swept: every body moves in a straight line from its start to its end position and
-   the check uses the separation at closest approach over the step), for UAVs flying at the start
+4. *Events* (swept: every body moves in a straight line from its start to its end position --
+   a dynamic obstacle that turned back in two, via the path end -- and the check uses the
+   separation at closest approach over the step), for UAVs flying at the start
    of the step: collision (< obstacle safety to an active static or dynamic obstacle, or to
    another UAV flying at the start of the step), PPZ entry (< PPZ safety to an active PPZ),
    exit (end position outside ``[0, area]^2``), arrival (< arrival radius to the destination),
@@ -360,19 +361,27 @@ def step(state: State, action: np.ndarray, limits: Any, params: Any):
     speeds = state["dyn_speed"].tolist()
     halves = state["dyn_half_path"].tolist()
     offset1, direction1 = [], []
+    turn_offset, turn_frac = [], []  # where and when in the step it first turned back
     for k in range(len(offset0)):
         off = offset0[k] + direction0[k] * speeds[k] * p.dt
         d = direction0[k]
+        turned_at, turned_frac = None, 1.0
         while halves[k] > 0.0 and abs(off) > halves[k]:
             end = halves[k] if off > 0 else -halves[k]
+            if turned_at is None:
+                turned_at = end
+                turned_frac = abs(end - offset0[k]) / (speeds[k] * p.dt)
             off = 2.0 * end - off  # as far back inside as it went past the end
             d = -d
         offset1.append(off)
         direction1.append(d)
+        turn_offset.append(off if turned_at is None else turned_at)
+        turn_frac.append(turned_frac)
     dyn_center = state["dyn_center"]
     dyn_axis = state["dyn_axis"]
     dyn_pos0 = _dyn_positions(dyn_center, dyn_axis, np.array(offset0)).tolist()
     dyn_pos1 = _dyn_positions(dyn_center, dyn_axis, np.array(offset1)).tolist()
+    dyn_turn = _dyn_positions(dyn_center, dyn_axis, np.array(turn_offset)).tolist()
 
     # 4. Events, swept over the step, for UAVs flying at its start; the first in the list wins.
     static_pos = state["static_pos"].tolist()
@@ -396,9 +405,14 @@ def step(state: State, action: np.ndarray, limits: Any, params: Any):
         hit_dyn = False
         for k in range(len(dyn_pos0)):
             if dyn_active[k]:
-                ca = _closest_approach(dyn_pos0[k][0] - x0, dyn_pos0[k][1] - y0,
-                                       dyn_pos1[k][0] - x1, dyn_pos1[k][1] - y1)
-                if ca < p.obstacle_safety:
+                # Two legs if it turned back: start -> path end, path end -> end of step.
+                f = turn_frac[k]
+                xm, ym = x0 + f * (x1 - x0), y0 + f * (y1 - y0)
+                ca1 = _closest_approach(dyn_pos0[k][0] - x0, dyn_pos0[k][1] - y0,
+                                        dyn_turn[k][0] - xm, dyn_turn[k][1] - ym)
+                ca2 = _closest_approach(dyn_turn[k][0] - xm, dyn_turn[k][1] - ym,
+                                        dyn_pos1[k][0] - x1, dyn_pos1[k][1] - y1)
+                if min(ca1, ca2) < p.obstacle_safety:
                     hit_dyn = True
         for j in range(n):
             if j != i and flying0[j]:

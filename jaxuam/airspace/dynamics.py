@@ -49,13 +49,20 @@ def integrate_uavs(
 def move_dynamic(
     offset: jax.Array, direction: jax.Array, speed: jax.Array, half_path: jax.Array,
     physics: Physics,
-) -> tuple[jax.Array, jax.Array]:
+) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array]:
     """Advance dynamic obstacles along their paths, turning back at either end.
 
     An obstacle that would pass an end by ``e`` metres is reflected to ``e`` metres before it and
-    its direction flips. Returns (offset' (D,) m, direction' (D,) +-1).
+    its direction flips (``validate`` ensures at most one turn per step).
+
+    Returns (offset' (D,) m, direction' (D,) +-1, turn offset (D,) m, turn fraction (D,)): where
+    and at what fraction of the step the obstacle turned back; offset' and 1 if it did not.
     """
     raw = offset + direction * speed * physics.dt_s
     over = jnp.abs(raw) > half_path
     reflected = jnp.sign(raw) * (2.0 * half_path - jnp.abs(raw))
-    return jnp.where(over, reflected, raw), jnp.where(over, -direction, direction)
+    new_offset = jnp.where(over, reflected, raw)
+    turn_offset = jnp.where(over, jnp.sign(raw) * half_path, new_offset)
+    travel = jnp.maximum(speed * physics.dt_s, 1e-6)
+    turn_frac = jnp.where(over, jnp.clip(jnp.abs(turn_offset - offset) / travel, 0.0, 1.0), 1.0)
+    return new_offset, jnp.where(over, -direction, direction), turn_offset, turn_frac

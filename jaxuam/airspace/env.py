@@ -62,14 +62,16 @@ class AirspaceEnv:
         flying = state.status == FLYING
         act, bad = sanitize_action(action)
         pos1, vel1 = integrate_uavs(state.pos, state.vel, act, flying, ph)
-        offset1, dir1 = move_dynamic(
+        offset1, dir1, turn_offset, turn_frac = move_dynamic(
             state.dyn_offset, state.dyn_dir, state.dyn_speed, state.dyn_half_path, ph
         )
+        turn_pos = state.dyn_center + turn_offset[:, None] * state.dyn_axis
         time1 = state.time + 1
         moved = state.replace(pos=pos1, vel=vel1, dyn_offset=offset1, dyn_dir=dir1, time=time1)
         ev = detect(
             state.status, state.pos, pos1, state.dest, state.static_pos, state.static_active,
-            state.dyn_pos, moved.dyn_pos, state.dyn_active, state.ppz_pos, state.ppz_active,
+            state.dyn_pos, turn_pos, turn_frac, moved.dyn_pos, state.dyn_active, state.ppz_pos,
+            state.ppz_active,
             time1, self.limits.area_m, params,
         )
         new_state = moved.replace(status=ev.status)

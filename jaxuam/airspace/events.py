@@ -11,8 +11,8 @@ tunnel through a 50 m safety zone or skip over its 100 m arrival circle between 
 * arrival: closest approach < ``arrival_radius_m`` to the destination;
 * time-out: the step count reaches ``max_steps`` (a truncation, not a termination).
 
-A dynamic obstacle that turns back during the step is taken to move straight from its start to its
-end position (it can cut the turn by at most ``speed * dt / 2``, 25 m at 50 m/s).
+A dynamic obstacle that turns back during the step is checked on both legs: start -> path end and
+path end -> end position, each against the matching part of the UAV's step.
 
 When several happen in the same step, the first in that list (safety first) decides the status.
 A UAV that is not flying at the start of the step has no events: ended UAVs are frozen and are no
@@ -63,6 +63,8 @@ def detect(
     static_pos: jax.Array,
     static_active: jax.Array,
     dyn_pos0: jax.Array,
+    dyn_turn_pos: jax.Array,
+    dyn_turn_frac: jax.Array,
     dyn_pos1: jax.Array,
     dyn_active: jax.Array,
     ppz_pos: jax.Array,
@@ -79,6 +81,8 @@ def detect(
         dest: (U, 2) destinations (m).
         static_pos, static_active: static obstacles (S, 2) and mask (S,).
         dyn_pos0, dyn_pos1, dyn_active: dynamic obstacles at the start / end (D, 2), mask (D,).
+        dyn_turn_pos, dyn_turn_frac: where (D, 2) and at what fraction of the step (D,) each
+            dynamic obstacle turned back (``dyn_pos1`` and 1 when it did not).
         ppz_pos, ppz_active: PPZ centres (P, 2) and mask (P,).
         time1: step count after this step.
         area_m: side of the airspace (m).
@@ -92,8 +96,11 @@ def detect(
         static_pos[None] - pos0[:, None], static_pos[None] - pos1[:, None],
         static_active[None], safety,
     )
-    hit_dyn = _any_within(
-        dyn_pos0[None] - pos0[:, None], dyn_pos1[None] - pos1[:, None], dyn_active[None], safety
+    # Two legs: [0, turn] and [turn, 1] of the step; the UAV's position at the turn is linear.
+    pos_turn = pos0[:, None] + dyn_turn_frac[None, :, None] * (pos1 - pos0)[:, None]  # (U, D, 2)
+    rel_turn = dyn_turn_pos[None] - pos_turn
+    hit_dyn = _any_within(dyn_pos0[None] - pos0[:, None], rel_turn, dyn_active[None], safety) | (
+        _any_within(rel_turn, dyn_pos1[None] - pos1[:, None], dyn_active[None], safety)
     )
     pair_sep = closest_approach(pos0[None] - pos0[:, None], pos1[None] - pos1[:, None])  # (U, U)
     pair_on = flying[None, :] & flying[:, None] & ~jnp.eye(n, dtype=bool)

@@ -1,0 +1,214 @@
+"""Shared helpers for the simulator tests: hand-made airspaces and once-compiled env functions.
+
+Compilation dominates the run time on CPU, so every jitted function lives in a module-level cache
+keyed by the (hashable) static limits: each distinct ``EnvLimits`` is compiled once for the whole
+session. Counts are data, so the stage presets ``free``, ``ppz``, ``dense`` and ``crossing`` all run
+on the ``dense`` limits (``SHARED_LIMITS``) with their own params.
+
+The helpers are plain functions; test modules import them with ``from conftest import ...``.
+"""
+
+from __future__ import annotations
+
+import functools
+from types import SimpleNamespace
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxuam.airspace import ABSENT, FLYING, AirspaceEnv, AirspaceState
+from jaxuam.config import EnvLimits, EnvParams, as_float32, make_stage
+
+G = 9.80665
+MAX_ACCEL = 0.3 * G
+MAX_SPEED = 70.0
+KEY = jax.random.PRNGKey(0)
+
+# --------------------------------------------------------------------------------------------
+# Hand-made airspaces: 3 UAV slots, 2 static, 2 dynamic and 2 PPZ slots, all in a 10 km square.
+# --------------------------------------------------------------------------------------------
+HAND_LIMIT_FIELDS = {"max_uavs": 3, "max_static": 2, "max_dynamic": 2, "max_ppz": 2}
+HAND_LIMITS = EnvLimits(**HAND_LIMIT_FIELDS)
+HAND_ENV = AirspaceEnv(HAND_LIMITS)
+_HAND_STEP = jax.jit(HAND_ENV.step)
+_HAND_OBSERVE = jax.jit(HAND_ENV.observe)
+
+# Where absent UAV slots sit: deliberately non-zero, so "absent reads zeros" is a real check.
+_ABSENT_POS = (1234.0, 4321.0)
+_ABSENT_VEL = (7.0, -3.0)
+_ABSENT_DEST = (5000.0, 5000.0)
+
+
+@functools.cache
+def _hand_params_cached(reward: str, physics_items: tuple) -> EnvParams:
+    _, params = make_stage(
+        "free",
+        reward=reward,
+        limits_overrides=HAND_LIMIT_FIELDS,
+        scenario_overrides={"n_uavs": 3, "n_static": 2, "n_dynamic": 2, "n_ppz": 2},
+    )
+    if physics_items:
+        params = params.replace(physics=params.physics.replace(**dict(physics_items)))
+    return as_float32(params)
+
+
+def hand_params(reward: str = "dot", **physics) -> EnvParams:
+    """Params for hand-made states (counts do not matter after reset); physics fields overridable."""
+    return _hand_params_cached(reward, tuple(sorted(physics.items())))
+
+
+def make_state(
+    uavs: list[dict],
+    static: list[tuple[float, float]] = (),
+    dyn: list[dict] = (),
+    ppz: list[tuple[float, float]] = (),
+    time: int = 0,
+    limits: EnvLimits = HAND_LIMITS,
+) -> AirspaceState:
+    """A hand-made airspace.
+
+    ``uavs``: dicts with ``pos`` and optional ``vel`` (default 0), ``dest`` (default 3 km east of
+    ``pos``) and ``status`` (default FLYING); remaining slots are ABSENT. ``static`` / ``ppz``:
+    positions of active entities. ``dyn``: dicts with ``center`` and optional ``axis`` (1, 0),
+    ``offset`` 0, ``speed`` 0, ``dir`` +1, ``half_path`` 500. Unused slots are inactive.
+    """
+    U, S, D, P = limits.max_uavs, limits.max_static, limits.max_dynamic, limits.max_ppz
+    assert len(uavs) <= U and len(static) <= S and len(dyn) <= D and len(ppz) <= P
+    pos = np.tile(np.float32(_ABSENT_POS), (U, 1))
+    vel = np.tile(np.float32(_ABSENT_VEL), (U, 1))
+    dest = np.tile(np.float32(_ABSENT_DEST), (U, 1))
+    status = np.full((U,), ABSENT, np.int32)
+    for i, u in enumerate(uavs):
+        pos[i] = u["pos"]
+        vel[i] = u.get("vel", (0.0, 0.0))
+        dest[i] = u.get("dest", (u["pos"][0] + 3000.0, u["pos"][1]))
+        status[i] = u.get("status", FLYING)
+    static_pos = np.zeros((S, 2), np.float32)
+    static_active = np.zeros((S,), bool)
+    for i, p in enumerate(static):
+        static_pos[i], static_active[i] = p, True
+    ppz_pos = np.zeros((P, 2), np.float32)
+    ppz_active = np.zeros((P,), bool)
+    for i, p in enumerate(ppz):
+        ppz_pos[i], ppz_active[i] = p, True
+    dyn_center = np.zeros((D, 2), np.float32)
+    dyn_axis = np.tile(np.float32([1.0, 0.0]), (D, 1))
+    dyn_half = np.full((D,), 500.0, np.float32)
+    dyn_speed = np.full((D,), 30.0, np.float32)
+    dyn_offset = np.zeros((D,), np.float32)
+    dyn_dir = np.ones((D,), np.float32)
+    dyn_active = np.zeros((D,), bool)
+    for i, d in enumerate(dyn):
+        dyn_center[i] = d["center"]
+        dyn_axis[i] = d.get("axis", (1.0, 0.0))
+        dyn_half[i] = d.get("half_path", 500.0)
+        dyn_speed[i] = d.get("speed", 0.0)
+        dyn_offset[i] = d.get("offset", 0.0)
+        dyn_dir[i] = d.get("dir", 1.0)
+        dyn_active[i] = True
+    j = jnp.asarray
+    return AirspaceState(
+        time=jnp.asarray(time, jnp.int32),
+        pos=j(pos), vel=j(vel), origin=j(pos), dest=j(dest), status=j(status),
+        static_pos=j(static_pos), static_active=j(static_active),
+        dyn_center=j(dyn_center), dyn_axis=j(dyn_axis), dyn_half_path=j(dyn_half),
+        dyn_speed=j(dyn_speed), dyn_offset=j(dyn_offset), dyn_dir=j(dyn_dir),
+        dyn_active=j(dyn_active), ppz_pos=j(ppz_pos), ppz_active=j(ppz_active),
+    )
+
+
+def full_action(action, n: int = HAND_LIMITS.max_uavs) -> jnp.ndarray:
+    """(n, 2) float32 action array; ``action`` is None (zeros), one (2,) pair, or rows to pad."""
+    out = np.zeros((n, 2), np.float32)
+    if action is not None:
+        a = np.asarray(action, np.float32)
+        if a.ndim == 1:
+            out[0] = a
+        else:
+            out[: a.shape[0]] = a
+    return jnp.asarray(out)
+
+
+def hand_step(state: AirspaceState, action=None, params: EnvParams | None = None):
+    """One jitted step of a hand-made airspace. Returns (obs, state, reward, term, trunc, info)."""
+    params = hand_params() if params is None else params
+    return _HAND_STEP(KEY, state, full_action(action), params)
+
+
+def hand_observe(state: AirspaceState, params: EnvParams | None = None) -> np.ndarray:
+    """(U, 8) observation of a hand-made airspace, as numpy."""
+    params = hand_params() if params is None else params
+    return np.asarray(_HAND_OBSERVE(state, params))
+
+
+# --------------------------------------------------------------------------------------------
+# Stage presets and their compiled functions.
+# --------------------------------------------------------------------------------------------
+SHARED_LIMIT_FIELDS = {"max_static": 18, "max_dynamic": 2, "max_ppz": 3}
+SHARED_LIMITS = make_stage("dense")[0]
+assert SHARED_LIMITS == EnvLimits(**SHARED_LIMIT_FIELDS)
+SINGLE_STAGES = ("free", "ppz", "dense", "crossing")
+
+
+@functools.cache
+def stage(name: str, reward: str = "dot", n_uavs: int | None = None,
+          max_uavs: int | None = None, native: bool = False) -> tuple[EnvLimits, EnvParams]:
+    """(limits, params) of a stage; single-UAV stages share ``SHARED_LIMITS`` (same program)
+    unless ``native`` asks for the preset's own limits."""
+    limits_o: dict = {}
+    scen_o: dict = {}
+    if name in SINGLE_STAGES and not native:
+        limits_o.update(SHARED_LIMIT_FIELDS)
+    if max_uavs is not None:
+        limits_o["max_uavs"] = max_uavs
+    if n_uavs is not None:
+        scen_o["n_uavs"] = n_uavs
+    return make_stage(name, reward=reward, limits_overrides=limits_o, scenario_overrides=scen_o)
+
+
+def _rollout(env: AirspaceEnv, key: jax.Array, params: EnvParams, actions: jax.Array) -> dict:
+    """Reset with ``key`` and step through ``actions`` (T, U, 2). Returns per-step arrays."""
+    obs0, s0 = env.reset(key, params)
+
+    def body(s, a):
+        obs, s1, r, term, trunc, info = env.step(key, s, a, params)
+        return s1, {
+            "status": s1.status, "pos": s1.pos, "vel": s1.vel, "time": s1.time,
+            "dyn_offset": s1.dyn_offset, "dyn_dir": s1.dyn_dir, "obs": obs, "reward": r,
+            "terminated": term, "truncated": trunc, "bad_action": info["bad_action"],
+        }
+
+    _, traj = jax.lax.scan(body, s0, actions)
+    return {"init": s0, "obs0": obs0, **traj}
+
+
+@functools.cache
+def compiled(limits: EnvLimits) -> SimpleNamespace:
+    """Jitted ``reset``, ``step``, 256-key ``vreset`` and ``rollout`` of one set of limits."""
+    env = AirspaceEnv(limits)
+    return SimpleNamespace(
+        env=env,
+        reset=jax.jit(env.reset),
+        step=jax.jit(env.step),
+        vreset=jax.jit(jax.vmap(env.reset, in_axes=(0, None))),
+        rollout=jax.jit(functools.partial(_rollout, env)),
+    )
+
+
+def keys(n: int, seed: int = 0) -> jax.Array:
+    """``n`` independent PRNG keys."""
+    return jax.random.split(jax.random.PRNGKey(seed), n)
+
+
+def to_np(tree):
+    """A pytree of jax arrays as numpy arrays."""
+    return jax.tree_util.tree_map(np.asarray, tree)
+
+
+def trees_equal(a, b) -> bool:
+    """Exact equality of two pytrees of arrays (same structure)."""
+    la, lb = jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b)
+    return len(la) == len(lb) and all(
+        np.array_equal(np.asarray(x), np.asarray(y)) for x, y in zip(la, lb, strict=True)
+    )

@@ -1,0 +1,243 @@
+"""Reset guarantees over many draws, and determinism of reset and rollouts.
+
+The single-UAV stages run on the ``dense`` limits (one compiled reset, counts are data); two of
+them also on their own limits; the swarm stage with its own limits (20 slots) and with 64 slots.
+``dense-4uav`` (dense obstacles shared by 4 UAVs) is where the placement rules really bind: an
+obstacle placed along one UAV's trip must also stay clear of the other UAVs' endpoints.
+"""
+
+from __future__ import annotations
+
+import jax
+import numpy as np
+import pytest
+from conftest import SINGLE_STAGES, compiled, keys, stage, to_np, trees_equal
+
+from jaxuam.airspace import ABSENT, FLYING
+from jaxuam.airspace.scenario import origin_grid
+
+N = 256
+# config id -> (stage, stage() keywords). "@native": the preset's own limits (other shapes).
+CONFIGS = {
+    **{name: (name, {}) for name in SINGLE_STAGES},
+    "swarm": ("swarm", {}),
+    "ppz@native": ("ppz", {"native": True}),
+    "crossing@native": ("crossing", {"native": True}),
+    "dense-4uav": ("dense", {"n_uavs": 4, "max_uavs": 4}),
+    "swarm-20": ("swarm", {"n_uavs": 20}),
+    "swarm-64": ("swarm", {"n_uavs": 64, "max_uavs": 64}),
+}
+ALL = ("free", "ppz", "dense", "crossing", "swarm", "ppz@native", "crossing@native", "dense-4uav")
+WITH_ZONES = ("ppz", "dense", "crossing", "ppz@native", "crossing@native", "dense-4uav")
+# Largest accepted share of resets in which placement left an entity out.
+DROP_LIMIT = {"dense-4uav": 0.05}
+_CACHE: dict = {}
+
+
+def _resets(cid: str):
+    """(limits, params, numpy state) of 256 resets of a configuration."""
+    if cid not in _CACHE:
+        name, kw = CONFIGS[cid]
+        limits, params = stage(name, **kw)
+        _, st = compiled(limits).vreset(keys(N, seed=100 + len(_CACHE)), params)
+        _CACHE[cid] = (limits, params, to_np(st))
+    return _CACHE[cid]
+
+
+def _uav_mask(params, st):
+    n = int(params.scenario.n_uavs)
+    m = np.zeros(st.status.shape, bool)
+    m[:, :n] = True
+    return m
+
+
+def _seg_dist(p, a, b):
+    """Distance from points p (..., 2) to segments a-b (..., 2), float64."""
+    p, a, b = (np.asarray(x, np.float64) for x in (p, a, b))
+    ab = b - a
+    t = np.clip(np.sum((p - a) * ab, -1) / np.maximum(np.sum(ab * ab, -1), 1e-12), 0.0, 1.0)
+    return np.linalg.norm(a + t[..., None] * ab - p, axis=-1)
+
+
+@pytest.mark.parametrize("name", ALL)
+def test_status_time_and_absent_slots(name):
+    limits, params, st = _resets(name)
+    mask = _uav_mask(params, st)
+    assert np.all(st.status[mask] == FLYING)
+    assert np.all(st.status[~mask] == ABSENT)
+    assert np.all(st.time == 0)
+    assert np.all(st.vel == 0.0)
+    np.testing.assert_array_equal(st.pos, st.origin)
+    if name == "swarm":
+        assert (~mask).sum() == N * 10  # 10 of 20 slots in use
+
+
+@pytest.mark.parametrize("name", ALL)
+def test_origins_and_destinations_inside_with_margin(name):
+    limits, params, st = _resets(name)
+    mask = _uav_mask(params, st)
+    lo, hi = limits.edge_margin_m, limits.area_m - limits.edge_margin_m
+    for pts in (st.origin[mask], st.dest[mask]):
+        assert pts.min() >= lo - 1e-3 and pts.max() <= hi + 1e-3
+    trip = np.linalg.norm(st.dest - st.origin, axis=-1)[mask]
+    assert trip.min() >= float(params.scenario.min_trip_m) - 1e-3
+
+
+def test_lone_origin_spread_over_the_usable_square():
+    limits, params, st = _resets("free")
+    o = st.origin[:, 0]
+    usable = limits.usable_m
+    # Uniform over the usable square, not stuck at grid-cell centres.
+    assert np.ptp(o[:, 0]) > 0.8 * usable and np.ptp(o[:, 1]) > 0.8 * usable
+    centres, _ = origin_grid(limits)
+    d = np.min(np.linalg.norm(o[:, None] - centres[None], axis=-1), axis=1)
+    assert d.max() > 300.0
+
+
+def _endpoints(params, st):
+    """(B, 2n, 2) active origins and destinations, n = n_uavs."""
+    n = int(params.scenario.n_uavs)
+    return np.concatenate([st.origin[:, :n], st.dest[:, :n]], axis=1)
+
+
+@pytest.mark.parametrize("name", WITH_ZONES)
+def test_endpoints_outside_static_and_ppz_zones(name):
+    limits, params, st = _resets(name)
+    ph, sc = params.physics, params.scenario
+    clearance = float(sc.endpoint_clearance_m)
+    ends = _endpoints(params, st)
+    for pos, active, safety in (
+        (st.static_pos, st.static_active, float(ph.obstacle_safety_m)),
+        (st.ppz_pos, st.ppz_active, float(ph.ppz_safety_m)),
+    ):
+        if pos.shape[1] == 0:
+            continue
+        d = np.linalg.norm(ends[:, :, None, :].astype(np.float64) - pos[:, None, :, :], axis=-1)
+        d = np.where(active[:, None, :], d, np.inf)
+        if active.any():
+            assert d.min() > safety  # never inside a zone ...
+            assert d.min() > safety + clearance - 1e-2  # ... and the promised clearance
+
+
+@pytest.mark.parametrize("name", ["dense", "dense-4uav"])
+def test_endpoints_outside_dynamic_obstacle_whole_path(name):
+    limits, params, st = _resets(name)
+    ph, sc = params.physics, params.scenario
+    ends = _endpoints(params, st)  # (B, 2n, 2)
+    half = st.dyn_half_path[:, None, :, None]
+    a = st.dyn_center[:, None] - half * st.dyn_axis[:, None]
+    b = st.dyn_center[:, None] + half * st.dyn_axis[:, None]  # (B, 1, D, 2)
+    d = _seg_dist(ends[:, :, None, :], a, b)  # (B, 2, D)
+    d = np.where(st.dyn_active[:, None, :], d, np.inf)
+    assert st.dyn_active.any()
+    assert d.min() > float(ph.obstacle_safety_m)
+    assert d.min() > float(ph.obstacle_safety_m) + float(sc.endpoint_clearance_m) - 1e-2
+    # And the obstacle's current position is on that path.
+    assert np.all(np.abs(st.dyn_offset) <= st.dyn_half_path + 1e-3)
+
+
+@pytest.mark.parametrize("name", ALL)
+def test_active_counts_equal_requested(name, capsys):
+    limits, params, st = _resets(name)
+    sc = params.scenario
+    for what, active, n in (
+        ("static", st.static_active, int(sc.n_static)),
+        ("dynamic", st.dyn_active, int(sc.n_dynamic)),
+        ("ppz", st.ppz_active, int(sc.n_ppz)),
+    ):
+        # Slots beyond the requested count are never active.
+        assert not active[:, n:].any(), what
+        if n == 0:
+            continue
+        dropped = np.mean(active.sum(axis=1) < n)
+        with capsys.disabled():
+            if dropped > 0:
+                print(f"\n[{name}] {what}: placement dropped an entity in {dropped:.2%} of resets")
+        limit = DROP_LIMIT.get(name, 0.01)
+        assert dropped <= limit, f"{name} {what}: dropped in {dropped:.2%} of resets"
+    assert np.all((st.status != ABSENT).sum(axis=1) == int(sc.n_uavs))
+
+
+@pytest.mark.parametrize("name", ["swarm", "swarm-20", "swarm-64", "dense-4uav"])
+def test_multi_uav_origins_pairwise_900m(name):
+    limits, params, st = _resets(name)
+    n = int(params.scenario.n_uavs)
+    o = st.origin[:, :n].astype(np.float64)
+    d = np.linalg.norm(o[:, :, None] - o[:, None, :], axis=-1)
+    d[:, np.arange(n), np.arange(n)] = np.inf
+    assert d.min() >= limits.origin_spacing_m - 1e-2
+    assert np.all(st.status[:, :n] == FLYING)
+    assert np.all(st.status[:, n:] == ABSENT)
+    lo, hi = limits.edge_margin_m, limits.area_m - limits.edge_margin_m
+    assert o.min() >= lo and o.max() <= hi
+    assert np.linalg.norm(st.dest[:, :n] - st.origin[:, :n], axis=-1).min() >= 4000.0 - 1e-3
+
+
+def test_stage_counts_are_the_presets():
+    expected = {
+        "free": (1, 0, 0, 0), "ppz": (1, 3, 0, 3), "dense": (1, 18, 2, 3),
+        "crossing": (1, 0, 0, 1), "swarm": (10, 0, 0, 0),
+    }
+    for name, counts in expected.items():
+        sc = stage(name)[1].scenario
+        assert (int(sc.n_uavs), int(sc.n_static), int(sc.n_dynamic), int(sc.n_ppz)) == counts
+
+
+# ----------------------------------------------------------------------------- determinism ----
+
+def test_same_key_same_reset_different_keys_differ():
+    limits, params = stage("dense")
+    vreset = compiled(limits).vreset
+    k1, k2 = keys(2, seed=7)
+    batch = keys(N, seed=8).at[0].set(k1).at[1].set(k1).at[2].set(k2)
+    a, b = to_np(vreset(batch, params)), to_np(vreset(batch, params))
+    assert trees_equal(a, b)  # same keys, same call twice: identical
+    row = [jax.tree_util.tree_map(lambda x, i=i: x[i], a) for i in range(3)]
+    assert trees_equal(row[0], row[1])  # same key in two lanes: identical
+    for f in ("origin", "dest", "static_pos", "ppz_pos", "dyn_center", "dyn_speed"):
+        x, y = getattr(row[0][1], f), getattr(row[2][1], f)
+        assert not np.array_equal(x, y), f
+
+
+def test_draws_use_independent_keys():
+    # Every draw has its own key: a dynamic obstacle's speed, start offset and direction are
+    # independent of each other (one reused key would make them perfectly correlated).
+    _, params, st = _resets("dense")
+    act = st.dyn_active
+    ph = params.physics
+    u_speed = (st.dyn_speed[act] - float(ph.dyn_speed_min_mps)) / 30.0
+    u_off = (st.dyn_offset[act] + 500.0) / 1000.0
+    u_dir = st.dyn_dir[act]
+    assert abs(np.corrcoef(u_speed, u_off)[0, 1]) < 0.2
+    assert abs(np.corrcoef(u_speed, u_dir)[0, 1]) < 0.2
+    # Static obstacles and PPZs are not placed at the same fractions of the trip.
+    o, d = st.origin[:, 0], st.dest[:, 0]
+
+    def frac(p):
+        return np.sum((p - o) * (d - o), -1) / np.sum((d - o) ** 2, -1)
+
+    assert abs(np.corrcoef(frac(st.static_pos[:, 0]), frac(st.ppz_pos[:, 0]))[0, 1]) < 0.3
+
+
+def test_batched_resets_differ_between_keys():
+    _, _, st = _resets("dense")
+    assert len(np.unique(st.origin[:, 0, 0])) == N
+
+
+def _random_actions(seed, limits, t=48):
+    return jax.random.uniform(jax.random.PRNGKey(seed), (t, limits.max_uavs, 2), minval=-1,
+                              maxval=1)
+
+
+@pytest.mark.parametrize("name", ["dense", "swarm"])
+def test_same_key_same_rollout(name):
+    limits, params = stage(name)
+    roll = compiled(limits).rollout
+    k1, k2 = keys(2, seed=8)
+    acts = _random_actions(1, limits)
+    a, b = roll(k1, params, acts), roll(k1, params, acts)
+    assert trees_equal(a, b)
+    c = roll(k2, params, acts)
+    assert not np.array_equal(np.asarray(a["pos"]), np.asarray(c["pos"]))
+    d = roll(k1, params, _random_actions(2, limits))
+    assert not np.array_equal(np.asarray(a["pos"]), np.asarray(d["pos"]))
