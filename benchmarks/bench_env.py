@@ -100,18 +100,26 @@ def bench_jax(stage: str, overrides: dict, batch: int, steps: int, repeats: int)
 
 
 def bench_reference(stage: str, overrides: dict, steps: int, repeats: int) -> float:
-    """Reference-model UAV-steps per second: one airspace, random actions, Python loop."""
+    """Reference-model UAV-steps per second: one airspace, random actions, Python loop.
+
+    An ended UAV costs the reference almost nothing, while the JAX step costs the same for every
+    slot; so that both are timed on the same work, the reference airspace is restarted from its
+    initial state as soon as any UAV has ended, and every timed step has all its UAVs flying.
+    """
     limits, params = make_stage(stage, scenario_overrides=overrides)
     _, state0 = jax.jit(AirspaceEnv(limits).reset)(jax.random.PRNGKey(0), params)
+    start = reference.state_from_jax(state0)
     n_uav = int(params.scenario.n_uavs)
     rng = np.random.default_rng(0)
     rates = []
     for _ in range(repeats):
-        state = reference.state_from_jax(state0)
+        state = {k: v.copy() for k, v in start.items()}
         actions = rng.uniform(-1.0, 1.0, (steps, limits.max_uavs, 2))
         t0 = time.perf_counter()
         for t in range(steps):
             _, state, _, _, _, _ = reference.step(state, actions[t], limits, params)
+            if np.any(state["status"][:n_uav] != reference.FLYING):
+                state = {k: v.copy() for k, v in start.items()}
         rates.append(n_uav * steps / (time.perf_counter() - t0))
     return statistics.median(rates)
 

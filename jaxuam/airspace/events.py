@@ -25,7 +25,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from jaxuam.airspace.geometry import closest_approach
+from jaxuam.airspace.geometry import closest_approach, closest_approach_sq
 from jaxuam.airspace.state import ARRIVED, COLLIDED, ENTERED_PPZ, EXITED, FLYING, TIMED_OUT
 from jaxuam.config import EnvParams
 
@@ -52,7 +52,7 @@ class Events:
 
 def _any_within(rel0: jax.Array, rel1: jax.Array, mask: jax.Array, radius: jax.Array) -> jax.Array:
     """(U,) whether any masked entity comes within ``radius``; rel* are (U, K, 2)."""
-    return jnp.any((closest_approach(rel0, rel1) < radius) & mask, axis=-1)
+    return jnp.any((closest_approach_sq(rel0, rel1) < radius * radius) & mask, axis=-1)
 
 
 def detect(
@@ -102,10 +102,9 @@ def detect(
     hit_dyn = _any_within(dyn_pos0[None] - pos0[:, None], rel_turn, dyn_active[None], safety) | (
         _any_within(rel_turn, dyn_pos1[None] - pos1[:, None], dyn_active[None], safety)
     )
-    pair_sep = closest_approach(pos0[None] - pos0[:, None], pos1[None] - pos1[:, None])  # (U, U)
+    pair_sq = closest_approach_sq(pos0[None] - pos0[:, None], pos1[None] - pos1[:, None])  # (U, U)
     pair_on = flying[None, :] & flying[:, None] & ~jnp.eye(n, dtype=bool)
-    pair_sep = jnp.where(pair_on, pair_sep, jnp.inf)
-    min_sep = jnp.min(pair_sep, axis=-1, initial=jnp.inf)
+    min_sep = jnp.sqrt(jnp.min(jnp.where(pair_on, pair_sq, jnp.inf), axis=-1, initial=jnp.inf))
     hit_uav = min_sep < safety
     ppz = _any_within(
         ppz_pos[None] - pos0[:, None], ppz_pos[None] - pos1[:, None], ppz_active[None],

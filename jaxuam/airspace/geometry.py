@@ -33,6 +33,15 @@ def perpendicular(v: jax.Array) -> jax.Array:
     return jnp.stack([-v[..., 1], v[..., 0]], axis=-1)
 
 
+def closest_approach_sq(rel0: jax.Array, rel1: jax.Array) -> jax.Array:
+    """Square of ``closest_approach`` (m^2): compare it with a squared radius to skip the sqrt."""
+    dx, dy = rel1[..., 0] - rel0[..., 0], rel1[..., 1] - rel0[..., 1]
+    x0, y0 = rel0[..., 0], rel0[..., 1]
+    t = jnp.clip(-(x0 * dx + y0 * dy) / jnp.maximum(dx * dx + dy * dy, _EPS), 0.0, 1.0)
+    cx, cy = x0 + t * dx, y0 + t * dy
+    return cx * cx + cy * cy
+
+
 def closest_approach(rel0: jax.Array, rel1: jax.Array) -> jax.Array:
     """Smallest ``|rel0 + t (rel1 - rel0)|`` over ``t`` in [0, 1].
 
@@ -40,11 +49,7 @@ def closest_approach(rel0: jax.Array, rel1: jax.Array) -> jax.Array:
     distance at closest approach when both move in straight lines during the step (a swept check:
     a fast UAV cannot pass through a 50 m safety zone between two samples).
     """
-    d = rel1 - rel0
-    dd = dot(d, d)
-    t = -dot(rel0, d) / jnp.maximum(dd, _EPS)
-    t = jnp.clip(t, 0.0, 1.0)
-    return norm(rel0 + t[..., None] * d)
+    return jnp.sqrt(closest_approach_sq(rel0, rel1))
 
 
 def point_segment_distance(p: jax.Array, a: jax.Array, b: jax.Array) -> jax.Array:

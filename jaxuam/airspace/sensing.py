@@ -53,26 +53,27 @@ class Sensed:
     nearest_obstacle_m: jax.Array
 
 
-def _nearest(rel: jax.Array, mask: jax.Array) -> tuple[jax.Array, jax.Array]:
-    """Nearest masked entity per UAV. ``rel`` (U, K, 2) entity minus UAV; ``mask`` (U, K).
+def _nearest(ent_pos: jax.Array, uav_pos: jax.Array, mask: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Nearest masked entity per UAV: ``ent_pos`` (K, 2), ``uav_pos`` (U, 2), ``mask`` (U, K).
 
-    Returns (relative vector (U, 2), distance (U,) with inf where the mask is empty). Ties go to the
-    lowest index. Written with plain min-reductions and a one-hot select instead of argmin and a
-    gather, which XLA's CPU backend vectorises far better.
+    Returns (vector from the UAV to it (U, 2), distance (U,), inf where the mask is empty). Ties
+    may go to either entity. One variadic min-reduction carries the vector along with the
+    distance (argmin and a gather, or a (U, K, 2) intermediate, are several times slower on
+    XLA's CPU backend).
     """
-    k = rel.shape[1]
-    if k == 0:
-        return jnp.zeros(rel.shape[:1] + (2,), rel.dtype), jnp.full(rel.shape[:1], jnp.inf)
-    rx, ry = rel[..., 0], rel[..., 1]
-    d2 = jnp.where(mask, rx * rx + ry * ry, jnp.inf)
+    if ent_pos.shape[0] == 0:
+        return jnp.zeros_like(uav_pos), jnp.full(uav_pos.shape[:1], jnp.inf, uav_pos.dtype)
+    # (K, U) layout: reducing over the major axis vectorises over the UAVs on XLA's CPU backend.
+    rx = ent_pos[:, None, 0] - uav_pos[None, :, 0]
+    ry = ent_pos[:, None, 1] - uav_pos[None, :, 1]
+    d2 = jnp.where(mask.T, rx * rx + ry * ry, jnp.inf)
 
     def keep_nearer(a, b):
         take_b = b[0] < a[0]
-        return tuple(jnp.where(take_b, bi, ai) for ai, bi in zip(a, b, strict=False))
+        return tuple(jnp.where(take_b, bi, ai) for ai, bi in zip(a, b, strict=True))
 
-    d2_min, vx, vy = jax.lax.reduce(
-        (d2, rx, ry), (jnp.float32(jnp.inf), jnp.float32(0.0), jnp.float32(0.0)), keep_nearer, (1,)
-    )
+    zero = jnp.zeros((), uav_pos.dtype)
+    d2_min, vx, vy = jax.lax.reduce((d2, rx, ry), (zero + jnp.inf, zero, zero), keep_nearer, (0,))
     return jnp.stack([vx, vy], axis=-1), jnp.sqrt(d2_min)
 
 
@@ -97,14 +98,13 @@ def sense(state: AirspaceState, params: EnvParams) -> Sensed:
     ph, se = params.physics, params.sensing
     n_uav = state.pos.shape[0]
     ent_pos, ent_mask, _ = obstacle_positions(state)
-    rel = ent_pos[None, :, :] - state.pos[:, None, :]  # (U, K, 2)
     n_other = ent_pos.shape[0] - n_uav
     is_self = jnp.concatenate(
         [jnp.zeros((n_uav, n_other), bool), jnp.eye(n_uav, dtype=bool)], axis=1
     )
-    obs_vec, obs_dist = _nearest(rel, ent_mask[None, :] & ~is_self)
-    ppz_rel = state.ppz_pos[None, :, :] - state.pos[:, None, :]
-    ppz_vec, ppz_dist = _nearest(ppz_rel, jnp.broadcast_to(state.ppz_active, ppz_rel.shape[:2]))
+    obs_vec, obs_dist = _nearest(ent_pos, state.pos, ent_mask[None, :] & ~is_self)
+    ppz_mask = jnp.broadcast_to(state.ppz_active, (n_uav, state.ppz_pos.shape[0]))
+    ppz_vec, ppz_dist = _nearest(state.ppz_pos, state.pos, ppz_mask)
     c_obs = _closeness(obs_dist, ph.obstacle_safety_m, se.obstacle_range_m)
     c_ppz = _closeness(ppz_dist, ph.ppz_safety_m, se.ppz_range_m)
     e_obs, e_ppz = unit(obs_vec), unit(ppz_vec)
