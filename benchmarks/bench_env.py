@@ -124,10 +124,22 @@ def bench_reference(stage: str, overrides: dict, steps: int, repeats: int) -> fl
     return statistics.median(rates)
 
 
+def cpu_name() -> str:
+    """The processor's model name (from /proc/cpuinfo on Linux), or the platform's guess."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown CPU"
+
+
 def main() -> int:
     """Run every case and print the table."""
     dev = jax.devices()
-    print(f"machine: {platform.machine()}, {os.cpu_count()} cores, {platform.processor() or '?'}; "
+    print(f"machine: {cpu_name()} ({platform.machine()}), {os.cpu_count()} cores; "
           f"jax {jax.__version__}, {len(dev[:ARGS.devices])} x {dev[0].platform} device(s)")
     print(f"random actions, {ARGS.steps} steps per run, median of {ARGS.repeats} runs; "
           "reset not timed; compile time apart\n")
