@@ -6,6 +6,8 @@ episodes do not pay for 800 steps. Per-UAV outcome counts are accumulated inside
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import jax
 import jax.numpy as jnp
 from flax import struct
@@ -33,15 +35,15 @@ class RolloutResult:
     steps: jax.Array
 
 
-def make_rollout(limits: EnvLimits, controller: Controller, n_airspaces: int):
-    """Build a jitted ``rollout(key, params) -> RolloutResult`` over ``n_airspaces`` airspaces."""
+def _make(limits: EnvLimits, controller, n_airspaces: int):
+    """A jitted ``rollout(key, params, extra)``; ``controller(state, obs, params, extra)``."""
     env = AirspaceEnv(limits)
     v_reset = jax.vmap(env.reset, in_axes=(0, None))
     v_step = jax.vmap(env.step, in_axes=(None, 0, 0, None))
-    v_ctrl = jax.vmap(controller, in_axes=(0, 0, None))
+    v_ctrl = jax.vmap(controller, in_axes=(0, 0, None, None))
 
     @jax.jit
-    def rollout(key: jax.Array, params: EnvParams) -> RolloutResult:
+    def rollout(key: jax.Array, params: EnvParams, extra) -> RolloutResult:
         obs, state = v_reset(jax.random.split(key, n_airspaces), params)
         zeros = jnp.zeros((n_airspaces, limits.max_uavs))
 
@@ -51,7 +53,7 @@ def make_rollout(limits: EnvLimits, controller: Controller, n_airspaces: int):
 
         def body(carry):
             obs, state, ret, hit_uav, t = carry
-            action = v_ctrl(state, obs, params)
+            action = v_ctrl(state, obs, params, extra)
             obs, state, reward, _, _, info = v_step(key, state, action, params)
             return obs, state, ret + reward, hit_uav | info["collided_uav"], t + 1
 
@@ -61,3 +63,18 @@ def make_rollout(limits: EnvLimits, controller: Controller, n_airspaces: int):
         return RolloutResult(state=state, episode_return=ret, collided_uav=hit_uav, steps=t)
 
     return rollout
+
+
+def make_rollout(limits: EnvLimits, controller: Controller, n_airspaces: int):
+    """Build a jitted ``rollout(key, params) -> RolloutResult`` over ``n_airspaces`` airspaces."""
+    fn = _make(limits, lambda state, obs, params, _: controller(state, obs, params), n_airspaces)
+    return lambda key, params: fn(key, params, None)
+
+
+def make_policy_rollout(limits: EnvLimits, act: Callable, n_airspaces: int):
+    """Build a jitted ``rollout(key, params, policy_params)`` for a network policy.
+
+    ``act(policy_params, obs)`` maps observations (U, 8) to actions; the parameters are a traced
+    argument, so one compiled rollout serves every policy of the same architecture.
+    """
+    return _make(limits, lambda state, obs, params, pp: act(pp, obs), n_airspaces)

@@ -1,0 +1,1 @@
+"""DDPG pieces: networks, the device-resident replay buffer and the update step."""

@@ -1,0 +1,78 @@
+"""A fixed-size circular replay buffer that lives in the training state (on the device).
+
+Writes compact the valid transitions of a batch (``cumsum`` positions, ``mode="drop"`` for the
+rest); samples are uniform over the written slots with ``randint`` (with replacement), never a
+sort or ``choice`` over the buffer.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+
+@struct.dataclass
+class Transition:
+    """A batch of transitions (leading axis N).
+
+    ``discount`` is ``gamma`` where the critic bootstraps (flying on, or truncated by the time-out)
+    and 0 where an event terminated the UAV.
+    """
+
+    obs: jax.Array
+    action: jax.Array
+    reward: jax.Array
+    next_obs: jax.Array
+    discount: jax.Array
+
+
+@struct.dataclass
+class ReplayBuffer:
+    """Circular storage of ``capacity`` transitions; ``ptr`` is the next slot to write."""
+
+    data: Transition
+    ptr: jax.Array
+    size: jax.Array
+
+    @property
+    def capacity(self) -> int:
+        """Number of slots (static)."""
+        return self.data.reward.shape[0]
+
+
+def init_buffer(capacity: int, obs_size: int, action_size: int) -> ReplayBuffer:
+    """An empty buffer of ``capacity`` slots (float32)."""
+    f32 = jnp.float32
+    data = Transition(
+        obs=jnp.zeros((capacity, obs_size), f32),
+        action=jnp.zeros((capacity, action_size), f32),
+        reward=jnp.zeros((capacity,), f32),
+        next_obs=jnp.zeros((capacity, obs_size), f32),
+        discount=jnp.zeros((capacity,), f32),
+    )
+    return ReplayBuffer(data=data, ptr=jnp.zeros((), jnp.int32), size=jnp.zeros((), jnp.int32))
+
+
+def add(buffer: ReplayBuffer, batch: Transition, valid: jax.Array) -> ReplayBuffer:
+    """Write the transitions of ``batch`` where ``valid`` (N,) is true, in order, wrapping around.
+
+    ``N`` must not exceed the capacity.
+    """
+    cap = buffer.capacity
+    offset = jnp.cumsum(valid.astype(jnp.int32)) - 1
+    idx = jnp.where(valid, (buffer.ptr + offset) % cap, cap)  # cap is out of range: dropped
+    data = jax.tree_util.tree_map(
+        lambda store, new: store.at[idx].set(new.astype(store.dtype), mode="drop"),
+        buffer.data, batch,
+    )
+    n_new = jnp.sum(valid.astype(jnp.int32))
+    return ReplayBuffer(
+        data=data, ptr=(buffer.ptr + n_new) % cap, size=jnp.minimum(buffer.size + n_new, cap)
+    )
+
+
+def sample(buffer: ReplayBuffer, key: jax.Array, batch_size: int) -> Transition:
+    """``batch_size`` transitions drawn uniformly, with replacement, from the written slots."""
+    idx = jax.random.randint(key, (batch_size,), 0, jnp.maximum(buffer.size, 1))
+    return jax.tree_util.tree_map(lambda x: x[idx], buffer.data)
