@@ -179,15 +179,18 @@ class Sensing:
 class RewardParams:
     """Reward constants of Eq. 5-8. The paper names the terms but not their values.
 
-    Terminal terms (R1-R4) are 20 step-rewards large: with gamma = 0.9 (Table 1) the shaping terms
-    sum to at most ~10 over the effective horizon, so an event always outweighs them.
+    Arrival and exit (R1, R2) are 20 step-rewards large: with gamma 0.9-0.95 the shaping terms sum to
+    at most ~10-20 over the effective horizon. Collision and PPZ entry (R3, R4) are -50: a PPZ is
+    seen ~30 steps before entry, where gamma^30 ~ 0.2 leaves -10, more than the ~8 that a detour
+    around it costs in the dot term; at -20 flying straight into the PPZ was the better deal for a
+    myopic critic (measured: training plateaued with PPZ entry the main failure).
     """
 
     kind: int = REWARD_KINDS["dot"]  # 0: dot-product term (Eq. 7); 1: distance term (Eq. 6)
     r_arrive: float = 20.0  # R1, Eq. 5 and 8
     r_exit: float = -20.0  # R2
-    r_collide: float = -20.0  # R3, Eq. 8
-    r_ppz: float = -20.0  # R4, Eq. 8
+    r_collide: float = -50.0  # R3, Eq. 8
+    r_ppz: float = -50.0  # R4, Eq. 8
     # Eq. 7: alpha * dot - beta if dot > threshold else gamma * dot - beta. With alpha = 1,
     # gamma = 0.5, beta = 0.1 a well-aimed step earns 0.8-0.9, any worse one at most 0.35, and
     # hovering (no displacement, dot = 0) costs -0.1 per step.
@@ -199,8 +202,11 @@ class RewardParams:
     # at 1 km and 0 at the destination.
     dist_alpha_per_m: float = 1.0 / 2000.0
     dist_beta: float = 1.0
-    # Eq. 8 R6 / R7: -w * closeness * (e_toward . e_displacement): rewarded for moving away from
-    # the nearest obstacle / PPZ, in proportion to how close it is (closeness in [0, 1]).
+    # Eq. 8 R6 / R7: -w * closeness * max(e_toward . e_displacement, 0): penalised for moving
+    # toward the nearest obstacle / PPZ, in proportion to how close it is (closeness in [0, 1]).
+    # Moving away scores 0, higher than moving toward, as the paper asks ("increases when the UAV
+    # moves away"); a positive reward for moving away was farmed by the agent (hovering back and
+    # forth near a PPZ until the time-out), so it is not paid.
     w_obstacle: float = 1.0
     w_ppz: float = 1.0
 

@@ -46,7 +46,7 @@ Step rules, as implemented below (``U`` UAV slots, ``dt`` the step):
    ``R1 arrived + R2 exited + R3 collided + R4 ppz + destination term + R6 + R7`` with the
    destination term Eq. 7 (dot product of the unit vector to the destination at the start of the
    step and the unit displacement) or Eq. 6 (distance to the destination after the step) by
-   ``reward.kind``, and ``R6 / R7 = -w closeness (e_toward . e_displacement)`` from the sensing of
+   ``reward.kind``, and ``R6 / R7 = -w closeness max(e_toward . e_displacement, 0)`` from the sensing of
    step 5 (after the move).
 7. *Observation*: per UAV ``[(dest - pos) / position_scale, e_obstacle * closeness,
    e_ppz * closeness, vel / max_speed]`` after the step; ABSENT UAV slots read zeros.
@@ -473,8 +473,8 @@ def step(state: State, action: np.ndarray, limits: Any, params: Any):
         else:  # Eq. 6
             dist = math.hypot(dest[i][0] - x1, dest[i][1] - y1)
             r_dest = p.dist_beta * math.exp(-p.dist_alpha * dist) - p.dist_beta
-        r6 = -p.w_obstacle * c_obs[i] * (toward_obs[i][0] * mx + toward_obs[i][1] * my)
-        r7 = -p.w_ppz * c_ppz[i] * (toward_ppz[i][0] * mx + toward_ppz[i][1] * my)
+        r6 = -p.w_obstacle * c_obs[i] * max(toward_obs[i][0] * mx + toward_obs[i][1] * my, 0.0)
+        r7 = -p.w_ppz * c_ppz[i] * max(toward_ppz[i][0] * mx + toward_ppz[i][1] * my, 0.0)
         r = r_dest + r6 + r7
         if ev["arrived"][i]:
             r += p.r_arrive

@@ -264,9 +264,9 @@ def test_reward_collision_and_ppz_penalties():
     np.testing.assert_allclose(np.asarray(rr[:2]), RP.r_collide - RP.dot_beta, atol=1e-5)
 
 
-@pytest.mark.parametrize("vy, sign", [(-20.0, 1.0), (20.0, -1.0)])
+@pytest.mark.parametrize("vy, sign", [(-20.0, 0.0), (20.0, -1.0)])
 def test_r6_obstacle_term_sign(vy, sign):
-    # Obstacle 300 m north; moving south (away) is rewarded, north (toward) penalised. The UAV's
+    # Obstacle 300 m north; moving south (away) scores 0, north (toward) is penalised. The UAV's
     # destination is 3 km east, so the dot term is the same with and without the obstacle.
     uav = {"pos": tuple(C), "vel": (0.0, vy), "dest": DEST}
     r_obs, _, _ = _reward(uav, static=[(C[0], C[1] + 300.0)])
@@ -278,9 +278,9 @@ def test_r6_obstacle_term_sign(vy, sign):
     assert r6 == pytest.approx(sign * closeness, abs=1e-4)
 
 
-@pytest.mark.parametrize("vx, sign", [(20.0, 1.0), (-20.0, -1.0)])
+@pytest.mark.parametrize("vx, sign", [(20.0, 0.0), (-20.0, -1.0)])
 def test_r7_ppz_term_sign(vx, sign):
-    # PPZ 1500 m west; moving east (away) is rewarded, west (toward) penalised. The destination
+    # PPZ 1500 m west; moving east (away) scores 0, west (toward) is penalised. The destination
     # is 3 km north, so the dot term is the same with and without the PPZ.
     uav = {"pos": tuple(C), "vel": (vx, 0.0), "dest": (C[0], C[1] + 3000.0)}
     r_ppz, _, _ = _reward(uav, ppz=[(C[0] - 1500.0, C[1])])
@@ -292,11 +292,12 @@ def test_r7_ppz_term_sign(vx, sign):
 
 
 def test_r6_counts_other_uavs():
-    uav0 = {"pos": tuple(C), "vel": (0.0, -20.0), "dest": DEST}
+    # Flying toward another UAV 300 m north is penalised like flying toward an obstacle.
+    uav0 = {"pos": tuple(C), "vel": (0.0, 20.0), "dest": DEST}
     state = make_state([uav0, {"pos": (C[0], C[1] + 300.0), "dest": (C[0], C[1] + 3300.0)}])
     _, _, r, *_ = hand_step(state)
     r_none, _, _ = _reward(uav0)
-    assert float(r[0]) - r_none > 0.5
+    assert float(r[0]) - r_none < -0.5
 
 
 def test_no_obstacle_terms_far_away():

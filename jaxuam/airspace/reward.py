@@ -2,7 +2,7 @@
 
 The destination term is either the distance term (Eq. 6) or the dot-product term (Eq. 7), chosen
 by ``RewardParams.kind``. Eq. 8 adds the collision and PPZ-entry penalties (R3, R4) and the
-dot-product terms for moving away from the nearest obstacle (R6) and PPZ (R7). Without obstacles
+dot-product terms that penalise moving toward the nearest obstacle (R6) and PPZ (R7). Without obstacles
 and PPZs, R3, R4, R6 and R7 are zero and Eq. 8 equals Eq. 5, so the environment always uses Eq. 8.
 Constants and the reasoning for their values are in ``config.RewardParams``.
 """
@@ -55,11 +55,12 @@ def reward_eq8(events: Events, dest_term: jax.Array, sensed: Sensed, e_move: jax
                rp: RewardParams) -> jax.Array:
     """Eq. 8: Eq. 5 plus ``T_collision R3 + T_PPZ R4 + R6 + R7``.
 
-    R6 / R7 = ``-w closeness (e_toward . e_d)``: positive when moving away from the nearest
-    obstacle / PPZ, negative toward it, scaled by how close it is (``sensed`` after the move).
+    R6 / R7 = ``-w closeness max(e_toward . e_d, 0)``: negative when moving toward the nearest
+    obstacle / PPZ, zero when moving away, scaled by how close it is (``sensed`` after the move).
     """
-    r6 = -rp.w_obstacle * sensed.obstacle_closeness * vdot(sensed.toward_obstacle, e_move)
-    r7 = -rp.w_ppz * sensed.ppz_closeness * vdot(sensed.toward_ppz, e_move)
+    toward_obstacle = jnp.maximum(vdot(sensed.toward_obstacle, e_move), 0.0)
+    r6 = -rp.w_obstacle * sensed.obstacle_closeness * toward_obstacle
+    r7 = -rp.w_ppz * sensed.ppz_closeness * jnp.maximum(vdot(sensed.toward_ppz, e_move), 0.0)
     return (
         reward_eq5(events, dest_term, rp)
         + events.collided * rp.r_collide
