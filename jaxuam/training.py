@@ -268,6 +268,23 @@ def lane_mesh(n_lanes: int) -> NamedSharding:
     return NamedSharding(Mesh(np.array(devices[:n_dev]), ("lane",)), P("lane"))
 
 
+def per_lane(fn, sharding: NamedSharding):
+    """Run ``fn(x, params)`` for every lane: lanes sharded over devices, one at a time on each.
+
+    Each device loops over its lanes with ``lax.map`` instead of ``vmap``: every lane then runs
+    exactly the single-lane program, so the numbers do not depend on how many lanes share a
+    device (a vmapped batch of 2 lanes rounds its float32 sums differently from 1 lane).
+    """
+    spec = sharding.spec
+
+    def local(x, params):
+        return jax.lax.map(lambda a: fn(*a), (x, params))
+
+    return jax.shard_map(
+        local, mesh=sharding.mesh, in_specs=(spec, spec), out_specs=spec, check_vma=False
+    )
+
+
 def stack_params(params_list: list[EnvParams]) -> EnvParams:
     """Stack params along a new leading (lane) axis."""
     return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *params_list)
@@ -388,8 +405,8 @@ def train(
     init, chunk = make_train(config, limits)
     sharding = lane_mesh(n_lanes)
     keys = jax.device_put(jnp.stack([jax.random.PRNGKey(lane["seed"]) for lane in lanes]), sharding)
-    v_init = jax.jit(jax.vmap(init), out_shardings=sharding)
-    v_chunk = jax.jit(jax.vmap(chunk), out_shardings=(sharding, sharding), donate_argnums=0)
+    v_init = jax.jit(per_lane(init, sharding))
+    v_chunk = jax.jit(per_lane(chunk, sharding), donate_argnums=0)
     lane_params = jax.device_put(lane_params, sharding)
     ts = v_init(keys, lane_params)
 

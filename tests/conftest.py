@@ -10,7 +10,14 @@ The helpers are plain functions; test modules import them with ``from conftest i
 
 from __future__ import annotations
 
+import atexit
+import csv
+import dataclasses
 import functools
+import os
+import shutil
+import tempfile
+from pathlib import Path
 from types import SimpleNamespace
 
 import jax
@@ -212,3 +219,105 @@ def trees_equal(a, b) -> bool:
     return len(la) == len(lb) and all(
         np.array_equal(np.asarray(x), np.asarray(y)) for x, y in zip(la, lb, strict=True)
     )
+
+
+# --------------------------------------------------------------------------------------------
+# Training tests: a persistent compilation cache, a small shared run configuration.
+# --------------------------------------------------------------------------------------------
+_COMPILE_CACHE: list[str] = []
+
+
+def compilation_cache_dir() -> str:
+    """Turn on JAX's persistent compilation cache in a fresh temporary folder (once a session).
+
+    Every ``train()`` call builds new closures, and every subprocess starts cold, so without the
+    cache the training tests would compile the same programs again and again. With it each
+    distinct program compiles once per session; subprocesses share it through
+    ``subprocess_env``. The folder is removed when the session ends.
+    """
+    if not _COMPILE_CACHE:
+        path = tempfile.mkdtemp(prefix="jaxuam-test-xla-cache-")
+        atexit.register(shutil.rmtree, path, True)
+        jax.config.update("jax_compilation_cache_dir", path)
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+        _COMPILE_CACHE.append(path)
+    return _COMPILE_CACHE[0]
+
+
+def subprocess_env(n_devices: int | None = None, share_cache: bool = True) -> dict:
+    """Environment for a Python subprocess: CPU backend, the session's compilation cache (unless
+    ``share_cache`` is false: for a process that runs while this one compiles, as the cache does
+    not lock its files) and, if given, ``n_devices`` host devices (else no ``XLA_FLAGS``)."""
+    env = dict(os.environ)
+    for name in ("XLA_FLAGS", "JAX_COMPILATION_CACHE_DIR"):
+        env.pop(name, None)
+    env["JAX_PLATFORMS"] = "cpu"
+    if share_cache:
+        env["JAX_COMPILATION_CACHE_DIR"] = compilation_cache_dir()
+        env["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0"
+    if n_devices is not None:
+        env["XLA_FLAGS"] = f"--xla_force_host_platform_device_count={n_devices}"
+    return env
+
+
+def small_ddpg():
+    """Learner of the training tests: (16, 16) networks, batch 64, 20k-transition buffer."""
+    from jaxuam.training import PRESETS
+
+    return PRESETS["default"].replace(hidden=(16, 16), batch_size=64, buffer_size=20_000, gamma=0.9)
+
+
+def small_config(**changes):
+    """The training tests' run: 2 seeds x 8 airspaces, 200-step chunks, 4 updates per step.
+
+    Updates start at 2000 transitions, i.e. in the second chunk (1600 per chunk and seed). It is
+    exactly what ``train.py`` makes of ``SMALL_CLI_ARGS`` when the default preset is
+    ``small_ddpg()``, so the CLI tests reuse the same compiled programs. ``steps`` and ``seed``
+    may change without recompiling.
+    """
+    from jaxuam.training import TrainConfig
+
+    base = TrainConfig(
+        stage="free", reward="dot", preset="default", n_envs=8, steps=600, chunk_steps=200,
+        updates_per_step=4, learning_starts=2000, seeds=2, seed=0, eval_episodes=64,
+        ddpg=small_ddpg(),
+    )
+    return dataclasses.replace(base, **changes)
+
+
+SMALL_CLI_ARGS = ["--stage", "free", "--envs", "8", "--chunk-steps", "200", "--seeds", "2",
+                  "--eval-episodes", "64", "--no-progress"]
+"""``train.py`` flags of ``small_config()`` (add ``--steps``; patch the default preset)."""
+
+
+def patch_stage(monkeypatch, physics: dict | None = None, reward: dict | None = None) -> None:
+    """Make ``jaxuam.training`` build its stages with some physics / reward numbers changed.
+
+    Params are data, so the compiled programs stay the same; leaves keep their dtypes.
+    """
+    import jaxuam.training as training
+
+    original = training.make_stage
+
+    def cast(tree, changes):
+        return tree.replace(**{
+            k: jnp.asarray(v, dtype=jnp.asarray(getattr(tree, k)).dtype) for k, v in changes.items()
+        })
+
+    def patched(*args, **kwargs):
+        limits, params = original(*args, **kwargs)
+        return limits, params.replace(
+            physics=cast(params.physics, physics or {}), reward=cast(params.reward, reward or {})
+        )
+
+    monkeypatch.setattr(training, "make_stage", patched)
+
+
+def read_metrics(path: Path, drop: tuple[str, ...] = ("steps_per_s",)) -> list[dict]:
+    """Rows of a run's metrics.csv as dicts of strings, without the wall-clock columns."""
+    with open(path, newline="") as f:
+        return [{k: v for k, v in row.items() if k not in drop} for row in csv.DictReader(f)]
+
+
+def quiet(*_args, **_kwargs) -> None:
+    """A ``log`` that drops messages."""

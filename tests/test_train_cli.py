@@ -1,0 +1,258 @@
+"""train.py: options, bad input (exit status 2, one line, no traceback), a tiny run, --evaluate.
+
+Most calls go through ``train.main(argv)`` in this process (its return value is the exit status);
+``--help`` and the out-of-memory check run ``python train.py`` in a subprocess. The tiny training
+run swaps the default preset for ``small_ddpg()`` so that it reuses the programs that
+``test_training.py`` compiles (``small_config()``).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from conftest import (
+    SMALL_CLI_ARGS,
+    compilation_cache_dir,
+    read_metrics,
+    small_config,
+    small_ddpg,
+    subprocess_env,
+)
+
+import jaxuam.training as training
+from jaxuam.config import ACTION_SIZE, OBS_SIZE
+from jaxuam.runio import POLICY_FORMAT
+from jaxuam.training import TrainingDivergedError
+
+TRAIN_PY = Path(__file__).resolve().parents[1] / "train.py"
+RUN_FILES = ("config.json", "metrics.csv", "checkpoint.msgpack", "policy.msgpack", "policy.json",
+             "eval.json", "training_curves.png")
+
+
+def _load_cli():
+    spec = importlib.util.spec_from_file_location("train_cli_under_test", TRAIN_PY)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+cli = _load_cli()
+
+
+@pytest.fixture(autouse=True)
+def _isolate(monkeypatch):
+    """main() sets XLA_FLAGS for the jax it may import; put the variable back afterwards."""
+    compilation_cache_dir()
+    monkeypatch.setenv("XLA_FLAGS", os.environ.get("XLA_FLAGS", ""))
+
+
+def run_main(capsys, *argv) -> tuple[int, str, str]:
+    rc = cli.main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
+def run_script(*argv, timeout: float = 300) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, str(TRAIN_PY), *map(str, argv)], capture_output=True,
+                          text=True, timeout=timeout, env=subprocess_env(), cwd=TRAIN_PY.parent)
+
+
+def assert_bad_input(rc: int, err: str, *fragments: str) -> None:
+    """Exit status 2 and exactly one line on stderr, ``train.py: error: ...``, no traceback."""
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert rc == 2, err
+    assert "Traceback" not in err
+    assert len(lines) == 1, err
+    assert lines[0].startswith("train.py: error: "), lines[0]
+    for f in fragments:
+        assert f in lines[0], (f, lines[0])
+
+
+# ---------------------------------------------------------------------------- options --------
+
+def test_help_lists_every_option():
+    r = run_script("--help", timeout=60)
+    assert r.returncode == 0, r.stderr
+    options = [o for action in cli._parser()._actions for o in action.option_strings]
+    expected = ["--help", "--stage", "--reward", "--preset", "--steps", "--envs", "--seeds",
+                "--seed", "--updates-per-step", "--chunk-steps", "--eval-episodes", "--out",
+                "--init-from", "--curriculum", "--resume", "--compare-rewards", "--evaluate",
+                "--no-progress"]
+    assert set(expected) <= set(options)
+    for option in options:
+        assert option in r.stdout, option
+
+
+def test_config_from_args():
+    parse = cli._parser().parse_args
+    cfg = training.config_from_args(parse([]), "free")
+    assert cfg.steps == training.STAGE_STEPS["free"] and cfg.preset == "default"
+    assert cfg.ddpg == training.PRESETS["default"] and cfg.updates_per_step == 4
+    assert cfg.learning_starts == 2000 and cfg.chunk_steps == 250 and cfg.n_envs == 64
+    paper = training.config_from_args(parse(["--preset", "paper", "--steps", "100"]), "dense")
+    assert paper.ddpg == training.PRESETS["paper"] and paper.updates_per_step == 1
+    assert paper.steps == 100 and paper.chunk_steps == 100  # a chunk is never longer than the run
+    assert training.config_from_args(parse([]), "dense").steps == training.STAGE_STEPS["dense"]
+    custom = training.config_from_args(parse(["--updates-per-step", "2", "--seeds", "3", "--seed",
+                                              "7", "--reward", "distance"]), "ppz")
+    assert (custom.updates_per_step, custom.seeds, custom.seed, custom.reward) == (2, 3, 7, "distance")
+
+
+def test_small_cli_args_describe_small_config(monkeypatch):
+    monkeypatch.setitem(training.PRESETS, "default", small_ddpg())
+    args = cli._parser().parse_args([*SMALL_CLI_ARGS, "--steps", "400"])
+    assert training.config_from_args(args, "free") == small_config(steps=400)
+
+
+# -------------------------------------------------------------------------- bad input --------
+
+def test_unknown_stage(capsys):
+    assert_bad_input(*run_main(capsys, "--stage", "moon")[::2], "unknown stage 'moon'")
+
+
+@pytest.mark.parametrize("argv", [["--stage", "crossing"], ["--stage", "swarm"],
+                                  ["--curriculum", "ppz,crossing"]])
+def test_evaluation_only_stage_cannot_be_trained(capsys, tmp_path, argv):
+    rc, _, err = run_main(capsys, *argv, "--out", tmp_path / "run")
+    assert_bad_input(rc, err, "cannot train on stage")
+    assert not (tmp_path / "run").exists()
+
+
+@pytest.mark.parametrize("flag", ["--envs", "--seeds", "--chunk-steps", "--eval-episodes", "--steps",
+                                  "--updates-per-step"])
+def test_counts_below_one(capsys, flag):
+    rc, _, err = run_main(capsys, flag, "0")
+    assert_bad_input(rc, err, f"{flag} must be >= 1")
+
+
+def test_exclusive_modes(capsys, tmp_path):
+    rc, _, err = run_main(capsys, "--evaluate", tmp_path, "--resume", tmp_path)
+    assert_bad_input(rc, err, "cannot be combined")
+    rc, _, err = run_main(capsys, "--curriculum", "ppz,dense", "--compare-rewards")
+    assert_bad_input(rc, err, "--compare-rewards")
+
+
+@pytest.mark.parametrize("mode", ["--resume", "--evaluate", "--init-from"])
+def test_missing_run_folder(capsys, tmp_path, mode):
+    rc, _, err = run_main(capsys, mode, tmp_path / "no-such-run", "--out", tmp_path / "out")
+    assert_bad_input(rc, err, str(tmp_path / "no-such-run"))
+
+
+def _resumable_folder(path: Path, checkpoint: bytes | None) -> Path:
+    path.mkdir()
+    (path / "config.json").write_text(json.dumps({"train": small_config().to_json(),
+                                                   "rewards": ["dot"]}))
+    if checkpoint is not None:
+        (path / "checkpoint.msgpack").write_bytes(checkpoint)
+    return path
+
+
+def test_resume_with_a_corrupt_checkpoint(capsys, tmp_path):
+    run = _resumable_folder(tmp_path / "run", b"\x92\xc4\x03abc this is not a checkpoint")
+    rc, _, err = run_main(capsys, "--resume", run, "--no-progress")
+    assert_bad_input(rc, err, "checkpoint.msgpack", "corrupt")
+
+
+def test_resume_without_checkpoint_or_with_a_foreign_config(capsys, tmp_path):
+    rc, _, err = run_main(capsys, "--resume", _resumable_folder(tmp_path / "a", None), "--no-progress")
+    assert_bad_input(rc, err, "no checkpoint")
+    other = tmp_path / "b"
+    other.mkdir()
+    (other / "config.json").write_text(json.dumps({"something": 1}))
+    rc, _, err = run_main(capsys, "--resume", other)
+    assert_bad_input(rc, err, "not a jaxuam training config")
+    (other / "config.json").write_text("{ broken")
+    rc, _, err = run_main(capsys, "--resume", other)
+    assert_bad_input(rc, err, "config.json")
+
+
+def test_evaluate_a_policy_of_another_observation_size(capsys, tmp_path):
+    (tmp_path / "policy.json").write_text(json.dumps({
+        "format": POLICY_FORMAT, "obs_size": OBS_SIZE + 2, "action_size": ACTION_SIZE,
+        "hidden": [16, 16]}))
+    rc, _, err = run_main(capsys, "--evaluate", tmp_path, "--stage", "crossing")
+    assert_bad_input(rc, err, f"observations of size {OBS_SIZE + 2}", f"this simulator has {OBS_SIZE}")
+
+
+def test_evaluate_a_folder_without_policy(capsys, tmp_path):
+    rc, _, err = run_main(capsys, "--evaluate", tmp_path)
+    assert_bad_input(rc, err, "policy.json")
+
+
+def test_output_folder_that_cannot_be_written(capsys, tmp_path):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("not a folder")
+    rc, _, err = run_main(capsys, "--stage", "free", "--out", blocker / "run", "--no-progress")
+    assert_bad_input(rc, err, "cannot write to output folder")
+
+
+def test_buffer_that_would_not_fit_in_memory(tmp_path):
+    # A subprocess: were the check missing, this would try to allocate 800 GB.
+    out = tmp_path / "big"
+    r = run_script("--preset", "paper", "--seeds", "1000", "--out", out, "--no-progress",
+                   timeout=120)
+    assert_bad_input(r.returncode, r.stderr, "replay buffers need", "1000 x 10,000,000")
+    assert not out.exists()
+
+
+# ------------------------------------------------------------------------- real runs ---------
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    """``train.py`` on the free stage: 2 chunks of 200 steps, 2 seeds x 8 airspaces."""
+    run = tmp_path_factory.mktemp("cli") / "run"
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setitem(training.PRESETS, "default", small_ddpg())
+        mp.setenv("XLA_FLAGS", os.environ.get("XLA_FLAGS", ""))
+        compilation_cache_dir()
+        rc = cli.main([*SMALL_CLI_ARGS, "--steps", "400", "--out", str(run)])
+    return rc, run
+
+
+def test_tiny_training_run_writes_the_run_folder(tiny_run):
+    rc, run = tiny_run
+    assert rc == 0
+    for name in RUN_FILES:
+        assert (run / name).is_file(), name
+    saved = json.loads((run / "config.json").read_text())
+    assert training.TrainConfig.from_json(saved["train"]) == small_config(steps=400)
+    rows = read_metrics(run / "metrics.csv")
+    assert [(r["chunk"], r["lane"]) for r in rows] == [("1", "0"), ("1", "1"), ("2", "0"), ("2", "1")]
+    ev = json.loads((run / "eval.json").read_text())
+    assert len(ev["lanes"]) == 2 and all(lane["uav_flights"] == 64 for lane in ev["lanes"])
+    assert json.loads((run / "policy.json").read_text())["format"] == POLICY_FORMAT
+
+
+def test_evaluate_the_tiny_run_on_crossing(tiny_run, capsys):
+    rc, run = tiny_run
+    assert rc == 0
+    rc, out, err = run_main(capsys, "--evaluate", run, "--stage", "crossing", "--eval-episodes", 20)
+    assert rc == 0, err
+    assert "Traceback" not in err
+    assert "on crossing: success" in out
+    result = json.loads((run / "eval_crossing.json").read_text())
+    assert result["stage"] == "crossing" and result["episodes"] == 20
+    assert result["uav_flights"] == 20 and sum(result["counts"].values()) == 20
+
+
+@pytest.mark.parametrize("error, status, text", [
+    (TrainingDivergedError("a loss became NaN or infinite in chunk 2; training stopped"), 3,
+     "train.py: a loss became NaN or infinite in chunk 2"),
+    (KeyboardInterrupt(), 130, "train.py: interrupted; continue with --resume"),
+])
+def test_diverged_or_interrupted_training_exit_status(capsys, tmp_path, monkeypatch, error, status,
+                                                      text):
+    def stopped(*_args, **_kwargs):
+        raise error
+
+    monkeypatch.setattr(training, "train", stopped)
+    rc, _, err = run_main(capsys, "--stage", "free", "--out", tmp_path / "run", "--no-progress")
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert rc == status and "Traceback" not in err
+    assert len(lines) == 1 and lines[0].startswith(text), lines
