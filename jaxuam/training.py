@@ -405,8 +405,8 @@ def train(
     init, chunk = make_train(config, limits)
     sharding = lane_mesh(n_lanes)
     keys = jax.device_put(jnp.stack([jax.random.PRNGKey(lane["seed"]) for lane in lanes]), sharding)
-    v_init = jax.jit(per_lane(init, sharding))
-    v_chunk = jax.jit(per_lane(chunk, sharding), donate_argnums=0)
+    v_init = jax.jit(per_lane(init, sharding), out_shardings=sharding)
+    v_chunk = jax.jit(per_lane(chunk, sharding), out_shardings=(sharding, sharding), donate_argnums=0)
     lane_params = jax.device_put(lane_params, sharding)
     ts = v_init(keys, lane_params)
 
@@ -441,9 +441,10 @@ def train(
         losses = np.concatenate([np.ravel(metrics[k]) for k in ("critic_loss", "actor_loss", "q_mean")])
         if not np.all(np.isfinite(losses)):
             bar.close()
+            kept = (f"the last good checkpoint (after chunk {c}) is kept in {ckpt}" if c > 0
+                    else "no checkpoint had been written yet")
             raise TrainingDivergedError(
-                f"a loss became NaN or infinite in chunk {c + 1}; training stopped. The last good "
-                f"checkpoint (after chunk {c}) is kept in {ckpt}"
+                f"a loss became NaN or infinite in chunk {c + 1}; training stopped; {kept}"
             )
         env_steps = (c + 1) * config.chunk_steps
         rate = config.chunk_steps * config.n_envs * n_lanes / dt
@@ -511,7 +512,7 @@ def _transfer_agent(src: Path, ts: TrainState, config: TrainConfig, sharding) ->
 # What train.py runs
 # ---------------------------------------------------------------------------------------------
 
-STAGE_STEPS = {"free": 3_000, "ppz": 40_000, "dense": 60_000}
+STAGE_STEPS = {"free": 6_000, "ppz": 40_000, "dense": 60_000}
 """Default training budget per stage, parallel steps per seed (``--steps`` overrides)."""
 
 TRAIN_STAGES = ("free", "ppz", "dense")
