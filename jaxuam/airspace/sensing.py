@@ -81,23 +81,21 @@ def _closeness(dist: jax.Array, safety_m: jax.Array, range_m: jax.Array) -> jax.
     return jnp.where(jnp.isfinite(dist), jnp.clip(1.0 - (dist - safety_m) / range_m, 0.0, 1.0), 0.0)
 
 
-def obstacle_positions(state: AirspaceState) -> tuple[jax.Array, jax.Array, jax.Array]:
+def obstacle_positions(state: AirspaceState) -> tuple[jax.Array, jax.Array]:
     """Everything a UAV must keep 50 m from: static, dynamic obstacles and the UAVs themselves.
 
-    Returns (positions (S + D + U, 2) m, entity mask (S + D + U,), is-UAV (S + D + U,) bool).
+    Returns (positions (S + D + U, 2) m, entity mask (S + D + U,)); the UAVs come last.
     """
     pos = jnp.concatenate([state.static_pos, state.dyn_pos, state.pos], axis=0)
     mask = jnp.concatenate([state.static_active, state.dyn_active, state.flying], axis=0)
-    n_obs = state.static_pos.shape[0] + state.dyn_pos.shape[0]
-    is_uav = jnp.arange(pos.shape[0]) >= n_obs
-    return pos, mask, is_uav
+    return pos, mask
 
 
 def sense(state: AirspaceState, params: EnvParams) -> Sensed:
     """Sense every UAV's surroundings and build its observation. Absent UAVs read all zeros."""
     ph, se = params.physics, params.sensing
     n_uav = state.pos.shape[0]
-    ent_pos, ent_mask, _ = obstacle_positions(state)
+    ent_pos, ent_mask = obstacle_positions(state)
     n_other = ent_pos.shape[0] - n_uav
     is_self = jnp.concatenate(
         [jnp.zeros((n_uav, n_other), bool), jnp.eye(n_uav, dtype=bool)], axis=1
