@@ -27,7 +27,7 @@ def _parser() -> argparse.ArgumentParser:
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     p.add_argument("--stage", default="free", help="stage to train or evaluate on: free, ppz, dense "
-                   "(training) or also crossing, swarm (--evaluate)")
+                   "swarm or traffic (training), or also crossing (--evaluate)")
     p.add_argument("--reward", default="dot", choices=["dot", "distance"],
                    help="destination term of the reward: dot product (Eq. 7) or distance (Eq. 6)")
     p.add_argument("--preset", default="default", choices=["default", "paper"],

@@ -30,7 +30,7 @@ OBS_SIZE = 8
 ACTION_SIZE = 2
 """Action width: (ax, ay) in [-1, 1], scaled to +-0.3 g. Paper Eq. 4."""
 
-STAGES = ("free", "ppz", "dense", "crossing", "swarm")
+STAGES = ("free", "ppz", "dense", "crossing", "swarm", "traffic")
 """Stage presets (DESIGN.md, "Stages")."""
 
 REWARD_KINDS = {"dot": 0, "distance": 1}
@@ -318,6 +318,11 @@ def _stage_defaults(stage: str) -> tuple[dict, dict]:
         )
     if stage == "swarm":  # paper, Results scenario 2: N UAVs, no PPZs, origins 900 m apart
         return {"max_uavs": 20}, {"n_uavs": 10}
+    if stage == "traffic":  # scenario 2 with obstacles: where the capacity sweep's policy trains
+        return (
+            {"max_uavs": 10, "max_static": 9, "max_dynamic": 1},
+            {"n_uavs": 10, "n_static": 9, "n_dynamic": 1},
+        )
     raise ValueError(f"unknown stage {stage!r}; choose one of {', '.join(STAGES)}")
 
 

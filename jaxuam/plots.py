@@ -88,3 +88,173 @@ def plot_reward_comparison(history: list[dict], path: Path) -> Path:
     ax.set_title("dot-product vs distance reward (paper Fig. 3)")
     _save(fig, path)
     return path
+
+
+# --- The capacity sweep (paper, Results) ---------------------------------------------------------
+
+CONTROLLER_COLOURS = {
+    "ddpg": "tab:blue", "straight": "tab:gray", "apf": "tab:orange", "mvp": "tab:green",
+}
+DENSITY_STYLES = ("-", "--", ":", "-.")
+
+
+def plot_rate_vs_n(rows: list[dict], key: str, ylabel: str, path: Path) -> Path:
+    """A rate against N with 95% bands, one line per controller and density (Figs. 10, 11).
+
+    ``key`` names the rate in the sweep's cell rows (``success``, ``collision``, ...).
+    """
+    fig, ax = plt.subplots(figsize=(8, 5))
+    densities = list(dict.fromkeys(r["density"] for r in rows))
+    for ctrl in dict.fromkeys(r["controller"] for r in rows):
+        for j, dens in enumerate(densities):
+            cell = sorted((r for r in rows if r["controller"] == ctrl and r["density"] == dens),
+                          key=lambda r: r["n_uavs"])
+            if not cell:
+                continue
+            n = [r["n_uavs"] for r in cell]
+            y = np.array([r[key]["rate"] for r in cell])
+            lo = np.array([r[key]["ci95"][0] for r in cell])
+            hi = np.array([r[key]["ci95"][1] for r in cell])
+            colour = CONTROLLER_COLOURS.get(ctrl)
+            style = DENSITY_STYLES[j % len(DENSITY_STYLES)]
+            ax.plot(n, y, style, color=colour, marker=".", label=f"{ctrl}, {dens}")
+            ax.fill_between(n, lo, hi, color=colour, alpha=0.12, lw=0)
+    ax.set_xlabel("UAVs in the airspace (N)")
+    ax.set_ylabel(ylabel)
+    ax.set_ylim(-0.02, 1.02)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, ncol=2, title="controller, density (static s, dynamic d, PPZ p)",
+              title_fontsize=7)
+    _save(fig, path)
+    return path
+
+
+def _ppz_distance(traj: dict) -> np.ndarray:
+    """(T, U) distance from each UAV to the nearest active PPZ centre, metres."""
+    d = np.linalg.norm(traj["pos"][:, :, None, :] - traj["ppz_pos"][None, None], axis=-1)
+    return np.where(traj["ppz_active"][None, None], d, np.inf).min(axis=-1)
+
+
+def _flight_mask(traj: dict) -> np.ndarray:
+    """(T, U) True while the UAV flies and at the step it ended (status 0 before the step)."""
+    flying = traj["status"] == 0
+    return np.concatenate([np.ones_like(flying[:1]), flying[:-1]], axis=0) & (traj["status"] != 6)
+
+
+def plot_crossing(traj: dict, out_dir: Path, title: str) -> list[Path]:
+    """One UAV past one PPZ: distances to destination and PPZ (Fig. 8), speed, acceleration (Fig. 9)."""
+    out_dir = Path(out_dir)
+    live = _flight_mask(traj)[:, 0]
+    t = np.arange(len(live))[live] * traj["dt_s"]
+    pos = traj["pos"][live, 0]
+    d_dest = np.linalg.norm(pos - traj["dest"][0], axis=-1)
+    d_ppz = _ppz_distance(traj)[live, 0]
+    fig, axes = plt.subplots(1, 3, figsize=(14, 4))
+    axes[0].plot(t, d_dest)
+    axes[0].set(xlabel="time (s)", ylabel="distance to destination (m)", title="(a) Fig. 8a")
+    axes[1].plot(t, d_ppz)
+    axes[1].axhline(traj["ppz_safety_m"], color="r", ls="--", lw=1, label="PPZ safety distance")
+    axes[1].set(xlabel="time (s)", ylabel="distance to PPZ centre (m)", title="(b) Fig. 8b")
+    axes[1].legend(fontsize=8)
+    _draw_map(axes[2], traj, [0])
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    fig.suptitle(title)
+    p8 = out_dir / "fig08_crossing_distances.png"
+    _save(fig, p8)
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    speed = np.linalg.norm(traj["vel"][live, 0], axis=-1)
+    accel = traj["accel_mps2"][live, 0]
+    axes[0].plot(t, speed)
+    axes[0].set(xlabel="time (s)", ylabel="speed (m/s)", title="(a) Fig. 9a")
+    axes[1].plot(t, accel[:, 0], label="a_x")
+    axes[1].plot(t, accel[:, 1], label="a_y")
+    axes[1].set(xlabel="time (s)", ylabel="acceleration (m/s^2)", title="(b) Fig. 9b")
+    axes[1].legend(fontsize=8)
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    fig.suptitle(title)
+    p9 = out_dir / "fig09_crossing_speed_accel.png"
+    _save(fig, p9)
+    return [p8, p9]
+
+
+def _draw_map(ax, traj: dict, uavs: list[int]) -> None:
+    """UAV tracks from origin (circle) to destination (star), obstacles and PPZ safety circles.
+
+    A cross marks where a UAV's flight ended in a collision, a PPZ entry or an exit.
+    """
+    live = _flight_mask(traj)
+    for i in uavs:
+        p = traj["pos"][live[:, i], i]
+        line, = ax.plot(p[:, 0], p[:, 1], lw=1.2, label=f"UAV {i}")
+        ax.plot(*traj["origin"][i], "o", color=line.get_color())
+        ax.plot(*traj["dest"][i], "*", ms=10, color=line.get_color())
+        end = traj["status"][-1, i]
+        if end in (2, 3, 4):  # collided, entered a PPZ, left the airspace: mark where
+            ax.plot(*p[-1], "x", ms=9, mew=2, color=line.get_color())
+    s = traj["static_pos"][traj["static_active"]]
+    if len(s):
+        ax.plot(s[:, 0], s[:, 1], "ks", ms=4, label="static obstacle")
+    dyn = traj["dyn_pos"][:, traj["dyn_active"]]
+    for k in range(dyn.shape[1]):
+        ax.plot(dyn[:, k, 0], dyn[:, k, 1], "m-", lw=3, alpha=0.4,
+                label="dynamic obstacle path" if k == 0 else None)
+    for c in traj["ppz_pos"][traj["ppz_active"]]:
+        ax.add_patch(plt.Circle(c, traj["ppz_safety_m"], color="r", alpha=0.15))
+    ax.set_xlim(0, traj["area_m"])
+    ax.set_ylim(0, traj["area_m"])
+    ax.set_aspect("equal")
+    ax.set(xlabel="x (m)", ylabel="y (m)")
+    ax.legend(fontsize=7)
+
+
+def plot_swarm(traj: dict, out_dir: Path, title: str, n_show: int = 5) -> list[Path]:
+    """Several UAVs: itineraries on the map (Fig. 12) and time series (Fig. 13).
+
+    Fig. 13 shows distance to the destination, to the nearest obstacle or UAV, and speed.
+    """
+    out_dir = Path(out_dir)
+    present = np.flatnonzero(traj["status"][0] != 6)[:n_show].tolist()
+    fig, ax = plt.subplots(figsize=(6.5, 6.5))
+    _draw_map(ax, traj, present)
+    ax.set_title(title)
+    p12 = out_dir / "fig12_swarm_itineraries.png"
+    _save(fig, p12)
+    live = _flight_mask(traj)
+    nearest = np.full(live.shape, np.inf)
+    for i in present:
+        d_uav = np.linalg.norm(traj["pos"][:, i:i + 1] - traj["pos"], axis=-1)
+        d_uav[:, i] = np.inf
+        d_uav = np.where(live, d_uav, np.inf)  # ended UAVs have left the airspace
+        near = d_uav.min(axis=1)
+        if traj["static_active"].any():
+            rel = traj["pos"][:, i, None] - traj["static_pos"][traj["static_active"]]
+            d_s = np.linalg.norm(rel, axis=-1)
+            near = np.minimum(near, d_s.min(axis=1))
+        if traj["dyn_active"].any():
+            rel = traj["pos"][:, i, None] - traj["dyn_pos"][:, traj["dyn_active"]]
+            d_d = np.linalg.norm(rel, axis=-1)
+            near = np.minimum(near, d_d.min(axis=1))
+        nearest[:, i] = near
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4))
+    t_all = np.arange(live.shape[0]) * traj["dt_s"]
+    for i in present:
+        m = live[:, i]
+        d_dest = np.linalg.norm(traj["pos"][m, i] - traj["dest"][i], axis=-1)
+        axes[0].plot(t_all[m], d_dest, label=f"UAV {i}")
+        axes[1].plot(t_all[m], nearest[m, i])
+        axes[2].plot(t_all[m], np.linalg.norm(traj["vel"][m, i], axis=-1))
+    axes[0].set(xlabel="time (s)", ylabel="distance to destination (m)", title="(a) Fig. 13a")
+    axes[1].set(xlabel="time (s)", ylabel="distance to nearest obstacle or UAV (m)",
+                title="(b) Fig. 13b", yscale="log")
+    axes[1].axhline(50.0, color="r", ls="--", lw=1, label="50 m safety distance")
+    axes[1].legend(fontsize=8)
+    axes[2].set(xlabel="time (s)", ylabel="speed (m/s)", title="(c) Fig. 13c")
+    axes[0].legend(fontsize=8)
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    fig.suptitle(title)
+    p13 = out_dir / "fig13_swarm_time_series.png"
+    _save(fig, p13)
+    return [p12, p13]

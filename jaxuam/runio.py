@@ -147,3 +147,31 @@ def load_policy(path: Path, template: Any) -> tuple[Any, dict]:
         raise RunError(f"{run_dir / 'policy.msgpack'} is corrupt or has another shape: {err}") from err
     _check_shapes(template, params, run_dir / "policy.msgpack")
     return params, meta
+
+
+def load_actor(run_dir: Path) -> tuple[Any, tuple[int, ...], dict]:
+    """Load a run folder's policy as (actor parameters, hidden layer widths, metadata).
+
+    Raises ``RunError`` for a missing folder or file, a corrupt file, or a policy whose observation
+    or action layout is not this simulator's.
+    """
+    import jax.numpy as jnp
+
+    from jaxuam.agents.networks import Actor
+    from jaxuam.config import ACTION_SIZE, OBS_SIZE
+
+    run_dir = Path(run_dir)
+    if not run_dir.is_dir():
+        raise RunError(f"no run folder {run_dir}")
+    meta = load_policy_meta(run_dir)
+    if meta.get("obs_size") != OBS_SIZE or meta.get("action_size") != ACTION_SIZE:
+        raise RunError(f"policy of {run_dir} expects observations of size {meta.get('obs_size')} and "
+                       f"actions of size {meta.get('action_size')}; this simulator has {OBS_SIZE} "
+                       f"and {ACTION_SIZE}")
+    try:
+        hidden = tuple(int(w) for w in meta["hidden"])
+    except (KeyError, TypeError, ValueError) as err:
+        raise RunError(f"{run_dir / 'policy.json'} has no valid 'hidden' layer list: {err}") from err
+    template = Actor(hidden=hidden).init(jax.random.PRNGKey(0), jnp.zeros((1, OBS_SIZE)))
+    params, _ = load_policy(run_dir, template)
+    return params, hidden, meta

@@ -1,4 +1,4 @@
-"""Statistics of rates: Wilson score intervals."""
+"""Statistics of rates: Wilson score intervals for proportions, Byar's interval for event rates."""
 
 from __future__ import annotations
 
@@ -19,3 +19,20 @@ def wilson_interval(successes: int, trials: int, z: float = Z95) -> tuple[float,
     centre = (p + z * z / (2 * trials)) / denom
     half = z * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / denom
     return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def poisson_interval(events: int, exposure: float, z: float = Z95) -> tuple[float, float]:
+    """95% interval on an event rate ``events / exposure``; (0, inf) for no exposure.
+
+    Byar's approximation to the exact (Garwood) Poisson interval, close to it from 1 event on.
+    """
+    if events < 0:
+        raise ValueError(f"events must be >= 0, got {events}")
+    if exposure <= 0:
+        return 0.0, math.inf
+    k = events
+    lo = 0.0 if k == 0 else k * (1 - 1 / (9 * k) - z / (3 * math.sqrt(k))) ** 3
+    k1 = k + 1
+    hi = k1 * (1 - 1 / (9 * k1) + z / (3 * math.sqrt(k1))) ** 3
+    return lo / exposure, hi / exposure
+

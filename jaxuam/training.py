@@ -512,10 +512,12 @@ def _transfer_agent(src: Path, ts: TrainState, config: TrainConfig, sharding) ->
 # What train.py runs
 # ---------------------------------------------------------------------------------------------
 
-STAGE_STEPS = {"free": 6_000, "ppz": 40_000, "dense": 60_000}
+STAGE_STEPS = {"free": 6_000, "ppz": 40_000, "dense": 60_000, "swarm": 10_000, "traffic": 10_000}
 """Default training budget per stage, parallel steps per seed (``--steps`` overrides)."""
 
-TRAIN_STAGES = ("free", "ppz", "dense")
+TRAIN_STAGES = ("free", "ppz", "dense", "swarm", "traffic")
+"""Stages ``train.py`` trains on. In ``swarm`` and ``traffic`` 10 UAVs share one policy; the
+capacity sweep's shipped policy ends its curriculum in ``traffic``."""
 
 
 def config_from_args(args, stage: str) -> TrainConfig:
@@ -547,24 +549,11 @@ def _print_summary(summary: dict, log=print) -> None:
 
 def run_cli(args) -> int:
     """Run what ``train.py``'s parsed ``args`` ask for; returns the exit status."""
-    from jaxuam.runio import RunError, load_policy, write_json
+    from jaxuam.runio import RunError, load_actor, write_json
 
     if args.evaluate:
-        from jaxuam.agents.networks import Actor
-
         run = Path(args.evaluate)
-        if not run.is_dir():
-            raise RunError(f"no run folder {run}")
-        from jaxuam.runio import load_policy_meta
-
-        meta = load_policy_meta(run)
-        if meta.get("obs_size") != OBS_SIZE or meta.get("action_size") != ACTION_SIZE:
-            raise RunError(f"policy of {run} expects observations of size {meta.get('obs_size')} and "
-                           f"actions of size {meta.get('action_size')}; this simulator has {OBS_SIZE} "
-                           f"and {ACTION_SIZE}")
-        hidden = tuple(meta["hidden"])
-        template = Actor(hidden=hidden).init(jax.random.PRNGKey(0), jnp.zeros((1, OBS_SIZE)))
-        actor, _ = load_policy(run, template)
+        actor, hidden, _ = load_actor(run)
         result = evaluate(actor, hidden, args.stage, args.eval_episodes, seed=args.seed,
                           reward=args.reward)
         lo, hi = result["success_ci95"]

@@ -38,7 +38,7 @@ import pytest
 from jaxuam import reference as ref
 from jaxuam.airspace import state as jstate
 from jaxuam.airspace.env import AirspaceEnv
-from jaxuam.config import make_stage
+from jaxuam.config import STAGES, make_stage
 from jaxuam.control import straight
 
 MAX_STEPS = 800
@@ -77,6 +77,8 @@ CASES = [
     ("swarm", 0, "dot", {"n_uavs": 10}, "random"),
     ("swarm", 3, "dot", {"n_uavs": 10}, "random"),
     ("swarm", 9, "distance", {"n_uavs": 10}, "random"),
+    ("traffic", 0, "dot", None, "random"),
+    ("traffic", 4, "dot", None, "S"),
 ]
 
 
@@ -241,7 +243,7 @@ def test_every_event_kind_occurs():
     missing = [key for key, value in total.items() if value == 0]
     assert not missing, f"no {missing} in any case; totals {total}"
     stages = {case[0] for case in CASES}
-    assert stages == {"free", "ppz", "dense", "crossing", "swarm"}
+    assert stages == set(STAGES)
 
 
 # ----------------------------------------------------------------------------- crafted states

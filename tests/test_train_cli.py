@@ -116,7 +116,7 @@ def test_unknown_stage(capsys):
     assert_bad_input(*run_main(capsys, "--stage", "moon")[::2], "unknown stage 'moon'")
 
 
-@pytest.mark.parametrize("argv", [["--stage", "crossing"], ["--stage", "swarm"],
+@pytest.mark.parametrize("argv", [["--stage", "crossing"],
                                   ["--curriculum", "ppz,crossing"]])
 def test_evaluation_only_stage_cannot_be_trained(capsys, tmp_path, argv):
     rc, _, err = run_main(capsys, *argv, "--out", tmp_path / "run")

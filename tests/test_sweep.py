@@ -1,0 +1,335 @@
+"""The capacity sweep: parsing, statistics, capacity rule, controllers, sharding, end to end."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from conftest import make_state, subprocess_env
+
+from jaxuam import control, sweep
+from jaxuam.airspace.state import ARRIVED, COLLIDED
+from jaxuam.config import EnvLimits, make_stage
+from jaxuam.rollout import make_rollout
+from jaxuam.stats import poisson_interval, wilson_interval
+from jaxuam.sweep_cli import PRETRAINED_DIR, main
+
+ROOT = Path(__file__).resolve().parents[1]
+
+# ------------------------------------------------------------------------------ parsing --------
+
+
+@pytest.mark.parametrize("spec, expected", [
+    ("1..5", (1, 2, 3, 4, 5)),
+    ("1..20:5", (1, 6, 11, 16)),
+    ("1,2,5..7", (1, 2, 5, 6, 7)),
+    ("7, 3,3", (3, 7)),
+    ("4", (4,)),
+])
+def test_parse_int_list(spec, expected):
+    assert sweep.parse_int_list(spec, "--n", lo=1) == expected
+
+
+def test_parse_int_list_keeps_order_for_densities():
+    assert sweep.parse_int_list("18,0,9,9", "--static", lo=0, keep_order=True) == (18, 0, 9, 9)
+
+
+@pytest.mark.parametrize("spec, message", [
+    ("20..1", "runs backwards"),
+    ("0..5", "below the smallest"),
+    ("a..b", "cannot read"),
+    ("", "empty"),
+    ("1..5:0", "step"),
+    ("1,,2", "cannot read"),
+    ("1.5", "cannot read"),
+])
+def test_parse_int_list_rejects(spec, message):
+    with pytest.raises(ValueError, match=message):
+        sweep.parse_int_list(spec, "--n", lo=1)
+
+
+def test_parse_area_and_densities():
+    assert sweep.parse_area_km("10x10") == 10_000.0
+    assert sweep.parse_area_km("20X20") == 20_000.0
+    for bad in ("10x12", "ten", "0x0"):
+        with pytest.raises(ValueError, match="--area"):
+            sweep.parse_area_km(bad)
+    dens = sweep.zip_densities((0, 9), (1,), (0,))
+    assert [d.label for d in dens] == ["0s1d0p", "9s1d0p"]
+    with pytest.raises(ValueError, match="equal length"):
+        sweep.zip_densities((0, 9), (0, 1, 2), (0,))
+
+
+# ---------------------------------------------------------------------------- statistics ------
+
+
+def test_wilson_against_known_values():
+    # Published Wilson 95% intervals: 8/10 -> [0.4902, 0.9433]; 0/20 -> [0, 0.1611].
+    lo, hi = wilson_interval(8, 10)
+    assert lo == pytest.approx(0.4902, abs=1e-4) and hi == pytest.approx(0.9433, abs=1e-4)
+    lo, hi = wilson_interval(0, 20)
+    assert lo == 0.0 and hi == pytest.approx(0.1611, abs=1e-4)
+
+
+def test_poisson_interval_close_to_exact():
+    # Exact (Garwood) 95% limits: 0 events -> [0, 3.689]; 10 -> [4.795, 18.39]; 100 -> [81.36, 121.6].
+    for k, lo_x, hi_x in ((0, 0.0, 3.689), (10, 4.795, 18.39), (100, 81.36, 121.6)):
+        lo, hi = poisson_interval(k, 2.0)  # per 2 hours
+        assert lo == pytest.approx(lo_x / 2, rel=0.01, abs=1e-9)
+        assert hi == pytest.approx(hi_x / 2, rel=0.01)
+    assert poisson_interval(3, 0.0) == (0.0, math.inf)
+
+
+def _row(ctrl, dens, n, lo):
+    return {"controller": ctrl, "density": dens, "n_uavs": n, "success": {"rate": lo, "ci95": [lo, 1.0]}}
+
+
+def test_capacity_rule():
+    rows = [_row("mvp", "a", n, lo) for n, lo in ((1, 0.99), (2, 0.9), (5, 0.85), (10, 0.7), (20, 0.9))]
+    rows += [_row("ddpg", "a", n, lo) for n, lo in ((1, 0.5), (2, 0.99))]
+    assert sweep.capacity(rows, 0.8) == {("mvp", "a"): 5, ("ddpg", "a"): 0}
+    assert sweep.capacity(rows, 0.95) == {("mvp", "a"): 1, ("ddpg", "a"): 0}
+    # A later N recovering above the threshold does not count: capacity is where it first fails.
+    assert sweep.capacity(rows, 0.6)[("mvp", "a")] == 20
+
+
+def test_los_counted_once_per_pair_event():
+    flying = jnp.array([True, True, True])
+    in_los = jnp.zeros((3, 3), bool)
+    far, near = 1000.0, 100.0
+    events = 0
+    for gap in (far, near, near, near, far, near):
+        pos = jnp.array([[0.0, 0.0], [gap, 0.0], [5000.0, 0.0]])
+        in_los, new = sweep.los_step(in_los, pos, flying)
+        events += int(new)
+    assert events == 2  # entered twice; staying inside counts once
+    pos = jnp.array([[0.0, 0.0], [near, 0.0], [5000.0, 0.0]])
+    _, new = sweep.los_step(jnp.zeros((3, 3), bool), pos, jnp.array([True, False, True]))
+    assert int(new) == 0  # a UAV that has ended does not lose separation
+
+
+# ---------------------------------------------------------------------------- controllers -----
+
+BASELINES = ("straight", "apf", "mvp")
+
+
+@pytest.mark.parametrize("name", BASELINES)
+def test_baseline_actions_in_limits(name):
+    limits, params = make_stage("traffic")
+    ctrl = jax.jit(jax.vmap(getattr(control, name), in_axes=(0, 0, None)))
+    from jaxuam.airspace.env import AirspaceEnv
+
+    env = AirspaceEnv(limits)
+    keys = jax.random.split(jax.random.PRNGKey(3), 32)
+    obs, state = jax.vmap(env.reset, in_axes=(0, None))(keys, params)
+    # Random velocities, including the speed limit: actions stay finite and in [-1, 1].
+    vel = jax.random.uniform(jax.random.PRNGKey(4), state.vel.shape, minval=-50.0, maxval=50.0)
+    state = state.replace(vel=vel)
+    action = np.asarray(ctrl(state, obs, params))
+    assert np.all(np.isfinite(action)) and np.all(np.abs(action) <= 1.0)
+
+
+def _two_uav_head_on():
+    limits = EnvLimits(max_uavs=2, max_static=1, max_dynamic=1, max_ppz=1)
+    state = make_state(
+        [{"pos": (2000.0, 5000.0), "dest": (8000.0, 5000.0)},
+         {"pos": (8000.0, 5000.0), "dest": (2000.0, 5000.0)}], limits=limits)
+    return limits, state
+
+
+def _fly(limits, state, ctrl):
+    from jaxuam.airspace.env import AirspaceEnv
+
+    _, params = make_stage("free", limits_overrides={"max_uavs": 2, "max_static": 1,
+                                                     "max_dynamic": 1, "max_ppz": 1},
+                           scenario_overrides={"n_uavs": 2})
+    env = AirspaceEnv(limits)
+    step = jax.jit(env.step)
+    obs = env.observe(state, params)
+    for _ in range(400):
+        obs, state, *_ = step(None, state, ctrl(state, obs, params), params)
+        if not bool(jnp.any(state.flying)):
+            break
+    return np.asarray(state.status)
+
+
+def test_mvp_resolves_a_head_on_conflict_that_straight_does_not():
+    limits, state = _two_uav_head_on()
+    assert np.all(_fly(limits, state, control.straight) == COLLIDED)
+    assert np.all(_fly(limits, state, control.mvp) == ARRIVED)
+
+
+def test_apf_and_mvp_go_around_an_obstacle_on_the_line():
+    limits = EnvLimits(max_uavs=2, max_static=1, max_dynamic=1, max_ppz=1)
+    state = make_state([{"pos": (2000.0, 5000.0), "dest": (8000.0, 5000.0)}],
+                       static=[(5000.0, 5020.0)], limits=limits)
+    assert _fly(limits, state, control.straight)[0] == COLLIDED
+    assert _fly(limits, state, control.apf)[0] == ARRIVED
+    assert _fly(limits, state, control.mvp)[0] == ARRIVED
+
+
+def test_avoidance_baselines_beat_straight_on_traffic():
+    limits, params = make_stage("traffic")
+    key = jax.random.PRNGKey(7)
+    success = {}
+    for name in BASELINES:
+        status = np.asarray(make_rollout(limits, getattr(control, name), 40)(key, params).state.status)
+        success[name] = float(np.mean(status == ARRIVED))
+    assert success["mvp"] > success["straight"] + 0.2
+    assert success["apf"] > success["straight"] + 0.1
+
+
+# ------------------------------------------------------------------------------ the batch -----
+
+
+def test_batch_layout_gives_every_controller_the_same_episodes():
+    spec = sweep.SweepSpec(ns=(1, 3), densities=sweep.zip_densities((0, 2), (0,), (0,)),
+                           controllers=("ddpg", "mvp"), episodes=3)
+    for n_dev in (1, 2):
+        b = sweep.build_batch(spec, n_dev)
+        assert sum(b.local_sizes) * n_dev == len(b.cell)
+        cells = spec.cells()
+        keys = {}
+        for i in np.flatnonzero(b.valid):
+            ctrl, dens, n = cells[b.cell[i]]
+            keys.setdefault((dens, n, int(b.episode[i])), {})[ctrl] = tuple(b.keys[i])
+            assert tuple(b.counts[i]) == (n, dens.static, dens.dynamic, dens.ppz)
+        assert len(keys) == 2 * 2 * 3
+        assert all(len(v) == 2 and v["ddpg"] == v["mvp"] for v in keys.values())
+
+
+def test_cell_statistics_on_a_known_outcome():
+    spec = sweep.SweepSpec(ns=(2,), densities=(sweep.Density(0, 0, 0),), controllers=("straight",),
+                           episodes=2)
+    batch = sweep.build_batch(spec, 1)
+    out = {
+        "status": np.array([[ARRIVED, ARRIVED], [ARRIVED, COLLIDED]]),
+        "collided_uav": np.array([[False, False], [False, True]]),
+        "collided_obstacle": np.zeros((2, 2), bool),
+        "flight_steps": np.array([[100, 200], [300, 400]]),
+        "flown_m": np.array([[5000.0, 5000.0], [4100.0, 9000.0]], np.float32),
+        "origin": np.zeros((2, 2, 2), np.float32),
+        "dest": np.array([[[4100.0, 0.0], [0.0, 4100.0]], [[4100.0, 0.0], [0.0, 4100.0]]], np.float32),
+        "los_events": np.array([1, 3]),
+        "steps": np.array([400, 400]),
+    }
+    (row,) = sweep.cell_stats(spec, batch, out)
+    assert row["uav_flights"] == 4 and row["success"]["rate"] == 0.75
+    assert row["collision_uav"]["rate"] == 0.25 and row["collision_obstacle"]["rate"] == 0.0
+    assert row["all_arrived"]["rate"] == 0.5
+    assert row["flight_hours"] == pytest.approx(1000 / 3600)
+    assert row["los_per_flight_hour"] == pytest.approx(4 / (1000 / 3600))
+    # Straight-line distance minus the 100 m arrival radius over the distance flown, arrivals only.
+    assert row["path_efficiency"] == pytest.approx(np.mean([0.8, 0.8, 4000 / 4100]), abs=1e-4)
+    assert row["mean_flight_time_s"] == pytest.approx(200.0)
+    lo, hi = row["success"]["ci95"]
+    assert (lo, hi) == wilson_interval(3, 4)
+
+
+# ------------------------------------------------------------------------ the shipped policy --
+
+
+def test_shipped_policy_loads_and_is_documented():
+    from jaxuam.runio import load_actor
+
+    params, hidden, meta = load_actor(PRETRAINED_DIR)
+    assert meta["obs_size"] == 8 and meta["action_size"] == 2
+    out = control.make_ddpg_controller(hidden)(None, jnp.zeros((3, 8)), None, params)
+    assert out.shape == (3, 2) and np.all(np.abs(np.asarray(out)) <= 1.0)
+    provenance = (PRETRAINED_DIR / "PROVENANCE.md").read_text()
+    assert "python train.py" in provenance
+
+
+# ------------------------------------------------------------------------------ bad input -----
+
+
+def _bad(capsys, *argv):
+    rc = main(list(argv))
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2, err
+    assert len(err) == 1 and err[0].startswith("sweep_capacity.py: error:"), err
+    return err[0]
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--n", "20..1"], "backwards"),
+    (["--n", "0..5"], "below"),
+    (["--n", "a..b"], "cannot read"),
+    (["--n", ""], "empty"),
+    (["--controllers", "ddpg,autopilot"], "unknown controller"),
+    (["--n", "100"], "cannot be placed"),
+    (["--static", "0,9", "--dynamic", "0,1,2"], "equal length"),
+    (["--area", "10x20"], "square"),
+    (["--threshold", "1.5"], "threshold"),
+    (["--episodes", "0"], "episodes"),
+])
+def test_bad_input_exits_2_with_one_line(capsys, tmp_path, argv, message):
+    line = _bad(capsys, *argv, "--out", str(tmp_path / "out"))
+    assert message in line
+
+
+def test_missing_and_mismatched_policy(capsys, tmp_path):
+    assert "no run folder" in _bad(capsys, "--policy", str(tmp_path / "nope"), "--out", str(tmp_path))
+    run = tmp_path / "run"
+    run.mkdir()
+    meta = json.loads((PRETRAINED_DIR / "policy.json").read_text())
+    (run / "policy.json").write_text(json.dumps({**meta, "obs_size": 6}))
+    (run / "policy.msgpack").write_bytes((PRETRAINED_DIR / "policy.msgpack").read_bytes())
+    assert "observations of size 6" in _bad(capsys, "--policy", str(run), "--out", str(tmp_path))
+    (run / "policy.json").write_text(json.dumps(meta))
+    (run / "policy.msgpack").write_bytes(b"not msgpack")
+    assert "corrupt" in _bad(capsys, "--policy", str(run), "--out", str(tmp_path))
+
+
+def test_unwritable_output_folder(capsys, tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    assert "cannot write" in _bad(capsys, "--out", str(blocker / "sub"))
+
+
+# ---------------------------------------------------------------------- end to end, sharded ---
+
+SMALL = ["--n", "1,4", "--static", "0,3", "--dynamic", "0,1", "--ppz", "0,1", "--episodes", "6",
+         "--seed", "3", "--no-progress"]
+
+
+def _sweep_script(out: Path, n_devices: int, *extra: str) -> subprocess.CompletedProcess:
+    proc = subprocess.run(
+        [sys.executable, str(ROOT / "sweep_capacity.py"), *SMALL, "--out", str(out), *extra],
+        env=subprocess_env(n_devices), capture_output=True, text=True, timeout=600, cwd=ROOT,
+    )
+    assert proc.returncode == 0, proc.stderr
+    return proc
+
+
+def _cells(out: Path) -> list[dict]:
+    with open(out / "cells.csv") as f:
+        return list(csv.DictReader(f))
+
+
+def test_small_sweep_end_to_end_and_two_devices_equal_one(tmp_path):
+    one = _sweep_script(tmp_path / "one", 1)
+    two = _sweep_script(tmp_path / "two", 2, "--no-figures")
+    assert "one call on 1 device(s)" in one.stdout and "one call on 2 device(s)" in two.stdout
+    assert _cells(tmp_path / "one") == _cells(tmp_path / "two")
+    rows = _cells(tmp_path / "one")
+    assert len(rows) == 2 * 2 * 4
+    for r in rows:
+        assert int(r["episodes"]) == 6 and int(r["uav_flights"]) == 6 * int(r["n_uavs"])
+        outcomes = sum(float(r[k]) for k in ("success", "collision", "ppz_entry", "exit", "timeout"))
+        assert outcomes == pytest.approx(1.0)
+        assert float(r["success_lo"]) <= float(r["success"]) <= float(r["success_hi"])
+    summary = json.loads((tmp_path / "one" / "sweep.json").read_text())
+    assert {c["controller"] for c in summary["capacity"]["0.8"]} == set(sweep.CONTROLLERS)
+    for name in ("fig08_crossing_distances", "fig09_crossing_speed_accel", "fig10_success",
+                 "fig11_collision", "fig12_swarm_itineraries", "fig13_swarm_time_series"):
+        assert (tmp_path / "one" / f"{name}.png").stat().st_size > 10_000
+    assert "capacity" in one.stdout and "mvp" in one.stdout
