@@ -1,4 +1,4 @@
-"""Estimate how many UAVs an airspace can carry (thin CLI over ``jaxuam.sweep``).
+"""Estimate how many UAVs an airspace can carry (thin CLI over ``jaxuam.capacity``).
 
 Examples::
 
@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import sys
 
-from jaxuam.sweep_cli import main, set_cpu_devices
+from jaxuam.capacity_cli import main, set_cpu_devices
 
 if __name__ == "__main__":
     set_cpu_devices()

@@ -139,7 +139,8 @@ class Scenario:
 
     Obstacles and PPZs are placed along their owner UAV's origin->destination line (owner of entity
     ``k`` is UAV ``k mod n_uavs``) at a random fraction ``t`` of the trip and a random lateral
-    offset, so that they stand in the way of a straight flight (DESIGN.md: a straight-line
+    offset, so that they stand in the way of a straight flight (or, with ``uniform_placement``,
+    uniformly over the airspace) (DESIGN.md: a straight-line
     controller must fail often in ``ppz`` and ``dense``). The README reports how often it fails.
     """
 
@@ -161,6 +162,9 @@ class Scenario:
     ppz_t_lo: float = 0.3  # 0.3 x 4 km = 1.2 km = PPZ safety (1 km) + endpoint clearance
     ppz_t_hi: float = 0.7
     ppz_lateral_m: float = 2000.0  # a 1 km-safety PPZ blocks the straight line half the time
+    # 0: obstacles and PPZs along their owner's trip (above); 1: uniformly over the usable square
+    # (the capacity sweep: a density that does not depend on how many UAVs share it).
+    uniform_placement: int = 0
 
 
 @struct.dataclass
@@ -257,6 +261,7 @@ def validate(limits: EnvLimits, params: EnvParams) -> None:
     _check_int("n_static", sc.n_static, 0, limits.max_static)
     _check_int("n_dynamic", sc.n_dynamic, 0, limits.max_dynamic)
     _check_int("n_ppz", sc.n_ppz, 0, limits.max_ppz)
+    _check_int("uniform_placement", sc.uniform_placement, 0, 1)
     _check_int("max_steps", ph.max_steps, 1, None)
     for name in (
         "dt_s", "max_accel_mps2", "max_speed_mps", "arrival_radius_m", "obstacle_safety_m",

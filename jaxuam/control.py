@@ -218,9 +218,10 @@ def mvp(state: AirspaceState, obs: jax.Array, params: EnvParams) -> jax.Array:
     # BlueSky's correction when the entity is still outside the zone: the straight resolution
     # path would graze the zone, so aim at the tangent instead.
     outside = (reach < dist) & (d_cpa < dist)
-    erratum = jnp.cos(
-        jnp.arcsin(jnp.clip(reach / dist, -1.0, 1.0)) - jnp.arcsin(jnp.clip(d_cpa / dist, -1.0, 1.0))
-    )
+    # cos(asin(a) - asin(b)) written without trigonometry (it runs for every pair, every step).
+    a = jnp.clip(reach / dist, 0.0, 1.0)
+    b = jnp.clip(d_cpa / dist, 0.0, 1.0)
+    erratum = jnp.sqrt((1.0 - a * a) * (1.0 - b * b)) + a * b
     intrusion = jnp.where(outside, reach / jnp.maximum(erratum, _EPS_M), reach) - d_cpa
     k = jnp.where(conflict, intrusion / (jnp.maximum(jnp.abs(t_cpa), params.physics.dt_s) * d_cpa), 0.0)
     vx = nx - jnp.sum(k * cx, axis=1)

@@ -121,7 +121,10 @@ def plot_rate_vs_n(rows: list[dict], key: str, ylabel: str, path: Path) -> Path:
             ax.fill_between(n, lo, hi, color=colour, alpha=0.12, lw=0)
     ax.set_xlabel("UAVs in the airspace (N)")
     ax.set_ylabel(ylabel)
-    ax.set_ylim(-0.02, 1.02)
+    lows = [r[key]["ci95"][0] for r in rows]
+    highs = [r[key]["ci95"][1] for r in rows]
+    ax.set_ylim(max(0.0, min(lows) - 0.05) - 0.01, min(1.0, max(highs) + 0.05) + 0.01)
+    ax.xaxis.get_major_locator().set_params(integer=True)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, ncol=2, title="controller, density (static s, dynamic d, PPZ p)",
               title_fontsize=7)

@@ -12,6 +12,8 @@ Every draw is loop-free with a fixed number of candidates, so ``reset`` is one s
   ``placement_candidates`` placements whose safety zone (for a dynamic obstacle: along its whole
   path) stays ``endpoint_clearance_m`` clear of every origin and destination; if none does, the
   entity is left out (inactive). Origins and destinations are therefore never inside a zone.
+  With ``uniform_placement`` the candidates are uniform over the usable square instead (the same
+  clearance rule applies).
 """
 
 from __future__ import annotations
@@ -76,11 +78,15 @@ def _place_along_trips(
     clearance_m: jax.Array,
     half_path_m: jax.Array | float,
     n_candidates: int,
+    uniform: jax.Array,
+    square_m: tuple[float, float],
 ) -> tuple[jax.Array, jax.Array, jax.Array]:
-    """Place ``n_slots`` entities along their owners' trips.
+    """Place ``n_slots`` entities along their owners' trips, or uniformly if ``uniform``.
 
     Returns (centre (n, 2) m, path axis (n, 2) unit, active (n,) bool). With ``half_path_m > 0``
-    the entity sweeps ``centre +- half_path_m * axis`` and the whole path must be clear.
+    the entity sweeps ``centre +- half_path_m * axis`` and the whole path must be clear. Uniform
+    candidates are drawn in ``square_m`` = (lo, hi) per axis from a key of their own, so the
+    along-trip draws are the same with or without them.
     """
     owner = jnp.arange(n_slots) % jnp.maximum(n_uavs, 1)
     o, d = origins[owner], dests[owner]  # (n, 2)
@@ -90,6 +96,9 @@ def _place_along_trips(
     t = jax.random.uniform(k_t, (n_slots, n_candidates), minval=t_lo, maxval=t_hi)
     lat = jax.random.uniform(k_l, (n_slots, n_candidates), minval=-1.0, maxval=1.0) * lateral_m
     cand = o[:, None, :] + t[..., None] * trip[:, None, :] + lat[..., None] * axis[:, None, :]
+    spread = jax.random.uniform(jax.random.fold_in(key, 1), cand.shape, minval=square_m[0],
+                                maxval=square_m[1])
+    cand = jnp.where(uniform != 0, spread, cand)
     ends_a = cand - half_path_m * axis[:, None, :]  # (n, C, 2)
     ends_b = cand + half_path_m * axis[:, None, :]
     endpoints = jnp.concatenate([origins, dests], axis=0)  # (2U, 2)
@@ -116,6 +125,7 @@ def reset_state(key: jax.Array, limits: EnvLimits, params: EnvParams) -> Airspac
         return _place_along_trips(
             k, n_slots, count, origins, dests, uav_active, sc.n_uavs, t_lo, t_hi, lateral,
             safety + sc.endpoint_clearance_m, half_path, limits.placement_candidates,
+            sc.uniform_placement, (limits.edge_margin_m, limits.area_m - limits.edge_margin_m),
         )
 
     static_pos, _, static_active = place(

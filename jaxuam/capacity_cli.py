@@ -29,13 +29,16 @@ def parser() -> argparse.ArgumentParser:
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     p.add_argument("--n", default="1..20", help="UAV counts: a..b, a..b:step or comma lists (1,2,5..10)")
-    p.add_argument("--static", default="0,9,18", help="static obstacles per airspace, one per density")
-    p.add_argument("--dynamic", default="0,1,2", help="dynamic obstacles per airspace, one per density")
+    p.add_argument("--static", default="0,15,30", help="static obstacles per airspace, one per density")
+    p.add_argument("--dynamic", default="0,2,4", help="dynamic obstacles per airspace, one per density")
     p.add_argument("--ppz", default="0", help="PPZs per airspace, one per density (scenario 2 has none)")
     p.add_argument("--episodes", type=int, default=200, help="airspaces (episodes) per cell")
     p.add_argument("--controllers", default="ddpg,straight,apf,mvp",
                    help="comma list of ddpg, straight, apf, mvp")
     p.add_argument("--area", default="10x10", help="airspace size in km (square)")
+    p.add_argument("--placement", default="uniform", choices=["uniform", "trip"],
+                   help="obstacles and PPZs anywhere in the airspace, or along the UAVs' trips "
+                   "(as in training)")
     p.add_argument("--threshold", type=float, default=0.8,
                    help="capacity threshold on the lower 95%% bound of UAV success (0.95 is always "
                    "reported too)")
@@ -57,18 +60,18 @@ def set_cpu_devices() -> None:
 
 def spec_from_args(args):
     """The ``SweepSpec`` the arguments describe; ``SweepInputError`` for anything malformed."""
-    from jaxuam import sweep
+    from jaxuam import capacity
 
     try:
-        ns = sweep.parse_int_list(args.n, "--n", lo=1)
-        lists = [sweep.parse_int_list(getattr(args, name), f"--{name}", lo=0, keep_order=True)
+        ns = capacity.parse_int_list(args.n, "--n", lo=1)
+        lists = [capacity.parse_int_list(getattr(args, name), f"--{name}", lo=0, keep_order=True)
                  for name in ("static", "dynamic", "ppz")]
-        dens = sweep.zip_densities(*lists)
+        dens = capacity.zip_densities(*lists)
         controllers = tuple(c.strip() for c in args.controllers.split(",") if c.strip())
-        spec = sweep.SweepSpec(ns=ns, densities=dens, controllers=controllers,
-                               episodes=args.episodes, area_m=sweep.parse_area_km(args.area),
-                               seed=args.seed)
-        sweep.check_spec(spec)
+        spec = capacity.SweepSpec(ns=ns, densities=dens, controllers=controllers,
+                               episodes=args.episodes, area_m=capacity.parse_area_km(args.area),
+                               seed=args.seed, placement=args.placement)
+        capacity.check_spec(spec)
     except ValueError as err:
         raise SweepInputError(str(err)) from err
     if not 0.0 < args.threshold < 1.0:
@@ -102,26 +105,39 @@ def load_policy_for(spec, policy: str | None):
 
 
 class Progress:
-    """One line on stderr: loop step, UAVs still flying, elapsed time (fed from inside the jit)."""
+    """Progress on stderr: loop step, UAVs still flying, elapsed time (fed from inside the jit).
+
+    On a terminal one line is redrawn; otherwise (a log file) a line is written every
+    ``LOG_EVERY_STEPS`` steps.
+    """
+
+    LOG_EVERY_STEPS = 100
 
     def __init__(self, enabled: bool, max_steps: int, total_uavs: int):
         self.enabled, self.max_steps, self.total = enabled, max_steps, total_uavs
         self.latest: dict[int, tuple[int, int]] = {}
+        self.logged = 0
+        self.tty = sys.stderr.isatty()
         self.t0 = time.perf_counter()
 
     def __call__(self, device, step, flying) -> None:
-        """Record one device's report and redraw the line."""
+        """Record one device's report and show it."""
         self.latest[int(device)] = (int(step), int(flying))
         if not self.enabled:
             return
         step = min(s for s, _ in self.latest.values())
         flying = sum(f for _, f in self.latest.values())
-        print(f"\r  step {step:4d}/{self.max_steps}  UAVs flying {flying:8,d} of {self.total:,d}  "
-              f"{time.perf_counter() - self.t0:6.1f} s", end="", file=sys.stderr, flush=True)
+        line = (f"  step {step:4d}/{self.max_steps}  UAVs flying {flying:8,d} of {self.total:,d}  "
+                f"elapsed {time.perf_counter() - self.t0:6.1f} s")
+        if self.tty:
+            print("\r" + line, end="", file=sys.stderr, flush=True)
+        elif step >= self.logged + self.LOG_EVERY_STEPS:
+            self.logged = step - step % self.LOG_EVERY_STEPS
+            print(line, file=sys.stderr, flush=True)
 
     def close(self) -> None:
         """End the progress line."""
-        if self.enabled:
+        if self.enabled and self.tty:
             print(file=sys.stderr, flush=True)
 
 
@@ -151,7 +167,7 @@ def run(args) -> int:
 
     import jax
 
-    from jaxuam import sweep
+    from jaxuam import capacity
     from jaxuam.runio import write_csv, write_json
 
     n_cells = len(spec.cells())
@@ -162,23 +178,23 @@ def run(args) -> int:
           f"{len(jax.devices())} device(s)")
     if policy_desc:
         print(f"ddpg policy: {policy_desc}")
-    progress = Progress(not args.no_progress, int(sweep.base_params(spec).physics.max_steps),
+    progress = Progress(not args.no_progress, int(capacity.base_params(spec).physics.max_steps),
                         total_uavs)
     t0 = time.perf_counter()
     try:
-        batch, outcome, timing = sweep.run_batch(spec, actor, hidden, progress=progress)
+        batch, outcome, timing = capacity.run_batch(spec, actor, hidden, progress=progress)
     finally:
         progress.close()
-    rows = sweep.cell_stats(spec, batch, outcome)
-    thresholds = dict.fromkeys([args.threshold, *sweep.DEFAULT_THRESHOLDS])
-    caps = {t: sweep.capacity(rows, t) for t in thresholds}
+    rows = capacity.cell_stats(spec, batch, outcome)
+    thresholds = dict.fromkeys([args.threshold, *capacity.DEFAULT_THRESHOLDS])
+    caps = {t: capacity.capacity(rows, t) for t in thresholds}
     wall = time.perf_counter() - t0
     summary = {
         "spec": {"ns": spec.ns, "densities": [d.__dict__ for d in spec.densities],
                  "controllers": spec.controllers, "episodes": spec.episodes,
-                 "area_m": spec.area_m, "seed": spec.seed},
+                 "area_m": spec.area_m, "seed": spec.seed, "placement": spec.placement},
         "policy": policy_desc,
-        "los_separation_m": sweep.LOS_SEPARATION_M,
+        "los_separation_m": capacity.LOS_SEPARATION_M,
         "devices": [str(d) for d in jax.devices()],
         "timing_s": {**timing, "wall_including_compile": wall,
                      "per_cell": timing["run_s"] / n_cells},
@@ -187,7 +203,7 @@ def run(args) -> int:
                                 for (c, d), v in caps[t].items()] for t in caps},
         "cells": rows,
     }
-    write_csv(out / "cells.csv", [sweep.flat_row(r) for r in rows])
+    write_csv(out / "cells.csv", [capacity.flat_row(r) for r in rows])
     write_json(out / "sweep.json", summary)
     print(format_table(spec, rows, caps))
     print(f"compile {timing['compile_s']:.1f} s, run {timing['run_s']:.1f} s "
@@ -206,7 +222,7 @@ def write_figures(spec, rows: list[dict], out: Path, actor, hidden: tuple[int, .
     """
     import jax
 
-    from jaxuam import plots, sweep
+    from jaxuam import capacity, plots
     from jaxuam.config import make_stage
     from jaxuam.trajectory import record_episode
 
@@ -216,7 +232,7 @@ def write_figures(spec, rows: list[dict], out: Path, actor, hidden: tuple[int, .
                              out / "fig11_collision.png"),
     ]
     name = "ddpg" if "ddpg" in spec.controllers else spec.controllers[0]
-    ctrl = sweep.controller_fn(name, hidden)
+    ctrl = capacity.controller_fn(name, hidden)
     key = jax.random.PRNGKey(spec.seed)
     limits, params = make_stage("crossing")
     traj = record_episode(limits, params, ctrl, key, actor)
@@ -225,7 +241,8 @@ def write_figures(spec, rows: list[dict], out: Path, actor, hidden: tuple[int, .
     limits, params = make_stage(
         "swarm", limits_overrides={"max_uavs": 5, "max_static": dens.static,
                                    "max_dynamic": dens.dynamic},
-        scenario_overrides={"n_uavs": 5, "n_static": dens.static, "n_dynamic": dens.dynamic},
+        scenario_overrides={"n_uavs": 5, "n_static": dens.static, "n_dynamic": dens.dynamic,
+                            "uniform_placement": int(spec.placement == "uniform")},
     )
     traj = record_episode(limits, params, ctrl, key, actor)
     title = f"scenario 2: five UAVs, density {dens.label}, {name} controller"

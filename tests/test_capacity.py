@@ -15,12 +15,12 @@ import numpy as np
 import pytest
 from conftest import make_state, subprocess_env
 
-from jaxuam import control, sweep
+from jaxuam import capacity, control
 from jaxuam.airspace.state import ARRIVED, COLLIDED
+from jaxuam.capacity_cli import PRETRAINED_DIR, main
 from jaxuam.config import EnvLimits, make_stage
 from jaxuam.rollout import make_rollout
 from jaxuam.stats import poisson_interval, wilson_interval
-from jaxuam.sweep_cli import PRETRAINED_DIR, main
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -35,11 +35,11 @@ ROOT = Path(__file__).resolve().parents[1]
     ("4", (4,)),
 ])
 def test_parse_int_list(spec, expected):
-    assert sweep.parse_int_list(spec, "--n", lo=1) == expected
+    assert capacity.parse_int_list(spec, "--n", lo=1) == expected
 
 
 def test_parse_int_list_keeps_order_for_densities():
-    assert sweep.parse_int_list("18,0,9,9", "--static", lo=0, keep_order=True) == (18, 0, 9, 9)
+    assert capacity.parse_int_list("18,0,9,9", "--static", lo=0, keep_order=True) == (18, 0, 9, 9)
 
 
 @pytest.mark.parametrize("spec, message", [
@@ -53,19 +53,19 @@ def test_parse_int_list_keeps_order_for_densities():
 ])
 def test_parse_int_list_rejects(spec, message):
     with pytest.raises(ValueError, match=message):
-        sweep.parse_int_list(spec, "--n", lo=1)
+        capacity.parse_int_list(spec, "--n", lo=1)
 
 
 def test_parse_area_and_densities():
-    assert sweep.parse_area_km("10x10") == 10_000.0
-    assert sweep.parse_area_km("20X20") == 20_000.0
+    assert capacity.parse_area_km("10x10") == 10_000.0
+    assert capacity.parse_area_km("20X20") == 20_000.0
     for bad in ("10x12", "ten", "0x0"):
         with pytest.raises(ValueError, match="--area"):
-            sweep.parse_area_km(bad)
-    dens = sweep.zip_densities((0, 9), (1,), (0,))
+            capacity.parse_area_km(bad)
+    dens = capacity.zip_densities((0, 9), (1,), (0,))
     assert [d.label for d in dens] == ["0s1d0p", "9s1d0p"]
     with pytest.raises(ValueError, match="equal length"):
-        sweep.zip_densities((0, 9), (0, 1, 2), (0,))
+        capacity.zip_densities((0, 9), (0, 1, 2), (0,))
 
 
 # ---------------------------------------------------------------------------- statistics ------
@@ -95,10 +95,10 @@ def _row(ctrl, dens, n, lo):
 def test_capacity_rule():
     rows = [_row("mvp", "a", n, lo) for n, lo in ((1, 0.99), (2, 0.9), (5, 0.85), (10, 0.7), (20, 0.9))]
     rows += [_row("ddpg", "a", n, lo) for n, lo in ((1, 0.5), (2, 0.99))]
-    assert sweep.capacity(rows, 0.8) == {("mvp", "a"): 5, ("ddpg", "a"): 0}
-    assert sweep.capacity(rows, 0.95) == {("mvp", "a"): 1, ("ddpg", "a"): 0}
+    assert capacity.capacity(rows, 0.8) == {("mvp", "a"): 5, ("ddpg", "a"): 0}
+    assert capacity.capacity(rows, 0.95) == {("mvp", "a"): 1, ("ddpg", "a"): 0}
     # A later N recovering above the threshold does not count: capacity is where it first fails.
-    assert sweep.capacity(rows, 0.6)[("mvp", "a")] == 20
+    assert capacity.capacity(rows, 0.6)[("mvp", "a")] == 20
 
 
 def test_los_counted_once_per_pair_event():
@@ -108,11 +108,11 @@ def test_los_counted_once_per_pair_event():
     events = 0
     for gap in (far, near, near, near, far, near):
         pos = jnp.array([[0.0, 0.0], [gap, 0.0], [5000.0, 0.0]])
-        in_los, new = sweep.los_step(in_los, pos, flying)
+        in_los, new = capacity.los_step(in_los, pos, flying)
         events += int(new)
     assert events == 2  # entered twice; staying inside counts once
     pos = jnp.array([[0.0, 0.0], [near, 0.0], [5000.0, 0.0]])
-    _, new = sweep.los_step(jnp.zeros((3, 3), bool), pos, jnp.array([True, False, True]))
+    _, new = capacity.los_step(jnp.zeros((3, 3), bool), pos, jnp.array([True, False, True]))
     assert int(new) == 0  # a UAV that has ended does not lose separation
 
 
@@ -191,10 +191,10 @@ def test_avoidance_baselines_beat_straight_on_traffic():
 
 
 def test_batch_layout_gives_every_controller_the_same_episodes():
-    spec = sweep.SweepSpec(ns=(1, 3), densities=sweep.zip_densities((0, 2), (0,), (0,)),
+    spec = capacity.SweepSpec(ns=(1, 3), densities=capacity.zip_densities((0, 2), (0,), (0,)),
                            controllers=("ddpg", "mvp"), episodes=3)
     for n_dev in (1, 2):
-        b = sweep.build_batch(spec, n_dev)
+        b = capacity.build_batch(spec, n_dev)
         assert sum(b.local_sizes) * n_dev == len(b.cell)
         cells = spec.cells()
         keys = {}
@@ -207,9 +207,9 @@ def test_batch_layout_gives_every_controller_the_same_episodes():
 
 
 def test_cell_statistics_on_a_known_outcome():
-    spec = sweep.SweepSpec(ns=(2,), densities=(sweep.Density(0, 0, 0),), controllers=("straight",),
+    spec = capacity.SweepSpec(ns=(2,), densities=(capacity.Density(0, 0, 0),), controllers=("straight",),
                            episodes=2)
-    batch = sweep.build_batch(spec, 1)
+    batch = capacity.build_batch(spec, 1)
     out = {
         "status": np.array([[ARRIVED, ARRIVED], [ARRIVED, COLLIDED]]),
         "collided_uav": np.array([[False, False], [False, True]]),
@@ -221,7 +221,7 @@ def test_cell_statistics_on_a_known_outcome():
         "los_events": np.array([1, 3]),
         "steps": np.array([400, 400]),
     }
-    (row,) = sweep.cell_stats(spec, batch, out)
+    (row,) = capacity.cell_stats(spec, batch, out)
     assert row["uav_flights"] == 4 and row["success"]["rate"] == 0.75
     assert row["collision_uav"]["rate"] == 0.25 and row["collision_obstacle"]["rate"] == 0.0
     assert row["all_arrived"]["rate"] == 0.5
@@ -328,7 +328,7 @@ def test_small_sweep_end_to_end_and_two_devices_equal_one(tmp_path):
         assert outcomes == pytest.approx(1.0)
         assert float(r["success_lo"]) <= float(r["success"]) <= float(r["success_hi"])
     summary = json.loads((tmp_path / "one" / "sweep.json").read_text())
-    assert {c["controller"] for c in summary["capacity"]["0.8"]} == set(sweep.CONTROLLERS)
+    assert {c["controller"] for c in summary["capacity"]["0.8"]} == set(capacity.CONTROLLERS)
     for name in ("fig08_crossing_distances", "fig09_crossing_speed_accel", "fig10_success",
                  "fig11_collision", "fig12_swarm_itineraries", "fig13_swarm_time_series"):
         assert (tmp_path / "one" / f"{name}.png").stat().st_size > 10_000

@@ -9,7 +9,8 @@ steps). Counts of UAVs and obstacles are per-airspace data; the shapes are the m
 
 The same (N, density, episode) draws the same airspace for every controller (its key depends on
 those and the seed only), so the controllers are compared on identical episodes, and the result
-of a cell does not depend on which other cells are in the sweep or on the device count.
+of a cell does not depend on which other cells are in the sweep; its counts do not depend on the
+device count either (see ``make_sweep`` for the last float bits).
 """
 
 from __future__ import annotations
@@ -32,6 +33,8 @@ from jaxuam.config import EnvLimits, EnvParams, make_stage, validate
 from jaxuam.stats import poisson_interval, wilson_interval
 
 CONTROLLERS = ("ddpg", "straight", "apf", "mvp")
+PLACEMENTS = ("uniform", "trip")
+"""Where a sweep's obstacles and PPZs go (``SweepSpec.placement``)."""
 """Controllers a sweep can compare (``jaxuam.control``)."""
 
 LOS_SEPARATION_M = 150.0
@@ -143,6 +146,9 @@ class SweepSpec:
         episodes: airspaces per cell.
         area_m: side of the square airspace, metres.
         seed: PRNG seed of the episodes.
+        placement: ``"uniform"`` (obstacles and PPZs anywhere in the airspace: a density that
+            does not depend on N) or ``"trip"`` (along the UAVs' trips, as in training: with
+            few UAVs all obstacles crowd onto their few trips).
     """
 
     ns: tuple[int, ...]
@@ -151,6 +157,7 @@ class SweepSpec:
     episodes: int = 200
     area_m: float = 10_000.0
     seed: int = 0
+    placement: str = "uniform"
 
     @property
     def limits(self) -> EnvLimits:
@@ -175,7 +182,8 @@ def base_params(spec: SweepSpec) -> EnvParams:
         "swarm",
         limits_overrides=dataclasses.asdict(lim),
         scenario_overrides={"n_uavs": lim.max_uavs, "n_static": lim.max_static,
-                            "n_dynamic": lim.max_dynamic, "n_ppz": lim.max_ppz},
+                            "n_dynamic": lim.max_dynamic, "n_ppz": lim.max_ppz,
+                            "uniform_placement": int(spec.placement == "uniform")},
     )
     return params
 
@@ -189,6 +197,8 @@ def check_spec(spec: SweepSpec) -> None:
         raise ValueError(f"a density is listed twice: {', '.join(d.label for d in spec.densities)}")
     if len(set(spec.controllers)) != len(spec.controllers):
         raise ValueError(f"controllers listed twice: {', '.join(spec.controllers)}")
+    if spec.placement not in PLACEMENTS:
+        raise ValueError(f"unknown placement {spec.placement!r}; choose from {', '.join(PLACEMENTS)}")
     if spec.episodes < 1:
         raise ValueError(f"--episodes must be >= 1, got {spec.episodes}")
     validate(spec.limits, base_params(spec))
