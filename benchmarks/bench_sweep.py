@@ -4,11 +4,12 @@
 
 In one run, on this machine (the batch sharded over every JAX device, one per core):
 1. for each controller, one sweep call of ``--airspaces`` airspaces of scenario 2 with ``--n`` UAVs
-   and the middle default density (9 static, 1 dynamic obstacle): UAV-steps per second (UAVs
+   and the middle default density (15 static, 2 dynamic obstacles): UAV-steps per second (UAVs
    still flying, summed over the steps) and slot-steps per second (every UAV slot of every
    airspace, each loop step), compile time apart, median of ``--repeats``;
-2. the policy's forward pass alone on the same number of observations, its floating-point rate
-   as a share of
+2. the policy's forward pass alone on the same number of observations: its share of the time of
+   one full-slice ``ddpg`` step (timed on the first 100 steps, while every airspace is live), and
+   its floating-point rate as a share of
 3. the dense matrix-multiply peak measured with a large ``jnp.dot`` (float32);
 4. the default sweep's shape (N = 1..20, 3 densities, 4 controllers) at ``--cell-episodes``
    episodes per cell: run time per cell.
@@ -37,10 +38,12 @@ from jaxuam.capacity_cli import PRETRAINED_DIR  # noqa: E402
 from jaxuam.runio import load_actor  # noqa: E402
 
 
-def _timed_sweep(spec: capacity.SweepSpec, actor, hidden, repeats: int) -> tuple[float, float, dict]:
-    """(compile s, median run s, outcome) of one sweep call."""
+def _timed_sweep(spec: capacity.SweepSpec, actor, hidden, repeats: int,
+                 max_steps: int | None = None) -> tuple[float, float, dict]:
+    """(compile s, median run s, outcome) of one sweep call (``max_steps``: cut episodes short)."""
     batch = capacity.build_batch(spec, len(jax.devices()))
-    fn, sharding = capacity.make_sweep(spec, hidden, batch.local_sizes, jax.devices())
+    fn, sharding = capacity.make_sweep(spec, hidden, batch.local_sizes, jax.devices(),
+                                       max_steps=max_steps)
     keys = jax.device_put(batch.keys, sharding)
     counts = jax.device_put(batch.counts, sharding)
     t0 = time.perf_counter()
@@ -64,24 +67,28 @@ def main() -> int:
     p.add_argument("--matmul-n", type=int, default=4096)
     args = p.parse_args()
     actor, hidden, _ = load_actor(PRETRAINED_DIR)
-    dens = capacity.Density(9, 1, 0)
+    dens = capacity.Density(15, 2, 0)
     print(f"jax {jax.__version__} on {os.cpu_count()} cores, {len(jax.devices())} device(s); "
           f"scenario 2, N = {args.n}, density {dens.label}, {args.airspaces} airspaces; policy "
           f"hidden {hidden}; median of {args.repeats}\n")
 
     peak = matmul_peak(args.matmul_n, args.repeats)
 
-    print("| controller | compile (s) | run (s) | loop steps | UAV-steps/s (flying) | slot-steps/s |")
+    print("| controller | compile (s) | run (s) | loop steps | UAV-steps/s (flying) "
+          "| ms per loop step |")
     print("|---|---|---|---|---|---|")
+    first_step_ms = {}
     for ctrl in capacity.CONTROLLERS:
         spec = capacity.SweepSpec(ns=(args.n,), densities=(dens,), controllers=(ctrl,),
                                episodes=args.airspaces)
         compile_s, run_s, out = _timed_sweep(spec, actor, hidden, args.repeats)
         flying_steps = int(out["flight_steps"].sum())
         loop = int(out["steps"].max())
-        slots = loop * out["status"].shape[0] * out["status"].shape[1]
+        # The first 100 steps: every airspace is still live, so the slice runs at full size.
+        _, first_s, _ = _timed_sweep(spec, actor, hidden, args.repeats, max_steps=100)
+        first_step_ms[ctrl] = 1000 * first_s / 100
         print(f"| {ctrl} | {compile_s:.1f} | {run_s:.2f} | {loop} | {flying_steps / run_s / 1e6:.2f} M "
-              f"| {slots / run_s / 1e6:.2f} M |")
+              f"| {1000 * run_s / loop:.2f} (full slice: {first_step_ms[ctrl]:.2f}) |")
 
     # The forward pass alone, on one sweep step's observations (every slot of every airspace).
     rows = args.airspaces * args.n
@@ -95,15 +102,22 @@ def main() -> int:
         t0 = time.perf_counter()
         jax.block_until_ready(apply(actor, obs))
         times.append(time.perf_counter() - t0)
-    rate = flops / statistics.median(times)
+    forward_s = statistics.median(times)
+    rate = flops / forward_s
+    share = 1000 * forward_s / first_step_ms["ddpg"]
     print(f"\n| measurement | value |\n|---|---|\n"
           f"| matmul peak ({args.matmul_n}^2 float32 `jnp.dot`) | {peak / 1e9:.1f} GFLOP/s |\n"
           f"| policy forward pass, {rows} observations | {rate / 1e9:.1f} GFLOP/s = "
-          f"{100 * rate / peak:.1f}% of peak |")
+          f"{100 * rate / peak:.1f}% of peak, {1000 * forward_s:.2f} ms |\n"
+          f"| forward pass share of a full-slice `ddpg` step ({first_step_ms['ddpg']:.2f} ms) | "
+          f"{100 * share:.0f}% |")
 
-    spec = capacity.SweepSpec(ns=tuple(range(1, 21)),
-                           densities=capacity.zip_densities((0, 9, 18), (0, 1, 2), (0,)),
-                           controllers=capacity.CONTROLLERS, episodes=args.cell_episodes)
+    lists = [capacity.parse_int_list(v, name, lo=0, keep_order=True) for v, name in (
+        (capacity.DEFAULT_STATIC, "static"), (capacity.DEFAULT_DYNAMIC, "dynamic"),
+        (capacity.DEFAULT_PPZ, "ppz"))]
+    spec = capacity.SweepSpec(ns=capacity.parse_int_list(capacity.DEFAULT_NS, "n", lo=1),
+                              densities=capacity.zip_densities(*lists),
+                              controllers=capacity.CONTROLLERS, episodes=args.cell_episodes)
     compile_s, run_s, _ = _timed_sweep(spec, actor, hidden, 1)
     n_cells = len(spec.cells())
     print(f"| default sweep shape, {n_cells} cells x {args.cell_episodes} episodes | compile "

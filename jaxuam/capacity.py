@@ -33,6 +33,14 @@ from jaxuam.config import EnvLimits, EnvParams, make_stage, validate
 from jaxuam.stats import poisson_interval, wilson_interval
 
 CONTROLLERS = ("ddpg", "straight", "apf", "mvp")
+DEFAULT_NS = "1..20"
+DEFAULT_STATIC = "0,15,30"
+DEFAULT_DYNAMIC = "0,2,4"
+DEFAULT_PPZ = "0"
+"""The default sweep: N = 1..20 and three densities of scenario 2 (no PPZs): none, 15 static and
+2 dynamic obstacles, 30 and 4 (placed uniformly, 15 static obstacles block about 10% of
+straight trips)."""
+
 PLACEMENTS = ("uniform", "trip")
 """Where a sweep's obstacles and PPZs go (``SweepSpec.placement``)."""
 """Controllers a sweep can compare (``jaxuam.control``)."""
@@ -41,11 +49,19 @@ LOS_SEPARATION_M = 150.0
 """Loss of separation: two UAVs closer than this, metres (about 500 ft, the horizontal size of the
 near-mid-air-collision volume of manned aviation; three times the 50 m collision distance)."""
 
+COMPACT_FACTORS = (2, 8)
+"""A controller slice shrinks to 1/2, then 1/8 of its airspaces once its live ones fit (see
+``make_sweep``). More stages compile more copies of the step; these two pay for themselves."""
+
 PROGRESS_EVERY_STEPS = 25
 """The running sweep reports its step to the host this often."""
 
 EFFICIENCY_DIGITS = 4
 """Decimals of the reported path efficiency."""
+
+MAX_ZONE_SHARE = 0.5
+"""A density whose safety zones would cover more than this share of the usable airspace is
+refused: origins and destinations could not be kept clear of them (placement would drop many)."""
 
 DEFAULT_THRESHOLDS = (0.8, 0.95)
 """Capacity thresholds on the lower 95% bound of UAV success (the paper's level, and a strict one)."""
@@ -201,7 +217,22 @@ def check_spec(spec: SweepSpec) -> None:
         raise ValueError(f"unknown placement {spec.placement!r}; choose from {', '.join(PLACEMENTS)}")
     if spec.episodes < 1:
         raise ValueError(f"--episodes must be >= 1, got {spec.episodes}")
-    validate(spec.limits, base_params(spec))
+    params = base_params(spec)
+    validate(spec.limits, params)
+    ph, sc = params.physics, params.scenario
+    usable_m2 = spec.limits.usable_m**2
+    for d in spec.densities:
+        zones_m2 = math.pi * (
+            (d.static + d.dynamic) * (float(ph.obstacle_safety_m) + float(sc.endpoint_clearance_m)) ** 2
+            + d.ppz * (float(ph.ppz_safety_m) + float(sc.endpoint_clearance_m)) ** 2
+        )
+        if zones_m2 > MAX_ZONE_SHARE * usable_m2:
+            raise ValueError(
+                f"density {d.label} cannot be placed: its safety zones (plus the "
+                f"{float(sc.endpoint_clearance_m):g} m endpoint clearance) would cover "
+                f"{zones_m2 / usable_m2:.0%} of the usable airspace, more than "
+                f"{MAX_ZONE_SHARE:.0%}; use fewer obstacles or PPZs, or a larger --area"
+            )
 
 
 # ---------------------------------------------------------------------------------------------
@@ -327,27 +358,34 @@ def los_step(in_los: jax.Array, pos: jax.Array, flying: jax.Array) -> tuple[jax.
 
 
 def make_sweep(spec: SweepSpec, hidden: tuple[int, ...], local_sizes: tuple[int, ...],
-               devices: list, progress: Callable[[int, int, int], None] | None = None):
+               devices: list, progress: Callable[[int, int, int, int], None] | None = None,
+               max_steps: int | None = None):
     """Build the jitted ``sweep(keys, counts, actor_params) -> dict`` over all devices.
 
     ``keys`` (B, 2) and ``counts`` (B, 4) follow ``build_batch``'s layout; ``actor_params`` is the
     policy (used by the ``ddpg`` slice only). The result holds, per airspace: ``status``,
     ``collided_uav``, ``collided_obstacle``, ``flight_steps`` and ``flown_m`` (U,); ``origin``,
-    ``dest`` (U, 2); ``los_events`` (pairs entering a loss of separation) and ``steps``.
-    ``progress(device, step, flying)`` is called from inside the loop every
-    ``PROGRESS_EVERY_STEPS`` steps.
+    ``dest`` (U, 2); ``placed`` (3,) the static, dynamic and PPZ entities actually placed;
+    ``los_events`` (pairs entering a loss of separation) and ``steps``.
+    ``progress(device, slice, step, flying)`` is called from inside the loops every
+    ``PROGRESS_EVERY_STEPS`` steps (``slice``: index of the controller). ``max_steps`` cuts the
+    episodes short (benchmarks only; default: the model's 800 steps).
 
-    Determinism: every status, event and count is the same on any number of devices (tested);
-    float positions can differ in their last bit between 1 and 2 devices (measured: 27 of 1200
-    UAVs' flown distances differed by 1 ulp). The cause is in how XLA compiles the per-device
-    program; it is not the policy's matrix product (batch-size invariant when measured), nor an
-    airspace's place in the batch, and stepping fixed-size blocks did not remove it. So the path
-    efficiency is reported rounded to ``EFFICIENCY_DIGITS`` decimals.
+    The controller slices run one after the other, each in its own ``while_loop`` that stops once
+    no UAV of the slice flies. When few airspaces are left (a UAV hovering until the 800-step
+    time-out keeps a whole slice going), the live ones are gathered into smaller buffers
+    (``COMPACT_FACTORS``) that finish the run.
+
+    Determinism: the results are the same on any number of devices (tested; measured bit for bit
+    on 1 and 2 devices over 18,000 UAV flights, flown distances included). An earlier layout, all
+    slices in one loop under ``lax.cond``, differed between 1 and 2 devices in the last float bit
+    of some positions; XLA compiles a program's float arithmetic in ways that can differ with its
+    structure, so the path efficiency is still reported rounded to ``EFFICIENCY_DIGITS`` decimals.
     """
     limits = spec.limits
     env = AirspaceEnv(limits)
     params0 = base_params(spec)
-    max_steps = int(params0.physics.max_steps)
+    max_steps = int(params0.physics.max_steps) if max_steps is None else max_steps
     n_uav = limits.max_uavs
     ctrls = [_slice_actions(c, hidden, params0) for c in spec.controllers]
     offsets = np.concatenate([[0], np.cumsum(local_sizes)])
@@ -385,46 +423,77 @@ def make_sweep(spec: SweepSpec, hidden: tuple[int, ...], local_sizes: tuple[int,
     v_reset = jax.vmap(reset_one)
     v_step = jax.vmap(step_one)
 
+    def live(sl) -> jax.Array:
+        """(L,) airspaces of a slice with a UAV still flying."""
+        return jnp.any(sl[1].flying, axis=-1)
+
+    def steps_until(sl, t, ctrl, c, actor_params, device, cap):
+        """Step a slice until no UAV flies, ``max_steps``, or (``cap``) its live airspaces fit."""
+
+        def cond(carry):
+            t, sl = carry
+            n_live = jnp.sum(live(sl), dtype=jnp.int32)
+            go = (t < max_steps) & (n_live > 0)
+            return go if cap is None else go & (n_live > cap)
+
+        def body(carry):
+            t, (obs, state, acc, counts) = carry
+            action = ctrl(state, obs, counts, actor_params)
+            sl = (*v_step(obs, state, acc, counts, action), counts)
+            t = t + 1
+            if progress is not None:
+                flying = jnp.sum(sl[1].flying, dtype=jnp.int32)
+                jax.lax.cond(
+                    t % PROGRESS_EVERY_STEPS == 0,
+                    lambda: jax.debug.callback(progress, device, c, t, flying),
+                    lambda: None,
+                )
+            return t, sl
+
+        return jax.lax.while_loop(cond, body, (t, sl))
+
+    def run_slice(ctrl, c, sl, actor_params, device):
+        """All episodes of one controller slice, compacted toward the end.
+
+        The slice steps until its live airspaces fit in the next buffer size (its size over each
+        of ``COMPACT_FACTORS``); those are gathered into that buffer, which goes on the same way,
+        and the results are put back.
+        """
+        n = sl[0].shape[0]
+        caps = sorted({-(-n // f) for f in COMPACT_FACTORS if -(-n // f) < n}, reverse=True)
+
+        def go(sl, t, caps):
+            if not caps:
+                return steps_until(sl, t, ctrl, c, actor_params, device, None)
+            t, sl = steps_until(sl, t, ctrl, c, actor_params, device, caps[0])
+            idx = jnp.argsort(~live(sl), stable=True)[:caps[0]]  # the live airspaces first
+            small = jax.tree_util.tree_map(lambda x: x[idx], sl)
+            t, small = go(small, t, caps[1:])
+            return t, jax.tree_util.tree_map(lambda x, y: x.at[idx].set(y), sl, small)
+
+        return go(sl, jnp.zeros((), jnp.int32), caps)
+
     def local(keys, counts, actor_params):
         slices = []
         for c in range(len(ctrls)):
             sl = slice(int(offsets[c]), int(offsets[c + 1]))
             slices.append((*v_reset(keys[sl], counts[sl]), counts[sl]))
         device = jax.lax.axis_index("d")
-
-        def any_flying(sl):
-            return jnp.any(sl[1].flying)
-
-        def cond(carry):
-            t, sls = carry
-            return (t < max_steps) & jnp.any(jnp.stack([any_flying(s) for s in sls]))
-
-        def body(carry):
-            t, sls = carry
-            new = []
-            for ctrl, sl in zip(ctrls, sls, strict=True):
-
-                def advance(sl, ctrl=ctrl):
-                    obs, state, acc, counts = sl
-                    action = ctrl(state, obs, counts, actor_params)
-                    return (*v_step(obs, state, acc, counts, action), counts)
-
-                new.append(jax.lax.cond(any_flying(sl), advance, lambda sl: sl, sl))
-            t = t + 1
-            if progress is not None:
-                flying = sum(jnp.sum(s[1].flying, dtype=jnp.int32) for s in new)
-                jax.lax.cond(
-                    t % PROGRESS_EVERY_STEPS == 0,
-                    lambda: jax.debug.callback(progress, device, t, flying),
-                    lambda: None,
-                )
-            return t, new
-
-        t, sls = jax.lax.while_loop(cond, body, (jnp.zeros((), jnp.int32), slices))
+        done = []
+        t_end = jnp.zeros((), jnp.int32)
+        for c, (ctrl, sl) in enumerate(zip(ctrls, slices, strict=True)):
+            t, sl = run_slice(ctrl, c, sl, actor_params, device)
+            done.append(sl)
+            t_end = jnp.maximum(t_end, t)
+        sls = done
+        t = t_end
         out = {k: jnp.concatenate([s[2][k] for s in sls]) for k in sls[0][2] if k != "in_los"}
         out["status"] = jnp.concatenate([s[1].status for s in sls])
         out["origin"] = jnp.concatenate([s[1].origin for s in sls])
         out["dest"] = jnp.concatenate([s[1].dest for s in sls])
+        out["placed"] = jnp.concatenate([jnp.stack(
+            [jnp.sum(s[1].static_active, axis=-1), jnp.sum(s[1].dyn_active, axis=-1),
+             jnp.sum(s[1].ppz_active, axis=-1)], axis=-1) for s in sls])
         out["steps"] = jnp.broadcast_to(t, out["status"].shape[:1])
         return out
 
@@ -438,7 +507,7 @@ def make_sweep(spec: SweepSpec, hidden: tuple[int, ...], local_sizes: tuple[int,
 
 
 def run_batch(spec: SweepSpec, actor_params, hidden: tuple[int, ...], devices: list | None = None,
-              progress: Callable[[int, int, int], None] | None = None,
+              progress: Callable[[int, int, int, int], None] | None = None,
               ) -> tuple[Batch, dict[str, np.ndarray], dict[str, float]]:
     """Compile and run the sweep; returns the batch layout, per-airspace outcomes and timings (s)."""
     import time
@@ -504,11 +573,15 @@ def cell_stats(spec: SweepSpec, batch: Batch, out: dict[str, np.ndarray]) -> lis
             "exit": _rate((status == EXITED).sum(), flights),
             "timeout": _rate((status == TIMED_OUT).sum(), flights),
             "all_arrived": _rate(all_arrived.sum(), len(all_arrived)),
+            # Mean entities actually placed per airspace (placement leaves out an entity that has
+            # no candidate spot clear of every origin and destination).
+            "placed_static": float(out["placed"][sel][:, 0].mean()),
+            "placed_dynamic": float(out["placed"][sel][:, 1].mean()),
+            "placed_ppz": float(out["placed"][sel][:, 2].mean()),
             "los_events": los, "flight_hours": flight_h,
             "los_per_flight_hour": los / flight_h if flight_h > 0 else float("nan"),
             "los_per_flight_hour_ci95": [los_lo, los_hi],
-            # Rounded to the precision it is reported with: the last float32 bits of a flown
-            # distance vary with how XLA compiles for 1 or 2 devices (see make_sweep).
+            # Rounded to the precision it is reported with (see make_sweep on float bits).
             "path_efficiency": round(float(eff.mean()), EFFICIENCY_DIGITS) if eff.size else float("nan"),
             "mean_flight_time_s": float(ftime.mean()) if ftime.size else float("nan"),
         })

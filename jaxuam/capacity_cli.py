@@ -28,10 +28,16 @@ def parser() -> argparse.ArgumentParser:
         "once, for several obstacle densities and controllers, in one batched jitted call.",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
-    p.add_argument("--n", default="1..20", help="UAV counts: a..b, a..b:step or comma lists (1,2,5..10)")
-    p.add_argument("--static", default="0,15,30", help="static obstacles per airspace, one per density")
-    p.add_argument("--dynamic", default="0,2,4", help="dynamic obstacles per airspace, one per density")
-    p.add_argument("--ppz", default="0", help="PPZs per airspace, one per density (scenario 2 has none)")
+    from jaxuam import capacity
+
+    p.add_argument("--n", default=capacity.DEFAULT_NS,
+                   help="UAV counts: a..b, a..b:step or comma lists (1,2,5..10)")
+    p.add_argument("--static", default=capacity.DEFAULT_STATIC,
+                   help="static obstacles per airspace, one per density")
+    p.add_argument("--dynamic", default=capacity.DEFAULT_DYNAMIC,
+                   help="dynamic obstacles per airspace, one per density")
+    p.add_argument("--ppz", default=capacity.DEFAULT_PPZ,
+                   help="PPZs per airspace, one per density (scenario 2 has none)")
     p.add_argument("--episodes", type=int, default=200, help="airspaces (episodes) per cell")
     p.add_argument("--controllers", default="ddpg,straight,apf,mvp",
                    help="comma list of ddpg, straight, apf, mvp")
@@ -105,7 +111,7 @@ def load_policy_for(spec, policy: str | None):
 
 
 class Progress:
-    """Progress on stderr: loop step, UAVs still flying, elapsed time (fed from inside the jit).
+    """Progress on stderr: controller slice, its loop step, UAVs flying, elapsed time (from the jit).
 
     On a terminal one line is redrawn; otherwise (a log file) a line is written every
     ``LOG_EVERY_STEPS`` steps.
@@ -113,26 +119,30 @@ class Progress:
 
     LOG_EVERY_STEPS = 100
 
-    def __init__(self, enabled: bool, max_steps: int, total_uavs: int):
-        self.enabled, self.max_steps, self.total = enabled, max_steps, total_uavs
-        self.latest: dict[int, tuple[int, int]] = {}
-        self.logged = 0
+    def __init__(self, enabled: bool, max_steps: int, controllers: tuple[str, ...]):
+        self.enabled, self.max_steps, self.controllers = enabled, max_steps, controllers
+        self.latest: dict[int, tuple[int, int, int]] = {}
+        self.logged = (0, 0)
         self.tty = sys.stderr.isatty()
         self.t0 = time.perf_counter()
 
-    def __call__(self, device, step, flying) -> None:
+    def __call__(self, device, slice_index, step, flying) -> None:
         """Record one device's report and show it."""
-        self.latest[int(device)] = (int(step), int(flying))
+        key = (int(slice_index), int(step))
+        if key < self.latest.get(int(device), (0, 0, 0))[:2]:
+            return
+        self.latest[int(device)] = (*key, int(flying))
         if not self.enabled:
             return
-        step = min(s for s, _ in self.latest.values())
-        flying = sum(f for _, f in self.latest.values())
-        line = (f"  step {step:4d}/{self.max_steps}  UAVs flying {flying:8,d} of {self.total:,d}  "
+        c, step, _ = min(self.latest.values())
+        flying = sum(f for *_, f in self.latest.values())
+        name = self.controllers[c] if c < len(self.controllers) else str(c)
+        line = (f"  {name:8s} step {step:4d}/{self.max_steps}  UAVs flying {flying:8,d}  "
                 f"elapsed {time.perf_counter() - self.t0:6.1f} s")
         if self.tty:
             print("\r" + line, end="", file=sys.stderr, flush=True)
-        elif step >= self.logged + self.LOG_EVERY_STEPS:
-            self.logged = step - step % self.LOG_EVERY_STEPS
+        elif (c, step) >= (self.logged[0], self.logged[1] + self.LOG_EVERY_STEPS) or c > self.logged[0]:
+            self.logged = (c, step - step % self.LOG_EVERY_STEPS)
             print(line, file=sys.stderr, flush=True)
 
     def close(self) -> None:
@@ -179,7 +189,7 @@ def run(args) -> int:
     if policy_desc:
         print(f"ddpg policy: {policy_desc}")
     progress = Progress(not args.no_progress, int(capacity.base_params(spec).physics.max_steps),
-                        total_uavs)
+                        spec.controllers)
     t0 = time.perf_counter()
     try:
         batch, outcome, timing = capacity.run_batch(spec, actor, hidden, progress=progress)

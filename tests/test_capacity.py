@@ -219,6 +219,7 @@ def test_cell_statistics_on_a_known_outcome():
         "origin": np.zeros((2, 2, 2), np.float32),
         "dest": np.array([[[4100.0, 0.0], [0.0, 4100.0]], [[4100.0, 0.0], [0.0, 4100.0]]], np.float32),
         "los_events": np.array([1, 3]),
+        "placed": np.zeros((2, 3), np.int32),
         "steps": np.array([400, 400]),
     }
     (row,) = capacity.cell_stats(spec, batch, out)
@@ -266,6 +267,7 @@ def _bad(capsys, *argv):
     (["--n", ""], "empty"),
     (["--controllers", "ddpg,autopilot"], "unknown controller"),
     (["--n", "100"], "cannot be placed"),
+    (["--ppz", "0,40", "--static", "0", "--dynamic", "0"], "density 0s0d40p cannot be placed"),
     (["--static", "0,9", "--dynamic", "0,1,2"], "equal length"),
     (["--area", "10x20"], "square"),
     (["--threshold", "1.5"], "threshold"),
@@ -327,6 +329,7 @@ def test_small_sweep_end_to_end_and_two_devices_equal_one(tmp_path):
         outcomes = sum(float(r[k]) for k in ("success", "collision", "ppz_entry", "exit", "timeout"))
         assert outcomes == pytest.approx(1.0)
         assert float(r["success_lo"]) <= float(r["success"]) <= float(r["success_hi"])
+        assert float(r["placed_static"]) == float(r["n_static"])  # 3 obstacles always fit
     summary = json.loads((tmp_path / "one" / "sweep.json").read_text())
     assert {c["controller"] for c in summary["capacity"]["0.8"]} == set(capacity.CONTROLLERS)
     for name in ("fig08_crossing_distances", "fig09_crossing_speed_accel", "fig10_success",
