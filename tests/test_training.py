@@ -460,3 +460,25 @@ def test_two_seeds_sharded_over_two_devices_equal_one_device_bit_for_bit(two_dev
     two_dir = two_device_run()
     assert read_metrics(two_dir / "metrics.csv") == one
     assert (two_dir / "policy.msgpack").read_bytes() == (one_dir / "policy.msgpack").read_bytes()
+
+
+def test_multi_uav_training_stores_every_flying_uav_and_no_absent_slot():
+    """In ``swarm``/``traffic`` the UAVs share the policy: each flying UAV is one transition."""
+    from jaxuam.config import make_stage
+    from jaxuam.training import make_train
+
+    limits, params = make_stage("traffic", limits_overrides={"max_uavs": 4},
+                                scenario_overrides={"n_uavs": 3})
+    cfg = small_config(n_envs=2, chunk_steps=20, learning_starts=10**6, seeds=1)
+    init, chunk = make_train(cfg, limits)
+    ts = jax.jit(init)(jax.random.PRNGKey(0), params)
+    ts, metrics = jax.jit(chunk)(ts, params)
+    size = int(ts.buffer.size)
+    # 2 airspaces x 3 UAVs x 20 steps, less the steps of UAVs that ended (and were reset) early.
+    assert 0 < size <= 2 * 3 * 20
+    assert size > 2 * 20  # more than one UAV per airspace was recorded
+    data = jax.device_get(ts.buffer.data)
+    written = data.obs[:size]
+    # An absent slot observes all zeros; no written transition comes from one.
+    assert np.all(np.any(written != 0.0, axis=-1))
+    assert np.all(data.obs[size:] == 0.0)
