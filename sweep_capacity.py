@@ -14,7 +14,8 @@ from __future__ import annotations
 
 import sys
 
-from jaxuam.capacity_cli import main, set_cpu_devices
+from jaxuam.capacity_cli import main
+from jaxuam.hostdevices import set_cpu_devices
 
 if __name__ == "__main__":
     set_cpu_devices()

@@ -16,7 +16,6 @@ Exit status: 0 on success, 2 on bad input (with one line saying why), 3 if train
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 
 
@@ -56,13 +55,6 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
-def _set_cpu_devices() -> None:
-    """One JAX CPU device per core, so that seeds shard over cores (before jax is imported)."""
-    flags = os.environ.get("XLA_FLAGS", "")
-    if "xla_force_host_platform_device_count" not in flags:
-        os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={os.cpu_count() or 1}"
-
-
 def main(argv: list[str] | None = None) -> int:
     """Parse arguments and run; returns the exit status."""
     parser = _parser()
@@ -87,7 +79,9 @@ def main(argv: list[str] | None = None) -> int:
     if len(exclusive) > 1:
         return bad(f"--{exclusive[0]} and --{exclusive[1]} cannot be combined")
 
-    _set_cpu_devices()
+    from jaxuam.hostdevices import set_cpu_devices
+
+    set_cpu_devices()
     from jaxuam.runio import RunError
     from jaxuam.training import TrainingDivergedError, run_cli
 

@@ -24,7 +24,9 @@ import statistics
 import sys
 import time
 
-os.environ.setdefault("XLA_FLAGS", f"--xla_force_host_platform_device_count={os.cpu_count() or 1}")
+from jaxuam.hostdevices import set_cpu_devices
+
+set_cpu_devices()
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402

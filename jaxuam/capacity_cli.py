@@ -57,13 +57,6 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
-def set_cpu_devices() -> None:
-    """One JAX CPU device per core, so the batch shards over cores (call before importing jax)."""
-    flags = os.environ.get("XLA_FLAGS", "")
-    if "xla_force_host_platform_device_count" not in flags:
-        os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={os.cpu_count() or 1}"
-
-
 def spec_from_args(args):
     """The ``SweepSpec`` the arguments describe; ``SweepInputError`` for anything malformed."""
     from jaxuam import capacity

@@ -132,6 +132,15 @@ def plot_rate_vs_n(rows: list[dict], key: str, ylabel: str, path: Path) -> Path:
     return path
 
 
+def _finish(fig, axes, title: str, path: Path) -> Path:
+    """Grid every panel, title the figure, save it; returns ``path``."""
+    for ax in np.ravel(axes):
+        ax.grid(alpha=0.3)
+    fig.suptitle(title)
+    _save(fig, path)
+    return path
+
+
 def _ppz_distance(traj: dict) -> np.ndarray:
     """(T, U) distance from each UAV to the nearest active PPZ centre, metres."""
     d = np.linalg.norm(traj["pos"][:, :, None, :] - traj["ppz_pos"][None, None], axis=-1)
@@ -160,11 +169,7 @@ def plot_crossing(traj: dict, out_dir: Path, title: str) -> list[Path]:
     axes[1].set(xlabel="time (s)", ylabel="distance to PPZ centre (m)", title="(b) Fig. 8b")
     axes[1].legend(fontsize=8)
     _draw_map(axes[2], traj, [0])
-    for ax in axes:
-        ax.grid(alpha=0.3)
-    fig.suptitle(title)
-    p8 = out_dir / "fig08_crossing_distances.png"
-    _save(fig, p8)
+    p8 = _finish(fig, axes, title, out_dir / "fig08_crossing_distances.png")
     fig, axes = plt.subplots(1, 2, figsize=(10, 4))
     speed = np.linalg.norm(traj["vel"][live, 0], axis=-1)
     accel = traj["accel_mps2"][live, 0]
@@ -174,12 +179,7 @@ def plot_crossing(traj: dict, out_dir: Path, title: str) -> list[Path]:
     axes[1].plot(t, accel[:, 1], label="a_y")
     axes[1].set(xlabel="time (s)", ylabel="acceleration (m/s^2)", title="(b) Fig. 9b")
     axes[1].legend(fontsize=8)
-    for ax in axes:
-        ax.grid(alpha=0.3)
-    fig.suptitle(title)
-    p9 = out_dir / "fig09_crossing_speed_accel.png"
-    _save(fig, p9)
-    return [p8, p9]
+    return [p8, _finish(fig, axes, title, out_dir / "fig09_crossing_speed_accel.png")]
 
 
 def _draw_map(ax, traj: dict, uavs: list[int]) -> None:
@@ -255,9 +255,4 @@ def plot_swarm(traj: dict, out_dir: Path, title: str, n_show: int = 5) -> list[P
     axes[1].legend(fontsize=8)
     axes[2].set(xlabel="time (s)", ylabel="speed (m/s)", title="(c) Fig. 13c")
     axes[0].legend(fontsize=8)
-    for ax in axes:
-        ax.grid(alpha=0.3)
-    fig.suptitle(title)
-    p13 = out_dir / "fig13_swarm_time_series.png"
-    _save(fig, p13)
-    return [p12, p13]
+    return [p12, _finish(fig, axes, title, out_dir / "fig13_swarm_time_series.png")]
