@@ -256,9 +256,6 @@ def write_figures(spec, rows: list[dict], out: Path, actor, hidden: tuple[int, .
 def main(argv: list[str] | None = None) -> int:
     """Parse, run, and turn bad input into one line and exit status 2."""
     args = parser().parse_args(argv)
-    if args.episodes < 1:
-        print(f"sweep_capacity.py: error: --episodes must be >= 1, got {args.episodes}", file=sys.stderr)
-        return 2
     try:
         return run(args)
     except SweepInputError as err:
