@@ -24,9 +24,6 @@ from flax import struct
 G_MPS2 = 9.80665
 """Standard gravity, m/s^2 (the paper states acceleration in units of g)."""
 
-OBS_SIZE = 8
-"""Observation width: d_f (2), nearest obstacle (2), nearest PPZ (2), velocity (2). Paper Eq. 3."""
-
 ACTION_SIZE = 2
 """Action width: (ax, ay) in [-1, 1], scaled to +-0.3 g. Paper Eq. 4."""
 
@@ -66,6 +63,8 @@ class EnvLimits:
             fallback covers the case where none qualifies).
         placement_candidates: candidate placements per obstacle or PPZ; the first one clear of
             every origin and destination is taken, otherwise the entity is left out (inactive).
+        obs_layout: name of the observation layout (``jaxuam.airspace.sensing.OBS_LAYOUTS``);
+            ``"paper"``: the paper's 8 values (Eq. 3).
     """
 
     max_uavs: int = 1
@@ -78,6 +77,7 @@ class EnvLimits:
     origin_cell_factor: float = 1.25
     destination_candidates: int = 16
     placement_candidates: int = 8
+    obs_layout: str = "paper"
 
     def __post_init__(self) -> None:
         for name in ("max_uavs", "destination_candidates", "placement_candidates"):
@@ -94,6 +94,24 @@ class EnvLimits:
             )
         if not self.origin_cell_factor >= 1.0:
             raise ValueError(f"origin_cell_factor must be >= 1, got {self.origin_cell_factor}")
+        from jaxuam.airspace.sensing import OBS_LAYOUTS  # here: sensing's package imports config
+
+        if self.obs_layout not in OBS_LAYOUTS:
+            raise ValueError(
+                f"unknown obs_layout {self.obs_layout!r}; choose one of {', '.join(OBS_LAYOUTS)}"
+            )
+
+    @property
+    def layout(self):
+        """The ``ObsLayout`` that ``obs_layout`` names."""
+        from jaxuam.airspace.sensing import OBS_LAYOUTS
+
+        return OBS_LAYOUTS[self.obs_layout]
+
+    @property
+    def obs_size(self) -> int:
+        """Observation values per UAV in this layout."""
+        return self.layout.size
 
     @property
     def usable_m(self) -> float:

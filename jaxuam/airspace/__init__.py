@@ -1,7 +1,7 @@
 """The pure-JAX airspace simulator (see ``env.py`` for the API)."""
 
-from jaxuam.airspace.env import AirspaceEnv, AutoResetEnv
-from jaxuam.airspace.sensing import OBS_SLICES, SENTINEL, observe
+from jaxuam.airspace.env import ActionSpace, AirspaceEnv, AutoResetEnv, ObsSpace
+from jaxuam.airspace.sensing import OBS_LAYOUTS, OBS_SLICES, SENTINEL, ObsLayout, observe
 from jaxuam.airspace.state import (
     ABSENT,
     ARRIVED,
@@ -16,7 +16,7 @@ from jaxuam.airspace.state import (
 )
 
 __all__ = [
-    "ABSENT", "ARRIVED", "COLLIDED", "END_STATES", "ENTERED_PPZ", "EXITED", "FLYING", "OBS_SLICES",
-    "SENTINEL", "STATUS_NAMES", "TIMED_OUT", "AirspaceEnv", "AirspaceState", "AutoResetEnv",
-    "observe",
+    "ABSENT", "ARRIVED", "COLLIDED", "END_STATES", "ENTERED_PPZ", "EXITED", "FLYING", "OBS_LAYOUTS",
+    "OBS_SLICES", "SENTINEL", "STATUS_NAMES", "TIMED_OUT", "ActionSpace", "AirspaceEnv",
+    "AirspaceState", "AutoResetEnv", "ObsLayout", "ObsSpace", "observe",
 ]

@@ -7,9 +7,10 @@ One ``AirspaceEnv`` holds only static limits; everything else is an explicit arg
     obs, state = env.reset(key, params)
     obs, state, reward, terminated, truncated, info = env.step(key, state, action, params)
 
-Arrays are per UAV: ``action`` (U, 2) in [-1, 1] (scaled to +-0.3 g), ``obs`` (U, 8), ``reward``,
-``terminated`` (an event ended the UAV this step) and ``truncated`` (it timed out this step) (U,).
-Step order: dynamics -> events -> reward -> sensing (DESIGN.md, "Data flows one way").
+Arrays are per UAV: ``action`` (U, 2) in [-1, 1] (scaled to +-0.3 g), ``obs`` (U, size) in the
+layout ``limits.obs_layout`` (``observation_space`` says its size, names, slices and bounds),
+``reward``, ``terminated`` (an event ended the UAV this step) and ``truncated`` (it timed out this
+step) (U,). Step order: dynamics -> events -> reward -> sensing (``docs/design.md``, "A step").
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from dataclasses import dataclass
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from jaxuam.airspace.dynamics import integrate_uavs, move_dynamic, sanitize_action
 from jaxuam.airspace.events import detect
@@ -26,9 +28,30 @@ from jaxuam.airspace.reward import destination_term, reward_eq8
 from jaxuam.airspace.scenario import reset_state
 from jaxuam.airspace.sensing import sense
 from jaxuam.airspace.state import FLYING, AirspaceState
-from jaxuam.config import EnvLimits, EnvParams
+from jaxuam.config import ACTION_SIZE, EnvLimits, EnvParams
 
 StepResult = tuple[jax.Array, AirspaceState, jax.Array, jax.Array, jax.Array, dict]
+
+
+@dataclass(frozen=True)
+class ObsSpace:
+    """What one UAV's observation is: its layout's name, size, value names, slices and bounds."""
+
+    layout: str
+    size: int
+    names: tuple[str, ...]
+    slices: dict[str, slice]
+    low: np.ndarray
+    high: np.ndarray
+
+
+@dataclass(frozen=True)
+class ActionSpace:
+    """One UAV's action: ``size`` values in [low, high], scaled by the environment to +-0.3 g."""
+
+    size: int = ACTION_SIZE
+    low: float = -1.0
+    high: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -37,14 +60,24 @@ class AirspaceEnv:
 
     limits: EnvLimits
 
+    def observation_space(self, params: EnvParams) -> ObsSpace:
+        """The observation of one UAV in this environment's layout (bounds hold for ``params``)."""
+        layout = self.limits.layout
+        low, high = layout.bounds(self.limits.area_m, params)
+        return ObsSpace(layout.name, layout.size, layout.names, layout.slices, low, high)
+
+    def action_space(self) -> ActionSpace:
+        """The action of one UAV."""
+        return ActionSpace()
+
     def reset(self, key: jax.Array, params: EnvParams) -> tuple[jax.Array, AirspaceState]:
-        """Draw a fresh airspace. Returns (obs (U, 8), state)."""
+        """Draw a fresh airspace. Returns (obs (U, size), state)."""
         state = reset_state(key, self.limits, params)
-        return sense(state, params).obs, state
+        return self.observe(state, params), state
 
     def observe(self, state: AirspaceState, params: EnvParams) -> jax.Array:
-        """(U, 8) observation of ``state``."""
-        return sense(state, params).obs
+        """(U, size) observation of ``state`` in this environment's layout."""
+        return sense(state, params, self.limits.obs_layout).obs
 
     def step(self, key: jax.Array, state: AirspaceState, action: jax.Array,
              params: EnvParams) -> StepResult:
@@ -75,7 +108,7 @@ class AirspaceEnv:
             time1, self.limits.area_m, params,
         )
         new_state = moved.replace(status=ev.status)
-        sensed = sense(new_state, params)
+        sensed = sense(new_state, params, self.limits.obs_layout)
         # The step's direction from the integrated displacement, not pos1 - pos0: positions near
         # 10 km hold ~1e-3 m in float32, too coarse for the direction of a slow UAV.
         e_move = unit(jnp.where(flying[:, None], 0.5 * (state.vel + vel1), 0.0))
@@ -115,6 +148,14 @@ class AutoResetEnv:
     def limits(self) -> EnvLimits:
         """The wrapped environment's static limits."""
         return self.env.limits
+
+    def observation_space(self, params: EnvParams) -> ObsSpace:
+        """Same as ``AirspaceEnv.observation_space``."""
+        return self.env.observation_space(params)
+
+    def action_space(self) -> ActionSpace:
+        """Same as ``AirspaceEnv.action_space``."""
+        return self.env.action_space()
 
     def reset(self, key: jax.Array, params: EnvParams) -> tuple[jax.Array, AirspaceState]:
         """Same as ``AirspaceEnv.reset``."""

@@ -1,7 +1,11 @@
-"""What each UAV senses: the nearest obstacle and PPZ, and the 8-value observation vector.
+"""What each UAV senses: the nearest obstacle and PPZ, and the observation layouts built from it.
 
-Observation layout (the same for every stage, so any policy transfers to any stage; paper Eq. 3
-and the obstacle environment of Training):
+A layout (``ObsLayout``) is chosen by the static ``EnvLimits.obs_layout`` and registered in
+``OBS_LAYOUTS``; it names its fields, their widths and bounds, and encodes the observation. To add
+one, write its ``encode`` here, register it, and add the same layout to ``jaxuam.reference``.
+
+The paper's layout ``"paper"`` (the same for every stage, so any policy transfers to any stage;
+paper Eq. 3 and the obstacle environment of Training):
 
     [0:2] d_f / position_scale_m       vector to the destination
     [2:4] e_O * closeness_O            nearest obstacle (static, dynamic or another flying UAV)
@@ -17,19 +21,20 @@ entity takes as it recedes out of range, so the observation is continuous when o
 
 from __future__ import annotations
 
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 
 from jaxuam.airspace.geometry import unit
 from jaxuam.airspace.state import AirspaceState
-from jaxuam.config import EnvParams
-
-OBS_SLICES = {"dest": slice(0, 2), "obstacle": slice(2, 4), "ppz": slice(4, 6), "vel": slice(6, 8)}
-"""Where each quantity sits in the observation vector."""
 
 SENTINEL = (0.0, 0.0)
-"""Value of the obstacle / PPZ slots when nothing is present or in range."""
+"""Value of the obstacle / PPZ slots of the paper layout when nothing is present or in range."""
 
 
 @struct.dataclass
@@ -37,7 +42,7 @@ class Sensed:
     """Sensing of every UAV of one airspace.
 
     Attributes:
-        obs: (U, 8) observation vectors (layout in the module docstring).
+        obs: (U, size) observation vectors of the layout (the paper's in the module docstring).
         toward_obstacle: (U, 2) unit vector to the nearest obstacle (zero if none).
         obstacle_closeness: (U,) in [0, 1]; 0 when none is in range.
         toward_ppz: (U, 2) unit vector to the nearest PPZ centre (zero if none).
@@ -91,8 +96,8 @@ def obstacle_positions(state: AirspaceState) -> tuple[jax.Array, jax.Array]:
     return pos, mask
 
 
-def sense(state: AirspaceState, params: EnvParams) -> Sensed:
-    """Sense every UAV's surroundings and build its observation. Absent UAVs read all zeros."""
+def sense(state: AirspaceState, params, layout: str = "paper") -> Sensed:
+    """Sense every UAV's surroundings and encode its observation. Absent UAVs read all zeros."""
     ph, se = params.physics, params.sensing
     n_uav = state.pos.shape[0]
     ent_pos, ent_mask = obstacle_positions(state)
@@ -106,19 +111,121 @@ def sense(state: AirspaceState, params: EnvParams) -> Sensed:
     c_obs = _closeness(obs_dist, ph.obstacle_safety_m, se.obstacle_range_m)
     c_ppz = _closeness(ppz_dist, ph.ppz_safety_m, se.ppz_range_m)
     e_obs, e_ppz = unit(obs_vec), unit(ppz_vec)
-    obs = jnp.concatenate(
+    sensed = Sensed(jnp.zeros((n_uav, 0)), e_obs, c_obs, e_ppz, c_ppz, obs_dist)
+    obs = OBS_LAYOUTS[layout].encode(state, sensed, params)
+    obs = jnp.where(state.active[:, None], obs, 0.0).astype(jnp.float32)
+    return sensed.replace(obs=obs)
+
+
+def observe(state: AirspaceState, params, layout: str = "paper") -> jax.Array:
+    """(U, size) observation of every UAV in ``layout`` (the paper's: see the module docstring)."""
+    return sense(state, params, layout).obs
+
+
+# ---------------------------------------------------------------------------------------------
+# Observation layouts
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ObsField:
+    """One named group of observation values: ``width`` values, each in ``[-bound, bound]``.
+
+    ``bound`` is a number, or ``"dest"``: the destination-vector bound that depends on the
+    airspace size (``ObsLayout.bounds``).
+    """
+
+    name: str
+    width: int
+    bound: float | str
+    meaning: str
+
+
+@dataclass(frozen=True)
+class ObsLayout:
+    """An observation layout: its fields in order and the function that encodes them.
+
+    ``encode(state, sensed, params) -> (U, size)`` runs inside ``jit``; ``sense`` zeroes absent
+    UAVs' rows afterwards.
+    """
+
+    name: str
+    fields: tuple[ObsField, ...]
+    encode: Callable[[AirspaceState, Sensed, object], jax.Array]
+
+    @property
+    def size(self) -> int:
+        """Values per UAV."""
+        return sum(f.width for f in self.fields)
+
+    @property
+    def slices(self) -> dict[str, slice]:
+        """Where each field sits in the observation vector."""
+        out, start = {}, 0
+        for f in self.fields:
+            out[f.name] = slice(start, start + f.width)
+            start += f.width
+        return out
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """One name per value, e.g. ``dest_x``, ``dest_y`` (``field_i`` beyond two values)."""
+        out: list[str] = []
+        for f in self.fields:
+            suffixes = ("x", "y") if f.width == 2 else tuple(str(i) for i in range(f.width))
+            out += [f"{f.name}_{s}" for s in suffixes]
+        return tuple(out)
+
+    def bounds(self, area_m: float, params) -> tuple[np.ndarray, np.ndarray]:
+        """(low, high) float32 bounds of every value, for ``area_m`` and ``params``.
+
+        The destination vector ``(dest - pos) / position_scale_m``: the destination lies inside
+        ``[0, area_m]^2``, a flying UAV too except on the step that ends it by exiting, which moves
+        it at most ``max_speed_mps * dt_s`` past the border (the trapezoidal step moves
+        ``(|v| + |v'|) / 2 * dt``), so ``|d_f| <= sqrt(2) (area_m + v_max dt) / scale``, a bound
+        on the norm and hence on each component.
+        """
+        ph, se = params.physics, params.sensing
+        reach_m = area_m + float(ph.max_speed_mps) * float(ph.dt_s)
+        dest_bound = math.sqrt(2.0) * reach_m / float(se.position_scale_m)
+        high = np.concatenate([
+            np.full(f.width, dest_bound if f.bound == "dest" else f.bound, np.float32)
+            for f in self.fields
+        ])
+        return -high, high
+
+    def describe(self) -> list[str]:
+        """One line per field (``policy.json`` records it)."""
+        return [f"{f.name} ({f.width}): {f.meaning}" for f in self.fields]
+
+
+def _encode_paper(state: AirspaceState, sensed: Sensed, params) -> jax.Array:
+    """The paper's 8 values: ``[d_f / scale, e_O c_O, e_PPZ c_PPZ, v / v_max]``."""
+    ph, se = params.physics, params.sensing
+    return jnp.concatenate(
         [
             (state.dest - state.pos) / se.position_scale_m,
-            e_obs * c_obs[:, None],
-            e_ppz * c_ppz[:, None],
+            sensed.toward_obstacle * sensed.obstacle_closeness[:, None],
+            sensed.toward_ppz * sensed.ppz_closeness[:, None],
             state.vel / ph.max_speed_mps,
         ],
         axis=-1,
     )
-    obs = jnp.where(state.active[:, None], obs, 0.0).astype(jnp.float32)
-    return Sensed(obs, e_obs, c_obs, e_ppz, c_ppz, obs_dist)
 
 
-def observe(state: AirspaceState, params: EnvParams) -> jax.Array:
-    """(U, 8) observation of every UAV (see the module docstring for the layout)."""
-    return sense(state, params).obs
+PAPER_LAYOUT = ObsLayout(
+    name="paper",
+    fields=(
+        ObsField("dest", 2, "dest", "d_f / position_scale_m, vector to the destination"),
+        ObsField("obstacle", 2, 1.0, "e_O * closeness of the nearest obstacle or UAV"),
+        ObsField("ppz", 2, 1.0, "e_PPZ * closeness of the nearest PPZ"),
+        ObsField("vel", 2, 1.0, "v / max_speed_mps"),
+    ),
+    encode=_encode_paper,
+)
+
+OBS_LAYOUTS: dict[str, ObsLayout] = {PAPER_LAYOUT.name: PAPER_LAYOUT}
+"""Every observation layout by name; ``EnvLimits.obs_layout`` picks one."""
+
+OBS_SLICES = PAPER_LAYOUT.slices
+"""Where each quantity sits in the paper layout's observation vector."""
