@@ -1,4 +1,4 @@
-"""Estimate how many UAVs an airspace can carry (thin CLI over ``jaxuam.capacity``).
+"""Estimate how many UAVs an airspace can carry (thin CLI over ``jaxuam.sweep.cli``).
 
 Examples::
 
@@ -8,15 +8,14 @@ Examples::
     python sweep_capacity.py --policy runs/my-run/traffic   # another trained policy
 
 Exit status: 0 on success, 2 on bad input (one line saying why), 130 when interrupted.
+The same command is installed as ``jaxuam-sweep``.
 """
 
 from __future__ import annotations
 
 import sys
 
-from jaxuam.capacity_cli import main
-from jaxuam.hostdevices import set_cpu_devices
+from jaxuam.sweep.cli import main
 
 if __name__ == "__main__":
-    set_cpu_devices()
     sys.exit(main())

@@ -30,6 +30,10 @@ ACTION_SIZE = 2
 STAGES = ("free", "ppz", "dense", "crossing", "swarm", "traffic")
 """Stage presets (DESIGN.md, "Stages")."""
 
+LOS_SEPARATION_M = 150.0
+"""Loss of separation: two UAVs closer than this, metres (about 500 ft, the horizontal size of the
+near-mid-air-collision volume of manned aviation; three times the 50 m collision distance)."""
+
 REWARD_KINDS = {"dot": 0, "distance": 1}
 """Destination-term of the reward: the dot-product term (Eq. 7) or the distance term (Eq. 6)."""
 
@@ -256,23 +260,94 @@ def _check_int(name: str, value: object, lo: int, hi: int | None) -> None:
         raise ValueError(f"{name} must be {allowed}, got {value!r}")
 
 
+def _first_bad(value: object, bad: np.ndarray) -> str:
+    """The value to quote in an error: the scalar itself, or the first bad element of a batch."""
+    arr = np.asarray(value)
+    if arr.ndim == 0:
+        return repr(arr.item())
+    index = tuple(int(i) for i in np.argwhere(np.broadcast_to(bad, arr.shape))[0])
+    return f"{arr[index].item()!r} (at index {index} of a batch of shape {arr.shape})"
+
+
+def _float_array(name: str, value: object) -> np.ndarray:
+    try:
+        return np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"{name} must be a number, got {value!r}") from err
+
+
+def _check_finite(name: str, value: object) -> None:
+    """Raise ``ValueError`` unless every element of ``value`` is finite (not NaN, not +-inf)."""
+    bad = ~np.isfinite(_float_array(name, value))
+    if np.any(bad):
+        raise ValueError(f"{name} must be finite, got {_first_bad(value, bad)}")
+
+
 def _check_positive(name: str, value: object) -> None:
-    arr = np.asarray(value, dtype=np.float64)
-    if not np.all(np.isfinite(arr)) or np.any(arr <= 0):
-        raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+    arr = _float_array(name, value)
+    bad = ~(np.isfinite(arr) & (arr > 0))
+    if np.any(bad):
+        raise ValueError(f"{name} must be a finite number > 0, got {_first_bad(value, bad)}")
+
+
+def _check_non_negative(name: str, value: object) -> None:
+    arr = _float_array(name, value)
+    bad = ~(np.isfinite(arr) & (arr >= 0))
+    if np.any(bad):
+        raise ValueError(f"{name} must be a finite number >= 0, got {_first_bad(value, bad)}")
 
 
 def _check_fraction_range(name: str, lo: object, hi: object) -> None:
-    lo_a, hi_a = np.asarray(lo, np.float64), np.asarray(hi, np.float64)
-    if np.any(lo_a < 0) or np.any(hi_a > 1) or np.any(lo_a > hi_a):
+    lo_a, hi_a = _float_array(f"{name}_t_lo", lo), _float_array(f"{name}_t_hi", hi)
+    # Written as "not (all good)" so that a NaN fails instead of slipping through a comparison.
+    if not np.all((lo_a >= 0) & (hi_a <= 1) & (lo_a <= hi_a)):
         raise ValueError(f"{name}_t_lo / {name}_t_hi must satisfy 0 <= lo <= hi <= 1, got {lo}, {hi}")
+
+
+_POSITIVE_FIELDS = {
+    "physics": (
+        "dt_s", "max_accel_mps2", "max_speed_mps", "arrival_radius_m", "obstacle_safety_m",
+        "ppz_safety_m", "dyn_speed_min_mps", "dyn_half_path_m",
+    ),
+    "scenario": ("min_trip_m",),
+    "sensing": ("obstacle_range_m", "ppz_range_m", "position_scale_m"),
+    "reward": (),
+}
+"""Float fields that must be > 0 (and finite)."""
+
+_NON_NEGATIVE_FIELDS = {
+    "scenario": ("endpoint_clearance_m", "static_lateral_m", "ppz_lateral_m"),
+}
+"""Float fields that must be >= 0 (and finite): clearances and lateral offsets."""
+
+
+def _float_field_names(obj: object) -> tuple[str, ...]:
+    """The fields of a params dataclass declared ``float`` (ints are checked by ``_check_int``)."""
+    return tuple(f.name for f in dataclasses.fields(obj) if f.type in ("float", float))
+
+
+def _check_float_fields(params: EnvParams) -> None:
+    """Every float field of every params group: finite, and > 0 or >= 0 where that is required."""
+    for group in ("physics", "scenario", "sensing", "reward"):
+        obj = getattr(params, group)
+        positive = _POSITIVE_FIELDS.get(group, ())
+        non_negative = _NON_NEGATIVE_FIELDS.get(group, ())
+        for name in _float_field_names(obj):
+            value = getattr(obj, name)
+            if name in positive:
+                _check_positive(name, value)
+            elif name in non_negative:
+                _check_non_negative(name, value)
+            else:
+                _check_finite(name, value)
 
 
 def validate(limits: EnvLimits, params: EnvParams) -> None:
     """Check a configuration in Python, before anything compiles.
 
     Works on concrete (possibly batched) params. Raises ``ValueError`` naming the field and its
-    allowed range: counts over the maxima, non-positive sizes, impossible placements.
+    allowed range: counts over the maxima, non-finite numbers (NaN or infinite, in any float
+    field), non-positive sizes, negative clearances or offsets, impossible placements.
     """
     sc, ph = params.scenario, params.physics
     _check_int("n_uavs", sc.n_uavs, 1, limits.max_uavs)
@@ -281,11 +356,9 @@ def validate(limits: EnvLimits, params: EnvParams) -> None:
     _check_int("n_ppz", sc.n_ppz, 0, limits.max_ppz)
     _check_int("uniform_placement", sc.uniform_placement, 0, 1)
     _check_int("max_steps", ph.max_steps, 1, None)
-    for name in (
-        "dt_s", "max_accel_mps2", "max_speed_mps", "arrival_radius_m", "obstacle_safety_m",
-        "ppz_safety_m", "dyn_speed_min_mps", "dyn_half_path_m",
-    ):
-        _check_positive(name, getattr(ph, name))
+    _check_int("reward kind", params.reward.kind, 0, len(REWARD_KINDS) - 1)
+    # From here on every float is finite, so the comparisons below cannot be fooled by a NaN.
+    _check_float_fields(params)
     if np.any(np.asarray(ph.dyn_speed_max_mps) < np.asarray(ph.dyn_speed_min_mps)):
         raise ValueError("dyn_speed_max_mps must be >= dyn_speed_min_mps")
     # A dynamic obstacle turns back at most once per step (dynamics.move_dynamic).
@@ -295,10 +368,6 @@ def validate(limits: EnvLimits, params: EnvParams) -> None:
             f"dyn_half_path_m must be >= dyn_speed_max_mps * dt_s / 2 = {np.max(min_half_path):g} m "
             f"(one turn-back per step), got {ph.dyn_half_path_m}"
         )
-    _check_int("reward kind", params.reward.kind, 0, len(REWARD_KINDS) - 1)
-    for name in ("obstacle_range_m", "ppz_range_m", "position_scale_m"):
-        _check_positive(name, getattr(params.sensing, name))
-    _check_positive("min_trip_m", sc.min_trip_m)
     for name in ("static", "dyn", "ppz"):
         _check_fraction_range(name, getattr(sc, f"{name}_t_lo"), getattr(sc, f"{name}_t_hi"))
     n_max = int(np.max(np.asarray(sc.n_uavs)))

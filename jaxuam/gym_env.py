@@ -10,6 +10,20 @@ use ``AirspaceEnv`` directly under ``jax.vmap``. Install the extra with ``pip in
     obs, info = env.reset(seed=0)
     obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
 
+Importing this module also registers it with gymnasium as ``jaxuam/Airspace-v0`` (``ENV_ID``);
+keyword arguments of ``gym.make`` / ``gym.make_vec`` go to ``JaxUamEnv``::
+
+    import gymnasium as gym
+    import jaxuam.gym_env  # noqa: F401  (registers the id)
+
+    env = gym.make("jaxuam/Airspace-v0", stage="ppz")
+    envs = gym.make_vec("jaxuam/Airspace-v0", num_envs=8, vectorization_mode="sync", stage="free")
+
+With only gymnasium imported, ``gym.make("jaxuam.gym_env:jaxuam/Airspace-v0", ...)`` imports this
+module first (gymnasium 1.x has no plugin entry points: a registered id needs its module imported).
+The id has no ``max_episode_steps``, so ``gym.make`` adds no ``TimeLimit``: the environment
+truncates by itself at ``max_steps`` (800), and an event on the last step stays a termination.
+
 ``terminated`` is an event (arrival, collision, PPZ entry, exit); ``truncated`` is the time-out at
 ``max_steps``. The jitted ``reset`` / ``step`` are compiled once per ``EnvLimits`` and shared by
 every instance (params are traced arguments, so both reward kinds share one program).
@@ -18,7 +32,6 @@ every instance (params are traced arguments, so both reward kinds share one prog
 from __future__ import annotations
 
 import functools
-import math
 from collections.abc import Callable
 from typing import Any
 
@@ -34,9 +47,11 @@ except ImportError as exc:  # pragma: no cover - exercised only without the extr
     ) from exc
 
 from jaxuam.airspace.env import AirspaceEnv
-from jaxuam.airspace.sensing import OBS_SLICES
 from jaxuam.airspace.state import STATUS_NAMES, AirspaceState
-from jaxuam.config import ACTION_SIZE, OBS_SIZE, EnvLimits, EnvParams, make_stage
+from jaxuam.config import ACTION_SIZE, EnvLimits, EnvParams, make_stage
+
+ENV_ID = "jaxuam/Airspace-v0"
+"""The gymnasium id under which ``JaxUamEnv`` is registered."""
 
 EVENT_KEYS = (
     "arrived", "collided", "collided_static", "collided_dynamic", "collided_uav", "entered_ppz",
@@ -49,7 +64,7 @@ EVENT_KEYS = (
 def _compiled(limits: EnvLimits) -> tuple[Callable, Callable]:
     """Jitted (reset, step) for ``limits``, each returning only what the adapter needs.
 
-    ``reset(key, params) -> (key', obs (U, 8), state)`` and
+    ``reset(key, params) -> (key', obs (U, obs_size), state)`` and
     ``step(key, state, action, params) -> (key', obs, state, reward, terminated, truncated, info)``.
     Each splits the key it is given and hands back the unused half, so no key is used twice.
     """
@@ -72,8 +87,9 @@ def _compiled(limits: EnvLimits) -> tuple[Callable, Callable]:
 class JaxUamEnv(gym.Env):
     """One UAV flying to its destination in one airspace of a stage preset.
 
-    Observation (8,) float32 (layout in ``jaxuam.airspace.sensing``): destination vector, nearest
-    obstacle, nearest PPZ, velocity. Action (2,) float32 in [-1, 1]: acceleration per axis as a
+    Observation (obs_size,) float32 in the layout ``limits.obs_layout`` (``jaxuam.airspace.sensing``;
+    the paper's 8 values: destination vector, nearest obstacle, nearest PPZ, velocity), bounded by
+    ``AirspaceEnv.observation_space``. Action (2,) float32 in [-1, 1]: acceleration per axis as a
     fraction of 0.3 g (NaN / infinite actions count as zero and set ``info["bad_action"]``).
 
     Attributes:
@@ -136,19 +152,14 @@ class JaxUamEnv(gym.Env):
         # Raw key words of the default PRNG implementation (2 uint32 for threefry).
         self._key_shape = jax.random.key_data(jax.random.key(0)).shape
 
-        ph, se = params.physics, params.sensing
-        # Destination slots d_f = (dest - pos) / position_scale_m. The destination lies inside
-        # [0, area_m]^2; a flying UAV too, except on the step that ends it by exiting, which moves
-        # it at most max_speed_mps * dt_s (70 m) past the border (the trapezoidal step moves
-        # (|v| + |v'|) / 2 * dt <= v_max * dt). So |d_f| <= sqrt(2) (area_m + v_max dt) / scale
-        # (about 1.42 for the 10 km airspace): a bound on the norm, hence on each component, with
-        # ample margin over the tighter per-axis bound (area_m - edge_margin_m + v_max dt) / scale.
-        reach_m = limits.area_m + float(ph.max_speed_mps) * float(ph.dt_s)
-        d_max = math.sqrt(2.0) * reach_m / float(se.position_scale_m)
-        high = np.ones(OBS_SIZE, np.float32)  # obstacle, PPZ: unit vector x closeness in [0, 1];
-        high[OBS_SLICES["dest"]] = d_max  # velocity: v / max_speed_mps, |v| capped at v_max.
-        self._obs_high = high
-        self.observation_space = spaces.Box(-high, high, (OBS_SIZE,), np.float32)
+        # Size and bounds of the observation belong to the environment's layout; the bounds hold
+        # exactly in real arithmetic (see ``ObsLayout.bounds``).
+        obs_space = AirspaceEnv(limits).observation_space(params)
+        self._obs_low = np.asarray(obs_space.low, np.float32)
+        self._obs_high = np.asarray(obs_space.high, np.float32)
+        self.observation_space = spaces.Box(
+            self._obs_low, self._obs_high, (obs_space.size,), np.float32
+        )
         self.action_space = spaces.Box(-1.0, 1.0, (ACTION_SIZE,), np.float32)
 
     @property
@@ -162,7 +173,7 @@ class JaxUamEnv(gym.Env):
         # The unit vectors and the speed cap are computed in float32: a component may come out
         # one ulp beyond +-1. Clipping to the declared bounds removes only that rounding (the
         # bounds hold exactly in real arithmetic, see __init__), and returns a fresh array.
-        return np.clip(np.asarray(obs, np.float32)[0], -self._obs_high, self._obs_high)
+        return np.clip(np.asarray(obs, np.float32)[0], self._obs_low, self._obs_high)
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -174,7 +185,7 @@ class JaxUamEnv(gym.Env):
         ``options`` is accepted for API compatibility and ignored.
 
         Returns:
-            (observation (8,) float32, info) with info ``{"time": 0, "status": "flying"}``.
+            (observation (obs_size,) float32, info) with info ``{"time": 0, "status": "flying"}``.
         """
         super().reset(seed=seed)
         del options
@@ -219,3 +230,18 @@ class JaxUamEnv(gym.Env):
         info_out["time"] = int(time)
         info_out["status"] = STATUS_NAMES[int(status[0])]
         return self._to_numpy_obs(obs), float(reward[0]), terminated, truncated, info_out
+
+
+def register_envs() -> None:
+    """Register ``JaxUamEnv`` with gymnasium as ``ENV_ID``; a no-op if it is already registered.
+
+    Called on import. No ``max_episode_steps``: the environment truncates by itself (see the
+    module docstring), and a ``TimeLimit`` at the same step would also mark as truncated an episode
+    that an event ends on its last step.
+    """
+    if ENV_ID in gym.registry:
+        return
+    gym.register(id=ENV_ID, entry_point="jaxuam.gym_env:JaxUamEnv")
+
+
+register_envs()

@@ -11,6 +11,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from jaxuam.control import REGISTRY  # noqa: E402
 from jaxuam.runio import atomic_write_bytes  # noqa: E402
 
 TRAINING_PANELS = (
@@ -92,9 +93,6 @@ def plot_reward_comparison(history: list[dict], path: Path) -> Path:
 
 # --- The capacity sweep (paper, Results) ---------------------------------------------------------
 
-CONTROLLER_COLOURS = {
-    "ddpg": "tab:blue", "straight": "tab:gray", "apf": "tab:orange", "mvp": "tab:green",
-}
 DENSITY_STYLES = ("-", "--", ":", "-.")
 
 
@@ -115,7 +113,7 @@ def plot_rate_vs_n(rows: list[dict], key: str, ylabel: str, path: Path) -> Path:
             y = np.array([r[key]["rate"] for r in cell])
             lo = np.array([r[key]["ci95"][0] for r in cell])
             hi = np.array([r[key]["ci95"][1] for r in cell])
-            colour = CONTROLLER_COLOURS.get(ctrl)
+            colour = REGISTRY[ctrl].colour if ctrl in REGISTRY else None
             style = DENSITY_STYLES[j % len(DENSITY_STYLES)]
             ax.plot(n, y, style, color=colour, marker=".", label=f"{ctrl}, {dens}")
             ax.fill_between(n, lo, hi, color=colour, alpha=0.12, lw=0)

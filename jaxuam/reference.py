@@ -5,7 +5,7 @@ This module re-implements the rules of ``jaxuam.airspace`` (the module docstring
 would write them first: one airspace at a time, float64 (Python floats), explicit ``for`` loops
 over UAVs and entities, plain ``math``. It does not call any ``jaxuam.airspace`` function and it
 does not import jax; the only thing it reads from the JAX side is the numbers of an ``EnvParams``
-(and ``EnvLimits.area_m``). Two uses:
+(and ``EnvLimits.area_m`` and ``EnvLimits.obs_layout``). Two uses:
 
 * **a test oracle**: ``tests/test_reference.py`` steps the jitted float32 ``AirspaceEnv`` and this
   model side by side from the same state with the same actions and checks that positions,
@@ -48,8 +48,15 @@ Step rules, as implemented below (``U`` UAV slots, ``dt`` the step):
    step and the unit displacement) or Eq. 6 (distance to the destination after the step) by
    ``reward.kind``, and ``R6 / R7 = -w closeness max(e_toward . e_displacement, 0)`` from the sensing of
    step 5 (after the move).
-7. *Observation*: per UAV ``[(dest - pos) / position_scale, e_obstacle * closeness,
-   e_ppz * closeness, vel / max_speed]`` after the step; ABSENT UAV slots read zeros.
+7. *Observation* after the step, in the layout ``limits.obs_layout``: ``OBS_LAYOUTS`` maps each
+   layout name to a function that builds one UAV's row from its position, velocity, destination
+   and the sensing of step 5 (the names are those of ``jaxuam.airspace.sensing.OBS_LAYOUTS``; an
+   unknown name raises ``ValueError``); the row length is the observation width. ABSENT UAV slots
+   read zeros. The paper layout ``"paper"``: ``[(dest - pos) / position_scale,
+   e_obstacle * closeness, e_ppz * closeness, vel / max_speed]``. A new layout is one encoder
+   function and its ``OBS_LAYOUTS`` entry here, next to its counterpart in ``sensing``.
+
+Each rule is one function below (``step`` calls them in this order).
 """
 
 from __future__ import annotations
@@ -57,7 +64,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -222,111 +229,45 @@ def _closeness(dist: float, safety: float, range_m: float) -> float:
     return min(max(1.0 - (dist - safety) / range_m, 0.0), 1.0)
 
 
-# ----------------------------------------------------------------------------- sensing
+# ----------------------------------------------------------------------------- the world, as lists
 
 
-def _sense(pos, vel, dest, status, static_pos, static_active, dyn_pos, dyn_active, ppz_pos,
-           ppz_active, p: PlainParams):
-    """Sensing of every UAV (lists in, lists out): obs rows, toward/closeness of obstacle and PPZ."""
-    n = len(pos)
-    obs, toward_obs, c_obs, toward_ppz, c_ppz, nearest = [], [], [], [], [], []
-    for i in range(n):
-        x, y = pos[i]
-        # Every entity a UAV keeps 50 m from: active static, active dynamic, other flying UAVs.
-        candidates = []
-        for k in range(len(static_pos)):
-            if static_active[k]:
-                candidates.append(static_pos[k])
-        for k in range(len(dyn_pos)):
-            if dyn_active[k]:
-                candidates.append(dyn_pos[k])
-        for j in range(n):
-            if j != i and status[j] == FLYING:
-                candidates.append(pos[j])
-        best, bx, by = math.inf, 0.0, 0.0
-        for ex, ey in candidates:
-            d = math.hypot(ex - x, ey - y)
-            if d < best:
-                best, bx, by = d, ex - x, ey - y
-        e_ox, e_oy = _unit(bx, by)
-        co = _closeness(best, p.obstacle_safety, p.obstacle_range)
+class _World(NamedTuple):
+    """The entities a step does not move (static obstacles, PPZs, which dynamic ones are active)."""
 
-        best_p, px, py = math.inf, 0.0, 0.0
-        for k in range(len(ppz_pos)):
-            if ppz_active[k]:
-                d = math.hypot(ppz_pos[k][0] - x, ppz_pos[k][1] - y)
-                if d < best_p:
-                    best_p, px, py = d, ppz_pos[k][0] - x, ppz_pos[k][1] - y
-        e_px, e_py = _unit(px, py)
-        cp = _closeness(best_p, p.ppz_safety, p.ppz_range)
-
-        if status[i] == ABSENT:
-            row = [0.0] * 8
-        else:
-            row = [
-                (dest[i][0] - x) / p.position_scale, (dest[i][1] - y) / p.position_scale,
-                e_ox * co, e_oy * co,
-                e_px * cp, e_py * cp,
-                vel[i][0] / p.max_speed, vel[i][1] / p.max_speed,
-            ]
-        obs.append(row)
-        toward_obs.append((e_ox, e_oy))
-        c_obs.append(co)
-        toward_ppz.append((e_px, e_py))
-        c_ppz.append(cp)
-        nearest.append(best)
-    return obs, toward_obs, c_obs, toward_ppz, c_ppz, nearest
+    static_pos: list
+    static_active: list
+    dyn_active: list
+    ppz_pos: list
+    ppz_active: list
 
 
-def _sense_state(state: State, p: PlainParams):
-    dyn_pos = _dyn_positions(state["dyn_center"], state["dyn_axis"], state["dyn_offset"])
-    return _sense(
-        state["pos"].tolist(), state["vel"].tolist(), state["dest"].tolist(),
-        state["status"].tolist(), state["static_pos"].tolist(), state["static_active"].tolist(),
-        dyn_pos.tolist(), state["dyn_active"].tolist(), state["ppz_pos"].tolist(),
-        state["ppz_active"].tolist(), p,
+def _world(state: State) -> _World:
+    return _World(
+        state["static_pos"].tolist(), state["static_active"].tolist(),
+        state["dyn_active"].tolist(), state["ppz_pos"].tolist(), state["ppz_active"].tolist(),
     )
 
 
-def observe(state: State, limits: Any, params: Any) -> np.ndarray:
-    """(U, 8) float64 observation of every UAV of ``state`` (layout in the module docstring)."""
-    p = plain_params(params, limits)
-    obs = _sense_state(state, p)[0]
-    return np.array(obs, dtype=np.float64).reshape(len(state["status"]), 8)
+class _DynStep(NamedTuple):
+    """Rule 3 for every dynamic obstacle: where it starts, turns back and ends the step."""
+
+    offset: list  # offset along the path after the step
+    direction: list  # +-1 after the step
+    pos0: list  # (x, y) at the start of the step
+    pos_turn: list  # (x, y) where it first turned back (its end position if it did not)
+    turn_frac: list  # fraction of the step at which it turned back (1.0 if it did not)
+    pos1: list  # (x, y) at the end of the step
 
 
-# ----------------------------------------------------------------------------- step
+# ----------------------------------------------------------------------------- rules 1-3: motion
 
 
-def step(state: State, action: np.ndarray, limits: Any, params: Any):
-    """Advance one airspace by one step; the same meanings as ``AirspaceEnv.step``.
-
-    Args:
-        state: a dict from ``state_from_jax`` or from a previous ``step`` (not modified).
-        action: (U, 2) actions in [-1, 1] (NaN / inf allowed: that UAV's action counts as zero).
-        limits: the ``EnvLimits`` (only ``area_m`` is read).
-        params: one unbatched ``EnvParams`` or a ``PlainParams``.
-
-    Returns:
-        ``(obs (U, 8), new_state, reward (U,), terminated (U,), truncated (U,), info)``; ``info``
-        holds per UAV ``flying`` (flying at the start of the step), the event flags of
-        ``EVENT_KEYS``, ``bad_action``, ``min_uav_separation_m``, ``nearest_obstacle_m``,
-        ``dest_dot`` (the dot product of Eq. 7, for diagnostics) and the scalar ``done``.
-    """
-    p = plain_params(params, limits)
+def _sanitise_actions(action: np.ndarray, n: int) -> tuple[list, list]:
+    """Rule 1: (clean (ax, ay) per UAV, bad flag per UAV); non-finite -> (0, 0), else clip to [-1, 1]."""
     action = np.asarray(action, dtype=np.float64)
-    n = len(state["status"])
     if action.shape != (n, 2):
         raise ValueError(f"action must have shape ({n}, 2), got {action.shape}")
-
-    pos0 = state["pos"].tolist()
-    vel0 = state["vel"].tolist()
-    dest = state["dest"].tolist()
-    status0 = state["status"].tolist()
-    flying0 = [s == FLYING for s in status0]
-    time1 = int(state["time"]) + 1
-
-    # 1. Sanitise actions.
     clean, bad = [], []
     for i in range(n):
         ax, ay = float(action[i, 0]), float(action[i, 1])
@@ -336,10 +277,13 @@ def step(state: State, action: np.ndarray, limits: Any, params: Any):
         else:
             clean.append((min(max(ax, -1.0), 1.0), min(max(ay, -1.0), 1.0)))
             bad.append(False)
+    return clean, bad
 
-    # 2. UAV kinematics: constant acceleration over the step, speed capped, trapezoidal position.
+
+def _move_uavs(pos0: list, vel0: list, clean: list, flying0: list, p: PlainParams):
+    """Rule 2: (positions, velocities) after the step; constant acceleration, speed capped."""
     pos1, vel1 = [], []
-    for i in range(n):
+    for i in range(len(pos0)):
         x, y = pos0[i]
         vx, vy = vel0[i]
         if not flying0[i]:
@@ -354,41 +298,118 @@ def step(state: State, action: np.ndarray, limits: Any, params: Any):
             nvy *= p.max_speed / speed
         pos1.append([x + 0.5 * (vx + nvx) * p.dt, y + 0.5 * (vy + nvy) * p.dt])
         vel1.append([nvx, nvy])
+    return pos1, vel1
 
-    # 3. Dynamic obstacles: back and forth along their paths.
+
+def _bounce(off0: float, d0: float, speed: float, half: float, dt: float):
+    """Rule 3 for one obstacle: (offset, direction, offset of its first turn-back, step fraction).
+
+    Without a turn-back the third value is the end offset and the fourth 1.0.
+    """
+    off = off0 + d0 * speed * dt
+    d = d0
+    turned_at, turned_frac = None, 1.0
+    while half > 0.0 and abs(off) > half:
+        end = half if off > 0 else -half
+        if turned_at is None:
+            turned_at = end
+            turned_frac = abs(end - off0) / (speed * dt)
+        off = 2.0 * end - off  # as far back inside as it went past the end
+        d = -d
+    return off, d, (off if turned_at is None else turned_at), turned_frac
+
+
+def _move_dynamic(state: State, p: PlainParams) -> _DynStep:
+    """Rule 3: every dynamic obstacle back and forth along its path."""
     offset0 = state["dyn_offset"].tolist()
     direction0 = state["dyn_dir"].tolist()
     speeds = state["dyn_speed"].tolist()
     halves = state["dyn_half_path"].tolist()
-    offset1, direction1 = [], []
-    turn_offset, turn_frac = [], []  # where and when in the step it first turned back
+    offset1, direction1, turn_offset, turn_frac = [], [], [], []
     for k in range(len(offset0)):
-        off = offset0[k] + direction0[k] * speeds[k] * p.dt
-        d = direction0[k]
-        turned_at, turned_frac = None, 1.0
-        while halves[k] > 0.0 and abs(off) > halves[k]:
-            end = halves[k] if off > 0 else -halves[k]
-            if turned_at is None:
-                turned_at = end
-                turned_frac = abs(end - offset0[k]) / (speeds[k] * p.dt)
-            off = 2.0 * end - off  # as far back inside as it went past the end
-            d = -d
+        off, d, turn, frac = _bounce(offset0[k], direction0[k], speeds[k], halves[k], p.dt)
         offset1.append(off)
         direction1.append(d)
-        turn_offset.append(off if turned_at is None else turned_at)
-        turn_frac.append(turned_frac)
-    dyn_center = state["dyn_center"]
-    dyn_axis = state["dyn_axis"]
-    dyn_pos0 = _dyn_positions(dyn_center, dyn_axis, np.array(offset0)).tolist()
-    dyn_pos1 = _dyn_positions(dyn_center, dyn_axis, np.array(offset1)).tolist()
-    dyn_turn = _dyn_positions(dyn_center, dyn_axis, np.array(turn_offset)).tolist()
+        turn_offset.append(turn)
+        turn_frac.append(frac)
+    center, axis = state["dyn_center"], state["dyn_axis"]
+    return _DynStep(
+        offset=offset1,
+        direction=direction1,
+        pos0=_dyn_positions(center, axis, np.array(offset0)).tolist(),
+        pos_turn=_dyn_positions(center, axis, np.array(turn_offset)).tolist(),
+        turn_frac=turn_frac,
+        pos1=_dyn_positions(center, axis, np.array(offset1)).tolist(),
+    )
 
-    # 4. Events, swept over the step, for UAVs flying at its start; the first in the list wins.
-    static_pos = state["static_pos"].tolist()
-    static_active = state["static_active"].tolist()
-    dyn_active = state["dyn_active"].tolist()
-    ppz_pos = state["ppz_pos"].tolist()
-    ppz_active = state["ppz_active"].tolist()
+
+# ----------------------------------------------------------------------------- rule 4: events
+
+
+def _swept_point_hit(x0, y0, x1, y1, points: list, active: list, safety: float) -> bool:
+    """Rule 4: whether the move (x0, y0) -> (x1, y1) comes within ``safety`` of an active point."""
+    for k in range(len(points)):
+        if active[k]:
+            qx, qy = points[k]
+            if _closest_approach(qx - x0, qy - y0, qx - x1, qy - y1) < safety:
+                return True
+    return False
+
+
+def _swept_dynamic_hit(x0, y0, x1, y1, dyn: _DynStep, active: list, safety: float) -> bool:
+    """Rule 4: whether the move comes within ``safety`` of an active dynamic obstacle.
+
+    An obstacle that turned back moves in two legs: start -> path end, path end -> end of step.
+    """
+    for k in range(len(dyn.pos0)):
+        if active[k]:
+            f = dyn.turn_frac[k]
+            xm, ym = x0 + f * (x1 - x0), y0 + f * (y1 - y0)
+            (ax, ay), (tx, ty), (bx, by) = dyn.pos0[k], dyn.pos_turn[k], dyn.pos1[k]
+            ca1 = _closest_approach(ax - x0, ay - y0, tx - xm, ty - ym)
+            ca2 = _closest_approach(tx - xm, ty - ym, bx - x1, by - y1)
+            if min(ca1, ca2) < safety:
+                return True
+    return False
+
+
+def _min_separation(i: int, pos0: list, pos1: list, flying0: list) -> float:
+    """Rule 4: closest approach of UAV ``i`` to another UAV flying at the start (inf if none)."""
+    (x0, y0), (x1, y1) = pos0[i], pos1[i]
+    sep = math.inf
+    for j in range(len(pos0)):
+        if j != i and flying0[j]:
+            sep = min(sep, _closest_approach(pos0[j][0] - x0, pos0[j][1] - y0,
+                                             pos1[j][0] - x1, pos1[j][1] - y1))
+    return sep
+
+
+def _first_event(ev: dict, i: int, hits: tuple, in_ppz, outside, reached, out_of_time) -> int:
+    """Rule 4: the new status of UAV ``i`` (first event of the list); sets its flags in ``ev``.
+
+    ``hits`` is (static, dynamic, uav) collisions.
+    """
+    if any(hits):
+        for key, hit in zip(("collided_static", "collided_dynamic", "collided_uav"), hits,
+                            strict=True):
+            ev[key][i] = hit
+        ev["collided"][i] = True
+        return COLLIDED
+    for happened, key, code in ((in_ppz, "entered_ppz", ENTERED_PPZ), (outside, "exited", EXITED),
+                                (reached, "arrived", ARRIVED), (out_of_time, "timed_out", TIMED_OUT)):
+        if happened:
+            ev[key][i] = True
+            return code
+    return FLYING
+
+
+def _events(pos0, pos1, dest, status0, flying0, world: _World, dyn: _DynStep, time1: int,
+            p: PlainParams):
+    """Rule 4: swept events of the UAVs flying at the start of the step.
+
+    Returns (statuses after the step, ``EVENT_KEYS`` -> per-UAV flags, min UAV separation).
+    """
+    n = len(pos0)
     ev = {key: [False] * n for key in EVENT_KEYS}
     min_sep = [math.inf] * n
     status1 = list(status0)
@@ -396,124 +417,219 @@ def step(state: State, action: np.ndarray, limits: Any, params: Any):
         if not flying0[i]:
             continue
         (x0, y0), (x1, y1) = pos0[i], pos1[i]
-        hit_static = False
-        for k in range(len(static_pos)):
-            if static_active[k]:
-                sx, sy = static_pos[k]
-                if _closest_approach(sx - x0, sy - y0, sx - x1, sy - y1) < p.obstacle_safety:
-                    hit_static = True
-        hit_dyn = False
-        for k in range(len(dyn_pos0)):
-            if dyn_active[k]:
-                # Two legs if it turned back: start -> path end, path end -> end of step.
-                f = turn_frac[k]
-                xm, ym = x0 + f * (x1 - x0), y0 + f * (y1 - y0)
-                ca1 = _closest_approach(dyn_pos0[k][0] - x0, dyn_pos0[k][1] - y0,
-                                        dyn_turn[k][0] - xm, dyn_turn[k][1] - ym)
-                ca2 = _closest_approach(dyn_turn[k][0] - xm, dyn_turn[k][1] - ym,
-                                        dyn_pos1[k][0] - x1, dyn_pos1[k][1] - y1)
-                if min(ca1, ca2) < p.obstacle_safety:
-                    hit_dyn = True
-        for j in range(n):
-            if j != i and flying0[j]:
-                sep = _closest_approach(pos0[j][0] - x0, pos0[j][1] - y0,
-                                        pos1[j][0] - x1, pos1[j][1] - y1)
-                min_sep[i] = min(min_sep[i], sep)
-        hit_uav = min_sep[i] < p.obstacle_safety
-        in_ppz = False
-        for k in range(len(ppz_pos)):
-            if ppz_active[k]:
-                qx, qy = ppz_pos[k]
-                if _closest_approach(qx - x0, qy - y0, qx - x1, qy - y1) < p.ppz_safety:
-                    in_ppz = True
+        min_sep[i] = _min_separation(i, pos0, pos1, flying0)
+        hits = (
+            _swept_point_hit(x0, y0, x1, y1, world.static_pos, world.static_active,
+                             p.obstacle_safety),
+            _swept_dynamic_hit(x0, y0, x1, y1, dyn, world.dyn_active, p.obstacle_safety),
+            min_sep[i] < p.obstacle_safety,
+        )
+        in_ppz = _swept_point_hit(x0, y0, x1, y1, world.ppz_pos, world.ppz_active, p.ppz_safety)
         outside = x1 < 0.0 or x1 > p.area or y1 < 0.0 or y1 > p.area
         reached = _closest_approach(dest[i][0] - x0, dest[i][1] - y0,
                                     dest[i][0] - x1, dest[i][1] - y1) < p.arrival_radius
-        if hit_static or hit_dyn or hit_uav:
-            status1[i] = COLLIDED
-            ev["collided"][i] = True
-            ev["collided_static"][i] = hit_static
-            ev["collided_dynamic"][i] = hit_dyn
-            ev["collided_uav"][i] = hit_uav
-        elif in_ppz:
-            status1[i] = ENTERED_PPZ
-            ev["entered_ppz"][i] = True
-        elif outside:
-            status1[i] = EXITED
-            ev["exited"][i] = True
-        elif reached:
-            status1[i] = ARRIVED
-            ev["arrived"][i] = True
-        elif time1 >= p.max_steps:
-            status1[i] = TIMED_OUT
-            ev["timed_out"][i] = True
+        status1[i] = _first_event(ev, i, hits, in_ppz, outside, reached, time1 >= p.max_steps)
+    return status1, ev, min_sep
 
-    # 5. Sensing of the state after the step.
-    obs, toward_obs, c_obs, toward_ppz, c_ppz, nearest = _sense(
-        pos1, vel1, dest, status1, static_pos, static_active, dyn_pos1, dyn_active, ppz_pos,
-        ppz_active, p,
-    )
 
-    # 6. Reward, Eq. 8.
-    reward = [0.0] * n
-    dest_dot = [0.0] * n
+# ----------------------------------------------------------------------------- rule 5: sensing
+
+
+class Sensed(NamedTuple):
+    """Rule 5 for one UAV: what its observation row and the reward are built from."""
+
+    toward_obstacle: tuple[float, float]  # unit vector to the nearest obstacle or UAV (0 if none)
+    obstacle_closeness: float  # in [0, 1]; 0 when none is in range
+    toward_ppz: tuple[float, float]  # unit vector to the nearest active PPZ (0 if none)
+    ppz_closeness: float
+    nearest_obstacle_m: float  # distance to the nearest obstacle or UAV (inf if none)
+
+
+def _nearest(x: float, y: float, points: list) -> tuple[float, float, float]:
+    """(distance, dx, dy) from (x, y) to the nearest of ``points``; (inf, 0, 0) if there is none."""
+    best, bx, by = math.inf, 0.0, 0.0
+    for ex, ey in points:
+        d = math.hypot(ex - x, ey - y)
+        if d < best:
+            best, bx, by = d, ex - x, ey - y
+    return best, bx, by
+
+
+def _sense(pos: list, status: list, world: _World, dyn_pos: list, p: PlainParams) -> list[Sensed]:
+    """Rule 5: per UAV the nearest active static / dynamic obstacle or other flying UAV, and PPZ."""
+    statics = [world.static_pos[k] for k in range(len(world.static_pos)) if world.static_active[k]]
+    dyns = [dyn_pos[k] for k in range(len(dyn_pos)) if world.dyn_active[k]]
+    ppzs = [world.ppz_pos[k] for k in range(len(world.ppz_pos)) if world.ppz_active[k]]
+    out = []
+    for i in range(len(pos)):
+        x, y = pos[i]
+        others = [pos[j] for j in range(len(pos)) if j != i and status[j] == FLYING]
+        best, bx, by = _nearest(x, y, statics + dyns + others)
+        best_p, px, py = _nearest(x, y, ppzs)
+        c_obs = _closeness(best, p.obstacle_safety, p.obstacle_range)
+        c_ppz = _closeness(best_p, p.ppz_safety, p.ppz_range)
+        out.append(Sensed(_unit(bx, by), c_obs, _unit(px, py), c_ppz, best))
+    return out
+
+
+# ----------------------------------------------------------------------------- rule 6: reward
+
+
+def _reward_one(x0, y0, x1, y1, dest: list, s: Sensed, ev: dict, i: int, p: PlainParams):
+    """Rule 6 (Eq. 8) for one UAV flying at the start of the step: (reward, Eq. 7 dot product)."""
+    mx, my = _unit(x1 - x0, y1 - y0)
+    fx, fy = _unit(dest[0] - x0, dest[1] - y0)
+    dot = fx * mx + fy * my
+    if p.reward_kind == 0:  # Eq. 7
+        if dot > p.dot_threshold:
+            r_dest = p.dot_alpha * dot - p.dot_beta
+        else:
+            r_dest = p.dot_gamma * dot - p.dot_beta
+    else:  # Eq. 6
+        dist = math.hypot(dest[0] - x1, dest[1] - y1)
+        r_dest = p.dist_beta * math.exp(-p.dist_alpha * dist) - p.dist_beta
+    (ox, oy), (qx, qy) = s.toward_obstacle, s.toward_ppz
+    r6 = -p.w_obstacle * s.obstacle_closeness * max(ox * mx + oy * my, 0.0)
+    r7 = -p.w_ppz * s.ppz_closeness * max(qx * mx + qy * my, 0.0)
+    r = r_dest + r6 + r7
+    for key, value in (("arrived", p.r_arrive), ("exited", p.r_exit),
+                       ("collided", p.r_collide), ("entered_ppz", p.r_ppz)):
+        if ev[key][i]:
+            r += value
+    return r, dot
+
+
+def _rewards(pos0, pos1, dest, flying0, ev: dict, sensed: list[Sensed], p: PlainParams):
+    """Rule 6: (reward, Eq. 7 dot product) per UAV; 0 for UAVs not flying at the start."""
+    n = len(pos0)
+    reward, dest_dot = [0.0] * n, [0.0] * n
     for i in range(n):
-        if not flying0[i]:
-            continue
-        (x0, y0), (x1, y1) = pos0[i], pos1[i]
-        mx, my = _unit(x1 - x0, y1 - y0)
-        fx, fy = _unit(dest[i][0] - x0, dest[i][1] - y0)
-        dot = fx * mx + fy * my
-        dest_dot[i] = dot
-        if p.reward_kind == 0:  # Eq. 7
-            if dot > p.dot_threshold:
-                r_dest = p.dot_alpha * dot - p.dot_beta
-            else:
-                r_dest = p.dot_gamma * dot - p.dot_beta
-        else:  # Eq. 6
-            dist = math.hypot(dest[i][0] - x1, dest[i][1] - y1)
-            r_dest = p.dist_beta * math.exp(-p.dist_alpha * dist) - p.dist_beta
-        r6 = -p.w_obstacle * c_obs[i] * max(toward_obs[i][0] * mx + toward_obs[i][1] * my, 0.0)
-        r7 = -p.w_ppz * c_ppz[i] * max(toward_ppz[i][0] * mx + toward_ppz[i][1] * my, 0.0)
-        r = r_dest + r6 + r7
-        if ev["arrived"][i]:
-            r += p.r_arrive
-        if ev["exited"][i]:
-            r += p.r_exit
-        if ev["collided"][i]:
-            r += p.r_collide
-        if ev["entered_ppz"][i]:
-            r += p.r_ppz
-        reward[i] = r
+        if flying0[i]:
+            (x0, y0), (x1, y1) = pos0[i], pos1[i]
+            reward[i], dest_dot[i] = _reward_one(x0, y0, x1, y1, dest[i], sensed[i], ev, i, p)
+    return reward, dest_dot
 
+
+# ----------------------------------------------------------------------------- rule 7: observation
+
+Encoder = Callable[[list, list, list, Sensed, PlainParams], list]
+"""``encode(pos, vel, dest, sensed, p) -> row``: one UAV's observation values (Python floats)."""
+
+
+def _encode_paper(pos: list, vel: list, dest: list, s: Sensed, p: PlainParams) -> list:
+    """Rule 7, layout ``"paper"``: ``[d_f / scale, e_O c_O, e_PPZ c_PPZ, v / v_max]``."""
+    x, y = pos
+    (e_ox, e_oy), co = s.toward_obstacle, s.obstacle_closeness
+    (e_px, e_py), cp = s.toward_ppz, s.ppz_closeness
+    return [
+        (dest[0] - x) / p.position_scale, (dest[1] - y) / p.position_scale,
+        e_ox * co, e_oy * co,
+        e_px * cp, e_py * cp,
+        vel[0] / p.max_speed, vel[1] / p.max_speed,
+    ]
+
+
+OBS_LAYOUTS: dict[str, Encoder] = {"paper": _encode_paper}
+"""Observation encoders by layout name: the same names as ``jaxuam.airspace.sensing.OBS_LAYOUTS``."""
+
+
+def _encoder(limits: Any) -> Encoder:
+    """Rule 7: the encoder of ``limits.obs_layout``; ``ValueError`` for a name not in ``OBS_LAYOUTS``."""
+    name = limits.obs_layout
+    if name not in OBS_LAYOUTS:
+        raise ValueError(
+            f"unknown obs_layout {name!r}; the reference model knows {', '.join(OBS_LAYOUTS)}"
+        )
+    return OBS_LAYOUTS[name]
+
+
+def _observation(pos, vel, dest, status, sensed: list[Sensed], encode: Encoder,
+                 p: PlainParams) -> np.ndarray:
+    """Rule 7: (U, width) rows of ``encode``, width its row length; ABSENT UAV slots read zeros."""
+    rows = []
+    for i in range(len(pos)):
+        row = encode(pos[i], vel[i], dest[i], sensed[i], p)
+        rows.append([0.0] * len(row) if status[i] == ABSENT else row)
+    width = len(rows[0]) if rows else 0
+    return np.array(rows, dtype=np.float64).reshape(len(rows), width)
+
+
+def observe(state: State, limits: Any, params: Any) -> np.ndarray:
+    """(U, width) float64 observation of every UAV of ``state`` in the layout ``limits.obs_layout``."""
+    encode = _encoder(limits)
+    p = plain_params(params, limits)
+    pos, status = state["pos"].tolist(), state["status"].tolist()
+    dyn_pos = _dyn_positions(state["dyn_center"], state["dyn_axis"], state["dyn_offset"]).tolist()
+    sensed = _sense(pos, status, _world(state), dyn_pos, p)
+    return _observation(pos, state["vel"].tolist(), state["dest"].tolist(), status, sensed, encode, p)
+
+
+# ----------------------------------------------------------------------------- step
+
+
+def _next_state(state: State, time1: int, pos1, vel1, status1, dyn: _DynStep) -> State:
+    """A copy of ``state`` with what a step changes replaced."""
+    n = len(pos1)
     new_state = {key: np.array(value, copy=True) for key, value in state.items()}
     new_state["time"] = np.asarray(time1, dtype=np.int64).reshape(())
     new_state["pos"] = np.array(pos1, dtype=np.float64).reshape(n, 2)
     new_state["vel"] = np.array(vel1, dtype=np.float64).reshape(n, 2)
     new_state["status"] = np.array(status1, dtype=np.int64)
-    new_state["dyn_offset"] = np.array(offset1, dtype=np.float64)
-    new_state["dyn_dir"] = np.array(direction1, dtype=np.float64)
-    new_state["dyn_pos"] = np.array(dyn_pos1, dtype=np.float64).reshape(len(offset1), 2)
+    new_state["dyn_offset"] = np.array(dyn.offset, dtype=np.float64)
+    new_state["dyn_dir"] = np.array(dyn.direction, dtype=np.float64)
+    new_state["dyn_pos"] = np.array(dyn.pos1, dtype=np.float64).reshape(len(dyn.offset), 2)
+    return new_state
 
-    terminated = [
-        ev["collided"][i] or ev["entered_ppz"][i] or ev["exited"][i] or ev["arrived"][i]
-        for i in range(n)
-    ]
+
+def _info(ev: dict, flying0, bad, min_sep, sensed: list[Sensed], dest_dot, status1) -> dict:
+    """The ``info`` dict of ``step`` (see there)."""
     info = {key: np.array(value, dtype=bool) for key, value in ev.items()}
     info["flying"] = np.array(flying0, dtype=bool)
-    info["bad_action"] = np.array([bad[i] and flying0[i] for i in range(n)], dtype=bool)
+    info["bad_action"] = np.array([b and f for b, f in zip(bad, flying0, strict=True)], dtype=bool)
     info["min_uav_separation_m"] = np.array(min_sep, dtype=np.float64)
-    info["nearest_obstacle_m"] = np.array(nearest, dtype=np.float64)
+    info["nearest_obstacle_m"] = np.array([s.nearest_obstacle_m for s in sensed], dtype=np.float64)
     info["dest_dot"] = np.array(dest_dot, dtype=np.float64)
     info["done"] = not any(s == FLYING for s in status1)
-    return (
-        np.array(obs, dtype=np.float64).reshape(n, 8),
-        new_state,
-        np.array(reward, dtype=np.float64),
-        np.array(terminated, dtype=bool),
-        info["timed_out"].copy(),
-        info,
-    )
+    return info
+
+
+def step(state: State, action: np.ndarray, limits: Any, params: Any):
+    """Advance one airspace by one step; the same meanings as ``AirspaceEnv.step``.
+
+    Args:
+        state: a dict from ``state_from_jax`` or from a previous ``step`` (not modified).
+        action: (U, 2) actions in [-1, 1] (NaN / inf allowed: that UAV's action counts as zero).
+        limits: the ``EnvLimits`` (only ``area_m`` and ``obs_layout`` are read).
+        params: one unbatched ``EnvParams`` or a ``PlainParams``.
+
+    Returns:
+        ``(obs (U, width), new_state, reward (U,), terminated (U,), truncated (U,), info)``;
+        ``info`` holds per UAV ``flying`` (flying at the start of the step), the event flags of
+        ``EVENT_KEYS``, ``bad_action``, ``min_uav_separation_m``, ``nearest_obstacle_m``,
+        ``dest_dot`` (the dot product of Eq. 7, for diagnostics) and the scalar ``done``.
+    """
+    encode = _encoder(limits)
+    p = plain_params(params, limits)
+    pos0, vel0, dest = state["pos"].tolist(), state["vel"].tolist(), state["dest"].tolist()
+    status0 = state["status"].tolist()
+    flying0 = [s == FLYING for s in status0]
+    time1 = int(state["time"]) + 1
+    world = _world(state)
+
+    clean, bad = _sanitise_actions(action, len(status0))  # 1
+    pos1, vel1 = _move_uavs(pos0, vel0, clean, flying0, p)  # 2
+    dyn = _move_dynamic(state, p)  # 3
+    status1, ev, min_sep = _events(pos0, pos1, dest, status0, flying0, world, dyn, time1, p)  # 4
+    sensed = _sense(pos1, status1, world, dyn.pos1, p)  # 5
+    reward, dest_dot = _rewards(pos0, pos1, dest, flying0, ev, sensed, p)  # 6
+    obs = _observation(pos1, vel1, dest, status1, sensed, encode, p)  # 7
+
+    info = _info(ev, flying0, bad, min_sep, sensed, dest_dot, status1)
+    terminated = [any(ev[key][i] for key in ("collided", "entered_ppz", "exited", "arrived"))
+                  for i in range(len(status0))]
+    return (obs, _next_state(state, time1, pos1, vel1, status1, dyn),
+            np.array(reward, dtype=np.float64), np.array(terminated, dtype=bool),
+            info["timed_out"].copy(), info)
 
 
 # ----------------------------------------------------------------------------- controllers, rollout
@@ -571,7 +687,7 @@ def rollout(state: State, controller: Controller, n_steps: int, limits: Any, par
             break
     n = len(state["status"])
     shapes = {"reward": (n,), "terminated": (n,), "truncated": (n,), "status": (n,), "pos": (n, 2),
-              "obs": (n, 8)}
+              "obs": obs.shape}
     out = {k: (np.stack(v) if v else np.zeros((0, *shapes[k]))) for k, v in traj.items()}
     out["steps"] = np.asarray(len(traj["reward"]))
     return state, out

@@ -1,12 +1,27 @@
-"""Closed-loop episodes of a controller in many airspaces at once: one jitted ``while_loop``.
+"""The one closed-loop engine: a controller flies many airspaces, one ``while_loop``.
 
-The loop stops as soon as no UAV in any airspace is flying (or after ``max_steps``), so short
-episodes do not pay for 800 steps. Per-UAV outcome counts are accumulated inside the loop.
+Evaluation (``train.py --evaluate``), the recorded trajectories of the figures, the demo and
+the capacity sweep all fly through ``fly``. Per airspace it keeps a ``FlightLog`` (return,
+distance flown, flight time, collision kinds, losses of separation); ``jaxuam.tally`` turns
+final statuses and logs into rates.
+
+The loop stops once no UAV of any airspace flies (or after ``max_steps``). Options:
+
+* ``compact``: once the live airspaces fit in ``1/f`` of the batch (for each factor ``f``),
+  they are gathered into a smaller batch that finishes the run (a few UAVs hovering until the
+  time-out then no longer keep the whole batch stepping); results are put back in place.
+* ``record``: also return every step's positions, velocities, accelerations and statuses
+  (the loop then runs all ``max_steps``, so moving obstacles keep moving after the last UAV).
+* ``report(t, flying)``: called inside the loop every ``REPORT_EVERY_STEPS`` steps (for progress).
+
+Params leaves are either scalars, shared by every airspace, or (B,) arrays, one value per
+airspace (the sweep's per-airspace entity counts).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -14,67 +29,261 @@ from flax import struct
 
 from jaxuam.airspace.env import AirspaceEnv
 from jaxuam.airspace.state import AirspaceState
-from jaxuam.config import EnvLimits, EnvParams
-from jaxuam.control import Controller
+from jaxuam.config import LOS_SEPARATION_M, EnvLimits, EnvParams
+from jaxuam.control.base import Controller
+
+REPORT_EVERY_STEPS = 25
+"""A running rollout reports its step to ``report`` this often."""
 
 
 @struct.dataclass
-class RolloutResult:
-    """End of a batch of episodes.
+class FlightLog:
+    """What one airspace's episode did, per UAV (U,) unless noted.
 
     Attributes:
-        state: final ``AirspaceState`` of every airspace (batch axis first).
-        episode_return: (B, U) summed reward per UAV.
-        collided_uav: (B, U) the UAV's collision involved another UAV.
-        steps: number of steps the loop ran (scalar).
+        episode_return: summed reward.
+        flown_m: distance flown, metres.
+        flight_steps: steps flown.
+        collided_uav: its collision involved another UAV.
+        collided_obstacle: its collision involved a static or dynamic obstacle.
+        in_los: (U, U) pairs (upper triangle) in loss of separation after the last step.
+        los_events: () pairs that entered a loss of separation (each pair-event once).
+    """
+
+    episode_return: jax.Array
+    flown_m: jax.Array
+    flight_steps: jax.Array
+    collided_uav: jax.Array
+    collided_obstacle: jax.Array
+    in_los: jax.Array
+    los_events: jax.Array
+
+
+def empty_log(n_uavs: int) -> FlightLog:
+    """The log of one airspace before its first step."""
+    zb = jnp.zeros((n_uavs,), bool)
+    return FlightLog(
+        episode_return=jnp.zeros((n_uavs,), jnp.float32), flown_m=jnp.zeros((n_uavs,), jnp.float32),
+        flight_steps=jnp.zeros((n_uavs,), jnp.int32), collided_uav=zb, collided_obstacle=zb,
+        in_los=jnp.zeros((n_uavs, n_uavs), bool), los_events=jnp.zeros((), jnp.int32),
+    )
+
+
+def los_step(in_los: jax.Array, pos: jax.Array, flying: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Losses of separation of one airspace after a step, counted once per pair-event.
+
+    ``in_los`` (U, U) bool: pairs (upper triangle) in loss of separation after the last step;
+    ``pos`` (U, 2) positions after this step, metres; ``flying`` (U,) UAVs that flew this step.
+    Returns the new ``in_los`` and the number of pairs that entered a loss of separation now.
+    """
+    n = pos.shape[0]
+    px, py = pos[:, 0], pos[:, 1]
+    sep_sq = (px[:, None] - px[None, :]) ** 2 + (py[:, None] - py[None, :]) ** 2
+    upper = jnp.triu(jnp.ones((n, n), bool), k=1)
+    now = (sep_sq < LOS_SEPARATION_M**2) & flying[:, None] & flying[None, :] & upper
+    return now, jnp.sum(now & ~in_los, dtype=jnp.int32)
+
+
+def update_log(log: FlightLog, before: AirspaceState, after: AirspaceState, reward: jax.Array,
+               info: dict) -> FlightLog:
+    """The log of one airspace after the step ``before -> after``."""
+    flying = before.flying
+    dx = after.pos[:, 0] - before.pos[:, 0]
+    dy = after.pos[:, 1] - before.pos[:, 1]
+    in_los, new_los = los_step(log.in_los, after.pos, flying)
+    return FlightLog(
+        episode_return=log.episode_return + reward,
+        flown_m=log.flown_m + jnp.where(flying, jnp.sqrt(dx * dx + dy * dy), 0.0),
+        flight_steps=log.flight_steps + flying.astype(jnp.int32),
+        collided_uav=log.collided_uav | info["collided_uav"],
+        collided_obstacle=log.collided_obstacle | info["collided_static"] | info["collided_dynamic"],
+        in_los=in_los,
+        los_events=log.los_events + new_los,
+    )
+
+
+@struct.dataclass
+class Flown:
+    """End of a batch of episodes (batch axis first).
+
+    Attributes:
+        state: final ``AirspaceState`` of every airspace.
+        log: the ``FlightLog`` of every airspace.
+        memory: the controllers' final memory.
+        steps: loop steps run (scalar).
+        trace: with ``record``: per step ``pos``, ``vel``, ``accel_mps2`` (T + 1, B, U, 2),
+            ``status`` (T + 1, B, U) and ``dyn_pos`` (T + 1, B, D, 2), step 0 the reset;
+            else ``None``.
     """
 
     state: AirspaceState
-    episode_return: jax.Array
-    collided_uav: jax.Array
+    log: FlightLog
+    memory: Any
     steps: jax.Array
+    trace: dict | None = None
 
 
-def _make(limits: EnvLimits, controller, n_airspaces: int):
-    """A jitted ``rollout(key, params, extra)``; ``controller(state, obs, params, extra)``."""
-    env = AirspaceEnv(limits)
-    v_reset = jax.vmap(env.reset, in_axes=(0, None))
-    v_step = jax.vmap(env.step, in_axes=(None, 0, 0, None))
-    v_ctrl = jax.vmap(controller, in_axes=(0, 0, None, None))
+@struct.dataclass
+class _Carry:
+    obs: jax.Array
+    state: AirspaceState
+    memory: Any
+    log: FlightLog
+    params: EnvParams
+
+
+def params_axes(params: EnvParams) -> EnvParams:
+    """``vmap`` axes of ``params``: 0 for a per-airspace (B,) leaf, ``None`` for a shared scalar."""
+    return jax.tree_util.tree_map(lambda x: 0 if jnp.ndim(x) > 0 else None, params)
+
+
+def controller_env(limits: EnvLimits, controller: Controller) -> AirspaceEnv:
+    """The environment a controller flies in: ``limits`` with the controller's observation layout."""
+    layout = getattr(controller, "obs_layout", None)
+    if layout is None or layout == limits.obs_layout:
+        return AirspaceEnv(limits)
+    import dataclasses
+
+    return AirspaceEnv(dataclasses.replace(limits, obs_layout=layout))
+
+
+class _Engine:
+    """The vmapped reset, act and step of one (environment, controller) pair."""
+
+    def __init__(self, env: AirspaceEnv, controller: Controller, weights: Any, axes: EnvParams):
+        self.env, self.controller, self.weights, self.axes = env, controller, weights, axes
+
+    def reset(self, keys: jax.Array, params: EnvParams) -> _Carry:
+        def one(key, p):
+            obs, state = self.env.reset(key, p)
+            memory = self.controller.init(state, p)
+            return obs, state, memory, empty_log(self.env.limits.max_uavs)
+
+        obs, state, memory, log = jax.vmap(one, in_axes=(0, self.axes))(keys, params)
+        return _Carry(obs, state, memory, log, params)
+
+    def step(self, c: _Carry) -> tuple[_Carry, jax.Array]:
+        """One step of every airspace; also returns the (B, U, 2) actions applied."""
+
+        def one(obs, state, memory, log, p):
+            action, memory = self.controller.act(self.weights, memory, state, obs, p)
+            action = jnp.where(state.flying[:, None], jnp.clip(action, -1.0, 1.0), 0.0)
+            obs2, state2, reward, _, _, info = self.env.step(None, state, action, p)
+            return obs2, state2, memory, update_log(log, state, state2, reward, info), action
+
+        axes = (0, 0, 0, 0, self.axes)
+        obs, state, memory, log, action = jax.vmap(one, in_axes=axes)(
+            c.obs, c.state, c.memory, c.log, c.params
+        )
+        return _Carry(obs, state, memory, log, c.params), action
+
+
+def _live(c: _Carry) -> jax.Array:
+    """(B,) airspaces with a UAV still flying."""
+    return jnp.any(c.state.flying, axis=-1)
+
+
+def _gather(c: _Carry, idx: jax.Array) -> _Carry:
+    return jax.tree_util.tree_map(lambda x: x[idx] if jnp.ndim(x) > 0 else x, c)
+
+
+def _scatter(c: _Carry, idx: jax.Array, small: _Carry) -> _Carry:
+    return jax.tree_util.tree_map(
+        lambda x, y: x.at[idx].set(y) if jnp.ndim(x) > 0 else x, c, small
+    )
+
+
+def _steps_until(engine: _Engine, c: _Carry, t: jax.Array, max_steps, cap: int | None,
+                 report: Callable | None) -> tuple[jax.Array, _Carry]:
+    """Step until no UAV flies, ``max_steps``, or (``cap``) the live airspaces fit in ``cap``."""
+
+    def cond(carry):
+        t, c = carry
+        n_live = jnp.sum(_live(c), dtype=jnp.int32)
+        go = (t < max_steps) & (n_live > 0)
+        return go if cap is None else go & (n_live > cap)
+
+    def body(carry):
+        t, c = carry
+        c, _ = engine.step(c)
+        t = t + 1
+        if report is not None:
+            flying = jnp.sum(c.state.flying, dtype=jnp.int32)
+            jax.lax.cond(t % REPORT_EVERY_STEPS == 0, lambda: report(t, flying), lambda: None)
+        return t, c
+
+    return jax.lax.while_loop(cond, body, (t, c))
+
+
+def _run_compacted(engine: _Engine, c: _Carry, max_steps, compact: tuple[int, ...],
+                   report: Callable | None) -> tuple[jax.Array, _Carry]:
+    """Step to the end, gathering the live airspaces into the next smaller batch as they fit."""
+    n = c.state.time.shape[0]
+    caps = sorted({-(-n // f) for f in compact if -(-n // f) < n}, reverse=True)
+
+    def go(c, t, caps):
+        if not caps:
+            return _steps_until(engine, c, t, max_steps, None, report)
+        t, c = _steps_until(engine, c, t, max_steps, caps[0], report)
+        idx = jnp.argsort(~_live(c), stable=True)[:caps[0]]  # the live airspaces first
+        t, small = go(_gather(c, idx), t, caps[1:])
+        return t, _scatter(c, idx, small)
+
+    return go(c, jnp.zeros((), jnp.int32), caps)
+
+
+def _run_recorded(engine: _Engine, c: _Carry, max_steps: int,
+                  a_max: jax.Array) -> tuple[jax.Array, _Carry, dict]:
+    """Step all ``max_steps`` and keep every step's positions, velocities and statuses."""
+
+    def body(c, _):
+        c, action = engine.step(c)
+        s = c.state
+        return c, (s.pos, s.vel, action * a_max, s.status, s.dyn_pos)
+
+    s0 = c.state
+    c, (pos, vel, acc, status, dyn) = jax.lax.scan(body, c, None, length=max_steps)
+    trace = {
+        "pos": jnp.concatenate([s0.pos[None], pos]),
+        "vel": jnp.concatenate([s0.vel[None], vel]),
+        "accel_mps2": jnp.concatenate([acc, jnp.zeros_like(acc[:1])]),
+        "status": jnp.concatenate([s0.status[None], status]),
+        "dyn_pos": jnp.concatenate([s0.dyn_pos[None], dyn]),
+    }
+    return jnp.asarray(max_steps, jnp.int32), c, trace
+
+
+def fly(limits: EnvLimits, controller: Controller, weights: Any, keys: jax.Array,
+        params: EnvParams, *, max_steps: int | None = None, compact: tuple[int, ...] = (),
+        record: bool = False, report: Callable | None = None) -> Flown:
+    """Fly ``controller`` in ``len(keys)`` fresh airspaces until every UAV has ended.
+
+    A pure function (call it under ``jit``; ``make_rollout`` does). ``max_steps`` defaults to
+    the params' episode length; with ``record`` it must be given, as a Python int (the length of
+    the recorded arrays). See the module docstring for ``compact``, ``record`` and ``report``.
+    """
+    if record and (compact or max_steps is None):
+        raise ValueError("a recorded rollout needs a Python int max_steps and no compaction")
+    engine = _Engine(controller_env(limits, controller), controller, weights, params_axes(params))
+    steps = params.physics.max_steps if max_steps is None else max_steps
+    c = engine.reset(keys, params)
+    trace = None
+    if record:
+        t, c, trace = _run_recorded(engine, c, steps, params.physics.max_accel_mps2)
+    else:
+        t, c = _run_compacted(engine, c, steps, compact, report)
+    return Flown(state=c.state, log=c.log, memory=c.memory, steps=t, trace=trace)
+
+
+def make_rollout(limits: EnvLimits, controller: Controller, **options):
+    """Jitted ``rollout(keys, params, weights=None) -> Flown``: one airspace per key.
+
+    ``weights`` and ``params`` are traced, so one compiled rollout serves every policy of one
+    architecture and every params of one structure. ``options`` go to ``fly``.
+    """
 
     @jax.jit
-    def rollout(key: jax.Array, params: EnvParams, extra) -> RolloutResult:
-        obs, state = v_reset(jax.random.split(key, n_airspaces), params)
-        zeros = jnp.zeros((n_airspaces, limits.max_uavs))
-
-        def cond(carry):
-            _, state, _, _, t = carry
-            return (t < params.physics.max_steps) & jnp.any(state.flying)
-
-        def body(carry):
-            obs, state, ret, hit_uav, t = carry
-            action = v_ctrl(state, obs, params, extra)
-            obs, state, reward, _, _, info = v_step(key, state, action, params)
-            return obs, state, ret + reward, hit_uav | info["collided_uav"], t + 1
-
-        _, state, ret, hit_uav, t = jax.lax.while_loop(
-            cond, body, (obs, state, zeros, zeros.astype(bool), jnp.zeros((), jnp.int32))
-        )
-        return RolloutResult(state=state, episode_return=ret, collided_uav=hit_uav, steps=t)
+    def rollout(keys: jax.Array, params: EnvParams, weights: Any = None) -> Flown:
+        return fly(limits, controller, weights, keys, params, **options)
 
     return rollout
-
-
-def make_rollout(limits: EnvLimits, controller: Controller, n_airspaces: int):
-    """Build a jitted ``rollout(key, params) -> RolloutResult`` over ``n_airspaces`` airspaces."""
-    fn = _make(limits, lambda state, obs, params, _: controller(state, obs, params), n_airspaces)
-    return lambda key, params: fn(key, params, None)
-
-
-def make_policy_rollout(limits: EnvLimits, act: Callable, n_airspaces: int):
-    """Build a jitted ``rollout(key, params, policy_params)`` for a network policy.
-
-    ``act(policy_params, obs)`` maps observations (U, 8) to actions; the parameters are a traced
-    argument, so one compiled rollout serves every policy of the same architecture.
-    """
-    return _make(limits, lambda state, obs, params, pp: act(pp, obs), n_airspaces)

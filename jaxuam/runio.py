@@ -11,7 +11,7 @@ import csv
 import io
 import json
 import os
-import tempfile
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -19,8 +19,12 @@ import jax
 import numpy as np
 from flax import serialization
 
-POLICY_FORMAT = "jaxuam-policy-1"
-"""Identifies a policy file's layout; bumped if the observation or action layout ever changes."""
+POLICY_FORMAT = "jaxuam-policy-2"
+"""Identifies a policy file's format: ``obs_layout`` names the observation layout it was trained on
+(``jaxuam-policy-1`` files predate layouts and were all trained on the paper's)."""
+
+POLICY_FORMATS = ("jaxuam-policy-1", POLICY_FORMAT)
+"""Policy formats this version reads."""
 
 
 class RunError(Exception):
@@ -28,9 +32,24 @@ class RunError(Exception):
 
 
 def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` atomically (temporary file in the same folder, then replace)."""
+    """Write ``data`` to ``path`` atomically (temporary file in the same folder, then replace).
+
+    The file gets the permissions of any newly created file, ``0o666 & ~umask`` (``tempfile.mkstemp``
+    would make it 0600 whatever the umask): the temporary file is opened with mode 0o666 and the
+    kernel applies the process umask (and a default ACL, if the folder has one) at creation, so
+    the umask is never changed, even for a moment.
+    """
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0)
+    for _ in range(100):  # a fresh random name each try; a clash is all but impossible
+        tmp = str(path.parent / f".{path.name}.{os.urandom(6).hex()}.tmp")
+        try:
+            fd = os.open(tmp, flags, 0o666)
+            break
+        except FileExistsError:
+            continue
+    else:
+        raise FileExistsError(f"no free temporary file name next to {path}")
     try:
         with os.fdopen(fd, "wb") as f:
             f.write(data)
@@ -125,12 +144,19 @@ def save_policy(run_dir: Path, actor_params: Any, meta: dict) -> None:
 
 
 def load_policy_meta(path: Path) -> dict:
-    """Read and check ``policy.json`` of a run folder (or of the folder holding it)."""
+    """Read and check ``policy.json`` of a run folder (or of the folder holding it).
+
+    A ``jaxuam-policy-1`` file is read as the paper layout it was trained on (``obs_layout``
+    then held a description; it moves to ``obs_fields``).
+    """
     path = Path(path)
     meta_path = path / "policy.json" if path.is_dir() else path
     meta = read_json(meta_path)
-    if not isinstance(meta, dict) or meta.get("format") != POLICY_FORMAT:
+    if not isinstance(meta, dict) or meta.get("format") not in POLICY_FORMATS:
         raise RunError(f"{meta_path} is not a jaxuam policy (format {POLICY_FORMAT!r} expected)")
+    if meta["format"] == "jaxuam-policy-1":
+        meta = {**meta, "format": POLICY_FORMAT, "obs_layout": "paper",
+                "obs_fields": meta.get("obs_layout")}
     return meta
 
 
@@ -149,29 +175,57 @@ def load_policy(path: Path, template: Any) -> tuple[Any, dict]:
     return params, meta
 
 
-def load_actor(run_dir: Path) -> tuple[Any, tuple[int, ...], dict]:
-    """Load a run folder's policy as (actor parameters, hidden layer widths, metadata).
+@dataclass(frozen=True)
+class Policy:
+    """A trained actor loaded from a run folder.
 
-    Raises ``RunError`` for a missing folder or file, a corrupt file, or a policy whose observation
-    or action layout is not this simulator's.
+    Attributes:
+        params: the actor's parameters (a pytree).
+        hidden: hidden-layer widths.
+        obs_layout: the observation layout it was trained on.
+        meta: the whole ``policy.json``.
+        source: the folder it came from.
+    """
+
+    params: Any
+    hidden: tuple[int, ...]
+    obs_layout: str
+    meta: dict
+    source: Path
+
+
+def load_policy_dir(run_dir: Path, obs_layout: str | None = None) -> Policy:
+    """Load a run folder's policy, checked against the layout ``obs_layout`` it must fly with.
+
+    Raises ``RunError`` for a missing folder or file, a corrupt file, an unknown layout, or a
+    layout (or size) other than ``obs_layout``'s (when given).
     """
     import jax.numpy as jnp
 
     from jaxuam.agents.networks import Actor
-    from jaxuam.config import ACTION_SIZE, OBS_SIZE
+    from jaxuam.airspace.sensing import OBS_LAYOUTS
+    from jaxuam.config import ACTION_SIZE
 
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
         raise RunError(f"no run folder {run_dir}")
     meta = load_policy_meta(run_dir)
-    if meta.get("obs_size") != OBS_SIZE or meta.get("action_size") != ACTION_SIZE:
+    layout = meta.get("obs_layout")
+    if layout not in OBS_LAYOUTS:
+        raise RunError(f"policy of {run_dir} was trained on observation layout {layout!r}, which "
+                       f"this simulator does not have ({', '.join(OBS_LAYOUTS)})")
+    size = OBS_LAYOUTS[layout].size
+    if meta.get("obs_size") != size or meta.get("action_size") != ACTION_SIZE:
         raise RunError(f"policy of {run_dir} expects observations of size {meta.get('obs_size')} and "
-                       f"actions of size {meta.get('action_size')}; this simulator has {OBS_SIZE} "
-                       f"and {ACTION_SIZE}")
+                       f"actions of size {meta.get('action_size')}; layout {layout!r} of this "
+                       f"simulator has {size} and {ACTION_SIZE}")
+    if obs_layout is not None and layout != obs_layout:
+        raise RunError(f"policy of {run_dir} was trained on observation layout {layout!r}; this "
+                       f"environment uses {obs_layout!r}")
     try:
         hidden = tuple(int(w) for w in meta["hidden"])
     except (KeyError, TypeError, ValueError) as err:
         raise RunError(f"{run_dir / 'policy.json'} has no valid 'hidden' layer list: {err}") from err
-    template = Actor(hidden=hidden).init(jax.random.PRNGKey(0), jnp.zeros((1, OBS_SIZE)))
+    template = Actor(hidden=hidden).init(jax.random.PRNGKey(0), jnp.zeros((1, size)))
     params, _ = load_policy(run_dir, template)
-    return params, hidden, meta
+    return Policy(params, hidden, layout, meta, run_dir)

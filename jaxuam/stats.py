@@ -9,7 +9,11 @@ Z95 = 1.959963984540054
 
 
 def wilson_interval(successes: int, trials: int, z: float = Z95) -> tuple[float, float]:
-    """Wilson score interval for a binomial proportion (95% by default); (0, 1) for no trials."""
+    """Wilson score interval for a binomial proportion (95% by default); (0, 1) for no trials.
+
+    The lower bound is exactly 0.0 for no successes and the upper bound exactly 1.0 for all
+    successes (in exact arithmetic they are; in floating point ``centre - half`` leaves ~1e-17).
+    """
     if trials <= 0:
         return 0.0, 1.0
     if not 0 <= successes <= trials:
@@ -18,7 +22,9 @@ def wilson_interval(successes: int, trials: int, z: float = Z95) -> tuple[float,
     denom = 1.0 + z * z / trials
     centre = (p + z * z / (2 * trials)) / denom
     half = z * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / denom
-    return max(0.0, centre - half), min(1.0, centre + half)
+    lo = 0.0 if successes == 0 else max(0.0, centre - half)
+    hi = 1.0 if successes == trials else min(1.0, centre + half)
+    return lo, hi
 
 
 def poisson_interval(events: int, exposure: float, z: float = Z95) -> tuple[float, float]:

@@ -1,25 +1,24 @@
 """One recorded episode: every UAV's position, velocity, acceleration and status at every step.
 
-Used for the paper's time-series figures (8, 9, 12, 13); a ``lax.scan`` over the whole episode,
-one airspace, so it is cheap next to a sweep.
+Used for the paper's time-series figures (8, 9, 12, 13): the rollout engine with ``record=True``
+in one airspace, so it is cheap next to a sweep.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from typing import Any
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
-from jaxuam.airspace.env import AirspaceEnv
-from jaxuam.airspace.state import AirspaceState
 from jaxuam.config import EnvLimits, EnvParams
+from jaxuam.control.base import Controller
+from jaxuam.rollout import fly
 
 
-def record_episode(limits: EnvLimits, params: EnvParams, controller: Callable, key: jax.Array,
-                   actor_params=None) -> dict[str, np.ndarray]:
-    """Fly one airspace for ``max_steps`` with ``controller(state, obs, params, actor_params)``.
+def record_episode(limits: EnvLimits, params: EnvParams, controller: Controller, key: jax.Array,
+                   weights: Any = None) -> dict[str, np.ndarray]:
+    """Fly one airspace (drawn from ``key``) for ``max_steps`` with ``controller``.
 
     Returns numpy arrays over time ``T = max_steps + 1`` (step 0 is the reset):
     ``pos``, ``vel`` (T, U, 2) in m and m/s, ``accel_mps2`` (T, U, 2) (the acceleration applied
@@ -27,33 +26,13 @@ def record_episode(limits: EnvLimits, params: EnvParams, controller: Callable, k
     ``origin``, ``dest``, ``static_pos``, ``ppz_pos`` with their ``*_active`` masks, and
     ``dyn_pos`` (T, D, 2).
     """
-    env = AirspaceEnv(limits)
     steps = int(params.physics.max_steps)
-
-    @jax.jit
-    def run(key, params, actor_params):
-        obs, state = env.reset(key, params)
-
-        def body(carry, _):
-            obs, state = carry
-            action = controller(state, obs, params, actor_params)
-            action = jnp.where(state.flying[:, None], jnp.clip(action, -1.0, 1.0), 0.0)
-            obs, new, *_ = env.step(key, state, action, params)
-            return (obs, new), (new.pos, new.vel, action, new.status, new.dyn_pos)
-
-        _, (pos, vel, action, status, dyn) = jax.lax.scan(body, (obs, state), None, length=steps)
-        return state, pos, vel, action, status, dyn
-
-    state, pos, vel, action, status, dyn = jax.device_get(run(key, params, actor_params))
-    s0: AirspaceState = state
-    a_max = float(params.physics.max_accel_mps2)
-    zeros = np.zeros_like(action[:1])
+    run = jax.jit(lambda k, p, w: fly(limits, controller, w, k[None], p, max_steps=steps, record=True))
+    flown = jax.device_get(run(key, params, weights))
+    s0 = jax.tree_util.tree_map(lambda x: x[0], flown.state)
+    trace = {k: v[:, 0] for k, v in flown.trace.items()}
     return {
-        "pos": np.concatenate([s0.pos[None], pos]),
-        "vel": np.concatenate([s0.vel[None], vel]),
-        "accel_mps2": np.concatenate([action, zeros]) * a_max,
-        "status": np.concatenate([s0.status[None], status]),
-        "dyn_pos": np.concatenate([s0.dyn_pos[None], dyn]),
+        **trace,
         "origin": s0.origin, "dest": s0.dest,
         "static_pos": s0.static_pos, "static_active": s0.static_active,
         "dyn_active": s0.dyn_active,

@@ -79,6 +79,18 @@ def test_wilson_against_known_values():
     assert lo == 0.0 and hi == pytest.approx(0.1611, abs=1e-4)
 
 
+@pytest.mark.parametrize("trials", [1, 3, 7, 10, 20, 37, 100, 1000, 4096])
+def test_wilson_endpoints_are_exact_for_all_or_no_successes(trials):
+    # In floating point centre - half for 0 successes comes out ~1e-17 for some n (3, 7, 100, ...)
+    # and centre + half for n successes 0.9999999999999999 (n = 10); cells.csv would show those.
+    lo, hi = wilson_interval(0, trials)
+    assert lo == 0.0 and 0.0 < hi < 1.0
+    lo, hi = wilson_interval(trials, trials)
+    assert hi == 1.0 and 0.0 < lo < 1.0
+    # The other ends are untouched: the interval for n successes mirrors the one for 0.
+    assert lo == pytest.approx(1.0 - wilson_interval(0, trials)[1], abs=1e-15)
+
+
 def test_poisson_interval_close_to_exact():
     # Exact (Garwood) 95% limits: 0 events -> [0, 3.689]; 10 -> [4.795, 18.39]; 100 -> [81.36, 121.6].
     for k, lo_x, hi_x in ((0, 0.0, 3.689), (10, 4.795, 18.39), (100, 81.36, 121.6)):

@@ -11,10 +11,12 @@ import pytest
 from conftest import trees_equal
 
 from jaxuam.agents.ddpg import DDPG, DDPGConfig, soft_update
+from jaxuam.agents.networks import FINAL_INIT_SCALE, Actor
 from jaxuam.agents.replay import Transition
-from jaxuam.config import ACTION_SIZE, OBS_SIZE
+from jaxuam.config import ACTION_SIZE, EnvLimits
 
 B = 32
+OBS_SIZE = EnvLimits().obs_size  # the paper layout's 8 values
 
 
 def cfg(**changes) -> DDPGConfig:
@@ -105,6 +107,20 @@ def test_init_targets_are_copies_and_actions_are_bounded():
     obs = jnp.asarray(np.random.default_rng(1).normal(size=(64, OBS_SIZE)).astype(np.float32) * 10)
     a = jax.jit(ddpg.act)(st.actor, obs)
     assert a.shape == (64, ACTION_SIZE) and float(jnp.max(jnp.abs(a))) <= 1.0
+
+
+def test_actor_final_layer_init_is_symmetric_and_small():
+    params = jax.jit(Actor(hidden=(300, 400)).init)(jax.random.PRNGKey(0), jnp.zeros((1, OBS_SIZE)))
+    layers = params["params"]
+    final = layers[f"Dense_{len(layers) - 1}"]["kernel"]
+    w = np.asarray(final)
+    assert FINAL_INIT_SCALE == 3e-3 and w.shape == (400, ACTION_SIZE)
+    assert np.all(np.abs(w) <= 3e-3)
+    # U(-3e-3, 3e-3): both signs in about equal numbers, spread over the whole range
+    # (nn.initializers.uniform(3e-3) draws from [0, 3e-3): no negative weight at all).
+    assert np.mean(w < 0) == pytest.approx(0.5, abs=0.05)
+    assert w.min() < -2.9e-3 and w.max() > 2.9e-3
+    assert abs(float(w.mean())) < 2e-4
 
 
 def test_critic_target_equals_reward_when_discount_is_zero():

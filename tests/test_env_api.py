@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import jax
@@ -314,6 +315,64 @@ INVALID = [
 def test_invalid_configuration_raises(build, match):
     with pytest.raises(ValueError, match=match):
         build()
+
+
+def _float_fields():
+    """(group, field) of every float field of the four params groups."""
+    _, params = make_stage("free")
+    return [
+        (group, f.name)
+        for group in ("physics", "scenario", "sensing", "reward")
+        for f in dataclasses.fields(getattr(params, group))
+        if f.type in ("float", float)
+    ]
+
+
+FLOAT_FIELDS = _float_fields()
+
+
+def _with_field(params, group, name, value):
+    sub = getattr(params, group)
+    return params.replace(**{group: sub.replace(**{name: value})})
+
+
+def test_float_field_list_covers_the_fields_named_in_the_bug():
+    names = {name for _, name in FLOAT_FIELDS}
+    assert {"ppz_lateral_m", "static_lateral_m", "ppz_t_lo", "dyn_speed_max_mps", "r_arrive",
+            "dot_threshold", "w_ppz", "position_scale_m", "dt_s"} <= names
+    assert len({g for g, _ in FLOAT_FIELDS}) == 4
+
+
+@pytest.mark.parametrize("bad", [float("nan"), float("inf"), float("-inf")], ids=["nan", "inf", "-inf"])
+@pytest.mark.parametrize("group, name", FLOAT_FIELDS, ids=[n for _, n in FLOAT_FIELDS])
+def test_non_finite_float_field_is_refused_with_one_line_naming_it(group, name, bad):
+    limits, params = make_stage("ppz")
+    params = _with_field(params, group, name, jnp.float32(bad))
+    with pytest.raises(ValueError) as err:
+        validate(limits, params)
+    message = str(err.value)
+    assert message.startswith(f"{name} must be "), message
+    assert "finite" in message and "\n" not in message, message
+    assert message.endswith(f"got {bad!r}"), message
+
+
+@pytest.mark.parametrize("group, name", FLOAT_FIELDS[::3], ids=[n for _, n in FLOAT_FIELDS[::3]])
+def test_non_finite_float_field_is_refused_in_batched_params(group, name):
+    limits, params = make_stage("ppz")
+    batch = jax.tree_util.tree_map(lambda x: jnp.stack([x, x, x]), params)
+    validate(limits, batch)  # the batch itself is valid
+    column = getattr(getattr(batch, group), name)
+    batch = _with_field(batch, group, name, column.at[1].set(jnp.nan))
+    with pytest.raises(ValueError, match=rf"^{name} must be .*finite.*got nan \(at index \(1,\)"):
+        validate(limits, batch)
+
+
+@pytest.mark.parametrize("name", ["endpoint_clearance_m", "static_lateral_m", "ppz_lateral_m"])
+def test_negative_clearance_or_offset_is_refused(name):
+    limits, params = make_stage("ppz")
+    with pytest.raises(ValueError, match=rf"^{name} must be a finite number >= 0, got -1\.0$"):
+        validate(limits, _with_field(params, "scenario", name, jnp.float32(-1.0)))
+    validate(limits, _with_field(params, "scenario", name, jnp.float32(0.0)))  # zero is allowed
 
 
 def test_impossible_swarm_placement_raises_before_compiling(monkeypatch):

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+import subprocess
+import sys
 import warnings
 
 import numpy as np
@@ -10,9 +12,10 @@ import pytest
 
 gym = pytest.importorskip("gymnasium")
 
+from conftest import subprocess_env  # noqa: E402
 from gymnasium.utils.env_checker import check_env  # noqa: E402
 
-from jaxuam.gym_env import EVENT_KEYS, JaxUamEnv  # noqa: E402
+from jaxuam.gym_env import ENV_ID, EVENT_KEYS, JaxUamEnv, register_envs  # noqa: E402
 
 MAX_SPEED = 70.0
 MAX_ACCEL = 0.3 * 9.80665
@@ -180,3 +183,108 @@ def test_import_without_gymnasium_names_the_extra(monkeypatch):
     monkeypatch.delitem(sys.modules, "jaxuam.gym_env")
     with pytest.raises(ImportError, match=r"pip install jaxuam\[gym\]"):
         importlib.import_module("jaxuam.gym_env")
+
+
+# --------------------------------------------------------------- gymnasium registration ------
+
+def _wrapper_names(env) -> list[str]:
+    names = []
+    while isinstance(env, gym.Wrapper):
+        names.append(type(env).__name__)
+        env = env.env
+    return names
+
+
+def test_gym_make_builds_the_stage_with_the_standard_wrappers_only():
+    assert ENV_ID == "jaxuam/Airspace-v0"
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the passive checker's warnings too
+        env = gym.make("jaxuam/Airspace-v0", stage="ppz")
+        assert isinstance(env.unwrapped, JaxUamEnv) and env.unwrapped.stage == "ppz"
+        assert env.unwrapped.params.scenario.n_ppz == 3
+        # No TimeLimit: the environment truncates by itself at max_steps.
+        assert "TimeLimit" not in _wrapper_names(env)
+        assert env.spec.id == ENV_ID and env.spec.max_episode_steps is None
+        assert env.spec.kwargs == {"stage": "ppz"}
+        raw = JaxUamEnv("ppz")
+        assert env.observation_space == raw.observation_space
+        assert env.action_space == raw.action_space
+        obs, info = env.reset(seed=4)
+        np.testing.assert_array_equal(obs, raw.reset(seed=4)[0])
+        env.action_space.seed(0)
+        for _ in range(5):
+            action = env.action_space.sample()
+            out = env.step(action)
+            ref = raw.step(action)
+            np.testing.assert_array_equal(out[0], ref[0])
+            assert out[1:] == ref[1:]
+            if out[2] or out[3]:
+                break
+        env.close()
+
+
+def test_made_env_truncates_at_max_steps_exactly_as_the_env_does():
+    env = gym.make(ENV_ID, stage="free")
+    max_steps = int(env.unwrapped.params.physics.max_steps)
+    assert max_steps == 800
+    env.reset(seed=0)
+    hover = np.zeros(2, np.float32)  # never arrives: the episode ends by the time-out
+    steps, terminated, truncated = 0, False, False
+    while not (terminated or truncated) and steps < max_steps + 5:
+        _, _, terminated, truncated, info = env.step(hover)
+        steps += 1
+    assert steps == max_steps and truncated and not terminated and info["timed_out"]
+
+
+def test_gym_make_vec_sync_steps_two_envs():
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        envs = gym.make_vec("jaxuam/Airspace-v0", num_envs=2, vectorization_mode="sync", stage="free")
+    try:
+        assert envs.num_envs == 2
+        assert envs.single_observation_space.shape == (8,)
+        assert envs.observation_space.shape == (2, 8) and envs.action_space.shape == (2, 2)
+        obs, _ = envs.reset(seed=0)
+        assert obs.shape == (2, 8) and obs.dtype == np.float32
+        assert not np.array_equal(obs[0], obs[1])  # sub-environments seeded 0 and 1
+        envs.action_space.seed(0)
+        for _ in range(4):
+            obs, reward, terminated, truncated, info = envs.step(envs.action_space.sample())
+            assert obs.shape == (2, 8) and reward.shape == (2,)
+            assert terminated.shape == truncated.shape == (2,) and terminated.dtype == bool
+            assert np.all(np.isfinite(reward))
+            assert all(o in envs.single_observation_space for o in obs)
+    finally:
+        envs.close()
+
+
+def test_registration_is_idempotent():
+    spec = gym.spec(ENV_ID)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # gymnasium warns when an id is registered twice
+        register_envs()
+        register_envs()
+    assert gym.spec(ENV_ID) == spec
+    assert sum(1 for k in gym.registry if k.startswith("jaxuam/")) == 1
+
+
+PLAIN_GYMNASIUM = """
+import importlib, sys, warnings
+import gymnasium as gym
+assert "jaxuam.gym_env" not in sys.modules and "jaxuam/Airspace-v0" not in gym.registry
+warnings.simplefilter("error")
+# gymnasium 1.x loads no plugin entry points: "module:id" imports the module that registers it.
+env = gym.make("jaxuam.gym_env:jaxuam/Airspace-v0", stage="ppz")
+assert env.unwrapped.stage == "ppz"
+import jaxuam.gym_env
+importlib.reload(jaxuam.gym_env)  # a second import registers nothing twice
+env = gym.make("jaxuam/Airspace-v0")
+print("ok", env.unwrapped.stage, env.observation_space.shape)
+"""
+
+
+def test_plain_gymnasium_makes_the_env_through_its_module_and_reimport_does_not_warn():
+    out = subprocess.run([sys.executable, "-c", PLAIN_GYMNASIUM], capture_output=True, text=True,
+                         env=subprocess_env(), timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "ok free (8,)"

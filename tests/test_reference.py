@@ -29,6 +29,7 @@ within ``DOT_BAND`` of the threshold, either branch of Eq. 7 is accepted.
 from __future__ import annotations
 
 import functools
+import types
 
 import jax
 import jax.numpy as jnp
@@ -36,6 +37,7 @@ import numpy as np
 import pytest
 
 from jaxuam import reference as ref
+from jaxuam.airspace import sensing
 from jaxuam.airspace import state as jstate
 from jaxuam.airspace.env import AirspaceEnv
 from jaxuam.config import STAGES, make_stage
@@ -373,3 +375,32 @@ def test_rollout_runs_an_episode():
     steps = int(traj["steps"])
     assert 0 < steps < MAX_STEPS and traj["reward"].shape == (steps, 1)
     assert traj["status"][-1, 0] == jstate.ARRIVED and traj["terminated"][-1, 0]
+
+
+# ----------------------------------------------------------------------------- observation layouts
+
+
+def test_reference_knows_the_same_layouts_as_jax():
+    assert set(ref.OBS_LAYOUTS) == set(sensing.OBS_LAYOUTS)
+
+
+@pytest.mark.parametrize("layout", sorted(sensing.OBS_LAYOUTS))
+def test_every_layout_matches_jax(layout):
+    limits, params = make_stage("ppz", limits_overrides={"obs_layout": layout})
+    obs, state, _ = _to_numpy(_jax_fns(limits)[0](jax.random.PRNGKey(0), params))
+    robs = ref.observe(ref.state_from_jax(state), limits, params)
+    assert robs.shape == obs.shape == (limits.max_uavs, limits.obs_size)
+    np.testing.assert_allclose(robs, obs, rtol=0, atol=OBS_ATOL)
+    _, _, robs = _both_step(limits, params, state)  # compares the observation after a step
+    assert robs.shape == (limits.max_uavs, limits.obs_size)
+
+
+def test_reference_refuses_an_unknown_layout():
+    # EnvLimits refuses an unknown name itself, so a limits-like object stands in for it.
+    limits, params, state = _base_state("free")
+    fake = types.SimpleNamespace(area_m=limits.area_m, obs_layout="no-such-layout")
+    rstate = ref.state_from_jax(state)
+    with pytest.raises(ValueError, match="'no-such-layout'.*paper"):
+        ref.observe(rstate, fake, params)
+    with pytest.raises(ValueError, match="'no-such-layout'.*paper"):
+        ref.step(rstate, np.zeros((limits.max_uavs, 2)), fake, params)

@@ -8,6 +8,7 @@ networks follow ``theta' <- tau theta + (1 - tau) theta'`` (tau = 1: the targets
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 
 import jax
@@ -17,7 +18,7 @@ from flax import struct
 
 from jaxuam.agents.networks import Actor, Critic
 from jaxuam.agents.replay import Transition
-from jaxuam.config import ACTION_SIZE, OBS_SIZE
+from jaxuam.config import ACTION_SIZE
 
 
 @dataclass(frozen=True)
@@ -35,6 +36,7 @@ class DDPGConfig:
         exploration: "gaussian" (action noise) or "epsilon" (the paper's epsilon-greedy).
         noise_std: std of the Gaussian action noise, in action units ([-1, 1]).
         eps_start, eps_end, eps_decay_steps: epsilon-greedy schedule (linear, in env steps).
+        updates_per_step: gradient updates after every parallel environment step.
     """
 
     hidden: tuple[int, ...] = (300, 400)
@@ -50,17 +52,27 @@ class DDPGConfig:
     eps_start: float = 1.0
     eps_end: float = 0.05
     eps_decay_steps: int = 10_000
+    updates_per_step: int = 1
 
     def __post_init__(self) -> None:
+        for name in ("batch_size", "buffer_size", "eps_decay_steps", "updates_per_step"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+        for name in ("gamma", "tau", "lr_actor", "lr_critic", "max_grad_norm", "noise_std",
+                     "eps_start", "eps_end"):
+            value = getattr(self, name)
+            number = isinstance(value, (int, float)) and not isinstance(value, bool)
+            if not number or not math.isfinite(value):
+                raise ValueError(f"{name} must be a finite number, got {value!r}")
+        if not self.hidden or not all(isinstance(w, int) and w >= 1 for w in self.hidden):
+            raise ValueError(f"hidden must be a list of layer widths >= 1, got {self.hidden!r}")
         if self.exploration not in ("gaussian", "epsilon"):
             raise ValueError(f"exploration must be 'gaussian' or 'epsilon', got {self.exploration!r}")
         if not 0.0 < self.tau <= 1.0:
             raise ValueError(f"tau must be in (0, 1], got {self.tau}")
         if not 0.0 <= self.gamma < 1.0:
             raise ValueError(f"gamma must be in [0, 1), got {self.gamma}")
-        for name in ("batch_size", "buffer_size", "eps_decay_steps"):
-            if int(getattr(self, name)) < 1:
-                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
 
     def replace(self, **changes) -> DDPGConfig:
         """A copy with some fields changed."""
@@ -85,10 +97,10 @@ def _optimizer(lr: float, max_grad_norm: float) -> optax.GradientTransformation:
 
 
 class DDPG:
-    """The learner: pure functions over ``AgentState`` for one ``DDPGConfig``."""
+    """The learner: pure functions over ``AgentState`` for one ``DDPGConfig`` and observation size."""
 
-    def __init__(self, config: DDPGConfig):
-        self.config = config
+    def __init__(self, config: DDPGConfig, obs_size: int):
+        self.config, self.obs_size = config, obs_size
         self.actor = Actor(hidden=config.hidden, action_dim=ACTION_SIZE)
         self.critic = Critic(hidden=config.hidden)
         self.actor_tx = _optimizer(config.lr_actor, config.max_grad_norm)
@@ -97,7 +109,7 @@ class DDPG:
     def init(self, key: jax.Array) -> AgentState:
         """Random online networks; targets start as copies (paper, step 3)."""
         k_a, k_c = jax.random.split(key)
-        obs = jnp.zeros((1, OBS_SIZE))
+        obs = jnp.zeros((1, self.obs_size))
         actor = self.actor.init(k_a, obs)
         critic = self.critic.init(k_c, obs, jnp.zeros((1, ACTION_SIZE)))
         return AgentState(

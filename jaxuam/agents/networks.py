@@ -8,9 +8,21 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
+FINAL_INIT_SCALE = 3e-3
+"""The actor's final-layer weights are drawn from U(-3e-3, 3e-3) (DDPG, Lillicrap et al. 2016)."""
+
+
+def symmetric_uniform(scale: float = FINAL_INIT_SCALE) -> nn.initializers.Initializer:
+    """Initializer drawing from U(-scale, scale), unlike ``nn.initializers.uniform``'s [0, scale)."""
+
+    def init(key: jax.Array, shape, dtype=jnp.float32) -> jax.Array:
+        return jax.random.uniform(key, shape, dtype, minval=-scale, maxval=scale)
+
+    return init
+
 
 class Actor(nn.Module):
-    """Deterministic policy: observation (..., 8) -> action (..., 2) in [-1, 1] (tanh).
+    """Deterministic policy: observation (..., obs_size) -> action (..., 2) in [-1, 1] (tanh).
 
     The environment scales the action to +-0.3 g per axis (paper Eq. 4).
     """
@@ -24,13 +36,12 @@ class Actor(nn.Module):
         x = obs
         for width in self.hidden:
             x = nn.relu(nn.Dense(width)(x))
-        # Small final weights: the initial policy outputs near-zero accelerations.
-        init = nn.initializers.uniform(scale=3e-3)
-        return jnp.tanh(nn.Dense(self.action_dim, kernel_init=init)(x))
+        # Small final weights of both signs: the initial policy outputs near-zero accelerations.
+        return jnp.tanh(nn.Dense(self.action_dim, kernel_init=symmetric_uniform())(x))
 
 
 class Critic(nn.Module):
-    """Action value Q(s, a): observation (..., 8) and action (..., 2) -> (...,)."""
+    """Action value Q(s, a): observation (..., obs_size) and action (..., 2) -> (...,)."""
 
     hidden: Sequence[int] = (300, 400)
 

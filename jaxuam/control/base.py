@@ -1,0 +1,127 @@
+"""The controller protocol and the registry every controller joins.
+
+A controller flies the UAVs of one airspace. It is two pure functions and some static fields:
+
+* ``init(state, params) -> memory``: its memory at the start of an episode (any pytree; ``()``
+  for a controller without memory);
+* ``act(weights, memory, state, obs, params) -> (action, memory)``: ``action`` (U, 2) in
+  [-1, 1] per UAV (the environment scales it to +-0.3 g); ``weights`` are its traced parameters
+  (a policy's network parameters; ``None`` for the baselines), so one compiled rollout serves
+  every policy of the same architecture.
+
+``obs`` is the observation in ``obs_layout`` (the rollout engine builds it in the layout the
+controller asks for; ``None``: any layout, the controller reads the state). The baselines see the
+whole state, as a ground station with surveillance would; a policy sees only its observation.
+
+``register`` adds a controller to ``REGISTRY`` under its name; ``make_controller`` builds one.
+Every module of the ``jaxuam.control`` package is imported when the package is, so a new
+controller is one file that calls ``register`` (plus its test).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import jax
+
+from jaxuam.airspace.state import AirspaceState
+from jaxuam.config import EnvParams
+
+Memory = Any
+"""A controller's memory between steps: any pytree."""
+
+
+class Controller(Protocol):
+    """What the rollout engine needs of a controller (see the module docstring)."""
+
+    name: str
+    obs_layout: str | None
+
+    def init(self, state: AirspaceState, params: EnvParams) -> Memory:
+        """Memory at the start of an episode, for one airspace."""
+
+    def act(self, weights: Any, memory: Memory, state: AirspaceState, obs: jax.Array,
+            params: EnvParams) -> tuple[jax.Array, Memory]:
+        """(U, 2) actions in [-1, 1] for one airspace, and the new memory."""
+
+
+@dataclass(frozen=True)
+class Stateless:
+    """A controller without memory or weights, from ``fn(state, obs, params) -> action``."""
+
+    name: str
+    fn: Callable[[AirspaceState, jax.Array, EnvParams], jax.Array]
+    obs_layout: str | None = None
+
+    def init(self, state: AirspaceState, params: EnvParams) -> Memory:
+        """No memory."""
+        del state, params
+        return ()
+
+    def act(self, weights: Any, memory: Memory, state: AirspaceState, obs: jax.Array,
+            params: EnvParams) -> tuple[jax.Array, Memory]:
+        """``fn``'s action; the memory stays empty."""
+        del weights
+        return self.fn(state, obs, params), memory
+
+
+@dataclass(frozen=True)
+class Entry:
+    """A registered controller.
+
+    Attributes:
+        name: its name on the command line and in tables.
+        build: ``build(policy) -> (controller, weights)``; ``policy`` is a loaded policy
+            (``jaxuam.runio.Policy``) for controllers that need one, else ``None``.
+        description: one line for ``--help`` and the README.
+        colour: its matplotlib colour in every figure.
+        rank: position in default lists (the sweep's default controllers, figure legends).
+        needs_policy: whether ``build`` needs a trained policy.
+    """
+
+    name: str
+    build: Callable[[Any], tuple[Controller, Any]]
+    description: str
+    colour: str
+    rank: int
+    needs_policy: bool = False
+
+
+REGISTRY: dict[str, Entry] = {}
+"""Every controller by name (filled by the modules of ``jaxuam.control`` as they are imported)."""
+
+
+def register(entry: Entry) -> Entry:
+    """Add ``entry`` to ``REGISTRY``; a second registration under the same name is an error."""
+    if entry.name in REGISTRY and REGISTRY[entry.name] != entry:
+        raise ValueError(f"a controller named {entry.name!r} is already registered")
+    REGISTRY[entry.name] = entry
+    return entry
+
+
+def register_stateless(fn: Callable, *, name: str, description: str, colour: str,
+                       rank: int) -> Entry:
+    """Register ``fn(state, obs, params) -> action`` as a controller without memory or weights."""
+    controller = Stateless(name, fn)
+    return register(Entry(name, lambda _policy: (controller, None), description, colour, rank))
+
+
+def controller_names() -> tuple[str, ...]:
+    """Registered controller names, by rank."""
+    return tuple(e.name for e in sorted(REGISTRY.values(), key=lambda e: (e.rank, e.name)))
+
+
+def make_controller(name: str, policy: Any = None) -> tuple[Controller, Any]:
+    """Build the controller ``name``: ``(controller, weights)``.
+
+    Raises:
+        ValueError: an unknown name, or a controller that needs a policy built without one.
+    """
+    if name not in REGISTRY:
+        raise ValueError(f"unknown controller {name!r}; choose from {', '.join(controller_names())}")
+    entry = REGISTRY[name]
+    if entry.needs_policy and policy is None:
+        raise ValueError(f"controller {name!r} needs a trained policy")
+    return entry.build(policy)

@@ -1,0 +1,88 @@
+"""Guidance shared by the baselines: braking velocity, velocity tracking, intruders.
+
+The braking velocity toward the destination, tracking a velocity through the action interface,
+and every entity a UAV must avoid, relative to it.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from jaxuam.airspace.state import AirspaceState
+from jaxuam.config import EnvParams
+
+EPS_M = 1e-6
+"""Distances below this count as zero, metres (guards divisions)."""
+
+BRAKE_FRACTION = 0.7
+"""Share of the 0.3 g acceleration the straight controller plans to brake with (a margin)."""
+
+
+def nominal_velocity(state: AirspaceState, params: EnvParams) -> tuple[jax.Array, jax.Array]:
+    """(U,) x and y of the velocity straight at the destination that still brakes in time (m/s)."""
+    ph = params.physics
+    dx, dy = state.dest[:, 0] - state.pos[:, 0], state.dest[:, 1] - state.pos[:, 1]
+    dist = jnp.sqrt(dx * dx + dy * dy)
+    speed = jnp.minimum(ph.max_speed_mps, jnp.sqrt(2.0 * BRAKE_FRACTION * ph.max_accel_mps2 * dist))
+    scale = speed / jnp.maximum(dist, EPS_M)
+    return dx * scale, dy * scale
+
+
+def track(state: AirspaceState, params: EnvParams, vx: jax.Array, vy: jax.Array) -> jax.Array:
+    """(U, 2) action that reaches the desired velocity (capped at the speed limit) fastest."""
+    ph = params.physics
+    speed = jnp.sqrt(vx * vx + vy * vy)
+    cap = jnp.minimum(1.0, ph.max_speed_mps / jnp.maximum(speed, EPS_M))
+    gain = 1.0 / (ph.max_accel_mps2 * ph.dt_s)
+    ax = (vx * cap - state.vel[:, 0]) * gain
+    ay = (vy * cap - state.vel[:, 1]) * gain
+    return jnp.clip(jnp.stack([ax, ay], axis=-1), -1.0, 1.0)
+
+
+
+class Intruders(NamedTuple):
+    """Everything a UAV must avoid, as (U, K) arrays per component, K = U + S + D + P entities.
+
+    ``rx, ry``: entity position minus UAV position (m); ``wx, wy``: entity velocity (m/s);
+    ``radius``: (K,) its safety distance (m); ``is_ppz``: (K,) bool; ``mask``: (U, K) whether the
+    entity is present and not the UAV itself.
+    """
+
+    rx: jax.Array
+    ry: jax.Array
+    wx: jax.Array
+    wy: jax.Array
+    radius: jax.Array
+    is_ppz: jax.Array
+    mask: jax.Array
+
+
+def intruders(state: AirspaceState, params: EnvParams) -> Intruders:
+    """Other UAVs (flying), static and dynamic obstacles and PPZs, relative to every UAV."""
+    ph = params.physics
+    n_uav, n_s, n_d, n_p = (
+        state.pos.shape[0], state.static_pos.shape[0], state.dyn_pos.shape[0], state.ppz_pos.shape[0]
+    )
+    dyn_vel = (state.dyn_dir * state.dyn_speed)[:, None] * state.dyn_axis
+    pos = jnp.concatenate([state.pos, state.static_pos, state.dyn_pos, state.ppz_pos], axis=0)
+    vel = jnp.concatenate(
+        [state.vel, jnp.zeros((n_s, 2)), dyn_vel, jnp.zeros((n_p, 2))], axis=0
+    )
+    present = jnp.concatenate(
+        [state.flying, state.static_active, state.dyn_active, state.ppz_active], axis=0
+    )
+    is_ppz = jnp.arange(pos.shape[0]) >= n_uav + n_s + n_d
+    radius = jnp.where(is_ppz, ph.ppz_safety_m, ph.obstacle_safety_m)
+    not_self = ~jnp.eye(n_uav, pos.shape[0], dtype=bool)
+    return Intruders(
+        rx=pos[None, :, 0] - state.pos[:, 0:1],
+        ry=pos[None, :, 1] - state.pos[:, 1:2],
+        wx=jnp.broadcast_to(vel[None, :, 0], (n_uav, pos.shape[0])),
+        wy=jnp.broadcast_to(vel[None, :, 1], (n_uav, pos.shape[0])),
+        radius=radius,
+        is_ppz=is_ppz,
+        mask=present[None, :] & not_self,
+    )

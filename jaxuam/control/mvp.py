@@ -1,0 +1,87 @@
+"""``mvp``: conflict detection and Modified Voltage Potential resolution (BlueSky's default).
+
+State-based detection with a look-ahead; back on course after the closest point of approach.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from jaxuam.airspace.state import AirspaceState
+from jaxuam.config import EnvParams
+from jaxuam.control.base import register_stateless
+from jaxuam.control.guidance import EPS_M, intruders, nominal_velocity, track
+
+MVP_LOOKAHEAD_S = 40.0
+"""Conflict look-ahead for obstacles and UAVs, seconds: 2.8 km at 70 m/s, three times the
+833 m braking distance."""
+MVP_LOOKAHEAD_PPZ_S = 60.0
+"""Conflict look-ahead for PPZs, seconds: a 1.1 km zone needs a wide turn (the turn radius at
+70 m/s and 0.3 g is 1.7 km). Measured: 40, 60, 90 or 150 s change nothing on ``ppz``, where most
+PPZ entries are a UAV sent into the gap between two overlapping zones whose resolutions cancel
+(MVP sums the resolutions of all conflicts; it is a tactical method, not a route planner)."""
+MVP_PZ_FACTOR_OBSTACLE = 2.0
+"""Protected-zone radius over the 50 m safety distance for obstacles and UAVs (100 m)."""
+MVP_PZ_FACTOR_PPZ = 1.1
+"""Protected-zone radius over the 1 km PPZ safety distance (1.1 km)."""
+MVP_RESO_FACTOR = 1.05
+"""BlueSky's ``resofach``: resolve to 5% beyond the protected zone."""
+MVP_HEAD_ON_M = 10.0
+"""BlueSky's head-on guard: a miss distance under 10 m is resolved sideways, 10 m wide."""
+
+
+def mvp(state: AirspaceState, obs: jax.Array, params: EnvParams) -> jax.Array:
+    """State-based conflict detection and Modified Voltage Potential resolution (BlueSky's MVP).
+
+    Detection: for every entity, the closest point of approach (CPA) of the UAV flying its
+    nominal velocity (straight at the destination, braking to arrive) against the entity's
+    current velocity. A conflict is a CPA inside the protected zone (``MVP_PZ_FACTOR_*`` times
+    the safety distance) that is still ahead (``t_cpa > 0``) and is entered within
+    ``MVP_LOOKAHEAD_S``.
+
+    Resolution, as in BlueSky's ``MVP``: the velocity change that moves the CPA to the edge of the
+    protected zone (times ``MVP_RESO_FACTOR``), along the miss vector, reached by ``t_cpa``; the
+    changes of all conflicts add up and every UAV resolves fully (cooperative, no priority);
+    obstacles and PPZs do not move out of the way.
+
+    Resume: detection uses the nominal velocity, not the resolved one, so a conflict stays on
+    until its CPA is passed and then the UAV turns back to the destination by itself; a pure
+    function needs no resolution memory for that.
+    """
+    del obs
+    it = intruders(state, params)
+    nx, ny = nominal_velocity(state, params)
+    vrx, vry = it.wx - nx[:, None], it.wy - ny[:, None]  # entity velocity relative to the UAV
+    vrel2 = jnp.maximum(vrx * vrx + vry * vry, EPS_M)
+    t_cpa = -(it.rx * vrx + it.ry * vry) / vrel2
+    cx, cy = it.rx + vrx * t_cpa, it.ry + vry * t_cpa  # entity relative position at the CPA
+    d_cpa = jnp.sqrt(cx * cx + cy * cy)
+    rpz = it.radius * jnp.where(it.is_ppz, MVP_PZ_FACTOR_PPZ, MVP_PZ_FACTOR_OBSTACLE)
+    t_in = t_cpa - jnp.sqrt(jnp.maximum(rpz * rpz - d_cpa * d_cpa, 0.0) / vrel2)
+    lookahead = jnp.where(it.is_ppz, MVP_LOOKAHEAD_PPZ_S, MVP_LOOKAHEAD_S)
+    conflict = it.mask & (d_cpa < rpz) & (t_cpa > 0.0) & (t_in < lookahead)
+
+    dist = jnp.maximum(jnp.sqrt(it.rx * it.rx + it.ry * it.ry), EPS_M)
+    head_on = d_cpa <= MVP_HEAD_ON_M
+    cx = jnp.where(head_on, it.ry / dist * MVP_HEAD_ON_M, cx)
+    cy = jnp.where(head_on, -it.rx / dist * MVP_HEAD_ON_M, cy)
+    d_cpa = jnp.where(head_on, MVP_HEAD_ON_M, d_cpa)
+    reach = rpz * MVP_RESO_FACTOR
+    # BlueSky's correction when the entity is still outside the zone: the straight resolution
+    # path would graze the zone, so aim at the tangent instead.
+    outside = (reach < dist) & (d_cpa < dist)
+    # cos(asin(a) - asin(b)) written without trigonometry (it runs for every pair, every step).
+    a = jnp.clip(reach / dist, 0.0, 1.0)
+    b = jnp.clip(d_cpa / dist, 0.0, 1.0)
+    erratum = jnp.sqrt((1.0 - a * a) * (1.0 - b * b)) + a * b
+    intrusion = jnp.where(outside, reach / jnp.maximum(erratum, EPS_M), reach) - d_cpa
+    k = jnp.where(conflict, intrusion / (jnp.maximum(jnp.abs(t_cpa), params.physics.dt_s) * d_cpa), 0.0)
+    vx = nx - jnp.sum(k * cx, axis=1)
+    vy = ny - jnp.sum(k * cy, axis=1)
+    return track(state, params, vx, vy)
+
+
+
+register_stateless(mvp, name="mvp", colour="tab:green", rank=3,
+                   description="conflict detection + Modified Voltage Potential resolution (BlueSky)")

@@ -1,0 +1,51 @@
+"""``ddpg``: the trained actor network (the paper's method) as a controller.
+
+It sees only its observation, in the layout it was trained on (``obs_layout``); the rollout
+engine builds that observation, and a policy whose layout the environment does not have is
+refused when it is loaded (``jaxuam.runio.load_policy_dir``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import jax
+
+from jaxuam.agents.networks import Actor
+from jaxuam.airspace.state import AirspaceState
+from jaxuam.config import EnvParams
+from jaxuam.control.base import Entry, Memory, register
+
+
+@dataclass(frozen=True)
+class PolicyController:
+    """A deterministic actor network ``obs -> action``; its parameters are the weights."""
+
+    hidden: tuple[int, ...]
+    obs_layout: str = "paper"
+    name: str = "ddpg"
+
+    @property
+    def actor(self) -> Actor:
+        """The flax module (its parameters come in as ``weights``)."""
+        return Actor(hidden=tuple(self.hidden))
+
+    def init(self, state: AirspaceState, params: EnvParams) -> Memory:
+        """No memory."""
+        del state, params
+        return ()
+
+    def act(self, weights: Any, memory: Memory, state: AirspaceState, obs: jax.Array,
+            params: EnvParams) -> tuple[jax.Array, Memory]:
+        """The greedy action of the actor for every UAV's observation."""
+        del state, params
+        return self.actor.apply(weights, obs), memory
+
+
+def _build(policy) -> tuple[PolicyController, Any]:
+    return PolicyController(policy.hidden, policy.obs_layout), policy.params
+
+
+register(Entry("ddpg", _build, "the trained DDPG actor network (the paper's method)",
+               colour="tab:blue", rank=0, needs_policy=True))

@@ -1,0 +1,263 @@
+"""``sweep_capacity.py`` / ``jaxuam-sweep``: check the input, run the one batched call, write, print.
+
+Everything that can be wrong with the input (including a size that cannot fit) is refused before
+anything compiles, with one line and exit status 2. The output folder holds one run's files: it is
+marked ``INCOMPLETE`` until the tables and figures are all written.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from jaxuam import cli
+from jaxuam.control import REGISTRY, controller_names
+from jaxuam.sweep import spec as sweep_spec
+from jaxuam.sweep.spec import SweepSpec
+
+PRETRAINED_DIR = Path(__file__).resolve().parent.parent / "pretrained"
+"""The shipped policy (``policy.msgpack`` + ``policy.json``; how it was made: ``PROVENANCE.md``)."""
+
+RESULT_FILES = ("cells.csv", "sweep.json")
+"""The tables a sweep writes (figures are its ``*.png``)."""
+
+PROG = "sweep_capacity.py"
+
+
+def parser() -> argparse.ArgumentParser:
+    """The command-line interface; defaults come from ``SweepSpec`` and the controller registry."""
+    d = SweepSpec(ns=(1,), densities=(), controllers=())
+    p = argparse.ArgumentParser(
+        prog=PROG, formatter_class=cli.HelpFormatter,
+        description="Estimate airspace capacity: success and collision rates of N UAVs flying at "
+        "once, for several obstacle densities and controllers, in one batched jitted call.",
+    )
+    p.add_argument("--n", default=sweep_spec.DEFAULT_NS,
+                   help="UAV counts: a..b, a..b:step or comma lists (1,2,5..10)")
+    p.add_argument("--static", default=sweep_spec.DEFAULT_STATIC,
+                   help="static obstacles per airspace, one per density")
+    p.add_argument("--dynamic", default=sweep_spec.DEFAULT_DYNAMIC,
+                   help="dynamic obstacles per airspace, one per density")
+    p.add_argument("--ppz", default=sweep_spec.DEFAULT_PPZ,
+                   help="PPZs per airspace, one per density (scenario 2 has none)")
+    p.add_argument("--episodes", type=int, default=d.episodes, help="airspaces (episodes) per cell")
+    names = controller_names()
+    p.add_argument("--controllers", default=",".join(names), help="comma list of: " + "; ".join(
+        f"{n} ({REGISTRY[n].description})" for n in names))
+    p.add_argument("--area", default=f"{d.area_m / 1000:g}x{d.area_m / 1000:g}",
+                   help="airspace size in km (square)")
+    p.add_argument("--placement", default=d.placement, choices=sweep_spec.PLACEMENTS,
+                   help="obstacles and PPZs anywhere in the airspace, or along the UAVs' trips "
+                   "(as in training)")
+    p.add_argument("--threshold", type=float, default=sweep_spec.DEFAULT_THRESHOLDS[0],
+                   help="capacity threshold on the lower 95%% bound of UAV success (0.95 is always "
+                   "reported too)")
+    p.add_argument("--policy", default=None, metavar="RUN",
+                   help="run folder of the ddpg policy (default: the policy shipped in the package)")
+    p.add_argument("--seed", type=int, default=d.seed, help="PRNG seed of the episodes")
+    p.add_argument("--out", default="runs/sweep", help="output folder (CSV, JSON, figures)")
+    p.add_argument("--overwrite", action="store_true", help="replace the run in --out")
+    p.add_argument("--accept-long-run", action="store_true",
+                   help=f"run even if estimated to take over {cli.format_duration(cli.LONG_RUN_S)}")
+    p.add_argument("--no-figures", action="store_true", help="write no figures")
+    p.add_argument("--no-progress", action="store_true", help="no progress line")
+    return p
+
+
+def spec_from_args(args: argparse.Namespace) -> SweepSpec:
+    """The ``SweepSpec`` the arguments describe; ``InputError`` for anything malformed."""
+    try:
+        ns = sweep_spec.parse_int_list(args.n, "--n", lo=1)
+        lists = [sweep_spec.parse_int_list(getattr(args, name), f"--{name}", lo=0, keep_order=True)
+                 for name in ("static", "dynamic", "ppz")]
+        dens = sweep_spec.zip_densities(*lists)
+        controllers = tuple(c.strip() for c in args.controllers.split(",") if c.strip())
+        spec = SweepSpec(ns=ns, densities=dens, controllers=controllers, episodes=args.episodes,
+                         area_m=sweep_spec.parse_area_km(args.area), seed=args.seed,
+                         placement=args.placement)
+        sweep_spec.check_spec(spec)
+    except ValueError as err:
+        raise cli.InputError(str(err)) from err
+    if not 0.0 < args.threshold < 1.0:
+        raise cli.InputError(f"--threshold must be in (0, 1), got {args.threshold}")
+    return spec
+
+
+def load_policy_for(spec: SweepSpec, policy: str | None):
+    """The loaded policy the sweep's controllers need, or ``None`` when none needs one."""
+    from jaxuam.runio import RunError, load_policy_dir
+
+    if not any(REGISTRY[c].needs_policy for c in spec.controllers):
+        return None
+    try:
+        # Any layout this simulator has: the rollout engine builds each controller's own.
+        return load_policy_dir(Path(policy) if policy else PRETRAINED_DIR)
+    except RunError as err:
+        raise cli.InputError(str(err)) from err
+
+
+class SweepProgress:
+    """Adapts the sweep's in-loop reports ``(device, slice, step, flying)`` to ``cli.Progress``."""
+
+    def __init__(self, bar: cli.Progress, max_steps: int, controllers: tuple[str, ...]):
+        self.bar, self.max_steps, self.controllers = bar, max_steps, controllers
+        self.latest: dict[int, tuple[int, int, int]] = {}
+
+    def __call__(self, device, slice_index, step, flying) -> None:
+        """Record one device's report and show the slowest device's position."""
+        key = (int(slice_index), int(step))
+        if key < self.latest.get(int(device), (0, 0, 0))[:2]:
+            return
+        self.latest[int(device)] = (*key, int(flying))
+        c, step, _ = min(self.latest.values())
+        flying = sum(f for *_, f in self.latest.values())
+        done = c * self.max_steps + step
+        self.bar.update(done, len(self.controllers) * self.max_steps,
+                        f"{self.controllers[c]} ({c + 1}/{len(self.controllers)}) step "
+                        f"{step}/{self.max_steps}, {flying:,d} UAVs flying")
+
+
+def format_table(spec: SweepSpec, rows: list[dict], caps: dict[float, dict]) -> str:
+    """Success rate (%) per N, and the capacities, one line per controller and density."""
+    head = f"{'controller':<9} {'density':<9} " + " ".join(f"{n:>4d}" for n in spec.ns)
+    head += "  " + "  ".join(f"cap@{t:g}" for t in caps)
+    lines = ["UAV success rate (%) against N; capacity = largest N up to which the lower 95% bound "
+             "stays >= the threshold", head]
+    for ctrl in spec.controllers:
+        for dens in spec.densities:
+            by_n = {r["n_uavs"]: r for r in rows
+                    if r["controller"] == ctrl and r["density"] == dens.label}
+            cells = " ".join(f"{100 * by_n[n]['success']['rate']:4.0f}" for n in spec.ns)
+            capstr = "  ".join(f"{caps[t][(ctrl, dens.label)]:>{len(f'cap@{t:g}')}d}" for t in caps)
+            lines.append(f"{ctrl:<9} {dens.label:<9} {cells}  {capstr}")
+    return "\n".join(lines)
+
+
+def summary(spec: SweepSpec, rows: list[dict], caps: dict, outcome: dict, timing: dict,
+            policy, devices: list) -> dict:
+    """The JSON summary of a finished sweep."""
+    from jaxuam.config import LOS_SEPARATION_M
+
+    return {
+        "spec": {"ns": spec.ns, "densities": [d.__dict__ for d in spec.densities],
+                 "controllers": spec.controllers, "episodes": spec.episodes,
+                 "area_m": spec.area_m, "seed": spec.seed, "placement": spec.placement},
+        "policy": describe_policy(policy),
+        "los_separation_m": LOS_SEPARATION_M,
+        "devices": [str(d) for d in devices],
+        "timing_s": {**timing, "per_cell": timing["run_s"] / len(spec.cells())},
+        "loop_steps": int(outcome["steps"].max()),
+        "capacity": {f"{t:g}": [{"controller": c, "density": d, "capacity": v}
+                                for (c, d), v in caps[t].items()] for t in caps},
+        "cells": rows,
+    }
+
+
+def describe_policy(policy) -> str | None:
+    """``folder (trained on stage)`` of a loaded policy."""
+    if policy is None:
+        return None
+    return f"{policy.source} (trained on {policy.meta.get('stage', '?')})"
+
+
+def run(args: argparse.Namespace, folder: cli.OutputFolder) -> int:
+    """Run the sweep ``args`` describe into ``folder``; returns the exit status."""
+    spec = spec_from_args(args)
+    import jax
+
+    from jaxuam.runio import write_csv, write_json
+    from jaxuam.sweep.run import run_batch
+    from jaxuam.sweep.stats import capacity, cell_stats, flat_row
+
+    devices = jax.devices()
+    need, seconds = sweep_spec.estimate(spec, len(devices))
+    cli.check_fits("this sweep", need, seconds, args.accept_long_run)
+    policy = load_policy_for(spec, args.policy)
+    folder.claim(overwrite=args.overwrite)
+    n_cells = len(spec.cells())
+    print(f"sweep: {n_cells} cells ({len(spec.ns)} N x {len(spec.densities)} densities x "
+          f"{len(spec.controllers)} controllers) x {spec.episodes} episodes = "
+          f"{n_cells * spec.episodes:,d} airspaces, "
+          f"{sum(n * spec.episodes for _, _, n in spec.cells()):,d} UAV flights, one call on "
+          f"{len(devices)} device(s); estimated {cli.format_duration(seconds)}, "
+          f"{need / 2**30:.1f} GiB", flush=True)
+    if policy is not None:
+        print(f"ddpg policy: {describe_policy(policy)}", flush=True)
+    bar = cli.Progress(not args.no_progress)
+    max_steps = int(sweep_spec.base_params(spec).physics.max_steps)
+    bar.phase("compiling and flying")
+    t0 = time.perf_counter()
+    try:
+        batch, outcome, timing = run_batch(spec, policy, devices,
+                                           SweepProgress(bar, max_steps, spec.controllers))
+    finally:
+        bar.close()
+    rows = cell_stats(spec, batch, outcome)
+    caps = {t: capacity(rows, t) for t in dict.fromkeys([args.threshold,
+                                                         *sweep_spec.DEFAULT_THRESHOLDS])}
+    timing["wall_including_compile"] = time.perf_counter() - t0
+    write_csv(folder.path / "cells.csv", [flat_row(r) for r in rows])
+    write_json(folder.path / "sweep.json", summary(spec, rows, caps, outcome, timing, policy, devices))
+    print(format_table(spec, rows, caps))
+    print(f"compile {timing['compile_s']:.1f} s, run {timing['run_s']:.1f} s "
+          f"({1000 * timing['run_s'] / n_cells:.0f} ms per cell), wall "
+          f"{timing['wall_including_compile']:.1f} s; wrote cells.csv and sweep.json in {folder.path}")
+    if not args.no_figures:
+        paths = write_figures(spec, rows, folder.path, policy)
+        print("figures: " + ", ".join(str(p) for p in paths))
+    folder.finish()
+    return 0
+
+
+def write_figures(spec: SweepSpec, rows: list[dict], out: Path, policy) -> list[Path]:
+    """Figures 10 and 11 from the sweep; 8-9 (crossing) and 12-13 (five UAVs) from recorded flights.
+
+    The recorded flights use the first controller of the sweep that needs a policy, else the
+    first controller.
+    """
+    import jax
+
+    from jaxuam import plots
+    from jaxuam.config import make_stage
+    from jaxuam.control import make_controller
+    from jaxuam.trajectory import record_episode
+
+    paths = [
+        plots.plot_rate_vs_n(rows, "success", "UAV success rate (Fig. 10)", out / "fig10_success.png"),
+        plots.plot_rate_vs_n(rows, "collision", "UAV collision rate (Fig. 11)",
+                             out / "fig11_collision.png"),
+    ]
+    learned = [c for c in spec.controllers if REGISTRY[c].needs_policy]
+    name = (learned or list(spec.controllers))[0]
+    controller, weights = make_controller(name, policy)
+    key = jax.random.PRNGKey(spec.seed)
+    limits, params = make_stage("crossing")
+    traj = record_episode(limits, params, controller, key, weights)
+    paths += plots.plot_crossing(traj, out, f"scenario 1 (crossing), {name} controller")
+    dens = spec.densities[len(spec.densities) // 2]
+    limits, params = make_stage(
+        "swarm", limits_overrides={"max_uavs": 5, "max_static": dens.static,
+                                   "max_dynamic": dens.dynamic},
+        scenario_overrides={"n_uavs": 5, "n_static": dens.static, "n_dynamic": dens.dynamic,
+                            "uniform_placement": int(spec.placement == "uniform")},
+    )
+    traj = record_episode(limits, params, controller, key, weights)
+    paths += plots.plot_swarm(traj, out, f"scenario 2: five UAVs, density {dens.label}, "
+                              f"{name} controller")
+    return paths
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Parse, run, and turn bad input into one line and exit status 2."""
+    from jaxuam.hostdevices import set_cpu_devices
+
+    set_cpu_devices()
+    args = parser().parse_args(argv)
+    folder = cli.OutputFolder(Path(args.out), RESULT_FILES)
+    return cli.main_wrapper(PROG, lambda: run(args, folder), folder.kept)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,111 @@
+"""The sweep's one jitted call: every controller slice flown by the rollout engine, on every device.
+
+``shard_map`` runs, on each device, the device's share of every controller slice, one slice after
+the other; each slice is one ``jaxuam.rollout.fly`` (its own ``while_loop``, compacted toward the
+end). Counts of UAVs and obstacles are per-airspace data; the shapes are the sweep's maxima.
+
+Determinism: the results are the same on any number of devices (tested; measured bit for bit
+on 1 and 2 devices over 18,000 UAV flights, flown distances included). An earlier layout, all
+slices in one loop under ``lax.cond``, differed between 1 and 2 devices in the last float bit of
+some positions, so the path efficiency is still reported rounded (``tally.EFFICIENCY_DIGITS``).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+from jaxuam.config import EnvParams
+from jaxuam.control import Controller, make_controller
+from jaxuam.rollout import fly
+from jaxuam.sweep.batch import Batch, build_batch
+from jaxuam.sweep.spec import SweepSpec, base_params
+from jaxuam.tally import outcome_arrays
+
+COMPACT_FACTORS = (2, 8)
+"""A controller slice shrinks to 1/2, then 1/8 of its airspaces once its live ones fit
+(``jaxuam.rollout``). More stages compile more copies of the step; these two pay for themselves."""
+
+Progress = Callable[[int, int, int, int], None]
+"""``progress(device, slice, step, flying)``, called from inside the loops."""
+
+
+def with_counts(params: EnvParams, counts: jax.Array) -> EnvParams:
+    """``params`` with per-airspace entity counts (``counts`` (B, 4): n_uavs, static, dyn, ppz)."""
+    sc = params.scenario.replace(
+        n_uavs=counts[:, 0], n_static=counts[:, 1], n_dynamic=counts[:, 2], n_ppz=counts[:, 3]
+    )
+    return params.replace(scenario=sc)
+
+
+def build_controllers(spec: SweepSpec, policy: Any) -> list[tuple[Controller, Any]]:
+    """``(controller, weights)`` of every controller of the sweep, in order."""
+    return [make_controller(name, policy) for name in spec.controllers]
+
+
+def make_sweep(spec: SweepSpec, controllers: list[Controller], local_sizes: tuple[int, ...],
+               devices: list, progress: Progress | None = None, max_steps: int | None = None):
+    """Build the jitted ``sweep(keys, counts, weights) -> dict`` over ``devices``.
+
+    ``keys`` (B, 2) and ``counts`` (B, 4) follow ``build_batch``'s layout; ``weights`` holds one
+    entry per controller (its traced parameters, ``None`` for the baselines). The result holds,
+    per airspace, ``tally.outcome_arrays`` and ``steps`` (the loop steps of the device).
+    ``max_steps`` cuts the episodes short (benchmarks only; default: the model's 800 steps).
+    """
+    limits, params0 = spec.limits, base_params(spec)
+    offsets = np.concatenate([[0], np.cumsum(local_sizes)]).astype(int)
+
+    def slice_report(device: jax.Array, c: int):
+        if progress is None:
+            return None
+        return lambda t, flying: jax.debug.callback(progress, device, c, t, flying)
+
+    def local(keys, counts, weights):
+        device = jax.lax.axis_index("d")
+        outs, t_end = [], jnp.zeros((), jnp.int32)
+        for c, controller in enumerate(controllers):
+            rows = slice(offsets[c], offsets[c + 1])
+            flown = fly(limits, controller, weights[c], keys[rows], with_counts(params0, counts[rows]),
+                        max_steps=max_steps, compact=COMPACT_FACTORS, report=slice_report(device, c))
+            outs.append(outcome_arrays(flown))
+            t_end = jnp.maximum(t_end, flown.steps)
+        out = {k: jnp.concatenate([o[k] for o in outs]) for k in outs[0]}
+        out["steps"] = jnp.broadcast_to(t_end, out["status"].shape[:1])
+        return out
+
+    mesh = Mesh(np.array(devices), ("d",))
+    batch_spec = PartitionSpec("d")
+    sharded = jax.shard_map(
+        local, mesh=mesh, in_specs=(batch_spec, batch_spec, PartitionSpec()),
+        out_specs=batch_spec, check_vma=False,
+    )
+    return jax.jit(sharded), NamedSharding(mesh, batch_spec)
+
+
+def run_batch(spec: SweepSpec, policy: Any, devices: list | None = None,
+              progress: Progress | None = None,
+              ) -> tuple[Batch, dict[str, np.ndarray], dict[str, float]]:
+    """Compile and run the sweep; returns the batch layout, per-airspace outcomes and timings (s).
+
+    ``policy`` is the loaded policy (``jaxuam.runio.Policy``) of the controllers that need one.
+    """
+    devices = list(devices if devices is not None else jax.devices())
+    batch = build_batch(spec, len(devices))
+    built = build_controllers(spec, policy)
+    fn, sharding = make_sweep(spec, [c for c, _ in built], batch.local_sizes, devices, progress)
+    weights = tuple(w for _, w in built)
+    keys = jax.device_put(batch.keys, sharding)
+    counts = jax.device_put(batch.counts, sharding)
+    t0 = time.perf_counter()
+    compiled = fn.lower(keys, counts, weights).compile()
+    t1 = time.perf_counter()
+    out = compiled(keys, counts, weights)
+    out = jax.tree_util.tree_map(np.asarray, out)
+    t2 = time.perf_counter()
+    return batch, out, {"compile_s": t1 - t0, "run_s": t2 - t1}

@@ -1,0 +1,234 @@
+"""What a capacity sweep runs: its cells, their command-line syntax, and the checks before compiling.
+
+A cell is (controller, obstacle density, N UAVs per airspace); each runs ``episodes`` airspaces.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import re
+from dataclasses import dataclass
+
+from jaxuam.cli import check_seed
+from jaxuam.config import EnvLimits, EnvParams, make_stage, validate
+from jaxuam.control import controller_names
+
+DEFAULT_NS = "1..20"
+DEFAULT_STATIC = "0,15,30"
+DEFAULT_DYNAMIC = "0,2,4"
+DEFAULT_PPZ = "0"
+"""The default sweep: N = 1..20 and three densities of scenario 2 (no PPZs): none, 15 static and
+2 dynamic obstacles, 30 and 4 (placed uniformly, 15 static obstacles block about 10% of
+straight trips)."""
+
+PLACEMENTS = ("uniform", "trip")
+"""Where a sweep's obstacles and PPZs go (``SweepSpec.placement``)."""
+
+MAX_ZONE_SHARE = 0.5
+"""A density whose safety zones would cover more than this share of the usable airspace is
+refused: origins and destinations could not be kept clear of them (placement would drop many)."""
+
+DEFAULT_THRESHOLDS = (0.8, 0.95)
+"""Capacity thresholds on the lower 95% bound of UAV success (the paper's level, and a strict one)."""
+
+
+
+
+MAX_LIST_VALUES = 10_000
+"""Longest list ``parse_int_list`` accepts (a range is sized before it is expanded)."""
+
+STEPS_PER_FLIGHT_ESTIMATE = 250
+"""Loop steps a UAV flight takes on average, for time estimates (trips of 4-13 km at up to
+70 m/s, and some hovering until the 800-step time-out)."""
+
+PAIR_CHECKS_PER_S = 2.5e7
+"""UAV-entity checks per second per CPU device, for time estimates: one UAV-step costs about
+``N + static + dynamic + PPZs + 8`` of them. Calibrated on the default sweep (2-core machine)."""
+
+
+def parse_int_list(spec: str, name: str, lo: int, keep_order: bool = False) -> tuple[int, ...]:
+    """Parse ``a..b``, ``a..b:step`` and comma lists of those (``1,2,5..10``) into ints.
+
+    The result is sorted without repeats, or with ``keep_order`` in the order written (density
+    lists pair up by position). Raises ``ValueError`` (naming ``name``) for empty, non-integer,
+    reversed (``20..1``) or below-``lo`` specifications, and for a step below 1.
+    """
+    if spec is None or not str(spec).strip():
+        raise ValueError(f"{name} is empty; give e.g. 1..20, 1..20:2 or 1,2,5..10")
+    values: list[int] = []
+    for part in str(spec).split(","):
+        part = part.strip()
+        m = re.fullmatch(r"(-?\d+)\.\.(-?\d+)(?::(-?\d+))?", part)
+        if m:
+            a, b = int(m.group(1)), int(m.group(2))
+            step = int(m.group(3)) if m.group(3) is not None else 1
+            if b < a:
+                raise ValueError(f"{name}: range {part!r} runs backwards; write {b}..{a}")
+            if step < 1:
+                raise ValueError(f"{name}: step in {part!r} must be >= 1")
+            chunk = range(a, b + 1, step)
+            if len(chunk) > MAX_LIST_VALUES:
+                raise ValueError(f"{name}: {part!r} has {len(chunk):,} values; at most "
+                                 f"{MAX_LIST_VALUES:,} are accepted")
+        elif re.fullmatch(r"-?\d+", part):
+            chunk = [int(part)]
+        else:
+            raise ValueError(f"{name}: cannot read {part!r}; give e.g. 1..20, 1..20:2 or 1,2,5..10")
+        for v in chunk:
+            if v < lo:
+                raise ValueError(f"{name}: {v} is below the smallest allowed value {lo}")
+            values.append(v)
+    return tuple(values) if keep_order else tuple(sorted(set(values)))
+
+
+def parse_area_km(spec: str) -> float:
+    """Parse ``--area`` (``10x10``, kilometres) into the side of the square airspace in metres."""
+    m = re.fullmatch(r"\s*(\d+(?:\.\d+)?)\s*[xX]\s*(\d+(?:\.\d+)?)\s*", str(spec))
+    if not m:
+        raise ValueError(f"--area: cannot read {spec!r}; give WIDTHxHEIGHT in km, e.g. 10x10")
+    w, h = float(m.group(1)), float(m.group(2))
+    if w != h:
+        raise ValueError(f"--area: only square airspaces are modelled, got {w:g} x {h:g} km")
+    if not 2.0 <= w <= 1000.0:
+        raise ValueError(f"--area: side must be in [2, 1000] km, got {w:g}")
+    return w * 1000.0
+
+
+@dataclass(frozen=True)
+class Density:
+    """Obstacle counts per airspace: static obstacles, dynamic obstacles, PPZs."""
+
+    static: int
+    dynamic: int
+    ppz: int
+
+    @property
+    def label(self) -> str:
+        """Short name, e.g. ``9s1d0p``."""
+        return f"{self.static}s{self.dynamic}d{self.ppz}p"
+
+
+def zip_densities(static: tuple[int, ...], dynamic: tuple[int, ...],
+                  ppz: tuple[int, ...]) -> tuple[Density, ...]:
+    """Pair the ``--static``, ``--dynamic`` and ``--ppz`` lists into densities, in list order.
+
+    A list of one value is repeated; otherwise the lists must have equal lengths.
+    """
+    n = max(len(static), len(dynamic), len(ppz))
+    out = []
+    for name, lst in (("--static", static), ("--dynamic", dynamic), ("--ppz", ppz)):
+        if len(lst) not in (1, n):
+            raise ValueError(
+                f"{name} has {len(lst)} values but another density list has {n}; give lists of "
+                "equal length (one value is repeated)"
+            )
+    for i in range(n):
+        s, d, p = (lst[0] if len(lst) == 1 else lst[i] for lst in (static, dynamic, ppz))
+        out.append(Density(s, d, p))
+    return tuple(out)
+
+
+@dataclass(frozen=True)
+class SweepSpec:
+    """What a sweep runs.
+
+    Attributes:
+        ns: UAV counts per airspace.
+        densities: obstacle densities.
+        controllers: registered controller names (``jaxuam.control.controller_names()``).
+        episodes: airspaces per cell.
+        area_m: side of the square airspace, metres.
+        seed: PRNG seed of the episodes.
+        placement: ``"uniform"`` (obstacles and PPZs anywhere in the airspace: a density that
+            does not depend on N) or ``"trip"`` (along the UAVs' trips, as in training: with
+            few UAVs all obstacles crowd onto their few trips).
+    """
+
+    ns: tuple[int, ...]
+    densities: tuple[Density, ...]
+    controllers: tuple[str, ...]
+    episodes: int = 200
+    area_m: float = 10_000.0
+    seed: int = 0
+    placement: str = "uniform"
+
+    @property
+    def limits(self) -> EnvLimits:
+        """The static shape maxima of the sweep."""
+        return EnvLimits(
+            max_uavs=max(self.ns),
+            max_static=max(d.static for d in self.densities),
+            max_dynamic=max(d.dynamic for d in self.densities),
+            max_ppz=max(d.ppz for d in self.densities),
+            area_m=self.area_m,
+        )
+
+    def cells(self) -> list[tuple[str, Density, int]]:
+        """Every (controller, density, N) cell, controller-major."""
+        return [(c, d, n) for c in self.controllers for d in self.densities for n in self.ns]
+
+
+def base_params(spec: SweepSpec) -> EnvParams:
+    """The scenario-2 (``swarm``) params with the sweep's maxima as counts (for validation)."""
+    lim = spec.limits
+    _, params = make_stage(
+        "swarm",
+        limits_overrides=dataclasses.asdict(lim),
+        scenario_overrides={"n_uavs": lim.max_uavs, "n_static": lim.max_static,
+                            "n_dynamic": lim.max_dynamic, "n_ppz": lim.max_ppz,
+                            "uniform_placement": int(spec.placement == "uniform")},
+    )
+    return params
+
+
+def check_spec(spec: SweepSpec) -> None:
+    """Raise ``ValueError`` for a sweep that cannot run, before anything compiles."""
+    known = controller_names()
+    unknown = [c for c in spec.controllers if c not in known]
+    if unknown or not spec.controllers:
+        raise ValueError(f"unknown controller(s) {unknown}; choose from {', '.join(known)}")
+    if len(set(spec.densities)) != len(spec.densities):
+        raise ValueError(f"a density is listed twice: {', '.join(d.label for d in spec.densities)}")
+    if len(set(spec.controllers)) != len(spec.controllers):
+        raise ValueError(f"controllers listed twice: {', '.join(spec.controllers)}")
+    if spec.placement not in PLACEMENTS:
+        raise ValueError(f"unknown placement {spec.placement!r}; choose from {', '.join(PLACEMENTS)}")
+    if spec.episodes < 1:
+        raise ValueError(f"--episodes must be >= 1, got {spec.episodes}")
+    check_seed(spec.seed)
+    params = base_params(spec)
+    validate(spec.limits, params)
+    ph, sc = params.physics, params.scenario
+    usable_m2 = spec.limits.usable_m**2
+    for d in spec.densities:
+        zones_m2 = math.pi * (
+            (d.static + d.dynamic) * (float(ph.obstacle_safety_m) + float(sc.endpoint_clearance_m)) ** 2
+            + d.ppz * (float(ph.ppz_safety_m) + float(sc.endpoint_clearance_m)) ** 2
+        )
+        if zones_m2 > MAX_ZONE_SHARE * usable_m2:
+            raise ValueError(
+                f"density {d.label} cannot be placed: its safety zones (plus the "
+                f"{float(sc.endpoint_clearance_m):g} m endpoint clearance) would cover "
+                f"{zones_m2 / usable_m2:.0%} of the usable airspace, more than "
+                f"{MAX_ZONE_SHARE:.0%}; use fewer obstacles or PPZs, or a larger --area"
+            )
+
+
+def estimate(spec: SweepSpec, n_devices: int) -> tuple[float, float]:
+    """(bytes of memory, seconds) the sweep will take, estimated from its shapes.
+
+    Memory: every airspace's state and outcomes, the pairwise temporaries of the largest
+    controller slice's step on one device, and about 1.5 GiB for JAX and the compiler.
+    """
+    lim = spec.limits
+    u, k = lim.max_uavs, lim.max_uavs + lim.max_static + lim.max_dynamic + lim.max_ppz
+    n_airspaces = len(spec.cells()) * spec.episodes
+    per_airspace = 4 * (24 * u + 8 * k) + u * u
+    slice_local = n_airspaces / max(len(spec.controllers), 1) / n_devices
+    temporaries = slice_local * 48 * u * k
+    need = n_airspaces * per_airspace + temporaries + 1.5 * 2**30
+    work = sum(spec.episodes * n * (n + d.static + d.dynamic + d.ppz + 8)
+               for _, d, n in spec.cells())
+    seconds = work * STEPS_PER_FLIGHT_ESTIMATE / (PAIR_CHECKS_PER_S * n_devices)
+    return need, seconds

@@ -1,0 +1,204 @@
+"""``train.py`` / ``jaxuam-train``: train, resume or evaluate a DDPG pilot.
+
+Bad input (including a run that cannot fit, or an output folder that holds another run) gets one
+line and exit status 2; a diverged run exit status 3; Ctrl-C exit status 130 with what was kept.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from jaxuam import cli
+from jaxuam.config import STAGES
+from jaxuam.training.config import TrainConfig
+from jaxuam.training.presets import PRESETS, STAGE_STEPS, TRAIN_STAGES
+
+PROG = "train.py"
+
+
+def parser() -> argparse.ArgumentParser:
+    """The command-line interface; defaults come from ``TrainConfig`` and the presets."""
+    d = TrainConfig()
+    budgets = ", ".join(f"{k} {v:,}" for k, v in STAGE_STEPS.items())
+    p = argparse.ArgumentParser(
+        prog=PROG, formatter_class=cli.HelpFormatter,
+        description="Train (or evaluate) a DDPG pilot in the jaxuam airspace simulator.",
+    )
+    p.add_argument("--stage", default=d.stage, help="stage to train on: " + ", ".join(TRAIN_STAGES)
+                   + "; --evaluate also takes " + ", ".join(s for s in STAGES if s not in TRAIN_STAGES))
+    p.add_argument("--reward", default=d.reward, choices=["dot", "distance"],
+                   help="destination term of the reward: dot product (Eq. 7) or distance (Eq. 6)")
+    p.add_argument("--preset", default=d.preset, choices=sorted(PRESETS),
+                   help="learner hyper-parameters: ours (fast on CPU) or the paper's Table 1")
+    p.add_argument("--steps", type=int, default=None,
+                   help=f"parallel environment steps per seed (default: the stage's budget: {budgets})")
+    p.add_argument("--envs", type=int, default=d.n_envs, help="airspaces stepped in parallel per seed")
+    p.add_argument("--seeds", type=int, default=d.seeds, help="seeds trained at once (lanes)")
+    p.add_argument("--seed", type=int, default=d.seed, help="first seed")
+    p.add_argument("--updates-per-step", type=int, default=None,
+                   help="gradient updates per parallel step (default: the preset's: " + ", ".join(
+                       f"{k} {v.updates_per_step}" for k, v in PRESETS.items()) + ")")
+    p.add_argument("--chunk-steps", type=int, default=d.chunk_steps,
+                   help="parallel steps per jitted chunk (one log row and checkpoint each)")
+    p.add_argument("--eval-episodes", type=int, default=d.eval_episodes,
+                   help="greedy evaluation episodes")
+    p.add_argument("--out", default=None, help="run folder (default: runs/<stage>-<reward>-seed<seed>; "
+                   "with --evaluate: runs/eval-<stage>-seed<seed>)")
+    p.add_argument("--overwrite", action="store_true", help="replace the run in --out")
+    p.add_argument("--init-from", default=None, metavar="RUN",
+                   help="start from the trained agent of run folder RUN (transfer learning)")
+    p.add_argument("--curriculum", default=None, metavar="S1,S2",
+                   help="train stages one after another, each from the last (e.g. ppz,dense)")
+    p.add_argument("--resume", default=None, metavar="RUN", help="continue the stopped run RUN")
+    p.add_argument("--compare-rewards", action="store_true",
+                   help="train with both rewards in one call and draw the paper's Figure 3")
+    p.add_argument("--evaluate", default=None, metavar="RUN",
+                   help="evaluate the policy of RUN on --stage instead of training (writes to --out)")
+    p.add_argument("--accept-long-run", action="store_true",
+                   help=f"run even if estimated to take over {cli.format_duration(cli.LONG_RUN_S)}")
+    p.add_argument("--no-progress", action="store_true", help="no progress line")
+    return p
+
+
+def check_args(args: argparse.Namespace) -> None:
+    """Refuse malformed arguments (``InputError``) before anything is built."""
+    if args.stage not in STAGES:
+        raise cli.InputError(f"unknown stage {args.stage!r}; choose one of {', '.join(STAGES)}")
+    for name in ("envs", "seeds", "chunk_steps", "eval_episodes", "steps", "updates_per_step"):
+        value = getattr(args, name)
+        if value is not None and value < 1:
+            raise cli.InputError(f"--{name.replace('_', '-')} must be >= 1")
+    exclusive = [n for n in ("evaluate", "resume", "curriculum") if getattr(args, n)]
+    if len(exclusive) > 1:
+        raise cli.InputError(f"--{exclusive[0]} and --{exclusive[1]} cannot be combined")
+    if args.compare_rewards and args.curriculum:
+        raise cli.InputError("--compare-rewards trains one stage; it cannot be combined with "
+                             "--curriculum")
+    cli.check_seed(args.seed, args.seeds * (2 if args.compare_rewards else 1))
+
+
+def config_from_args(args: argparse.Namespace, stage: str) -> TrainConfig:
+    """The ``TrainConfig`` that ``train.py``'s arguments describe for ``stage``."""
+    ddpg = PRESETS[args.preset]
+    if args.updates_per_step is not None:
+        ddpg = ddpg.replace(updates_per_step=args.updates_per_step)
+    return TrainConfig.for_stage(
+        stage, steps=args.steps, reward=args.reward, preset=args.preset, n_envs=args.envs,
+        chunk_steps=args.chunk_steps, learning_starts=min(TrainConfig.learning_starts, ddpg.buffer_size),
+        seeds=args.seeds, seed=args.seed, eval_episodes=args.eval_episodes, ddpg=ddpg,
+    )
+
+
+def print_summary(summary: dict, log=print) -> None:
+    """One line per lane of a run's final evaluation."""
+    for lane in summary["lanes"]:
+        lo, hi = lane["success_ci95"]
+        r = lane["rates"]
+        log(f"  seed {lane['seed']} ({lane['reward']}): success {lane['success_rate']:.1%} "
+            f"[95% CI {lo:.1%}, {hi:.1%}]  collision {r['collided']:.1%}  PPZ {r['entered_ppz']:.1%}  "
+            f"exit {r['exited']:.1%}  time-out {r['timed_out']:.1%}  ({lane['uav_flights']} flights)")
+    if len(summary["lanes"]) > 1:
+        log(f"  mean success {summary['success_rate_mean']:.1%} +- {summary['success_rate_std']:.1%} "
+            "(std over lanes)")
+
+
+def run_evaluate(args: argparse.Namespace) -> int:
+    """``--evaluate RUN``: fly RUN's policy on ``--stage``; write ``eval_<stage>.json`` to ``--out``."""
+    from jaxuam.runio import load_policy_dir, write_json
+    from jaxuam.training.evaluate import evaluate
+
+    run = Path(args.evaluate)
+    policy = load_policy_dir(run)
+    out = Path(args.out or f"runs/eval-{args.stage}-seed{args.seed}")
+    name = f"eval_{args.stage}.json"
+    if out.resolve() == run.resolve():
+        raise cli.InputError(f"--out {out} is the policy's own folder; evaluations go elsewhere")
+    folder = cli.OutputFolder(out, (name,))
+    folder.claim(overwrite=args.overwrite)
+    result = evaluate(policy.params, policy.hidden, args.stage, args.eval_episodes, seed=args.seed,
+                      reward=args.reward, obs_layout=policy.obs_layout)
+    result["policy"] = str(run)
+    lo, hi = result["success_ci95"]
+    print(f"{run} on {args.stage}: success {result['success_rate']:.1%} [95% CI {lo:.1%}, {hi:.1%}] "
+          f"over {result['uav_flights']} flights; " +
+          ", ".join(f"{k} {v:.1%}" for k, v in result["rates"].items() if k != "arrived"))
+    write_json(out / name, result)
+    folder.finish()
+    print(f"wrote {out / name}")
+    return 0
+
+
+def run_resume(args: argparse.Namespace) -> int:
+    """``--resume RUN``: continue a stopped run from its last checkpoint."""
+    from jaxuam.runio import RunError, read_json
+    from jaxuam.training.driver import read_config, train
+
+    run = Path(args.resume)
+    if not run.is_dir():
+        raise RunError(f"no run folder {run}")
+    config = read_config(run)
+    summary = train(config, run, resume=True, rewards=read_json(run / "config.json").get("rewards"),
+                    progress=not args.no_progress, accept_long_run=args.accept_long_run)
+    print_summary(summary)
+    return 0
+
+
+def run_training(args: argparse.Namespace) -> int:
+    """Train one stage, or a curriculum of stages each from the last."""
+    from jaxuam.runio import RunError
+    from jaxuam.training.driver import train
+
+    stages = args.curriculum.split(",") if args.curriculum else [args.stage]
+    for s in stages:
+        if s not in TRAIN_STAGES:
+            raise cli.InputError(f"cannot train on stage {s!r}; training stages are "
+                                 f"{', '.join(TRAIN_STAGES)}")
+    rewards = ["dot", "distance"] if args.compare_rewards else None
+    init_from = Path(args.init_from) if args.init_from else None
+    if init_from is not None and not (init_from / "checkpoint.msgpack").exists():
+        raise RunError(f"--init-from {init_from}: no trained run there (checkpoint.msgpack missing)")
+    default_out = f"runs/{'-'.join(stages)}-{'compare' if rewards else args.reward}-seed{args.seed}"
+    root = Path(args.out or default_out)
+    for stage in stages:
+        out = root / stage if len(stages) > 1 else root
+        summary = train(config_from_args(args, stage), out, init_from=init_from, rewards=rewards,
+                        overwrite=args.overwrite, progress=not args.no_progress,
+                        accept_long_run=args.accept_long_run)
+        print(f"{stage}: wrote {out} (train {summary['train_wall_s']:.0f} s)")
+        print_summary(summary)
+        init_from = out
+    return 0
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run what the parsed ``args`` ask for; returns the exit status."""
+    from jaxuam.runio import RunError
+    from jaxuam.training.driver import TrainingDivergedError
+
+    check_args(args)
+    try:
+        if args.evaluate:
+            return run_evaluate(args)
+        if args.resume:
+            return run_resume(args)
+        return run_training(args)
+    except (RunError, ValueError) as err:
+        raise cli.InputError(str(err)) from err
+    except TrainingDivergedError as err:
+        print(f"{PROG}: {err}", file=sys.stderr)
+        return 3
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Parse arguments and run; returns the exit status."""
+    from jaxuam.hostdevices import set_cpu_devices
+
+    args = parser().parse_args(argv)
+    set_cpu_devices()
+    return cli.main_wrapper(PROG, lambda: run(args), lambda: "continue with --resume")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,94 @@
+"""One training run's configuration: a frozen, validated dataclass that round-trips through JSON."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+from jaxuam.agents.ddpg import DDPGConfig
+from jaxuam.config import REWARD_KINDS
+from jaxuam.training.presets import PRESETS, STAGE_STEPS, TRAIN_STAGES
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """One training run (all static). Its defaults are ``train.py``'s.
+
+    Attributes:
+        stage: stage preset to train on (``presets.TRAIN_STAGES``).
+        reward: destination term, "dot" (Eq. 7) or "distance" (Eq. 6).
+        preset: "default" or "paper" (the learner's hyper-parameters, ``PRESETS``).
+        n_envs: airspaces stepped in parallel per seed.
+        steps: parallel environment steps per seed (each steps all ``n_envs`` airspaces).
+        chunk_steps: parallel steps per jitted chunk (one log row and checkpoint each).
+        learning_starts: transitions in the buffer before updates begin.
+        seeds: seeds trained at once (lanes); ``seed`` is the first.
+        eval_episodes: greedy evaluation episodes per seed at the end.
+        ddpg: learner hyper-parameters (from ``preset`` unless given).
+    """
+
+    stage: str = "free"
+    reward: str = "dot"
+    preset: str = "default"
+    n_envs: int = 64
+    steps: int = STAGE_STEPS["free"]
+    chunk_steps: int = 250
+    learning_starts: int = 2_000
+    seeds: int = 1
+    seed: int = 0
+    eval_episodes: int = 1000
+    ddpg: DDPGConfig = field(default_factory=lambda: PRESETS["default"])
+
+    def __post_init__(self) -> None:
+        choices = {"stage": TRAIN_STAGES, "reward": tuple(REWARD_KINDS), "preset": tuple(PRESETS)}
+        for name, allowed in choices.items():
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"{name} must be one of {', '.join(allowed)}, got "
+                                 f"{getattr(self, name)!r}")
+        for name in ("n_envs", "steps", "chunk_steps", "seeds", "eval_episodes"):
+            _check_int(name, getattr(self, name), 1)
+        _check_int("learning_starts", self.learning_starts, 0)
+        _check_int("seed", self.seed, 0)
+        if not isinstance(self.ddpg, DDPGConfig):
+            raise ValueError(f"ddpg must be a DDPGConfig, got {type(self.ddpg).__name__}")
+
+    @staticmethod
+    def for_stage(stage: str, steps: int | None = None, **fields) -> TrainConfig:
+        """A config for ``stage`` with its default budget (``STAGE_STEPS``) unless ``steps``.
+
+        ``preset`` picks ``ddpg`` unless given; a chunk is never longer than the run.
+        """
+        steps = STAGE_STEPS.get(stage, 1) if steps is None else steps
+        preset = fields.get("preset", TrainConfig.preset)
+        fields.setdefault("ddpg", PRESETS.get(preset, PRESETS["default"]))
+        chunk = min(fields.pop("chunk_steps", TrainConfig.chunk_steps), steps)
+        return TrainConfig(stage=stage, steps=steps, chunk_steps=chunk, **fields)
+
+    def replace(self, **changes) -> TrainConfig:
+        """A copy with some fields changed."""
+        return dataclasses.replace(self, **changes)
+
+    def to_json(self) -> dict:
+        """A JSON-ready dict of every field."""
+        d = dataclasses.asdict(self)
+        d["ddpg"]["hidden"] = list(self.ddpg.hidden)
+        return d
+
+    @staticmethod
+    def from_json(d: dict) -> TrainConfig:
+        """Inverse of ``to_json``; ``ValueError`` or ``TypeError`` for a malformed dict.
+
+        Configs written before ``updates_per_step`` moved into the learner's hyper-parameters
+        hold it at the top level; it is moved.
+        """
+        d = dict(d)
+        ddpg = dict(d.pop("ddpg"))
+        if "updates_per_step" in d:
+            ddpg.setdefault("updates_per_step", d.pop("updates_per_step"))
+        ddpg["hidden"] = tuple(ddpg["hidden"])
+        return TrainConfig(ddpg=DDPGConfig(**ddpg), **d)
+
+
+def _check_int(name: str, value: object, lo: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or value < lo:
+        raise ValueError(f"{name} must be an integer >= {lo}, got {value!r}")

@@ -1,0 +1,304 @@
+"""The Python driver around the jitted loop: lanes, chunks, checkpoints, the final policy.
+
+Python runs once per chunk: the progress line, ``metrics.csv`` and an atomic checkpoint that holds
+the whole training state and the metrics history, so a run killed at any moment loses at most one
+chunk and ``--resume`` ends with the same numbers as a run never stopped.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxuam.agents.ddpg import AgentState
+from jaxuam.cli import (
+    MEMORY_SHARE,
+    InputError,
+    OutputFolder,
+    Progress,
+    available_memory_bytes,
+    check_fits,
+    format_duration,
+)
+from jaxuam.config import ACTION_SIZE, EnvLimits, make_stage
+from jaxuam.runio import (
+    RunError,
+    load_checkpoint,
+    read_json,
+    save_checkpoint,
+    save_policy,
+    write_csv,
+    write_json,
+)
+from jaxuam.tally import OUTCOMES
+from jaxuam.training.config import TrainConfig
+from jaxuam.training.evaluate import evaluate
+from jaxuam.training.lanes import lane_mesh, lanes_of, per_lane, stack_params
+from jaxuam.training.loop import TrainState, make_train
+
+RUN_FILES = ("config.json", "metrics.csv", "checkpoint.msgpack", "policy.msgpack", "policy.json",
+             "eval.json")
+"""The files a training run writes (its figures are ``*.png``)."""
+
+UAV_STEP_S = 40e-6
+"""Seconds per UAV-step of training per entity it checks against (about 1 + others / 10), for
+time estimates; measured on the free stage (``benchmarks/bench_train.py``, 2-core machine)."""
+
+UPDATE_FLOP_RATE = 4.7e10
+"""FLOP/s of a scanned DDPG update on this 2-core machine (``benchmarks/bench_train.py``)."""
+
+
+class TrainingDivergedError(RuntimeError):
+    """A NaN or infinite loss: training stopped, the last good checkpoint is kept."""
+
+
+def buffer_bytes(config: TrainConfig, n_lanes: int, obs_size: int) -> int:
+    """Memory of the replay buffers of all lanes (float32 transitions), bytes."""
+    per_transition = 4 * (2 * obs_size + ACTION_SIZE + 2)
+    return config.ddpg.buffer_size * per_transition * n_lanes
+
+
+def estimate(config: TrainConfig, limits: EnvLimits, n_lanes: int) -> tuple[float, float]:
+    """(bytes of memory, seconds) a run will take, estimated from its shapes."""
+    u = limits.max_uavs
+    k = u + limits.max_static + limits.max_dynamic + limits.max_ppz
+    env_bytes = n_lanes * config.n_envs * u * (k * 48 + 8 * limits.obs_size)
+    need = buffer_bytes(config, n_lanes, limits.obs_size) + env_bytes + 1.5 * 2**30
+    d = config.ddpg
+    widths = (limits.obs_size, *d.hidden)
+    layers = sum(a * b for a, b in zip(widths[:-1], widths[1:], strict=True))
+    macs = 2 * layers + d.hidden[-1] * (ACTION_SIZE + 1)  # actor and critic
+    update_s = 10 * d.batch_size * macs / UPDATE_FLOP_RATE
+    step_s = config.n_envs * u * UAV_STEP_S * (1 + k / 10) + d.updates_per_step * update_s
+    return need, config.steps * n_lanes * step_s
+
+
+@dataclass
+class Setup:
+    """What a run's chunks need: lanes, limits, params per lane, the jitted functions."""
+
+    lanes: list[dict]
+    limits: EnvLimits
+    lane_params: Any
+    sharding: Any
+    init: Any
+    chunk: Any
+    n_chunks: int
+
+
+def setup(config: TrainConfig, rewards: list[str]) -> Setup:
+    """Lanes, limits and the jitted ``init`` and ``chunk`` of every lane, sharded over devices."""
+    lanes = lanes_of(config.seed, config.seeds, rewards)
+    limits, _ = make_stage(config.stage, reward=config.reward)
+    lane_params = stack_params([make_stage(config.stage, reward=lane["reward"])[1] for lane in lanes])
+    init, chunk = make_train(config, limits)
+    sharding = lane_mesh(len(lanes))
+    return Setup(
+        lanes=lanes, limits=limits, lane_params=jax.device_put(lane_params, sharding),
+        sharding=sharding,
+        init=jax.jit(per_lane(init, sharding), out_shardings=sharding),
+        chunk=jax.jit(per_lane(chunk, sharding), out_shardings=(sharding, sharding),
+                      donate_argnums=0),
+        n_chunks=math.ceil(config.steps / config.chunk_steps),
+    )
+
+
+def chunk_rows(metrics: dict, chunk_index: int, config: TrainConfig, lanes: list[dict],
+               steps_per_s: float, previous: list[dict]) -> list[dict]:
+    """One CSV row per lane from a chunk's metric sums (arrays with a leading lane axis).
+
+    ``parallel_steps`` counts the lane's loop iterations, ``env_steps`` its airspace-steps
+    (``parallel_steps x n_envs``) and ``uav_transitions`` the flying-UAV transitions it stored,
+    all cumulative; ``previous`` is the history so far.
+    """
+    rows = []
+    for i, lane in enumerate(lanes):
+        m = {k: float(np.asarray(v)[i]) for k, v in metrics.items()}
+        ep, upd = max(m["episodes"], 1.0), max(m["updates"], 1.0)
+        before = sum(int(r["uav_transitions_chunk"]) for r in previous if r["lane"] == i)
+        parallel = chunk_index * config.chunk_steps
+        rows.append({
+            "chunk": chunk_index, "lane": i, "seed": lane["seed"], "reward": lane["reward"],
+            "parallel_steps": parallel, "env_steps": parallel * config.n_envs,
+            "uav_transitions": before + int(m["uav_steps"]),
+            "uav_transitions_chunk": int(m["uav_steps"]),
+            "episodes": int(m["episodes"]),
+            **{f"{k}_rate": m[k] / ep for k in OUTCOMES},
+            "success_rate": m["arrived"] / ep,
+            "mean_return": m["return_sum"] / ep,
+            "critic_loss": m["critic_loss"] / upd,
+            "actor_loss": m["actor_loss"] / upd,
+            "q_mean": m["q_mean"] / upd,
+            "updates": int(m["updates"]),
+            "steps_per_s": steps_per_s,
+        })
+    return rows
+
+
+def start(config: TrainConfig, s: Setup, out_dir: Path, resume: bool, init_from: Path | None,
+          rewards: list[str], log) -> tuple[TrainState, list[dict], int]:
+    """The state to train from: fresh, resumed from the checkpoint, or transferred from a run."""
+    keys = jax.device_put(jnp.stack([jax.random.PRNGKey(lane["seed"]) for lane in s.lanes]),
+                          s.sharding)
+    ts = s.init(keys, s.lane_params)
+    if resume:
+        ts, meta = load_checkpoint(out_dir / "checkpoint.msgpack", jax.device_get(ts))
+        log(f"resuming {out_dir} after chunk {meta['chunks_done']}/{s.n_chunks}")
+        return jax.device_put(ts, s.sharding), meta["history"], meta["chunks_done"]
+    write_json(out_dir / "config.json", {"train": config.to_json(), "rewards": rewards})
+    if init_from is not None:
+        ts = ts.replace(agent=transfer_agent(Path(init_from), ts, config, s.sharding))
+        log(f"transfer learning: starting from the agent of {init_from}")
+    return ts, [], 0
+
+
+def run_chunks(s: Setup, config: TrainConfig, ts: TrainState, history: list[dict], start_chunk: int,
+               out_dir: Path, bar: Progress) -> TrainState:
+    """Train from chunk ``start_chunk`` to the end, checkpointing after every chunk."""
+    ckpt = out_dir / "checkpoint.msgpack"
+    bar.phase(f"training {config.stage}")
+    for c in range(start_chunk, s.n_chunks):
+        t0 = time.perf_counter()
+        ts, metrics = s.chunk(ts, s.lane_params)
+        metrics = jax.device_get(metrics)
+        dt = time.perf_counter() - t0
+        losses = np.concatenate([np.ravel(metrics[k]) for k in ("critic_loss", "actor_loss", "q_mean")])
+        if not np.all(np.isfinite(losses)):
+            bar.close()
+            kept = (f"the last good checkpoint (after chunk {c}) is kept in {ckpt}" if c > 0
+                    else "no checkpoint had been written yet")
+            raise TrainingDivergedError(
+                f"a loss became NaN or infinite in chunk {c + 1}; training stopped; {kept}"
+            )
+        rate = config.chunk_steps * config.n_envs * len(s.lanes) / dt
+        rows = chunk_rows(metrics, c + 1, config, s.lanes, rate, history)
+        history.extend(rows)
+        save_checkpoint(ckpt, ts, {"chunks_done": c + 1, "history": history})
+        write_csv(out_dir / "metrics.csv", history)
+        succ = float(np.mean([r["success_rate"] for r in rows]))
+        bar.update(c + 1 - start_chunk, s.n_chunks - start_chunk,
+                   f"chunk {c + 1}/{s.n_chunks}, success {succ:.1%}, {rate:,.0f} env-steps/s")
+    bar.close()
+    return ts
+
+
+def policy_meta(config: TrainConfig, limits: EnvLimits, lane: int, lanes: list[dict],
+                success: float) -> dict:
+    """``policy.json`` of the best lane: the layout it expects and how it was made."""
+    layout = limits.layout
+    return {
+        "obs_layout": layout.name, "obs_size": layout.size, "obs_fields": layout.describe(),
+        "action_size": ACTION_SIZE,
+        "action_layout": "(ax, ay) in [-1, 1], scaled by the environment to +-0.3 g",
+        "hidden": list(config.ddpg.hidden), "stage": config.stage, "lane": lane, **lanes[lane],
+        "eval_success_rate": success,
+    }
+
+
+def finish(config: TrainConfig, s: Setup, ts: TrainState, history: list[dict], out_dir: Path,
+           train_wall_s: float) -> dict:
+    """Evaluate every lane greedily, keep the best lane's policy, write eval.json and the curves."""
+    from jaxuam.plots import plot_training
+
+    agent = jax.device_get(ts.agent)
+    evals = []
+    t0 = time.perf_counter()
+    for i, lane in enumerate(s.lanes):
+        actor_i = jax.tree_util.tree_map(lambda x, i=i: x[i], agent.actor)
+        evals.append({**lane, **evaluate(actor_i, config.ddpg.hidden, config.stage,
+                                        config.eval_episodes, seed=10_000 + lane["seed"],
+                                        reward=lane["reward"])})
+    best = int(np.argmax([e["success_rate"] for e in evals]))
+    best_actor = jax.tree_util.tree_map(lambda x: x[best], agent.actor)
+    save_policy(out_dir, best_actor,
+                policy_meta(config, s.limits, best, s.lanes, evals[best]["success_rate"]))
+    rates = np.array([e["success_rate"] for e in evals])
+    summary = {
+        "stage": config.stage, "lanes": evals, "best_lane": best,
+        "success_rate_mean": float(rates.mean()), "success_rate_std": float(rates.std()),
+        "train_wall_s": train_wall_s, "eval_wall_s": time.perf_counter() - t0,
+    }
+    write_json(out_dir / "eval.json", summary)
+    plot_training(history, out_dir)
+    return summary
+
+
+def train(config: TrainConfig, out_dir: Path, *, init_from: Path | None = None,
+          resume: bool = False, overwrite: bool = False, rewards: list[str] | None = None,
+          progress: bool = True, accept_long_run: bool = False, log=print) -> dict:
+    """Train (or continue) a run in ``out_dir``; returns the final evaluation summary.
+
+    ``train_wall_s`` counts the chunks (compilation included), not the final evaluation.
+
+    Raises:
+        InputError: a run that cannot fit in memory or would run too long, an output folder
+            that holds another run (unless ``overwrite``) or cannot be written.
+        RunError: an unusable checkpoint or transfer source.
+        TrainingDivergedError: a NaN or infinite loss.
+    """
+    out_dir = Path(out_dir)
+    rewards = rewards or [config.reward]
+    limits, _ = make_stage(config.stage, reward=config.reward)
+    n_lanes = config.seeds * len(rewards)
+    need, seconds = estimate(config, limits, n_lanes)
+    buffers, have = buffer_bytes(config, n_lanes, limits.obs_size), available_memory_bytes()
+    if buffers > MEMORY_SHARE * have:
+        raise InputError(
+            f"the replay buffers need {buffers / 2**30:.1f} GiB ({n_lanes} x "
+            f"{config.ddpg.buffer_size:,} transitions) but only {have / 2**30:.1f} GiB of memory is "
+            "available; lower the buffer size or the number of seeds"
+        )
+    check_fits(f"training {n_lanes} lane(s) x {config.n_envs} airspaces for {config.steps:,} steps",
+               need, seconds, accept_long_run)
+    folder = OutputFolder(out_dir, RUN_FILES)
+    folder.claim(overwrite=overwrite, resume=resume,
+                 hint=f" or --resume {out_dir} to continue it")
+    s = setup(config, rewards)
+    ts, history, done = start(config, s, out_dir, resume, init_from, rewards, log)
+    if config.ddpg.tau == 1.0:
+        log("note: tau = 1 (as printed in the paper's Table 1): the target networks are copies of "
+            "the online networks after every update")
+    log(f"training {config.stage} ({', '.join(rewards)} reward) with the {config.preset} preset: "
+        f"{n_lanes} lane(s) x {config.n_envs} airspaces, {config.steps:,} steps in {s.n_chunks} "
+        f"chunks on {s.sharding.mesh.devices.size} device(s); estimated {format_duration(seconds)}")
+    t0 = time.perf_counter()
+    ts = run_chunks(s, config, ts, history, done, out_dir, Progress(progress))
+    summary = finish(config, s, ts, history, out_dir, time.perf_counter() - t0)
+    folder.finish()
+    return summary
+
+
+def transfer_agent(src: Path, ts: TrainState, config: TrainConfig, sharding) -> AgentState:
+    """The final agent of run ``src`` for every lane of ``ts`` (paper: transfer learning)."""
+    src_cfg = read_config(src)
+    if src_cfg.ddpg.hidden != config.ddpg.hidden:
+        raise RunError(
+            f"{src} has networks {src_cfg.ddpg.hidden}, this run {config.ddpg.hidden}: cannot transfer"
+        )
+    n_src = src_cfg.seeds * len(read_json(src / "config.json")["rewards"])
+    src_limits, src_params = make_stage(src_cfg.stage, reward=src_cfg.reward)
+    src_init, _ = make_train(src_cfg, src_limits)
+    template = jax.eval_shape(jax.vmap(src_init, in_axes=(0, None)),
+                              jnp.zeros((n_src, 2), jnp.uint32), src_params)
+    template = jax.tree_util.tree_map(lambda s: np.zeros(s.shape, s.dtype), template)
+    src_ts, _ = load_checkpoint(src / "checkpoint.msgpack", template)
+    idx = np.arange(ts.obs.shape[0]) % n_src
+    agent = jax.tree_util.tree_map(lambda x: np.asarray(x)[idx], src_ts.agent)
+    return jax.device_put(agent, sharding)
+
+
+def read_config(run: Path) -> TrainConfig:
+    """The ``TrainConfig`` of a run folder; ``RunError`` when it is missing or malformed."""
+    saved = read_json(Path(run) / "config.json")
+    try:
+        return TrainConfig.from_json(saved["train"])
+    except (KeyError, TypeError, ValueError, AttributeError) as err:
+        raise RunError(f"{Path(run) / 'config.json'} is not a valid jaxuam training config: "
+                       f"{err}") from err

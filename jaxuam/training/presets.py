@@ -1,0 +1,29 @@
+"""The learner presets and each stage's default training budget."""
+
+from __future__ import annotations
+
+from jaxuam.agents.ddpg import DDPGConfig
+
+PRESETS = {
+    # Table 1 of the paper, as printed (tau = 1: the target networks are copies of the online ones).
+    "paper": DDPGConfig(
+        hidden=(300, 400), gamma=0.9, tau=1.0, lr_actor=5e-5, lr_critic=5e-4, batch_size=256,
+        buffer_size=10_000_000, exploration="epsilon", eps_start=1.0, eps_end=0.05,
+        eps_decay_steps=200_000, updates_per_step=1,
+    ),
+    # Ours: what reached the README's targets fastest on a 2-core CPU (see README, Training).
+    "default": DDPGConfig(
+        hidden=(64, 64), gamma=0.95, tau=0.01, lr_actor=1e-3, lr_critic=1e-3, batch_size=256,
+        buffer_size=200_000, exploration="gaussian", noise_std=0.3, max_grad_norm=10.0,
+        updates_per_step=4,
+    ),
+}
+"""Learner hyper-parameters by name (``train.py --preset``)."""
+
+STAGE_STEPS = {"free": 6_000, "ppz": 40_000, "dense": 60_000, "swarm": 10_000, "traffic": 10_000}
+"""Default training budget per stage, parallel steps per seed (``--steps`` overrides)."""
+
+TRAIN_STAGES = tuple(STAGE_STEPS)
+"""Stages ``train.py`` trains on. In ``swarm`` and ``traffic`` 10 UAVs share one policy; the
+capacity sweep's shipped policy ends its curriculum in ``traffic``. (``crossing`` is for
+evaluation only.)"""
