@@ -625,7 +625,7 @@ def step(state: State, action: np.ndarray, limits: Any, params: Any):
     obs = _observation(pos1, vel1, dest, status1, sensed, encode, p)  # 7
 
     info = _info(ev, flying0, bad, min_sep, sensed, dest_dot, status1)
-    terminated = [any(ev[key][i] for key in ("collided", "entered_ppz", "exited", "arrived"))
+    terminated = [ev["collided"][i] or ev["entered_ppz"][i] or ev["exited"][i] or ev["arrived"][i]
                   for i in range(len(status0))]
     return (obs, _next_state(state, time1, pos1, vel1, status1, dyn),
             np.array(reward, dtype=np.float64), np.array(terminated, dtype=bool),
@@ -636,7 +636,7 @@ def step(state: State, action: np.ndarray, limits: Any, params: Any):
 
 
 def straight(state: State, obs: np.ndarray, params: Any) -> np.ndarray:
-    """Plain version of ``jaxuam.control.straight``: fly at the destination, brake to arrive.
+    """Plain version of ``jaxuam.control.straight.straight``: fly at the destination, brake to arrive.
 
     Tracks ``e_F * min(v_max, sqrt(2 * 0.7 * max_accel * D))``. ``params`` is an ``EnvParams``
     or a ``PlainParams`` (limits are not needed).

@@ -262,9 +262,10 @@ def subprocess_env(n_devices: int | None = None, share_cache: bool = True) -> di
 
 def small_ddpg():
     """Learner of the training tests: (16, 16) networks, batch 64, 20k-transition buffer."""
-    from jaxuam.training import PRESETS
+    from jaxuam.training.presets import PRESETS
 
-    return PRESETS["default"].replace(hidden=(16, 16), batch_size=64, buffer_size=20_000, gamma=0.9)
+    return PRESETS["default"].replace(hidden=(16, 16), batch_size=64, buffer_size=20_000, gamma=0.9,
+                                      updates_per_step=4)
 
 
 def small_config(**changes):
@@ -275,12 +276,11 @@ def small_config(**changes):
     ``small_ddpg()``, so the CLI tests reuse the same compiled programs. ``steps`` and ``seed``
     may change without recompiling.
     """
-    from jaxuam.training import TrainConfig
+    from jaxuam.training.config import TrainConfig
 
     base = TrainConfig(
         stage="free", reward="dot", preset="default", n_envs=8, steps=600, chunk_steps=200,
-        updates_per_step=4, learning_starts=2000, seeds=2, seed=0, eval_episodes=64,
-        ddpg=small_ddpg(),
+        learning_starts=2000, seeds=2, seed=0, eval_episodes=64, ddpg=small_ddpg(),
     )
     return dataclasses.replace(base, **changes)
 
@@ -290,14 +290,16 @@ SMALL_CLI_ARGS = ["--stage", "free", "--envs", "8", "--chunk-steps", "200", "--s
 """``train.py`` flags of ``small_config()`` (add ``--steps``; patch the default preset)."""
 
 
-def patch_stage(monkeypatch, physics: dict | None = None, reward: dict | None = None) -> None:
-    """Make ``jaxuam.training`` build its stages with some physics / reward numbers changed.
+def patch_stage(monkeypatch, physics: dict | None = None, reward: dict | None = None):
+    """Make the trainer (driver and evaluation) build its stages with some numbers changed.
 
-    Params are data, so the compiled programs stay the same; leaves keep their dtypes.
+    Params are data, so the compiled programs stay the same; leaves keep their dtypes. Returns
+    the patched ``make_stage``.
     """
-    import jaxuam.training as training
+    import jaxuam.training.driver as driver
+    import jaxuam.training.evaluate as evaluate
 
-    original = training.make_stage
+    original = driver.make_stage
 
     def cast(tree, changes):
         return tree.replace(**{
@@ -310,7 +312,9 @@ def patch_stage(monkeypatch, physics: dict | None = None, reward: dict | None = 
             physics=cast(params.physics, physics or {}), reward=cast(params.reward, reward or {})
         )
 
-    monkeypatch.setattr(training, "make_stage", patched)
+    monkeypatch.setattr(driver, "make_stage", patched)
+    monkeypatch.setattr(evaluate, "make_stage", patched)
+    return patched
 
 
 def read_metrics(path: Path, drop: tuple[str, ...] = ("steps_per_s",)) -> list[dict]:

@@ -27,7 +27,7 @@ def cfg(**changes) -> DDPGConfig:
 
 @functools.cache
 def _learner(changes: tuple) -> tuple[DDPG, callable]:
-    ddpg = DDPG(cfg(**dict(changes)))
+    ddpg = DDPG(cfg(**dict(changes)), OBS_SIZE)
     return ddpg, jax.jit(ddpg.update)
 
 
@@ -38,13 +38,13 @@ def learner(**changes) -> tuple[DDPG, callable]:
 
 @functools.cache
 def _init(hidden: tuple):
-    return jax.jit(DDPG(cfg(hidden=hidden)).init)
+    return jax.jit(DDPG(cfg(hidden=hidden), OBS_SIZE).init)
 
 
 @functools.cache
 def _reference(hidden: tuple):
     """Jitted Q(s, a), Q'(s', mu'(s')) and Q(s', mu(s')) of a state and a batch."""
-    ddpg = DDPG(cfg(hidden=hidden))
+    ddpg = DDPG(cfg(hidden=hidden), OBS_SIZE)
 
     def ref(st, batch):
         q = ddpg.critic.apply(st.critic, batch.obs, batch.action)
@@ -218,12 +218,12 @@ def test_soft_target_update_through_ddpg_update():
 
 
 def test_gaussian_exploration_is_clipped_and_epsilon_follows_its_schedule():
-    ddpg = DDPG(cfg(noise_std=5.0))
+    ddpg = DDPG(cfg(noise_std=5.0), OBS_SIZE)
     st = init_state(0)
     obs = jnp.zeros((2000, OBS_SIZE))
     a = jax.jit(ddpg.explore)(jax.random.PRNGKey(1), st.actor, obs, jnp.int32(0))
     assert float(jnp.max(jnp.abs(a))) <= 1.0 and float(jnp.std(a)) > 0.5
-    eps = DDPG(cfg(exploration="epsilon", eps_start=1.0, eps_end=0.0, eps_decay_steps=100))
+    eps = DDPG(cfg(exploration="epsilon", eps_start=1.0, eps_end=0.0, eps_decay_steps=100), OBS_SIZE)
     explore = jax.jit(eps.explore)
     greedy = jax.jit(eps.act)(st.actor, obs)
     early = explore(jax.random.PRNGKey(2), st.actor, obs, jnp.int32(0))

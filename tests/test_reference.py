@@ -41,7 +41,7 @@ from jaxuam.airspace import sensing
 from jaxuam.airspace import state as jstate
 from jaxuam.airspace.env import AirspaceEnv
 from jaxuam.config import STAGES, make_stage
-from jaxuam.control import straight
+from jaxuam.control.straight import straight
 
 MAX_STEPS = 800
 POS_ATOL = 0.05

@@ -17,7 +17,7 @@ from jaxuam.airspace import (
     TIMED_OUT,
 )
 from jaxuam.airspace.reward import distance_term, dot_term, reward_eq5
-from jaxuam.config import OBS_SIZE, RewardParams
+from jaxuam.config import EnvLimits, RewardParams
 
 C = np.array([5000.0, 5000.0])
 DEST = (8000.0, 5000.0)  # 3 km east of C
@@ -37,7 +37,7 @@ def _slot(obs, name, i=0):
 # --------------------------------------------------------------------------- observation ------
 
 def test_obs_slices_cover_the_vector():
-    assert OBS_SIZE == 8
+    assert EnvLimits().obs_size == 8 and EnvLimits().obs_layout == "paper"
     covered = sorted(i for s in OBS_SLICES.values() for i in range(8)[s])
     assert covered == list(range(8))
     assert tuple(SENTINEL) == (0.0, 0.0)
@@ -330,3 +330,76 @@ def test_reward_zero_for_uavs_not_flying():
     _, _, r, *_ = hand_step(state, [[1.0, 0.0], [0.0, 1.0], [1.0, 1.0]])
     np.testing.assert_array_equal(np.asarray(r), [0.0, 0.0, 0.0])  # slot 2 is absent
     assert r.shape == (3,) and r.dtype == jnp.float32
+
+
+# ---------------------------------------------------------------- observation layouts ------
+
+def _no_ppz_layout():
+    """A test layout: the paper's without its PPZ slots (6 values), on both sides."""
+    import dataclasses
+
+    from jaxuam import reference
+    from jaxuam.airspace import sensing
+
+    paper = sensing.PAPER_LAYOUT
+    fields = tuple(f for f in paper.fields if f.name != "ppz")
+    keep = np.r_[0:4, 6:8]
+    jax_layout = dataclasses.replace(
+        paper, name="no_ppz", fields=fields,
+        encode=lambda state, sensed, params: paper.encode(state, sensed, params)[:, keep])
+
+    def plain(pos, vel, dest, s, p):
+        row = reference.OBS_LAYOUTS["paper"](pos, vel, dest, s, p)
+        return row[:4] + row[6:]
+
+    return jax_layout, plain
+
+
+def test_two_layouts_live_in_one_process(monkeypatch):
+    import jax
+
+    from jaxuam import reference
+    from jaxuam.airspace import sensing
+    from jaxuam.airspace.env import AirspaceEnv
+    from jaxuam.config import make_stage
+
+    jax_layout, plain = _no_ppz_layout()
+    monkeypatch.setitem(sensing.OBS_LAYOUTS, "no_ppz", jax_layout)
+    monkeypatch.setitem(reference.OBS_LAYOUTS, "no_ppz", plain)
+    paper_limits, params = make_stage("ppz")
+    small_limits, _ = make_stage("ppz", limits_overrides={"obs_layout": "no_ppz"})
+    assert small_limits.obs_size == 6 and paper_limits.obs_size == 8
+    paper_env, small_env = AirspaceEnv(paper_limits), AirspaceEnv(small_limits)
+    space = small_env.observation_space(params)
+    assert space.size == 6 and space.names == ("dest_x", "dest_y", "obstacle_x", "obstacle_y",
+                                               "vel_x", "vel_y")
+    assert space.low.shape == space.high.shape == (6,) and space.high[0] > 1.0 == space.high[2]
+    key = jax.random.PRNGKey(4)
+    obs8, state = paper_env.reset(key, params)
+    obs6, state6 = small_env.reset(key, params)
+    np.testing.assert_array_equal(np.asarray(obs6), np.asarray(obs8)[:, [0, 1, 2, 3, 6, 7]])
+    action = jnp.full((1, 2), 0.5)
+    out8 = paper_env.step(None, state, action, params)
+    out6 = small_env.step(None, state6, action, params)
+    np.testing.assert_array_equal(np.asarray(out6[0]), np.asarray(out8[0])[:, [0, 1, 2, 3, 6, 7]])
+    np.testing.assert_array_equal(np.asarray(out6[2]), np.asarray(out8[2]))  # same reward
+    from jaxuam.reference import observe, state_from_jax
+
+    np.testing.assert_allclose(observe(state_from_jax(out6[1]), small_limits, params),
+                               np.asarray(out6[0]), atol=1e-5)
+
+
+def test_a_policy_is_refused_where_its_layout_differs(tmp_path, monkeypatch):
+    import json
+
+    from jaxuam.airspace import sensing
+    from jaxuam.runio import RunError, load_policy_dir
+    from jaxuam.sweep.cli import PRETRAINED_DIR
+
+    monkeypatch.setitem(sensing.OBS_LAYOUTS, "no_ppz", _no_ppz_layout()[0])
+    assert load_policy_dir(PRETRAINED_DIR, "paper").obs_layout == "paper"
+    with pytest.raises(RunError, match="trained on observation layout 'paper'; this environment "
+                                       "uses 'no_ppz'"):
+        load_policy_dir(PRETRAINED_DIR, "no_ppz")
+    meta = json.loads((PRETRAINED_DIR / "policy.json").read_text())
+    assert meta["obs_layout"] == "paper" and meta["obs_size"] == 8

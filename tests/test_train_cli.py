@@ -8,7 +8,6 @@ run swaps the default preset for ``small_ddpg()`` so that it reuses the programs
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import os
 import subprocess
@@ -25,24 +24,16 @@ from conftest import (
     subprocess_env,
 )
 
-import jaxuam.training as training
-from jaxuam.config import ACTION_SIZE, OBS_SIZE
+import jaxuam.training.cli as cli
+import jaxuam.training.driver as driver
+from jaxuam.config import ACTION_SIZE
 from jaxuam.runio import POLICY_FORMAT
-from jaxuam.training import TrainingDivergedError
+from jaxuam.training import presets
+from jaxuam.training.driver import TrainingDivergedError
 
 TRAIN_PY = Path(__file__).resolve().parents[1] / "train.py"
-RUN_FILES = ("config.json", "metrics.csv", "checkpoint.msgpack", "policy.msgpack", "policy.json",
-             "eval.json", "training_curves.png")
-
-
-def _load_cli():
-    spec = importlib.util.spec_from_file_location("train_cli_under_test", TRAIN_PY)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-cli = _load_cli()
+RUN_FILES = (*driver.RUN_FILES, "training_curves.png")
+OBS_SIZE = 8
 
 
 @pytest.fixture(autouse=True)
@@ -79,35 +70,42 @@ def assert_bad_input(rc: int, err: str, *fragments: str) -> None:
 def test_help_lists_every_option():
     r = run_script("--help", timeout=60)
     assert r.returncode == 0, r.stderr
-    options = [o for action in cli._parser()._actions for o in action.option_strings]
+    options = [o for action in cli.parser()._actions for o in action.option_strings]
     expected = ["--help", "--stage", "--reward", "--preset", "--steps", "--envs", "--seeds",
                 "--seed", "--updates-per-step", "--chunk-steps", "--eval-episodes", "--out",
                 "--init-from", "--curriculum", "--resume", "--compare-rewards", "--evaluate",
-                "--no-progress"]
+                "--no-progress", "--overwrite", "--accept-long-run"]
     assert set(expected) <= set(options)
     for option in options:
         assert option in r.stdout, option
+    text = " ".join(r.stdout.split())
+    assert "(default: None)" not in text and "(default: False)" not in text
+    assert text.count("(default: the stage's budget") == 1
+    assert "free, ppz, dense, swarm, traffic" in text
 
 
 def test_config_from_args():
-    parse = cli._parser().parse_args
-    cfg = training.config_from_args(parse([]), "free")
-    assert cfg.steps == training.STAGE_STEPS["free"] and cfg.preset == "default"
-    assert cfg.ddpg == training.PRESETS["default"] and cfg.updates_per_step == 4
+    parse = cli.parser().parse_args
+    cfg = cli.config_from_args(parse([]), "free")
+    assert cfg.steps == presets.STAGE_STEPS["free"] and cfg.preset == "default"
+    assert cfg.ddpg == presets.PRESETS["default"] and cfg.ddpg.updates_per_step == 4
     assert cfg.learning_starts == 2000 and cfg.chunk_steps == 250 and cfg.n_envs == 64
-    paper = training.config_from_args(parse(["--preset", "paper", "--steps", "100"]), "dense")
-    assert paper.ddpg == training.PRESETS["paper"] and paper.updates_per_step == 1
+    # The CLI's defaults are the dataclass's (declared once).
+    assert cfg == cli.TrainConfig()
+    paper = cli.config_from_args(parse(["--preset", "paper", "--steps", "100"]), "dense")
+    assert paper.ddpg == presets.PRESETS["paper"] and paper.ddpg.updates_per_step == 1
     assert paper.steps == 100 and paper.chunk_steps == 100  # a chunk is never longer than the run
-    assert training.config_from_args(parse([]), "dense").steps == training.STAGE_STEPS["dense"]
-    custom = training.config_from_args(parse(["--updates-per-step", "2", "--seeds", "3", "--seed",
-                                              "7", "--reward", "distance"]), "ppz")
-    assert (custom.updates_per_step, custom.seeds, custom.seed, custom.reward) == (2, 3, 7, "distance")
+    assert cli.config_from_args(parse([]), "dense").steps == presets.STAGE_STEPS["dense"]
+    custom = cli.config_from_args(parse(["--updates-per-step", "2", "--seeds", "3", "--seed",
+                                         "7", "--reward", "distance"]), "ppz")
+    assert (custom.ddpg.updates_per_step, custom.seeds, custom.seed, custom.reward) == (
+        2, 3, 7, "distance")
 
 
 def test_small_cli_args_describe_small_config(monkeypatch):
-    monkeypatch.setitem(training.PRESETS, "default", small_ddpg())
-    args = cli._parser().parse_args([*SMALL_CLI_ARGS, "--steps", "400"])
-    assert training.config_from_args(args, "free") == small_config(steps=400)
+    monkeypatch.setitem(presets.PRESETS, "default", small_ddpg())
+    args = cli.parser().parse_args([*SMALL_CLI_ARGS, "--steps", "400"])
+    assert cli.config_from_args(args, "free") == small_config(steps=400)
 
 
 # -------------------------------------------------------------------------- bad input --------
@@ -174,10 +172,15 @@ def test_resume_without_checkpoint_or_with_a_foreign_config(capsys, tmp_path):
 
 def test_evaluate_a_policy_of_another_observation_size(capsys, tmp_path):
     (tmp_path / "policy.json").write_text(json.dumps({
-        "format": POLICY_FORMAT, "obs_size": OBS_SIZE + 2, "action_size": ACTION_SIZE,
-        "hidden": [16, 16]}))
+        "format": POLICY_FORMAT, "obs_layout": "paper", "obs_size": OBS_SIZE + 2,
+        "action_size": ACTION_SIZE, "hidden": [16, 16]}))
     rc, _, err = run_main(capsys, "--evaluate", tmp_path, "--stage", "crossing")
     assert_bad_input(rc, err, f"observations of size {OBS_SIZE + 2}", f"this simulator has {OBS_SIZE}")
+    (tmp_path / "policy.json").write_text(json.dumps({
+        "format": POLICY_FORMAT, "obs_layout": "lidar-64", "obs_size": 64,
+        "action_size": ACTION_SIZE, "hidden": [16, 16]}))
+    rc, _, err = run_main(capsys, "--evaluate", tmp_path, "--stage", "crossing")
+    assert_bad_input(rc, err, "observation layout 'lidar-64'", "does not have")
 
 
 def test_evaluate_a_folder_without_policy(capsys, tmp_path):
@@ -201,6 +204,34 @@ def test_buffer_that_would_not_fit_in_memory(tmp_path):
     assert not out.exists()
 
 
+@pytest.mark.parametrize("argv, fragments", [
+    (["--envs", "1000000"], ("would run for about", "--accept-long-run")),
+    (["--seeds", "1000"], ("1000",)),  # the buffers or the time, whichever the machine hits
+    (["--seed", str(2**70)], ("--seed must be in [0, 2147483647]",)),
+    (["--seed", "-1"], ("--seed must be in",)),
+    (["--seeds", "3", "--seed", str(2**31 - 2)], ("--seed must be in [0, 2147483645]",)),
+])
+def test_sizes_and_seeds_that_cannot_run_are_refused_at_once(capsys, tmp_path, argv, fragments):
+    rc, _, err = run_main(capsys, *argv, "--out", tmp_path / "run")
+    assert_bad_input(rc, err, *fragments)
+    assert not (tmp_path / "run").exists()
+
+
+@pytest.mark.parametrize("field, value, fragment", [
+    ("n_envs", -5, "n_envs must be an integer >= 1, got -5"),
+    ("steps", "abc", "steps must be an integer >= 1, got 'abc'"),
+    ("stage", "moon", "stage must be one of"),
+])
+def test_resume_of_a_config_with_bad_values(capsys, tmp_path, field, value, fragment):
+    run = tmp_path / "run"
+    run.mkdir()
+    cfg = small_config().to_json()
+    cfg[field] = value
+    (run / "config.json").write_text(json.dumps({"train": cfg, "rewards": ["dot"]}))
+    rc, _, err = run_main(capsys, "--resume", run, "--no-progress")
+    assert_bad_input(rc, err, "config.json", fragment)
+
+
 # ------------------------------------------------------------------------- real runs ---------
 
 @pytest.fixture(scope="module")
@@ -208,11 +239,20 @@ def tiny_run(tmp_path_factory):
     """``train.py`` on the free stage: 2 chunks of 200 steps, 2 seeds x 8 airspaces."""
     run = tmp_path_factory.mktemp("cli") / "run"
     with pytest.MonkeyPatch.context() as mp:
-        mp.setitem(training.PRESETS, "default", small_ddpg())
+        mp.setitem(presets.PRESETS, "default", small_ddpg())
         mp.setenv("XLA_FLAGS", os.environ.get("XLA_FLAGS", ""))
         compilation_cache_dir()
         rc = cli.main([*SMALL_CLI_ARGS, "--steps", "400", "--out", str(run)])
     return rc, run
+
+
+def test_out_over_a_finished_run_is_refused_unless_overwrite(tiny_run, capsys):
+    rc, run = tiny_run
+    assert rc == 0
+    rows = read_metrics(run / "metrics.csv")
+    rc, _, err = run_main(capsys, *SMALL_CLI_ARGS, "--steps", "200", "--out", run)
+    assert_bad_input(rc, err, "already holds a run", "--overwrite", "--resume")
+    assert read_metrics(run / "metrics.csv") == rows
 
 
 def test_tiny_training_run_writes_the_run_folder(tiny_run):
@@ -221,7 +261,7 @@ def test_tiny_training_run_writes_the_run_folder(tiny_run):
     for name in RUN_FILES:
         assert (run / name).is_file(), name
     saved = json.loads((run / "config.json").read_text())
-    assert training.TrainConfig.from_json(saved["train"]) == small_config(steps=400)
+    assert cli.TrainConfig.from_json(saved["train"]) == small_config(steps=400)
     rows = read_metrics(run / "metrics.csv")
     assert [(r["chunk"], r["lane"]) for r in rows] == [("1", "0"), ("1", "1"), ("2", "0"), ("2", "1")]
     ev = json.loads((run / "eval.json").read_text())
@@ -229,14 +269,22 @@ def test_tiny_training_run_writes_the_run_folder(tiny_run):
     assert json.loads((run / "policy.json").read_text())["format"] == POLICY_FORMAT
 
 
-def test_evaluate_the_tiny_run_on_crossing(tiny_run, capsys):
+def test_evaluate_the_tiny_run_on_crossing(tiny_run, capsys, tmp_path):
     rc, run = tiny_run
     assert rc == 0
-    rc, out, err = run_main(capsys, "--evaluate", run, "--stage", "crossing", "--eval-episodes", 20)
+    before = sorted(p.name for p in run.iterdir())
+    rc, _, err = run_main(capsys, "--evaluate", run, "--stage", "crossing", "--eval-episodes", 20,
+                          "--out", run)
+    assert_bad_input(rc, err, "the policy's own folder")
+    dest = tmp_path / "eval"
+    rc, out, err = run_main(capsys, "--evaluate", run, "--stage", "crossing", "--eval-episodes", 20,
+                            "--out", dest)
     assert rc == 0, err
     assert "Traceback" not in err
     assert "on crossing: success" in out
-    result = json.loads((run / "eval_crossing.json").read_text())
+    assert sorted(p.name for p in run.iterdir()) == before  # nothing written into the policy's run
+    assert sorted(p.name for p in dest.iterdir()) == ["eval_crossing.json"]
+    result = json.loads((dest / "eval_crossing.json").read_text())
     assert result["stage"] == "crossing" and result["episodes"] == 20
     assert result["uav_flights"] == 20 and sum(result["counts"].values()) == 20
 
@@ -251,7 +299,7 @@ def test_diverged_or_interrupted_training_exit_status(capsys, tmp_path, monkeypa
     def stopped(*_args, **_kwargs):
         raise error
 
-    monkeypatch.setattr(training, "train", stopped)
+    monkeypatch.setattr(driver, "train", stopped)
     rc, _, err = run_main(capsys, "--stage", "free", "--out", tmp_path / "run", "--no-progress")
     lines = [line for line in err.splitlines() if line.strip()]
     assert rc == status and "Traceback" not in err

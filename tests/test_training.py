@@ -28,24 +28,24 @@ from conftest import (
 )
 
 import jaxuam.runio as runio
-import jaxuam.training as training
+import jaxuam.training.driver as driver
 from jaxuam.agents.networks import Actor
 from jaxuam.agents.replay import init_buffer
 from jaxuam.airspace.state import ABSENT, ARRIVED
-from jaxuam.config import ACTION_SIZE, OBS_SIZE, make_stage
-from jaxuam.rollout import make_policy_rollout
+from jaxuam.cli import InputError
+from jaxuam.config import ACTION_SIZE, make_stage
+from jaxuam.rollout import make_rollout
 from jaxuam.runio import RunError, load_checkpoint, load_policy, save_checkpoint, save_policy
-from jaxuam.training import (
-    TrainConfig,
-    TrainingDivergedError,
-    buffer_bytes,
-    make_train,
-    stack_params,
-    train,
-)
+from jaxuam.tally import OUTCOMES
+from jaxuam.training.config import TrainConfig
+from jaxuam.training.driver import TrainingDivergedError, buffer_bytes, train
+from jaxuam.training.evaluate import evaluate
+from jaxuam.training.lanes import stack_params
+from jaxuam.training.loop import make_train
 
-RUN_FILES = ("config.json", "metrics.csv", "checkpoint.msgpack", "policy.msgpack", "policy.json",
-             "eval.json", "training_curves.png")
+OBS_SIZE = make_stage("free")[0].obs_size
+
+RUN_FILES = (*driver.RUN_FILES, "training_curves.png")
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -91,29 +91,37 @@ def test_buffer_bytes_is_what_the_buffer_holds():
     cfg = small_config()
     one = sum(x.nbytes for x in jax.tree_util.tree_leaves(
         init_buffer(cfg.ddpg.buffer_size, OBS_SIZE, ACTION_SIZE).data))
-    assert buffer_bytes(cfg, 1) == one
-    assert buffer_bytes(cfg, 3) == 3 * one
+    assert buffer_bytes(cfg, 1, OBS_SIZE) == one
+    assert buffer_bytes(cfg, 3, OBS_SIZE) == 3 * one
 
 
 def test_buffer_that_does_not_fit_is_refused_before_anything_is_written(tmp_path, monkeypatch):
     out = tmp_path / "run"
     # 2 lanes x 20k transitions x 80 B = 3.2 MB against 3 MB "available".
-    monkeypatch.setattr(training, "available_memory_bytes", lambda: 3_000_000)
-    with pytest.raises(RunError, match="replay buffers need"):
+    monkeypatch.setattr(driver, "available_memory_bytes", lambda: 3_000_000)
+    with pytest.raises(InputError, match="replay buffers need"):
         run(out)
     assert not out.exists()
     monkeypatch.undo()
     huge = small_config(ddpg=small_config().ddpg.replace(buffer_size=10**12))
-    with pytest.raises(RunError, match="lower the buffer"):
+    with pytest.raises(InputError, match="lower the buffer"):
         train(huge, out, progress=False, log=quiet)
     assert not out.exists()
 
 
-def test_unwritable_output_folder_raises_run_error(tmp_path):
+def test_unwritable_output_folder_raises_input_error(tmp_path):
     blocker = tmp_path / "a_file"
     blocker.write_text("x")
-    with pytest.raises(RunError, match="cannot write"):
+    with pytest.raises(InputError, match="cannot write"):
         run(blocker / "run")
+
+
+def test_a_finished_run_is_never_silently_replaced(run_a, tmp_path):
+    out, _ = run_a
+    before = read_metrics(out / "metrics.csv")
+    with pytest.raises(InputError, match="already holds a run.*--overwrite.*--resume"):
+        run(out)
+    assert read_metrics(out / "metrics.csv") == before and not (out / "INCOMPLETE").exists()
 
 
 # ------------------------------------------------------------------------ bootstrapping ------
@@ -133,7 +141,7 @@ def timeout_run(tmp_path_factory):
     for row in read_metrics(out / "metrics.csv"):
         n = int(row["episodes"])
         sums.append({"episodes": n, "updates": int(row["updates"]),
-                     **{k: round(float(row[f"{k}_rate"]) * n) for k in training.OUTCOMES}})
+                     **{k: round(float(row[f"{k}_rate"]) * n) for k in OUTCOMES}})
     return ts, sums, out
 
 
@@ -241,16 +249,21 @@ def test_run_folder_contents(run_a):
     rows = read_metrics(out / "metrics.csv")
     assert [(r["chunk"], r["lane"], r["seed"]) for r in rows] == [
         (str(c), str(lane), str(lane)) for c in (1, 2, 3) for lane in (0, 1)]
-    assert [r["env_steps"] for r in rows[::2]] == ["200", "400", "600"]
+    assert [r["parallel_steps"] for r in rows[::2]] == ["200", "400", "600"]
+    assert [r["env_steps"] for r in rows[::2]] == ["1600", "3200", "4800"]  # x 8 airspaces
+    # One UAV per airspace, always flying (auto-reset): every airspace-step is one transition.
+    assert [r["uav_transitions"] for r in rows[::2]] == ["1600", "3200", "4800"]
+    assert not (out / "INCOMPLETE").exists()
     # Updates start once 2000 transitions are stored: step 50 of chunk 2 (1600 + 8 * 50).
     assert [int(r["updates"]) for r in rows[::2]] == [0, (200 - 50 + 1) * 4, 200 * 4]
     for r in rows:
-        rates = [float(r[f"{k}_rate"]) for k in training.OUTCOMES]
+        rates = [float(r[f"{k}_rate"]) for k in OUTCOMES]
         assert all(0.0 <= x <= 1.0 for x in rates)
         if int(r["episodes"]):
             assert sum(rates) == pytest.approx(1.0)
     meta = json.loads((out / "policy.json").read_text())
     assert meta["obs_size"] == OBS_SIZE and meta["hidden"] == [16, 16]
+    assert meta["obs_layout"] == "paper" and len(meta["obs_fields"]) == 4
     assert meta["lane"] == summary["best_lane"]
     ev = json.loads((out / "eval.json").read_text())
     assert [lane["seed"] for lane in ev["lanes"]] == [0, 1]
@@ -275,7 +288,7 @@ def test_same_seed_and_config_give_identical_runs(run_a, tmp_path):
 def test_resume_after_a_crash_equals_the_uninterrupted_run(run_a, tmp_path, monkeypatch):
     out_a, summary_a = run_a
     out = tmp_path / "b"
-    real_write_csv = runio.write_csv
+    real_write_csv = driver.write_csv
     calls = []
 
     def crash_on_second_chunk(path, rows):
@@ -284,10 +297,11 @@ def test_resume_after_a_crash_equals_the_uninterrupted_run(run_a, tmp_path, monk
             raise KeyboardInterrupt
         real_write_csv(path, rows)
 
-    monkeypatch.setattr(runio, "write_csv", crash_on_second_chunk)
+    monkeypatch.setattr(driver, "write_csv", crash_on_second_chunk)
     with pytest.raises(KeyboardInterrupt):
         run(out)
-    monkeypatch.setattr(runio, "write_csv", real_write_csv)
+    monkeypatch.setattr(driver, "write_csv", real_write_csv)
+    assert (out / "INCOMPLETE").exists()
     assert [r["chunk"] for r in read_metrics(out / "metrics.csv")] == ["1", "1"]
     assert not (out / "eval.json").exists()
 
@@ -328,11 +342,17 @@ def test_infinite_loss_stops_training_and_keeps_the_last_good_checkpoint(tmp_pat
 
 # ----------------------------------------------------------------------------- learning ------
 
-def _random_action(key, obs):
-    """Uniform random accelerations; a fresh draw every step (the observation changes)."""
-    bits = jnp.sum(jax.lax.bitcast_convert_type(obs, jnp.int32))
-    return jax.random.uniform(jax.random.fold_in(key, bits), obs.shape[:-1] + (ACTION_SIZE,),
-                              minval=-1.0, maxval=1.0)
+class RandomPilot:
+    """Uniform random accelerations: a controller whose memory is its PRNG key, split every step."""
+
+    name, obs_layout = "random", None
+
+    def init(self, state, params):
+        return jax.random.fold_in(jax.random.PRNGKey(7), jnp.sum(state.origin).astype(jnp.int32))
+
+    def act(self, weights, memory, state, obs, params):
+        key, sub = jax.random.split(memory)
+        return jax.random.uniform(sub, state.pos.shape, minval=-1.0, maxval=1.0), key
 
 
 def test_short_run_learns_to_reach_the_destination(tmp_path, monkeypatch):
@@ -342,12 +362,12 @@ def test_short_run_learns_to_reach_the_destination(tmp_path, monkeypatch):
     summary = run(tmp_path, steps=30 * 200)
     trained = [lane["success_rate"] for lane in summary["lanes"]]
 
-    limits, params = training.make_stage("free")  # the patched, easy stage
-    result = make_policy_rollout(limits, _random_action, 256)(
-        jax.random.PRNGKey(123), params, jax.random.PRNGKey(7))
+    limits, params = driver.make_stage("free")  # the patched, easy stage
+    result = make_rollout(limits, RandomPilot())(jax.random.split(jax.random.PRNGKey(123), 256),
+                                                 params)
     status = np.asarray(result.state.status)
     random_success = float((status == ARRIVED).sum() / (status != ABSENT).sum())
-    untrained = training.evaluate(
+    untrained = evaluate(
         jax.jit(Actor(hidden=(16, 16)).init)(jax.random.PRNGKey(0), jnp.zeros((1, OBS_SIZE))), (16, 16),
         "free", 64, seed=10_000)["success_rate"]
     assert random_success < 0.2 and untrained < 0.2, (random_success, untrained)
@@ -366,7 +386,8 @@ _SUBPROCESS_RUN = """
 import json, sys
 from pathlib import Path
 import jax
-from jaxuam.training import TrainConfig, train
+from jaxuam.training.config import TrainConfig
+from jaxuam.training.driver import train
 assert jax.device_count() == int(sys.argv[3]), jax.devices()
 train(TrainConfig.from_json(json.loads(sys.argv[1])), Path(sys.argv[2]), progress=False)
 """
@@ -464,8 +485,6 @@ def test_two_seeds_sharded_over_two_devices_equal_one_device_bit_for_bit(two_dev
 
 def test_multi_uav_training_stores_every_flying_uav_and_no_absent_slot():
     """In ``swarm``/``traffic`` the UAVs share the policy: each flying UAV is one transition."""
-    from jaxuam.config import make_stage
-    from jaxuam.training import make_train
 
     limits, params = make_stage("traffic", limits_overrides={"max_uavs": 4},
                                 scenario_overrides={"n_uavs": 3})

@@ -300,5 +300,5 @@ def read_config(run: Path) -> TrainConfig:
     try:
         return TrainConfig.from_json(saved["train"])
     except (KeyError, TypeError, ValueError, AttributeError) as err:
-        raise RunError(f"{Path(run) / 'config.json'} is not a valid jaxuam training config: "
+        raise RunError(f"{Path(run) / 'config.json'} is not a jaxuam training config: "
                        f"{err}") from err

@@ -1,4 +1,4 @@
-"""The capacity sweep: parsing, statistics, capacity rule, controllers, sharding, end to end."""
+"""The capacity sweep: parsing, statistics, capacity rule, batch layout, sharding, end to end."""
 
 from __future__ import annotations
 
@@ -13,14 +13,16 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from conftest import make_state, subprocess_env
+from conftest import subprocess_env
 
-from jaxuam import capacity, control
 from jaxuam.airspace.state import ARRIVED, COLLIDED
-from jaxuam.capacity_cli import PRETRAINED_DIR, main
-from jaxuam.config import EnvLimits, make_stage
-from jaxuam.rollout import make_rollout
+from jaxuam.control import controller_names
+from jaxuam.rollout import los_step
 from jaxuam.stats import poisson_interval, wilson_interval
+from jaxuam.sweep import batch as sweep_batch
+from jaxuam.sweep import spec as sweep_spec
+from jaxuam.sweep import stats
+from jaxuam.sweep.cli import PRETRAINED_DIR, main
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -35,11 +37,11 @@ ROOT = Path(__file__).resolve().parents[1]
     ("4", (4,)),
 ])
 def test_parse_int_list(spec, expected):
-    assert capacity.parse_int_list(spec, "--n", lo=1) == expected
+    assert sweep_spec.parse_int_list(spec, "--n", lo=1) == expected
 
 
 def test_parse_int_list_keeps_order_for_densities():
-    assert capacity.parse_int_list("18,0,9,9", "--static", lo=0, keep_order=True) == (18, 0, 9, 9)
+    assert sweep_spec.parse_int_list("18,0,9,9", "--static", lo=0, keep_order=True) == (18, 0, 9, 9)
 
 
 @pytest.mark.parametrize("spec, message", [
@@ -53,19 +55,19 @@ def test_parse_int_list_keeps_order_for_densities():
 ])
 def test_parse_int_list_rejects(spec, message):
     with pytest.raises(ValueError, match=message):
-        capacity.parse_int_list(spec, "--n", lo=1)
+        sweep_spec.parse_int_list(spec, "--n", lo=1)
 
 
 def test_parse_area_and_densities():
-    assert capacity.parse_area_km("10x10") == 10_000.0
-    assert capacity.parse_area_km("20X20") == 20_000.0
+    assert sweep_spec.parse_area_km("10x10") == 10_000.0
+    assert sweep_spec.parse_area_km("20X20") == 20_000.0
     for bad in ("10x12", "ten", "0x0"):
         with pytest.raises(ValueError, match="--area"):
-            capacity.parse_area_km(bad)
-    dens = capacity.zip_densities((0, 9), (1,), (0,))
+            sweep_spec.parse_area_km(bad)
+    dens = sweep_spec.zip_densities((0, 9), (1,), (0,))
     assert [d.label for d in dens] == ["0s1d0p", "9s1d0p"]
     with pytest.raises(ValueError, match="equal length"):
-        capacity.zip_densities((0, 9), (0, 1, 2), (0,))
+        sweep_spec.zip_densities((0, 9), (0, 1, 2), (0,))
 
 
 # ---------------------------------------------------------------------------- statistics ------
@@ -107,10 +109,10 @@ def _row(ctrl, dens, n, lo):
 def test_capacity_rule():
     rows = [_row("mvp", "a", n, lo) for n, lo in ((1, 0.99), (2, 0.9), (5, 0.85), (10, 0.7), (20, 0.9))]
     rows += [_row("ddpg", "a", n, lo) for n, lo in ((1, 0.5), (2, 0.99))]
-    assert capacity.capacity(rows, 0.8) == {("mvp", "a"): 5, ("ddpg", "a"): 0}
-    assert capacity.capacity(rows, 0.95) == {("mvp", "a"): 1, ("ddpg", "a"): 0}
+    assert stats.capacity(rows, 0.8) == {("mvp", "a"): 5, ("ddpg", "a"): 0}
+    assert stats.capacity(rows, 0.95) == {("mvp", "a"): 1, ("ddpg", "a"): 0}
     # A later N recovering above the threshold does not count: capacity is where it first fails.
-    assert capacity.capacity(rows, 0.6)[("mvp", "a")] == 20
+    assert stats.capacity(rows, 0.6)[("mvp", "a")] == 20
 
 
 def test_los_counted_once_per_pair_event():
@@ -120,93 +122,22 @@ def test_los_counted_once_per_pair_event():
     events = 0
     for gap in (far, near, near, near, far, near):
         pos = jnp.array([[0.0, 0.0], [gap, 0.0], [5000.0, 0.0]])
-        in_los, new = capacity.los_step(in_los, pos, flying)
+        in_los, new = los_step(in_los, pos, flying)
         events += int(new)
     assert events == 2  # entered twice; staying inside counts once
     pos = jnp.array([[0.0, 0.0], [near, 0.0], [5000.0, 0.0]])
-    _, new = capacity.los_step(jnp.zeros((3, 3), bool), pos, jnp.array([True, False, True]))
+    _, new = los_step(jnp.zeros((3, 3), bool), pos, jnp.array([True, False, True]))
     assert int(new) == 0  # a UAV that has ended does not lose separation
-
-
-# ---------------------------------------------------------------------------- controllers -----
-
-BASELINES = ("straight", "apf", "mvp")
-
-
-@pytest.mark.parametrize("name", BASELINES)
-def test_baseline_actions_in_limits(name):
-    limits, params = make_stage("traffic")
-    ctrl = jax.jit(jax.vmap(getattr(control, name), in_axes=(0, 0, None)))
-    from jaxuam.airspace.env import AirspaceEnv
-
-    env = AirspaceEnv(limits)
-    keys = jax.random.split(jax.random.PRNGKey(3), 32)
-    obs, state = jax.vmap(env.reset, in_axes=(0, None))(keys, params)
-    # Random velocities, including the speed limit: actions stay finite and in [-1, 1].
-    vel = jax.random.uniform(jax.random.PRNGKey(4), state.vel.shape, minval=-50.0, maxval=50.0)
-    state = state.replace(vel=vel)
-    action = np.asarray(ctrl(state, obs, params))
-    assert np.all(np.isfinite(action)) and np.all(np.abs(action) <= 1.0)
-
-
-def _two_uav_head_on():
-    limits = EnvLimits(max_uavs=2, max_static=1, max_dynamic=1, max_ppz=1)
-    state = make_state(
-        [{"pos": (2000.0, 5000.0), "dest": (8000.0, 5000.0)},
-         {"pos": (8000.0, 5000.0), "dest": (2000.0, 5000.0)}], limits=limits)
-    return limits, state
-
-
-def _fly(limits, state, ctrl):
-    from jaxuam.airspace.env import AirspaceEnv
-
-    _, params = make_stage("free", limits_overrides={"max_uavs": 2, "max_static": 1,
-                                                     "max_dynamic": 1, "max_ppz": 1},
-                           scenario_overrides={"n_uavs": 2})
-    env = AirspaceEnv(limits)
-    step = jax.jit(env.step)
-    obs = env.observe(state, params)
-    for _ in range(400):
-        obs, state, *_ = step(None, state, ctrl(state, obs, params), params)
-        if not bool(jnp.any(state.flying)):
-            break
-    return np.asarray(state.status)
-
-
-def test_mvp_resolves_a_head_on_conflict_that_straight_does_not():
-    limits, state = _two_uav_head_on()
-    assert np.all(_fly(limits, state, control.straight) == COLLIDED)
-    assert np.all(_fly(limits, state, control.mvp) == ARRIVED)
-
-
-def test_apf_and_mvp_go_around_an_obstacle_on_the_line():
-    limits = EnvLimits(max_uavs=2, max_static=1, max_dynamic=1, max_ppz=1)
-    state = make_state([{"pos": (2000.0, 5000.0), "dest": (8000.0, 5000.0)}],
-                       static=[(5000.0, 5020.0)], limits=limits)
-    assert _fly(limits, state, control.straight)[0] == COLLIDED
-    assert _fly(limits, state, control.apf)[0] == ARRIVED
-    assert _fly(limits, state, control.mvp)[0] == ARRIVED
-
-
-def test_avoidance_baselines_beat_straight_on_traffic():
-    limits, params = make_stage("traffic")
-    key = jax.random.PRNGKey(7)
-    success = {}
-    for name in BASELINES:
-        status = np.asarray(make_rollout(limits, getattr(control, name), 40)(key, params).state.status)
-        success[name] = float(np.mean(status == ARRIVED))
-    assert success["mvp"] > success["straight"] + 0.2
-    assert success["apf"] > success["straight"] + 0.1
 
 
 # ------------------------------------------------------------------------------ the batch -----
 
 
 def test_batch_layout_gives_every_controller_the_same_episodes():
-    spec = capacity.SweepSpec(ns=(1, 3), densities=capacity.zip_densities((0, 2), (0,), (0,)),
-                           controllers=("ddpg", "mvp"), episodes=3)
+    spec = sweep_spec.SweepSpec(ns=(1, 3), densities=sweep_spec.zip_densities((0, 2), (0,), (0,)),
+                                controllers=("ddpg", "mvp"), episodes=3)
     for n_dev in (1, 2):
-        b = capacity.build_batch(spec, n_dev)
+        b = sweep_batch.build_batch(spec, n_dev)
         assert sum(b.local_sizes) * n_dev == len(b.cell)
         cells = spec.cells()
         keys = {}
@@ -219,9 +150,9 @@ def test_batch_layout_gives_every_controller_the_same_episodes():
 
 
 def test_cell_statistics_on_a_known_outcome():
-    spec = capacity.SweepSpec(ns=(2,), densities=(capacity.Density(0, 0, 0),), controllers=("straight",),
-                           episodes=2)
-    batch = capacity.build_batch(spec, 1)
+    spec = sweep_spec.SweepSpec(ns=(2,), densities=(sweep_spec.Density(0, 0, 0),),
+                                controllers=("straight",), episodes=2)
+    batch = sweep_batch.build_batch(spec, 1)
     out = {
         "status": np.array([[ARRIVED, ARRIVED], [ARRIVED, COLLIDED]]),
         "collided_uav": np.array([[False, False], [False, True]]),
@@ -234,7 +165,7 @@ def test_cell_statistics_on_a_known_outcome():
         "placed": np.zeros((2, 3), np.int32),
         "steps": np.array([400, 400]),
     }
-    (row,) = capacity.cell_stats(spec, batch, out)
+    (row,) = stats.cell_stats(spec, batch, out)
     assert row["uav_flights"] == 4 and row["success"]["rate"] == 0.75
     assert row["collision_uav"]["rate"] == 0.25 and row["collision_obstacle"]["rate"] == 0.0
     assert row["all_arrived"]["rate"] == 0.5
@@ -251,11 +182,14 @@ def test_cell_statistics_on_a_known_outcome():
 
 
 def test_shipped_policy_loads_and_is_documented():
-    from jaxuam.runio import load_actor
+    from jaxuam.control import make_controller
+    from jaxuam.runio import load_policy_dir
 
-    params, hidden, meta = load_actor(PRETRAINED_DIR)
-    assert meta["obs_size"] == 8 and meta["action_size"] == 2
-    out = control.make_ddpg_controller(hidden)(None, jnp.zeros((3, 8)), None, params)
+    policy = load_policy_dir(PRETRAINED_DIR, "paper")
+    assert policy.meta["obs_size"] == 8 and policy.meta["action_size"] == 2
+    assert policy.obs_layout == "paper"
+    controller, weights = make_controller("ddpg", policy)
+    out, _ = controller.act(weights, controller.init(None, None), None, jnp.zeros((3, 8)), None)
     assert out.shape == (3, 2) and np.all(np.abs(np.asarray(out)) <= 1.0)
     provenance = (PRETRAINED_DIR / "PROVENANCE.md").read_text()
     assert "python train.py" in provenance
@@ -284,6 +218,10 @@ def _bad(capsys, *argv):
     (["--area", "10x20"], "square"),
     (["--threshold", "1.5"], "threshold"),
     (["--episodes", "0"], "episodes"),
+    (["--episodes", "10000000"], "needs about"),
+    (["--n", "1..3000000000"], "at most 10,000"),
+    (["--area", "1000x1000", "--n", "100000"], "needs about"),
+    (["--seed", str(2**70)], "--seed must be in [0, 2147483647]"),
 ])
 def test_bad_input_exits_2_with_one_line(capsys, tmp_path, argv, message):
     line = _bad(capsys, *argv, "--out", str(tmp_path / "out"))
@@ -343,8 +281,86 @@ def test_small_sweep_end_to_end_and_two_devices_equal_one(tmp_path):
         assert float(r["success_lo"]) <= float(r["success"]) <= float(r["success_hi"])
         assert float(r["placed_static"]) == float(r["n_static"])  # 3 obstacles always fit
     summary = json.loads((tmp_path / "one" / "sweep.json").read_text())
-    assert {c["controller"] for c in summary["capacity"]["0.8"]} == set(capacity.CONTROLLERS)
+    assert {c["controller"] for c in summary["capacity"]["0.8"]} == set(controller_names())
     for name in ("fig08_crossing_distances", "fig09_crossing_speed_accel", "fig10_success",
                  "fig11_collision", "fig12_swarm_itineraries", "fig13_swarm_time_series"):
         assert (tmp_path / "one" / f"{name}.png").stat().st_size > 10_000
     assert "capacity" in one.stdout and "mvp" in one.stdout
+
+
+def test_bad_sizes_are_refused_within_seconds(capsys, tmp_path):
+    import time
+
+    t0 = time.perf_counter()
+    _bad(capsys, "--n", "1..3000000000", "--out", str(tmp_path / "a"))
+    _bad(capsys, "--episodes", "10000000", "--out", str(tmp_path / "b"))
+    _bad(capsys, "--area", "1000x1000", "--n", "100000", "--out", str(tmp_path / "c"))
+    assert time.perf_counter() - t0 < 30
+    assert not any((tmp_path / d).exists() for d in "abc")
+
+
+TINY = ["--n", "2", "--static", "0", "--dynamic", "0", "--episodes", "2", "--controllers",
+        "straight", "--no-progress"]
+
+
+def test_an_existing_sweep_is_replaced_only_with_overwrite(capsys, tmp_path):
+    out = tmp_path / "sweep"
+    assert main([*TINY, "--no-figures", "--out", str(out)]) == 0
+    capsys.readouterr()
+    first = (out / "cells.csv").read_text()
+    assert not (out / "INCOMPLETE").exists()
+    line = _bad(capsys, *TINY, "--seed", "5", "--out", str(out))
+    assert "already holds a run" in line and "--overwrite" in line
+    assert (out / "cells.csv").read_text() == first
+    (out / "fig10_success.png").write_bytes(b"an old figure")
+    assert main([*TINY, "--seed", "5", "--no-figures", "--overwrite", "--out", str(out)]) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["cells.csv", "sweep.json"]  # old figure gone
+
+
+def test_interrupted_figures_leave_a_folder_marked_incomplete(capsys, tmp_path, monkeypatch):
+    import jaxuam.sweep.cli as sweep_cli
+
+    def interrupted(*_args, **_kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(sweep_cli, "write_figures", interrupted)
+    out = tmp_path / "sweep"
+    assert main([*TINY, "--out", str(out)]) == 130
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith("sweep_capacity.py: interrupted;")
+    assert "INCOMPLETE" in err[-1] and "cells.csv" in err[-1] and "sweep.json" in err[-1]
+    assert (out / "INCOMPLETE").exists() and (out / "cells.csv").exists()
+
+
+def test_interrupt_before_anything_is_written_says_so(capsys, tmp_path, monkeypatch):
+    import jaxuam.sweep.run as sweep_run
+
+    def interrupted(*_args, **_kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(sweep_run, "build_batch", interrupted)
+    out = tmp_path / "sweep"
+    assert main([*TINY, "--out", str(out)]) == 130
+    assert "interrupted; " in capsys.readouterr().err
+    assert sorted(p.name for p in out.iterdir()) == ["INCOMPLETE"]
+
+
+def test_the_sweep_and_evaluate_give_the_same_numbers_for_one_policy():
+    """The same policy on the same airspaces: the sweep's ddpg slice and ``evaluate``'s rollout."""
+    from jaxuam.runio import load_policy_dir
+    from jaxuam.sweep.run import run_batch, with_counts
+    from jaxuam.training.evaluate import fly_policy
+
+    spec = sweep_spec.SweepSpec(ns=(3,), densities=(sweep_spec.Density(4, 1, 0),),
+                                controllers=("ddpg",), episodes=12, seed=11)
+    policy = load_policy_dir(PRETRAINED_DIR)
+    batch, out, _ = run_batch(spec, policy, jax.devices()[:1])
+    (row,) = stats.cell_stats(spec, batch, out)
+    valid = np.flatnonzero(batch.valid)
+    params = with_counts(sweep_spec.base_params(spec), jnp.asarray(batch.counts[valid]))
+    evaluated = fly_policy(policy.params, policy.hidden, spec.limits, params,
+                           jnp.asarray(batch.keys[valid]))
+    for key in ("success", "collision", "collision_uav", "timeout", "los_events", "flight_hours",
+                "path_efficiency"):
+        assert evaluated[key] == row[key], key
+    assert row["uav_flights"] == 36

@@ -1,0 +1,112 @@
+"""The CLI layer shared by train.py and sweep_capacity.py: size checks, folders, progress, help."""
+
+from __future__ import annotations
+
+import argparse
+import io
+
+import pytest
+
+from jaxuam import cli
+
+
+def test_check_fits_refuses_memory_and_time_it_cannot_afford(monkeypatch):
+    monkeypatch.setattr(cli, "available_memory_bytes", lambda: 10 * 2**30)
+    cli.check_fits("a run", 7 * 2**30, 3600.0, accept_long=False)
+    with pytest.raises(cli.InputError, match=r"needs about 9.0 GiB .* 10.0 GiB is available"):
+        cli.check_fits("a run", 9 * 2**30, 1.0, accept_long=False)
+    with pytest.raises(cli.InputError, match=r"about 3.0 days .* --accept-long-run"):
+        cli.check_fits("a run", 1.0, 3 * 86400.0, accept_long=False)
+    cli.check_fits("a run", 1.0, 3 * 86400.0, accept_long=True)  # accepted knowingly
+    with pytest.raises(cli.InputError, match="needs about"):  # memory is never waived
+        cli.check_fits("a run", 20 * 2**30, 1.0, accept_long=True)
+
+
+def test_seed_range():
+    cli.check_seed(0)
+    cli.check_seed(cli.MAX_SEED)
+    for bad in (-1, cli.MAX_SEED + 1, 2**70):
+        with pytest.raises(cli.InputError, match="--seed must be in"):
+            cli.check_seed(bad)
+    with pytest.raises(cli.InputError, match=f"\\[0, {cli.MAX_SEED - 3}\\]"):
+        cli.check_seed(cli.MAX_SEED, lanes=4)
+
+
+def test_output_folder_holds_one_run(tmp_path):
+    folder = cli.OutputFolder(tmp_path / "out", ("a.csv", "b.json"))
+    assert folder.kept() == f"nothing was written to {tmp_path / 'out'}"
+    folder.claim()
+    assert (tmp_path / "out" / cli.INCOMPLETE).exists()
+    (tmp_path / "out" / "a.csv").write_text("1")
+    (tmp_path / "out" / "notes.txt").write_text("the user's own file")
+    assert "a.csv" in folder.kept() and cli.INCOMPLETE in folder.kept()
+    folder.finish()
+    assert not (tmp_path / "out" / cli.INCOMPLETE).exists()
+    again = cli.OutputFolder(tmp_path / "out", ("a.csv", "b.json"))
+    with pytest.raises(cli.InputError, match=r"already holds a run \(a.csv\); pass --overwrite"):
+        again.claim()
+    again.claim(overwrite=True)
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == [cli.INCOMPLETE, "notes.txt"]
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    with pytest.raises(cli.InputError, match="cannot write to output folder"):
+        cli.OutputFolder(blocker / "sub", ()).claim()
+
+
+class _Pipe(io.StringIO):
+    def isatty(self) -> bool:
+        return False
+
+
+class _Terminal(io.StringIO):
+    def isatty(self) -> bool:
+        return True
+
+
+def test_progress_on_a_pipe_is_plain_lines_every_few_seconds(monkeypatch):
+    clock = iter([0.0, 0.0, 1.0, 2.0, 6.0])  # start, then one reading per update
+    monkeypatch.setattr(cli.time, "perf_counter", lambda: next(clock))
+    pipe = _Pipe()
+    bar = cli.Progress(True, every_s=5.0, stream=pipe)
+    bar.phase("flying")
+    for done in (1, 2, 3, 4):
+        bar.update(done, 10, f"step {done}")
+    bar.close()
+    lines = pipe.getvalue().splitlines()
+    assert "\r" not in pipe.getvalue()
+    assert [line.split(":")[1].split()[1] for line in lines] == ["1", "4"]  # t = 0 s and 6 s
+    assert all(line.startswith("flying: step") and "left" in line for line in lines)
+
+
+def test_progress_on_a_terminal_redraws_one_line():
+    term = _Terminal()
+    bar = cli.Progress(True, stream=term)
+    bar.phase("training")
+    for done in range(5):
+        bar.update(done, 5, f"chunk {done}")
+    bar.close()
+    assert term.getvalue().count("\r") == 5 and term.getvalue().endswith("\n")
+    assert term.getvalue().count("\n") == 1
+
+
+def test_help_shows_each_default_once():
+    p = argparse.ArgumentParser(formatter_class=cli.HelpFormatter)
+    p.add_argument("--a", default=3, help="a number")
+    p.add_argument("--b", default=None, help="b (default: computed)")
+    p.add_argument("--c", action="store_true", help="a flag")
+    text = p.format_help()
+    assert "(default: 3)" in text and "(default: None)" not in text
+    assert text.count("default:") == 2 and "(default: False)" not in text
+
+
+def test_main_wrapper_turns_input_errors_and_interrupts_into_statuses(capsys):
+    def bad():
+        raise cli.InputError("no such thing")
+
+    def stopped():
+        raise KeyboardInterrupt
+
+    assert cli.main_wrapper("tool", bad) == 2
+    assert capsys.readouterr().err.strip() == "tool: error: no such thing"
+    assert cli.main_wrapper("tool", stopped, lambda: "kept x") == 130
+    assert capsys.readouterr().err.strip() == "tool: interrupted; kept x"
