@@ -78,7 +78,8 @@ def bench_jax(stage: str, overrides: dict, batch: int, steps: int, repeats: int)
 
         zeros = jnp.zeros((batch, limits.max_uavs))
         (state, ret, obs_sum), _ = jax.lax.scan(
-            body, (state, zeros, jnp.zeros(zeros.shape + (8,))), jax.random.split(key, steps)
+            body, (state, zeros, jnp.zeros(zeros.shape + (limits.obs_size,))),
+            jax.random.split(key, steps),
         )
         # Per-airspace results only (a full reduction of a (B, 1) array is slow on XLA CPU).
         return ret, obs_sum, state.pos

@@ -34,27 +34,32 @@ import jax.numpy as jnp  # noqa: E402
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from bench_train import matmul_peak  # noqa: E402
 
-from jaxuam import capacity  # noqa: E402
 from jaxuam.agents.networks import Actor  # noqa: E402
-from jaxuam.capacity_cli import PRETRAINED_DIR  # noqa: E402
-from jaxuam.runio import load_actor  # noqa: E402
+from jaxuam.control import controller_names  # noqa: E402
+from jaxuam.runio import load_policy_dir  # noqa: E402
+from jaxuam.sweep import spec as sweep_spec  # noqa: E402
+from jaxuam.sweep.batch import build_batch  # noqa: E402
+from jaxuam.sweep.cli import PRETRAINED_DIR  # noqa: E402
+from jaxuam.sweep.run import build_controllers, make_sweep  # noqa: E402
 
 
-def _timed_sweep(spec: capacity.SweepSpec, actor, hidden, repeats: int,
+def _timed_sweep(spec: sweep_spec.SweepSpec, policy, repeats: int,
                  max_steps: int | None = None) -> tuple[float, float, dict]:
     """(compile s, median run s, outcome) of one sweep call (``max_steps``: cut episodes short)."""
-    batch = capacity.build_batch(spec, len(jax.devices()))
-    fn, sharding = capacity.make_sweep(spec, hidden, batch.local_sizes, jax.devices(),
-                                       max_steps=max_steps)
+    batch = build_batch(spec, len(jax.devices()))
+    built = build_controllers(spec, policy)
+    fn, sharding = make_sweep(spec, [c for c, _ in built], batch.local_sizes, jax.devices(),
+                              max_steps=max_steps)
+    weights = tuple(w for _, w in built)
     keys = jax.device_put(batch.keys, sharding)
     counts = jax.device_put(batch.counts, sharding)
     t0 = time.perf_counter()
-    compiled = fn.lower(keys, counts, actor).compile()
+    compiled = fn.lower(keys, counts, weights).compile()
     compile_s = time.perf_counter() - t0
     times, out = [], None
     for _ in range(repeats):
         t0 = time.perf_counter()
-        out = jax.block_until_ready(compiled(keys, counts, actor))
+        out = jax.block_until_ready(compiled(keys, counts, weights))
         times.append(time.perf_counter() - t0)
     return compile_s, statistics.median(times), {k: jax.device_get(v) for k, v in out.items()}
 
@@ -68,8 +73,9 @@ def main() -> int:
     p.add_argument("--cell-episodes", type=int, default=20)
     p.add_argument("--matmul-n", type=int, default=4096)
     args = p.parse_args()
-    actor, hidden, _ = load_actor(PRETRAINED_DIR)
-    dens = capacity.Density(15, 2, 0)
+    policy = load_policy_dir(PRETRAINED_DIR)
+    actor, hidden = policy.params, policy.hidden
+    dens = sweep_spec.Density(15, 2, 0)
     print(f"jax {jax.__version__} on {os.cpu_count()} cores, {len(jax.devices())} device(s); "
           f"scenario 2, N = {args.n}, density {dens.label}, {args.airspaces} airspaces; policy "
           f"hidden {hidden}; median of {args.repeats}\n")
@@ -80,24 +86,25 @@ def main() -> int:
           "| ms per loop step |")
     print("|---|---|---|---|---|---|")
     first_step_ms = {}
-    for ctrl in capacity.CONTROLLERS:
-        spec = capacity.SweepSpec(ns=(args.n,), densities=(dens,), controllers=(ctrl,),
-                               episodes=args.airspaces)
-        compile_s, run_s, out = _timed_sweep(spec, actor, hidden, args.repeats)
+    for ctrl in controller_names():
+        spec = sweep_spec.SweepSpec(ns=(args.n,), densities=(dens,), controllers=(ctrl,),
+                                    episodes=args.airspaces)
+        compile_s, run_s, out = _timed_sweep(spec, policy, args.repeats)
         flying_steps = int(out["flight_steps"].sum())
         loop = int(out["steps"].max())
         # The first 100 steps: every airspace is still live, so the slice runs at full size.
-        _, first_s, _ = _timed_sweep(spec, actor, hidden, args.repeats, max_steps=100)
+        _, first_s, _ = _timed_sweep(spec, policy, args.repeats, max_steps=100)
         first_step_ms[ctrl] = 1000 * first_s / 100
         print(f"| {ctrl} | {compile_s:.1f} | {run_s:.2f} | {loop} | {flying_steps / run_s / 1e6:.2f} M "
               f"| {1000 * run_s / loop:.2f} (full slice: {first_step_ms[ctrl]:.2f}) |")
 
     # The forward pass alone, on one sweep step's observations (every slot of every airspace).
     rows = args.airspaces * args.n
-    obs = jax.random.normal(jax.random.PRNGKey(0), (rows, 8), jnp.float32)
+    obs_size = int(policy.meta["obs_size"])
+    obs = jax.random.normal(jax.random.PRNGKey(0), (rows, obs_size), jnp.float32)
     apply = jax.jit(Actor(hidden=hidden).apply)
     jax.block_until_ready(apply(actor, obs))
-    widths = (8, *hidden, 2)
+    widths = (obs_size, *hidden, 2)
     flops = 2.0 * rows * sum(a * b for a, b in zip(widths[:-1], widths[1:], strict=True))
     times = []
     for _ in range(max(args.repeats, 5)):
@@ -114,13 +121,13 @@ def main() -> int:
           f"| forward pass share of a full-slice `ddpg` step ({first_step_ms['ddpg']:.2f} ms) | "
           f"{100 * share:.0f}% |")
 
-    lists = [capacity.parse_int_list(v, name, lo=0, keep_order=True) for v, name in (
-        (capacity.DEFAULT_STATIC, "static"), (capacity.DEFAULT_DYNAMIC, "dynamic"),
-        (capacity.DEFAULT_PPZ, "ppz"))]
-    spec = capacity.SweepSpec(ns=capacity.parse_int_list(capacity.DEFAULT_NS, "n", lo=1),
-                              densities=capacity.zip_densities(*lists),
-                              controllers=capacity.CONTROLLERS, episodes=args.cell_episodes)
-    compile_s, run_s, _ = _timed_sweep(spec, actor, hidden, 1)
+    lists = [sweep_spec.parse_int_list(v, name, lo=0, keep_order=True) for v, name in (
+        (sweep_spec.DEFAULT_STATIC, "static"), (sweep_spec.DEFAULT_DYNAMIC, "dynamic"),
+        (sweep_spec.DEFAULT_PPZ, "ppz"))]
+    spec = sweep_spec.SweepSpec(ns=sweep_spec.parse_int_list(sweep_spec.DEFAULT_NS, "n", lo=1),
+                                densities=sweep_spec.zip_densities(*lists),
+                                controllers=controller_names(), episodes=args.cell_episodes)
+    compile_s, run_s, _ = _timed_sweep(spec, policy, 1)
     n_cells = len(spec.cells())
     print(f"| default sweep shape, {n_cells} cells x {args.cell_episodes} episodes | compile "
           f"{compile_s:.1f} s, run {run_s:.1f} s = {1000 * run_s / n_cells:.0f} ms per cell |")

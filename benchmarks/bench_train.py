@@ -26,7 +26,9 @@ import jax.numpy as jnp
 from jaxuam.agents.ddpg import DDPG
 from jaxuam.agents.replay import sample
 from jaxuam.config import make_stage
-from jaxuam.training import PRESETS, TrainConfig, make_train
+from jaxuam.training.config import TrainConfig
+from jaxuam.training.loop import make_train
+from jaxuam.training.presets import PRESETS
 
 
 def _median_time(fn, repeats: int) -> float:
@@ -59,12 +61,12 @@ def main() -> int:
     ddpg = PRESETS[args.preset]
     if args.preset == "paper":
         ddpg = ddpg.replace(buffer_size=200_000)  # the rate does not depend on the capacity
-    cfg = TrainConfig(stage="free", n_envs=args.envs, chunk_steps=100,
-                      updates_per_step=args.updates_per_step, learning_starts=1, ddpg=ddpg)
+    ddpg = ddpg.replace(updates_per_step=args.updates_per_step)
+    cfg = TrainConfig(stage="free", n_envs=args.envs, chunk_steps=100, learning_starts=1, ddpg=ddpg)
     limits, params = make_stage("free")
     print(f"jax {jax.__version__} on {os.cpu_count()} cores, {len(jax.devices())} device(s); preset "
           f"{args.preset}: hidden {ddpg.hidden}, batch {ddpg.batch_size}, {cfg.n_envs} airspaces, "
-          f"{cfg.updates_per_step} updates per step; median of {args.repeats}\n")
+          f"{ddpg.updates_per_step} updates per step; median of {args.repeats}\n")
 
     # 1. The fused training chunk.
     init, chunk = make_train(cfg, limits)
@@ -82,10 +84,10 @@ def main() -> int:
 
     t_chunk = _median_time(run_chunk, args.repeats)
     env_rate = cfg.chunk_steps * cfg.n_envs / t_chunk
-    upd_rate = cfg.chunk_steps * cfg.updates_per_step / t_chunk
+    upd_rate = cfg.chunk_steps * ddpg.updates_per_step / t_chunk
 
     # 2. The update step alone, scanned inside jit, and its FLOPs from XLA's cost analysis.
-    learner = DDPG(ddpg)
+    learner = DDPG(ddpg, limits.obs_size)
     agent = learner.init(jax.random.PRNGKey(1))
     buf = state["ts"].buffer
     n_scan = 200

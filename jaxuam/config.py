@@ -1,14 +1,15 @@
 """Every constant of the airspace model, once, with the paper reference or the reason for its value.
 
-Two kinds of configuration (DESIGN.md, "Two config kinds"):
+Two kinds of configuration (``docs/design.md``, "Two config kinds"):
 
 * ``EnvLimits`` is a hashable frozen dataclass. It fixes array shapes (entity maxima, the
   origin grid that depends on the airspace size) and therefore picks the compiled program.
 * ``EnvParams`` is a pytree of physics, scenario and reward numbers. Counts of entities live here
   as data, so one compiled ``step`` serves every count up to the maxima, and params can be vmapped.
 
-The paper is ``shared/seeds/000_82bdf3fb09ed8175.txt`` ("A deep reinforcement learning approach
-to assess the low-altitude airspace capacity for urban air mobility").
+The paper is Mehditabrizi, Samadzad and Sabzekar, "A deep reinforcement learning approach to
+assess the low-altitude airspace capacity for urban air mobility"; references below (Eq., Table,
+Method, Results) are to its sections.
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ ACTION_SIZE = 2
 """Action width: (ax, ay) in [-1, 1], scaled to +-0.3 g. Paper Eq. 4."""
 
 STAGES = ("free", "ppz", "dense", "crossing", "swarm", "traffic")
-"""Stage presets (DESIGN.md, "Stages")."""
+"""Stage presets (``docs/design.md``, "Stages")."""
 
 LOS_SEPARATION_M = 150.0
 """Loss of separation: two UAVs closer than this, metres (about 500 ft, the horizontal size of the
@@ -162,8 +163,8 @@ class Scenario:
     Obstacles and PPZs are placed along their owner UAV's origin->destination line (owner of entity
     ``k`` is UAV ``k mod n_uavs``) at a random fraction ``t`` of the trip and a random lateral
     offset, so that they stand in the way of a straight flight (or, with ``uniform_placement``,
-    uniformly over the airspace) (DESIGN.md: a straight-line
-    controller must fail often in ``ppz`` and ``dense``). The README reports how often it fails.
+    uniformly over the airspace): a straight-line controller must fail often in ``ppz`` and
+    ``dense`` (``docs/design.md``, "Stages"). The README reports how often it fails.
     """
 
     n_uavs: int = 1
@@ -191,7 +192,7 @@ class Scenario:
 
 @struct.dataclass
 class Sensing:
-    """How the observation is normalised (DESIGN.md, observation row)."""
+    """How the observation is normalised (``docs/design.md``, "Observation layouts")."""
 
     # Open in the paper (its conclusion mentions radar range as future work): an obstacle or UAV
     # is seen when its safety zone is within 1000 m; braking from 70 m/s at 0.3 g takes 833 m.

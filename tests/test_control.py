@@ -39,7 +39,7 @@ def test_baseline_actions_in_limits(name):
     controller, weights = make_controller(name)
     env = AirspaceEnv(limits)
     keys = jax.random.split(jax.random.PRNGKey(3), 32)
-    obs, state = jax.vmap(env.reset, in_axes=(0, None))(keys, params)
+    obs, state = jax.jit(jax.vmap(env.reset, in_axes=(0, None)))(keys, params)
     # Random velocities, including the speed limit: actions stay finite and in [-1, 1].
     vel = jax.random.uniform(jax.random.PRNGKey(4), state.vel.shape, minval=-50.0, maxval=50.0)
     state = state.replace(vel=vel)

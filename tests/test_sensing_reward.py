@@ -375,12 +375,12 @@ def test_two_layouts_live_in_one_process(monkeypatch):
                                                "vel_x", "vel_y")
     assert space.low.shape == space.high.shape == (6,) and space.high[0] > 1.0 == space.high[2]
     key = jax.random.PRNGKey(4)
-    obs8, state = paper_env.reset(key, params)
-    obs6, state6 = small_env.reset(key, params)
+    obs8, state = jax.jit(paper_env.reset)(key, params)
+    obs6, state6 = jax.jit(small_env.reset)(key, params)
     np.testing.assert_array_equal(np.asarray(obs6), np.asarray(obs8)[:, [0, 1, 2, 3, 6, 7]])
     action = jnp.full((1, 2), 0.5)
-    out8 = paper_env.step(None, state, action, params)
-    out6 = small_env.step(None, state6, action, params)
+    out8 = jax.jit(paper_env.step)(None, state, action, params)
+    out6 = jax.jit(small_env.step)(None, state6, action, params)
     np.testing.assert_array_equal(np.asarray(out6[0]), np.asarray(out8[0])[:, [0, 1, 2, 3, 6, 7]])
     np.testing.assert_array_equal(np.asarray(out6[2]), np.asarray(out8[2]))  # same reward
     from jaxuam.reference import observe, state_from_jax

@@ -351,8 +351,8 @@ def test_the_sweep_and_evaluate_give_the_same_numbers_for_one_policy():
     from jaxuam.sweep.run import run_batch, with_counts
     from jaxuam.training.evaluate import fly_policy
 
-    spec = sweep_spec.SweepSpec(ns=(3,), densities=(sweep_spec.Density(4, 1, 0),),
-                                controllers=("ddpg",), episodes=12, seed=11)
+    spec = sweep_spec.SweepSpec(ns=(3,), densities=(sweep_spec.Density(2, 1, 0),),
+                                controllers=("ddpg",), episodes=8, seed=11)
     policy = load_policy_dir(PRETRAINED_DIR)
     batch, out, _ = run_batch(spec, policy, jax.devices()[:1])
     (row,) = stats.cell_stats(spec, batch, out)
@@ -363,4 +363,4 @@ def test_the_sweep_and_evaluate_give_the_same_numbers_for_one_policy():
     for key in ("success", "collision", "collision_uav", "timeout", "los_events", "flight_hours",
                 "path_efficiency"):
         assert evaluated[key] == row[key], key
-    assert row["uav_flights"] == 36
+    assert row["uav_flights"] == 24

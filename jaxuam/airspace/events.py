@@ -96,15 +96,9 @@ def detect(
         static_pos[None] - pos0[:, None], static_pos[None] - pos1[:, None],
         static_active[None], safety,
     )
-    # Two legs: [0, turn] and [turn, 1] of the step; the UAV's position at the turn is linear.
-    pos_turn = pos0[:, None] + dyn_turn_frac[None, :, None] * (pos1 - pos0)[:, None]  # (U, D, 2)
-    rel_turn = dyn_turn_pos[None] - pos_turn
-    hit_dyn = _any_within(dyn_pos0[None] - pos0[:, None], rel_turn, dyn_active[None], safety) | (
-        _any_within(rel_turn, dyn_pos1[None] - pos1[:, None], dyn_active[None], safety)
-    )
-    pair_sq = closest_approach_sq(pos0[None] - pos0[:, None], pos1[None] - pos1[:, None])  # (U, U)
-    pair_on = flying[None, :] & flying[:, None] & ~jnp.eye(n, dtype=bool)
-    min_sep = jnp.sqrt(jnp.min(jnp.where(pair_on, pair_sq, jnp.inf), axis=-1, initial=jnp.inf))
+    hit_dyn = _dynamic_hits(pos0, pos1, dyn_pos0, dyn_turn_pos, dyn_turn_frac, dyn_pos1,
+                            dyn_active, safety)
+    min_sep = _min_uav_separation(pos0, pos1, flying)
     hit_uav = min_sep < safety
     ppz = _any_within(
         ppz_pos[None] - pos0[:, None], ppz_pos[None] - pos1[:, None], ppz_active[None],
@@ -114,7 +108,34 @@ def detect(
     out = (x1 < 0.0) | (x1 > area_m) | (y1 < 0.0) | (y1 > area_m)
     arrived = closest_approach(dest - pos0, dest - pos1) < ph.arrival_radius_m
     timed_out = jnp.broadcast_to(time1 >= ph.max_steps, (n,))
+    return _first_event(status, flying, hit_static, hit_dyn, hit_uav, ppz, out, arrived, timed_out,
+                        min_sep)
 
+
+def _dynamic_hits(pos0, pos1, dyn_pos0, dyn_turn_pos, dyn_turn_frac, dyn_pos1, dyn_active,
+                  safety) -> jax.Array:
+    """(U,) whether a UAV came within ``safety`` of an active dynamic obstacle during the step.
+
+    Two legs: [0, turn] and [turn, 1] of the step; the UAV's position at the turn is linear.
+    """
+    pos_turn = pos0[:, None] + dyn_turn_frac[None, :, None] * (pos1 - pos0)[:, None]  # (U, D, 2)
+    rel_turn = dyn_turn_pos[None] - pos_turn
+    return _any_within(dyn_pos0[None] - pos0[:, None], rel_turn, dyn_active[None], safety) | (
+        _any_within(rel_turn, dyn_pos1[None] - pos1[:, None], dyn_active[None], safety)
+    )
+
+
+def _min_uav_separation(pos0: jax.Array, pos1: jax.Array, flying: jax.Array) -> jax.Array:
+    """(U,) closest approach to another UAV flying at the start of the step, m (inf if none)."""
+    n = pos0.shape[0]
+    pair_sq = closest_approach_sq(pos0[None] - pos0[:, None], pos1[None] - pos1[:, None])  # (U, U)
+    pair_on = flying[None, :] & flying[:, None] & ~jnp.eye(n, dtype=bool)
+    return jnp.sqrt(jnp.min(jnp.where(pair_on, pair_sq, jnp.inf), axis=-1, initial=jnp.inf))
+
+
+def _first_event(status, flying, hit_static, hit_dyn, hit_uav, ppz, out, arrived, timed_out,
+                 min_sep) -> Events:
+    """The first event of each flying UAV decides (collision > PPZ > exit > arrival > time-out)."""
     collided = flying & (hit_static | hit_dyn | hit_uav)
     ppz = flying & ~collided & ppz
     out = flying & ~collided & ~ppz & out

@@ -6,7 +6,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-# Per-UAV status (DESIGN.md, "Per-UAV status"). A UAV starts FLYING; its first event moves it to
+# Per-UAV status (docs/design.md, "Per-UAV status"). A UAV starts FLYING; its first event moves it to
 # one end state for good. Slots beyond the airspace's UAV count are ABSENT.
 FLYING = 0
 ARRIVED = 1
