@@ -145,7 +145,8 @@ class Progress:
     """Progress on stderr: a redrawn line on a terminal, else a plain line every ``every_s`` s.
 
     ``update(done, total, text)`` reports ``done`` of ``total`` units of the current ``phase``;
-    the line adds the elapsed time and, once something is done, the time left.
+    the line adds the elapsed time and, once something is done, the time left (from the rate of
+    the current phase).
     """
 
     def __init__(self, enabled: bool, every_s: float = 5.0, stream=None):
@@ -156,19 +157,27 @@ class Progress:
         self.last_line = -math.inf
         self.drawn = False
         self.phase_name = ""
+        self.phase_t0 = self.t0
 
     def phase(self, name: str) -> None:
-        """Start a new phase (its first update is always shown)."""
+        """Start a new phase: its name is shown at once, and its first update too."""
         self.phase_name = name
         self.last_line = -math.inf
+        self.phase_t0 = time.perf_counter()
+        if self.enabled:
+            elapsed = format_duration(time.perf_counter() - self.t0)
+            self.stream.write(("\r" if self.tty else "") + f"{name}  {elapsed} elapsed"
+                              + ("" if self.tty else "\n"))
+            self.drawn = self.tty
+            self.stream.flush()
 
     def update(self, done: float, total: float, text: str = "") -> None:
         """Show progress of the current phase."""
         if not self.enabled:
             return
         now = time.perf_counter()
-        elapsed = now - self.t0
-        left = (f"  {format_duration(elapsed / done * (total - done))} left"
+        elapsed, in_phase = now - self.t0, now - self.phase_t0
+        left = (f"  {format_duration(in_phase / done * (total - done))} left"
                 if 0 < done < total else "")
         line = f"{self.phase_name}: {text}  {format_duration(elapsed)} elapsed{left}"
         if self.tty:

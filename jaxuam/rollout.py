@@ -12,7 +12,8 @@ The loop stops once no UAV of any airspace flies (or after ``max_steps``). Optio
   time-out then no longer keep the whole batch stepping); results are put back in place.
 * ``record``: also return every step's positions, velocities, accelerations and statuses
   (the loop then runs all ``max_steps``, so moving obstacles keep moving after the last UAV).
-* ``report(t, flying)``: called inside the loop every ``REPORT_EVERY_STEPS`` steps (for progress).
+* ``report(t, flying)``: called inside the loop every ``REPORT_EVERY_STEPS`` steps, and once at
+  the end (``flying`` is then 0), for progress.
 
 Params leaves are either scalars, shared by every airspace, or (B,) arrays, one value per
 airspace (the sweep's per-airspace entity counts).
@@ -272,6 +273,8 @@ def fly(limits: EnvLimits, controller: Controller, weights: Any, keys: jax.Array
         t, c, trace = _run_recorded(engine, c, steps, params.physics.max_accel_mps2)
     else:
         t, c = _run_compacted(engine, c, steps, compact, report)
+        if report is not None:  # the end: no UAV flies any more
+            report(t, jnp.sum(c.state.flying, dtype=jnp.int32))
     return Flown(state=c.state, log=c.log, memory=c.memory, steps=t, trace=trace)
 
 

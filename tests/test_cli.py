@@ -64,7 +64,7 @@ class _Terminal(io.StringIO):
 
 
 def test_progress_on_a_pipe_is_plain_lines_every_few_seconds(monkeypatch):
-    clock = iter([0.0, 0.0, 1.0, 2.0, 6.0])  # start, then one reading per update
+    clock = iter([0.0, 0.0, 0.0, 0.0, 1.0, 2.0, 6.0])  # start, phase (2), one per update
     monkeypatch.setattr(cli.time, "perf_counter", lambda: next(clock))
     pipe = _Pipe()
     bar = cli.Progress(True, every_s=5.0, stream=pipe)
@@ -74,8 +74,9 @@ def test_progress_on_a_pipe_is_plain_lines_every_few_seconds(monkeypatch):
     bar.close()
     lines = pipe.getvalue().splitlines()
     assert "\r" not in pipe.getvalue()
-    assert [line.split(":")[1].split()[1] for line in lines] == ["1", "4"]  # t = 0 s and 6 s
-    assert all(line.startswith("flying: step") and "left" in line for line in lines)
+    assert lines[0] == "flying  0 s elapsed"  # the phase is shown at once
+    assert [line.split(":")[1].split()[1] for line in lines[1:]] == ["1", "4"]  # t = 0 s and 6 s
+    assert all(line.startswith("flying: step") and "left" in line for line in lines[1:])
 
 
 def test_progress_on_a_terminal_redraws_one_line():
@@ -85,7 +86,7 @@ def test_progress_on_a_terminal_redraws_one_line():
     for done in range(5):
         bar.update(done, 5, f"chunk {done}")
     bar.close()
-    assert term.getvalue().count("\r") == 5 and term.getvalue().endswith("\n")
+    assert term.getvalue().count("\r") == 6 and term.getvalue().endswith("\n")
     assert term.getvalue().count("\n") == 1
 
 

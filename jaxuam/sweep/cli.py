@@ -99,24 +99,34 @@ def load_policy_for(spec: SweepSpec, policy: str | None):
 
 
 class SweepProgress:
-    """Adapts the sweep's in-loop reports ``(device, slice, step, flying)`` to ``cli.Progress``."""
+    """Adapts the sweep's in-loop reports ``(device, slice, step, flying)`` to ``cli.Progress``.
 
-    def __init__(self, bar: cli.Progress, max_steps: int, controllers: tuple[str, ...]):
-        self.bar, self.max_steps, self.controllers = bar, max_steps, controllers
-        self.latest: dict[int, tuple[int, int, int]] = {}
+    XLA may run the controller slices in any order, even side by side, so each (device, slice)
+    is tracked on its own. A slice's progress is the share of its UAV flights that have ended.
+    """
+
+    def __init__(self, bar: cli.Progress, spec: SweepSpec, n_devices: int):
+        self.bar, self.controllers, self.n_devices = bar, spec.controllers, n_devices
+        self.flights = [sum(n * spec.episodes for ctrl, _, n in spec.cells() if ctrl == c)
+                        for c in spec.controllers]
+        self.latest: dict[tuple[int, int], int] = {}
 
     def __call__(self, device, slice_index, step, flying) -> None:
-        """Record one device's report and show the slowest device's position."""
-        key = (int(slice_index), int(step))
-        if key < self.latest.get(int(device), (0, 0, 0))[:2]:
-            return
-        self.latest[int(device)] = (*key, int(flying))
-        c, step, _ = min(self.latest.values())
-        flying = sum(f for *_, f in self.latest.values())
-        done = c * self.max_steps + step
-        self.bar.update(done, len(self.controllers) * self.max_steps,
-                        f"{self.controllers[c]} ({c + 1}/{len(self.controllers)}) step "
-                        f"{step}/{self.max_steps}, {flying:,d} UAVs flying")
+        """Record one report and show the reporting slice and the whole sweep's progress."""
+        c = int(slice_index)
+        self.latest[(int(device), c)] = int(flying)
+        ended = sum(self._ended(k) for k in range(len(self.controllers)))
+        flying_now = sum(f for (_, k), f in self.latest.items() if k == c)
+        self.bar.update(ended, sum(self.flights),
+                        f"{self.controllers[c]} ({c + 1}/{len(self.controllers)}) step {int(step)}, "
+                        f"{flying_now:,d} UAVs flying, {ended / max(sum(self.flights), 1):.0%} of "
+                        "all flights ended")
+
+    def _ended(self, c: int) -> int:
+        reports = [f for (_, k), f in self.latest.items() if k == c]
+        if len(reports) < self.n_devices:
+            return 0
+        return max(self.flights[c] - sum(reports), 0)
 
 
 def format_table(spec: SweepSpec, rows: list[dict], caps: dict[float, dict]) -> str:
@@ -186,12 +196,11 @@ def run(args: argparse.Namespace, folder: cli.OutputFolder) -> int:
     if policy is not None:
         print(f"ddpg policy: {describe_policy(policy)}", flush=True)
     bar = cli.Progress(not args.no_progress)
-    max_steps = int(sweep_spec.base_params(spec).physics.max_steps)
-    bar.phase("compiling and flying")
     t0 = time.perf_counter()
     try:
-        batch, outcome, timing = run_batch(spec, policy, devices,
-                                           SweepProgress(bar, max_steps, spec.controllers))
+        batch, outcome, timing = run_batch(
+            spec, policy, devices, SweepProgress(bar, spec, len(devices)),
+            phase=bar.phase)
     finally:
         bar.close()
     rows = cell_stats(spec, batch, outcome)

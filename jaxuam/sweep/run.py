@@ -89,12 +89,14 @@ def make_sweep(spec: SweepSpec, controllers: list[Controller], local_sizes: tupl
 
 
 def run_batch(spec: SweepSpec, policy: Any, devices: list | None = None,
-              progress: Progress | None = None,
+              progress: Progress | None = None, phase: Callable[[str], None] | None = None,
               ) -> tuple[Batch, dict[str, np.ndarray], dict[str, float]]:
     """Compile and run the sweep; returns the batch layout, per-airspace outcomes and timings (s).
 
-    ``policy`` is the loaded policy (``jaxuam.runio.Policy``) of the controllers that need one.
+    ``policy`` is the loaded policy (``jaxuam.runio.Policy``) of the controllers that need one;
+    ``phase(name)`` is told when compiling and when flying start.
     """
+    phase = phase or (lambda name: None)
     devices = list(devices if devices is not None else jax.devices())
     batch = build_batch(spec, len(devices))
     built = build_controllers(spec, policy)
@@ -103,8 +105,10 @@ def run_batch(spec: SweepSpec, policy: Any, devices: list | None = None,
     keys = jax.device_put(batch.keys, sharding)
     counts = jax.device_put(batch.counts, sharding)
     t0 = time.perf_counter()
+    phase("compiling")
     compiled = fn.lower(keys, counts, weights).compile()
     t1 = time.perf_counter()
+    phase("flying")
     out = compiled(keys, counts, weights)
     out = jax.tree_util.tree_map(np.asarray, out)
     t2 = time.perf_counter()
