@@ -17,14 +17,14 @@ import numpy as np
 
 from jaxuam.cli import HelpFormatter
 from jaxuam.config import STAGES, make_stage
-from jaxuam.control import REGISTRY, make_controller
+from jaxuam.control import REGISTRY, controller_names, make_controller
 from jaxuam.rollout import make_rollout
 from jaxuam.tally import outcome_arrays, tally
 
 
 def main(argv: list[str] | None = None) -> int:
     """Run the demo; returns the exit status."""
-    baselines = [n for n, e in REGISTRY.items() if not e.needs_policy]
+    baselines = [n for n in controller_names() if not REGISTRY[n].needs_policy]
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0],
                                      formatter_class=HelpFormatter)
     parser.add_argument("--airspaces", type=int, default=1000, help="airspaces per stage")

@@ -21,6 +21,7 @@ airspace (the sweep's per-airspace entity counts).
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from typing import Any
 
@@ -143,8 +144,6 @@ def controller_env(limits: EnvLimits, controller: Controller) -> AirspaceEnv:
     layout = getattr(controller, "obs_layout", None)
     if layout is None or layout == limits.obs_layout:
         return AirspaceEnv(limits)
-    import dataclasses
-
     return AirspaceEnv(dataclasses.replace(limits, obs_layout=layout))
 
 
