@@ -84,6 +84,28 @@ def _compiled(limits: EnvLimits) -> tuple[Callable, Callable]:
     return jax.jit(reset), jax.jit(step)
 
 
+def _single_uav_stage(stage: str, reward: str, limits_overrides: dict | None,
+                      scenario_overrides: dict | None) -> tuple[EnvLimits, EnvParams]:
+    """``make_stage``'s limits and params, refused unless they fly exactly one UAV."""
+    if stage == "swarm":
+        raise ValueError(
+            "JaxUamEnv is single-agent: stage 'swarm' flies several UAVs per airspace; use "
+            "jaxuam.AirspaceEnv for multi-UAV airspaces, or one of 'free', 'ppz', 'dense', "
+            "'crossing'"
+        )
+    limits, params = make_stage(
+        stage, reward=reward, limits_overrides=limits_overrides,
+        scenario_overrides=scenario_overrides,
+    )
+    n_uavs = int(np.asarray(params.scenario.n_uavs))
+    if limits.max_uavs != 1 or n_uavs != 1:
+        raise ValueError(
+            f"JaxUamEnv is single-agent: needs max_uavs == 1 and n_uavs == 1, got "
+            f"max_uavs={limits.max_uavs}, n_uavs={n_uavs}; use jaxuam.AirspaceEnv instead"
+        )
+    return limits, params
+
+
 class JaxUamEnv(gym.Env):
     """One UAV flying to its destination in one airspace of a stage preset.
 
@@ -123,24 +145,9 @@ class JaxUamEnv(gym.Env):
             ValueError: a multi-UAV stage or configuration, an unknown stage, reward or field, or
                 a render mode other than ``None``.
         """
-        if stage == "swarm":
-            raise ValueError(
-                "JaxUamEnv is single-agent: stage 'swarm' flies several UAVs per airspace; use "
-                "jaxuam.AirspaceEnv for multi-UAV airspaces, or one of 'free', 'ppz', 'dense', "
-                "'crossing'"
-            )
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode {render_mode!r} is not supported; JaxUamEnv does not render")
-        limits, params = make_stage(
-            stage, reward=reward, limits_overrides=limits_overrides,
-            scenario_overrides=scenario_overrides,
-        )
-        n_uavs = int(np.asarray(params.scenario.n_uavs))
-        if limits.max_uavs != 1 or n_uavs != 1:
-            raise ValueError(
-                f"JaxUamEnv is single-agent: needs max_uavs == 1 and n_uavs == 1, got "
-                f"max_uavs={limits.max_uavs}, n_uavs={n_uavs}; use jaxuam.AirspaceEnv instead"
-            )
+        limits, params = _single_uav_stage(stage, reward, limits_overrides, scenario_overrides)
         self.stage = stage
         self.render_mode = render_mode
         self.limits: EnvLimits = limits
