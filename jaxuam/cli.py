@@ -125,7 +125,7 @@ class OutputFolder:
         if not self.path.is_dir():
             return []
         return sorted(p.name for p in self.path.iterdir()
-                      if p.name in self.names or p.name == INCOMPLETE or p.suffix == ".png")
+                      if p.name in self.names or p.name == INCOMPLETE)
 
     def finish(self) -> None:
         """Every file of the run is written: remove the marker."""
@@ -201,7 +201,8 @@ class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
 
     def _get_help_string(self, action: argparse.Action) -> str:
         text = action.help or ""
-        if "%(default)" in text or action.default in (None, False, argparse.SUPPRESS):
+        default = action.default
+        if "%(default)" in text or default is None or default is False or default == argparse.SUPPRESS:
             return text
         return super()._get_help_string(action)
 

@@ -1,4 +1,4 @@
-"""Demo: fly the straight-line controller in every stage and print how the flights ended.
+"""Demo: fly a baseline controller (straight flight by default) in every stage; how flights ended.
 
 ``python -m jaxuam.demo [--airspaces 1000] [--seed 0] [--controller straight]``. The table it
 prints is the README's "how often does a straight flight fail" table: obstacles and PPZs are
@@ -13,13 +13,12 @@ import sys
 import time
 
 import jax
-import numpy as np
 
 from jaxuam.cli import HelpFormatter
 from jaxuam.config import STAGES, make_stage
 from jaxuam.control import REGISTRY, controller_names, make_controller
 from jaxuam.rollout import make_rollout
-from jaxuam.tally import outcome_arrays, tally
+from jaxuam.tally import tally_flown
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -43,10 +42,8 @@ def main(argv: list[str] | None = None) -> int:
     for stage in STAGES:
         limits, params = make_stage(stage)
         t0 = time.perf_counter()
-        flown = make_rollout(limits, controller)(keys, params, weights)
-        out = {k: np.asarray(v) for k, v in outcome_arrays(flown).items()}
+        r = tally_flown(make_rollout(limits, controller)(keys, params, weights), params)
         wall = time.perf_counter() - t0
-        r = tally(out, float(params.physics.dt_s), float(params.physics.arrival_radius_m))
         print(f"| {stage} | {int(params.scenario.n_uavs)} | {r['success']['rate']:.1%} | "
               f"{r['collision']['rate']:.1%} | {r['ppz_entry']['rate']:.1%} | {r['exit']['rate']:.1%} | "
               f"{r['timeout']['rate']:.1%} | {1 - r['success']['rate']:.1%} | {wall:.1f} |")

@@ -167,7 +167,8 @@ class JaxUamEnv(gym.Env):
         self.observation_space = spaces.Box(
             self._obs_low, self._obs_high, (obs_space.size,), np.float32
         )
-        self.action_space = spaces.Box(-1.0, 1.0, (ACTION_SIZE,), np.float32)
+        act = AirspaceEnv(limits).action_space()
+        self.action_space = spaces.Box(act.low, act.high, (act.size,), np.float32)
 
     @property
     def state(self) -> AirspaceState:

@@ -14,6 +14,14 @@ import numpy as np  # noqa: E402
 from jaxuam.control import REGISTRY  # noqa: E402
 from jaxuam.runio import atomic_write_bytes  # noqa: E402
 
+TRAINING_FIGURES = ("training_curves.png", "reward_comparison.png")
+"""The figures a training run writes (``plot_training``)."""
+
+SWEEP_FIGURES = ("fig08_crossing_distances.png", "fig09_crossing_speed_accel.png",
+                 "fig10_success.png", "fig11_collision.png", "fig12_swarm_itineraries.png",
+                 "fig13_swarm_time_series.png")
+"""The figures a sweep writes (the paper's Figures 8-13)."""
+
 TRAINING_PANELS = (
     ("success_rate", "success rate (Fig. 4)"),
     ("collided_rate", "collision rate (Fig. 5)"),
@@ -62,10 +70,10 @@ def plot_training(history: list[dict], out_dir: Path) -> list[Path]:
         ax.set_xlabel("episodes (UAV flights ended)")
     axes[0, 0].legend(fontsize=8)
     fig.suptitle(f"training on stage {history[0].get('stage', '')}".strip())
-    paths = [out_dir / "training_curves.png"]
+    paths = [out_dir / TRAINING_FIGURES[0]]
     _save(fig, paths[0])
     if len({r["reward"] for r in history}) > 1:
-        paths.append(plot_reward_comparison(history, out_dir / "reward_comparison.png"))
+        paths.append(plot_reward_comparison(history, out_dir / TRAINING_FIGURES[1]))
     return paths
 
 
@@ -167,7 +175,7 @@ def plot_crossing(traj: dict, out_dir: Path, title: str) -> list[Path]:
     axes[1].set(xlabel="time (s)", ylabel="distance to PPZ centre (m)", title="(b) Fig. 8b")
     axes[1].legend(fontsize=8)
     _draw_map(axes[2], traj, [0])
-    p8 = _finish(fig, axes, title, out_dir / "fig08_crossing_distances.png")
+    p8 = _finish(fig, axes, title, out_dir / SWEEP_FIGURES[0])
     fig, axes = plt.subplots(1, 2, figsize=(10, 4))
     speed = np.linalg.norm(traj["vel"][live, 0], axis=-1)
     accel = traj["accel_mps2"][live, 0]
@@ -177,7 +185,7 @@ def plot_crossing(traj: dict, out_dir: Path, title: str) -> list[Path]:
     axes[1].plot(t, accel[:, 1], label="a_y")
     axes[1].set(xlabel="time (s)", ylabel="acceleration (m/s^2)", title="(b) Fig. 9b")
     axes[1].legend(fontsize=8)
-    return [p8, _finish(fig, axes, title, out_dir / "fig09_crossing_speed_accel.png")]
+    return [p8, _finish(fig, axes, title, out_dir / SWEEP_FIGURES[1])]
 
 
 def _draw_map(ax, traj: dict, uavs: list[int]) -> None:
@@ -220,7 +228,7 @@ def plot_swarm(traj: dict, out_dir: Path, title: str, n_show: int = 5) -> list[P
     fig, ax = plt.subplots(figsize=(6.5, 6.5))
     _draw_map(ax, traj, present)
     ax.set_title(title)
-    p12 = out_dir / "fig12_swarm_itineraries.png"
+    p12 = out_dir / SWEEP_FIGURES[4]
     _save(fig, p12)
     live = _flight_mask(traj)
     nearest = np.full(live.shape, np.inf)
@@ -253,4 +261,4 @@ def plot_swarm(traj: dict, out_dir: Path, title: str, n_show: int = 5) -> list[P
     axes[1].legend(fontsize=8)
     axes[2].set(xlabel="time (s)", ylabel="speed (m/s)", title="(c) Fig. 13c")
     axes[0].legend(fontsize=8)
-    return [p12, _finish(fig, axes, title, out_dir / "fig13_swarm_time_series.png")]
+    return [p12, _finish(fig, axes, title, out_dir / SWEEP_FIGURES[5])]

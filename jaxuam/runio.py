@@ -24,7 +24,7 @@ POLICY_FORMAT = "jaxuam-policy-2"
 (``jaxuam-policy-1`` files predate layouts and were all trained on the paper's)."""
 
 POLICY_FORMATS = ("jaxuam-policy-1", POLICY_FORMAT)
-"""Policy formats this version reads."""
+"""Policy formats this version reads, oldest first."""
 
 
 class RunError(Exception):
@@ -153,8 +153,9 @@ def load_policy_meta(path: Path) -> dict:
     meta_path = path / "policy.json" if path.is_dir() else path
     meta = read_json(meta_path)
     if not isinstance(meta, dict) or meta.get("format") not in POLICY_FORMATS:
-        raise RunError(f"{meta_path} is not a jaxuam policy (format {POLICY_FORMAT!r} expected)")
-    if meta["format"] == "jaxuam-policy-1":
+        raise RunError(f"{meta_path} is not a jaxuam policy (format {' or '.join(POLICY_FORMATS)} "
+                       "expected)")
+    if meta["format"] == POLICY_FORMATS[0]:
         meta = {**meta, "format": POLICY_FORMAT, "obs_layout": "paper",
                 "obs_fields": meta.get("obs_layout")}
     return meta

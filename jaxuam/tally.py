@@ -91,6 +91,13 @@ def tally(out: dict[str, np.ndarray], dt_s: float, arrival_radius_m: float) -> d
     return row
 
 
+def tally_flown(flown: Flown, params) -> dict:
+    """``tally`` of a finished rollout (shared ``params``: their time step and arrival radius)."""
+    out = {k: np.asarray(v) for k, v in jax.device_get(outcome_arrays(flown)).items()}
+    ph = params.physics
+    return tally(out, float(ph.dt_s), float(ph.arrival_radius_m))
+
+
 def outcome_counts(row: dict) -> dict[str, int]:
     """The five outcome counts of a ``tally`` row, by ``OUTCOMES`` name."""
     keys = ("success", "collision", "ppz_entry", "exit", "timeout")

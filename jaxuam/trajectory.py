@@ -13,7 +13,7 @@ import numpy as np
 
 from jaxuam.config import EnvLimits, EnvParams
 from jaxuam.control.base import Controller
-from jaxuam.rollout import fly
+from jaxuam.rollout import make_rollout
 
 
 def record_episode(limits: EnvLimits, params: EnvParams, controller: Controller, key: jax.Array,
@@ -26,9 +26,8 @@ def record_episode(limits: EnvLimits, params: EnvParams, controller: Controller,
     ``origin``, ``dest``, ``static_pos``, ``ppz_pos`` with their ``*_active`` masks, and
     ``dyn_pos`` (T, D, 2).
     """
-    steps = int(params.physics.max_steps)
-    run = jax.jit(lambda k, p, w: fly(limits, controller, w, k[None], p, max_steps=steps, record=True))
-    flown = jax.device_get(run(key, params, weights))
+    rollout = make_rollout(limits, controller, max_steps=int(params.physics.max_steps), record=True)
+    flown = jax.device_get(rollout(key[None], params, weights))
     s0 = jax.tree_util.tree_map(lambda x: x[0], flown.state)
     trace = {k: v[:, 0] for k, v in flown.trace.items()}
     return {

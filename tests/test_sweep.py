@@ -222,6 +222,7 @@ def _bad(capsys, *argv):
     (["--n", "1..3000000000"], "at most 10,000"),
     (["--area", "1000x1000", "--n", "100000"], "needs about"),
     (["--seed", str(2**70)], "--seed must be in [0, 2147483647]"),
+    (["--controllers", "straight,mvp", "--policy", "runs/x"], "none of the controllers"),
 ])
 def test_bad_input_exits_2_with_one_line(capsys, tmp_path, argv, message):
     line = _bad(capsys, *argv, "--out", str(tmp_path / "out"))

@@ -32,7 +32,7 @@ from jaxuam.training import presets
 from jaxuam.training.driver import TrainingDivergedError
 
 TRAIN_PY = Path(__file__).resolve().parents[1] / "train.py"
-RUN_FILES = (*driver.RUN_FILES, "training_curves.png")
+RUN_FILES = tuple(f for f in driver.RUN_FILES if f != "reward_comparison.png")  # one reward
 OBS_SIZE = 8
 
 
@@ -82,6 +82,7 @@ def test_help_lists_every_option():
     assert "(default: None)" not in text and "(default: False)" not in text
     assert text.count("(default: the stage's budget") == 1
     assert "free, ppz, dense, swarm, traffic" in text
+    assert "first seed (default: 0)" in text  # a default of 0 is shown too
 
 
 def test_config_from_args():
@@ -304,3 +305,28 @@ def test_diverged_or_interrupted_training_exit_status(capsys, tmp_path, monkeypa
     lines = [line for line in err.splitlines() if line.strip()]
     assert rc == status and "Traceback" not in err
     assert len(lines) == 1 and lines[0].startswith(text), lines
+
+
+def test_a_transfer_source_that_cannot_be_used_is_refused_before_the_folder(tiny_run, capsys,
+                                                                          tmp_path):
+    rc, run = tiny_run
+    assert rc == 0
+    out = tmp_path / "next"
+    # The tiny run has (16, 16) networks, the default preset (64, 64).
+    rc, _, err = run_main(capsys, "--stage", "ppz", "--init-from", run, "--out", out)
+    assert_bad_input(rc, err, "cannot transfer")
+    assert not out.exists()
+
+
+def test_an_evaluation_too_big_to_fit_is_refused(capsys, tmp_path):
+    from jaxuam.sweep.cli import PRETRAINED_DIR
+
+    rc, _, err = run_main(capsys, "--evaluate", PRETRAINED_DIR, "--stage", "swarm",
+                          "--eval-episodes", 10**9, "--out", tmp_path / "eval")
+    assert_bad_input(rc, err, "evaluating 1,000,000,000 episodes needs about")
+    assert not (tmp_path / "eval").exists()
+
+
+def test_compare_rewards_lanes_share_the_seeds(capsys):
+    args = cli.parser().parse_args(["--compare-rewards", "--seeds", "2", "--seed", str(2**31 - 2)])
+    cli.check_args(args)  # seeds 2**31 - 2 and 2**31 - 1, for both rewards: allowed

@@ -45,7 +45,7 @@ from jaxuam.training.loop import make_train
 
 OBS_SIZE = make_stage("free")[0].obs_size
 
-RUN_FILES = (*driver.RUN_FILES, "training_curves.png")
+RUN_FILES = tuple(f for f in driver.RUN_FILES if f != "reward_comparison.png")  # one reward
 
 
 @pytest.fixture(scope="module", autouse=True)

@@ -96,8 +96,11 @@ def obstacle_positions(state: AirspaceState) -> tuple[jax.Array, jax.Array]:
     return pos, mask
 
 
-def sense(state: AirspaceState, params, layout: str = "paper") -> Sensed:
-    """Sense every UAV's surroundings and encode its observation. Absent UAVs read all zeros."""
+def sense(state: AirspaceState, params, layout: str) -> Sensed:
+    """Sense every UAV's surroundings and encode its observation in ``layout``.
+
+    ``layout`` is a name of ``OBS_LAYOUTS``. Absent UAVs read all zeros.
+    """
     ph, se = params.physics, params.sensing
     n_uav = state.pos.shape[0]
     ent_pos, ent_mask = obstacle_positions(state)
@@ -117,7 +120,7 @@ def sense(state: AirspaceState, params, layout: str = "paper") -> Sensed:
     return sensed.replace(obs=obs)
 
 
-def observe(state: AirspaceState, params, layout: str = "paper") -> jax.Array:
+def observe(state: AirspaceState, params, layout: str) -> jax.Array:
     """(U, size) observation of every UAV in ``layout`` (the paper's: see the module docstring)."""
     return sense(state, params, layout).obs
 

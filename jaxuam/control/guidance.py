@@ -42,7 +42,6 @@ def track(state: AirspaceState, params: EnvParams, vx: jax.Array, vy: jax.Array)
     return jnp.clip(jnp.stack([ax, ay], axis=-1), -1.0, 1.0)
 
 
-
 class Intruders(NamedTuple):
     """Everything a UAV must avoid, as (U, K) arrays per component, K = U + S + D + P entities.
 

@@ -82,6 +82,5 @@ def mvp(state: AirspaceState, obs: jax.Array, params: EnvParams) -> jax.Array:
     return track(state, params, vx, vy)
 
 
-
 register_stateless(mvp, name="mvp", colour="tab:green", rank=3,
                    description="conflict detection + Modified Voltage Potential resolution (BlueSky)")

@@ -23,7 +23,7 @@ class PolicyController:
     """A deterministic actor network ``obs -> action``; its parameters are the weights."""
 
     hidden: tuple[int, ...]
-    obs_layout: str = "paper"
+    obs_layout: str
     name: str = "ddpg"
 
     @property

@@ -22,6 +22,5 @@ def straight(state: AirspaceState, obs: jax.Array, params: EnvParams) -> jax.Arr
     return track(state, params, vx, vy)
 
 
-
 register_stateless(straight, name="straight", colour="tab:gray", rank=1,
                    description="straight at the destination, braking to arrive; no avoidance")

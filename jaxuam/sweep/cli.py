@@ -20,8 +20,8 @@ from jaxuam.sweep.spec import SweepSpec
 PRETRAINED_DIR = Path(__file__).resolve().parent.parent / "pretrained"
 """The shipped policy (``policy.msgpack`` + ``policy.json``; how it was made: ``PROVENANCE.md``)."""
 
-RESULT_FILES = ("cells.csv", "sweep.json")
-"""The tables a sweep writes (figures are its ``*.png``)."""
+TABLES = ("cells.csv", "sweep.json")
+"""The tables a sweep writes."""
 
 PROG = "sweep_capacity.py"
 
@@ -90,6 +90,9 @@ def load_policy_for(spec: SweepSpec, policy: str | None):
     from jaxuam.runio import RunError, load_policy_dir
 
     if not any(REGISTRY[c].needs_policy for c in spec.controllers):
+        if policy:
+            raise cli.InputError(f"--policy {policy} is given but none of the controllers "
+                                 f"({', '.join(spec.controllers)}) flies a trained policy")
         return None
     try:
         # Any layout this simulator has: the rollout engine builds each controller's own.
@@ -107,8 +110,7 @@ class SweepProgress:
 
     def __init__(self, bar: cli.Progress, spec: SweepSpec, n_devices: int):
         self.bar, self.controllers, self.n_devices = bar, spec.controllers, n_devices
-        self.flights = [sum(n * spec.episodes for ctrl, _, n in spec.cells() if ctrl == c)
-                        for c in spec.controllers]
+        self.flights = [self._slice_flights(spec, c, n_devices) for c in spec.controllers]
         self.latest: dict[tuple[int, int], int] = {}
 
     def __call__(self, device, slice_index, step, flying) -> None:
@@ -121,6 +123,13 @@ class SweepProgress:
                         f"{self.controllers[c]} ({c + 1}/{len(self.controllers)}) step {int(step)}, "
                         f"{flying_now:,d} UAVs flying, {ended / max(sum(self.flights), 1):.0%} of "
                         "all flights ended")
+
+    @staticmethod
+    def _slice_flights(spec: SweepSpec, controller: str, n_devices: int) -> int:
+        """UAV flights of a controller's slice, its padding (copies of the last airspace) included."""
+        ns = [n for ctrl, _, n in spec.cells() if ctrl == controller]
+        pad = -(len(ns) * spec.episodes) % n_devices
+        return spec.episodes * sum(ns) + pad * ns[-1]
 
     def _ended(self, c: int) -> int:
         reports = [f for (_, k), f in self.latest.items() if k == c]
@@ -264,7 +273,9 @@ def main(argv: list[str] | None = None) -> int:
 
     set_cpu_devices()
     args = parser().parse_args(argv)
-    folder = cli.OutputFolder(Path(args.out), RESULT_FILES)
+    from jaxuam.plots import SWEEP_FIGURES
+
+    folder = cli.OutputFolder(Path(args.out), TABLES + SWEEP_FIGURES)
     return cli.main_wrapper(PROG, lambda: run(args, folder), folder.kept)
 
 

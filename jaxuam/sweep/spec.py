@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from jaxuam.cli import check_seed
 from jaxuam.config import EnvLimits, EnvParams, make_stage, validate
 from jaxuam.control import controller_names
+from jaxuam.rollout import estimate as rollout_estimate
 
 DEFAULT_NS = "1..20"
 DEFAULT_STATIC = "0,15,30"
@@ -33,18 +34,8 @@ DEFAULT_THRESHOLDS = (0.8, 0.95)
 """Capacity thresholds on the lower 95% bound of UAV success (the paper's level, and a strict one)."""
 
 
-
-
 MAX_LIST_VALUES = 10_000
 """Longest list ``parse_int_list`` accepts (a range is sized before it is expanded)."""
-
-STEPS_PER_FLIGHT_ESTIMATE = 250
-"""Loop steps a UAV flight takes on average, for time estimates (trips of 4-13 km at up to
-70 m/s, and some hovering until the 800-step time-out)."""
-
-PAIR_CHECKS_PER_S = 2.5e7
-"""UAV-entity checks per second per CPU device, for time estimates: one UAV-step costs about
-``N + static + dynamic + PPZs + 8`` of them. Calibrated on the default sweep (2-core machine)."""
 
 
 def parse_int_list(spec: str, name: str, lo: int, keep_order: bool = False) -> tuple[int, ...]:
@@ -218,17 +209,12 @@ def check_spec(spec: SweepSpec) -> None:
 def estimate(spec: SweepSpec, n_devices: int) -> tuple[float, float]:
     """(bytes of memory, seconds) the sweep will take, estimated from its shapes.
 
-    Memory: every airspace's state and outcomes, the pairwise temporaries of the largest
-    controller slice's step on one device, and about 1.5 GiB for JAX and the compiler.
+    The controller slices run one after the other, so the step temporaries are those of one
+    slice's share of a device (``jaxuam.rollout.estimate``).
     """
-    lim = spec.limits
-    u, k = lim.max_uavs, lim.max_uavs + lim.max_static + lim.max_dynamic + lim.max_ppz
     n_airspaces = len(spec.cells()) * spec.episodes
-    per_airspace = 4 * (24 * u + 8 * k) + u * u
     slice_local = n_airspaces / max(len(spec.controllers), 1) / n_devices
-    temporaries = slice_local * 48 * u * k
-    need = n_airspaces * per_airspace + temporaries + 1.5 * 2**30
     work = sum(spec.episodes * n * (n + d.static + d.dynamic + d.ppz + 8)
                for _, d, n in spec.cells())
-    seconds = work * STEPS_PER_FLIGHT_ESTIMATE / (PAIR_CHECKS_PER_S * n_devices)
-    return need, seconds
+    need, seconds = rollout_estimate(spec.limits, n_airspaces, slice_local, work)
+    return need, seconds / n_devices

@@ -11,7 +11,7 @@ import sys
 from pathlib import Path
 
 from jaxuam import cli
-from jaxuam.config import STAGES
+from jaxuam.config import REWARD_KINDS, STAGES
 from jaxuam.training.config import TrainConfig
 from jaxuam.training.presets import PRESETS, STAGE_STEPS, TRAIN_STAGES
 
@@ -28,7 +28,7 @@ def parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--stage", default=d.stage, help="stage to train on: " + ", ".join(TRAIN_STAGES)
                    + "; --evaluate also takes " + ", ".join(s for s in STAGES if s not in TRAIN_STAGES))
-    p.add_argument("--reward", default=d.reward, choices=["dot", "distance"],
+    p.add_argument("--reward", default=d.reward, choices=list(REWARD_KINDS),
                    help="destination term of the reward: dot product (Eq. 7) or distance (Eq. 6)")
     p.add_argument("--preset", default=d.preset, choices=sorted(PRESETS),
                    help="learner hyper-parameters: ours (fast on CPU) or the paper's Table 1")
@@ -76,7 +76,7 @@ def check_args(args: argparse.Namespace) -> None:
     if args.compare_rewards and args.curriculum:
         raise cli.InputError("--compare-rewards trains one stage; it cannot be combined with "
                              "--curriculum")
-    cli.check_seed(args.seed, args.seeds * (2 if args.compare_rewards else 1))
+    cli.check_seed(args.seed, args.seeds)  # the reward lanes of --compare-rewards share the seeds
 
 
 def config_from_args(args: argparse.Namespace, stage: str) -> TrainConfig:
@@ -107,6 +107,7 @@ def print_summary(summary: dict, log=print) -> None:
 def run_evaluate(args: argparse.Namespace) -> int:
     """``--evaluate RUN``: fly RUN's policy on ``--stage``; write ``eval_<stage>.json`` to ``--out``."""
     from jaxuam.runio import load_policy_dir, write_json
+    from jaxuam.training.evaluate import estimate as evaluate_estimate
     from jaxuam.training.evaluate import evaluate
 
     run = Path(args.evaluate)
@@ -115,6 +116,8 @@ def run_evaluate(args: argparse.Namespace) -> int:
     name = f"eval_{args.stage}.json"
     if out.resolve() == run.resolve():
         raise cli.InputError(f"--out {out} is the policy's own folder; evaluations go elsewhere")
+    need, seconds = evaluate_estimate(args.stage, args.eval_episodes)
+    cli.check_fits(f"evaluating {args.eval_episodes:,} episodes", need, seconds, args.accept_long_run)
     folder = cli.OutputFolder(out, (name,))
     folder.claim(overwrite=args.overwrite)
     result = evaluate(policy.params, policy.hidden, args.stage, args.eval_episodes, seed=args.seed,
@@ -147,7 +150,6 @@ def run_resume(args: argparse.Namespace) -> int:
 
 def run_training(args: argparse.Namespace) -> int:
     """Train one stage, or a curriculum of stages each from the last."""
-    from jaxuam.runio import RunError
     from jaxuam.training.driver import train
 
     stages = args.curriculum.split(",") if args.curriculum else [args.stage]
@@ -155,10 +157,8 @@ def run_training(args: argparse.Namespace) -> int:
         if s not in TRAIN_STAGES:
             raise cli.InputError(f"cannot train on stage {s!r}; training stages are "
                                  f"{', '.join(TRAIN_STAGES)}")
-    rewards = ["dot", "distance"] if args.compare_rewards else None
+    rewards = list(REWARD_KINDS) if args.compare_rewards else None
     init_from = Path(args.init_from) if args.init_from else None
-    if init_from is not None and not (init_from / "checkpoint.msgpack").exists():
-        raise RunError(f"--init-from {init_from}: no trained run there (checkpoint.msgpack missing)")
     default_out = f"runs/{'-'.join(stages)}-{'compare' if rewards else args.reward}-seed{args.seed}"
     root = Path(args.out or default_out)
     for stage in stages:
@@ -197,7 +197,15 @@ def main(argv: list[str] | None = None) -> int:
 
     args = parser().parse_args(argv)
     set_cpu_devices()
-    return cli.main_wrapper(PROG, lambda: run(args), lambda: "continue with --resume")
+    return cli.main_wrapper(PROG, lambda: run(args), lambda: interrupted(args))
+
+
+def interrupted(args: argparse.Namespace) -> str:
+    """What an interrupted run of ``args`` left, for its message."""
+    if args.evaluate:
+        return "the evaluation was not written"
+    return ("continue with --resume RUN (the run folder; each chunk is checkpointed, a "
+            "curriculum has one folder per stage)")
 
 
 if __name__ == "__main__":

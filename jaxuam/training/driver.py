@@ -28,6 +28,7 @@ from jaxuam.cli import (
     format_duration,
 )
 from jaxuam.config import ACTION_SIZE, EnvLimits, make_stage
+from jaxuam.plots import TRAINING_FIGURES
 from jaxuam.runio import (
     RunError,
     load_checkpoint,
@@ -39,13 +40,14 @@ from jaxuam.runio import (
 )
 from jaxuam.tally import OUTCOMES
 from jaxuam.training.config import TrainConfig
+from jaxuam.training.evaluate import estimate as evaluate_estimate
 from jaxuam.training.evaluate import evaluate
 from jaxuam.training.lanes import lane_mesh, lanes_of, per_lane, stack_params
 from jaxuam.training.loop import TrainState, make_train
 
 RUN_FILES = ("config.json", "metrics.csv", "checkpoint.msgpack", "policy.msgpack", "policy.json",
-             "eval.json")
-"""The files a training run writes (its figures are ``*.png``)."""
+             "eval.json", *TRAINING_FIGURES)
+"""The files a training run writes."""
 
 UAV_STEP_S = 40e-6
 """Seconds per UAV-step of training per entity it checks against (about 1 + others / 10), for
@@ -66,18 +68,19 @@ def buffer_bytes(config: TrainConfig, n_lanes: int, obs_size: int) -> int:
 
 
 def estimate(config: TrainConfig, limits: EnvLimits, n_lanes: int) -> tuple[float, float]:
-    """(bytes of memory, seconds) a run will take, estimated from its shapes."""
+    """(bytes of memory, seconds) a run will take, its final evaluation included, from its shapes."""
     u = limits.max_uavs
     k = u + limits.max_static + limits.max_dynamic + limits.max_ppz
     env_bytes = n_lanes * config.n_envs * u * (k * 48 + 8 * limits.obs_size)
-    need = buffer_bytes(config, n_lanes, limits.obs_size) + env_bytes + 1.5 * 2**30
+    eval_bytes, eval_s = evaluate_estimate(config.stage, config.eval_episodes)
+    need = buffer_bytes(config, n_lanes, limits.obs_size) + env_bytes + eval_bytes
     d = config.ddpg
     widths = (limits.obs_size, *d.hidden)
     layers = sum(a * b for a, b in zip(widths[:-1], widths[1:], strict=True))
     macs = 2 * layers + d.hidden[-1] * (ACTION_SIZE + 1)  # actor and critic
     update_s = 10 * d.batch_size * macs / UPDATE_FLOP_RATE
     step_s = config.n_envs * u * UAV_STEP_S * (1 + k / 10) + d.updates_per_step * update_s
-    return need, config.steps * n_lanes * step_s
+    return need, config.steps * n_lanes * step_s + n_lanes * eval_s
 
 
 @dataclass
@@ -214,7 +217,7 @@ def finish(config: TrainConfig, s: Setup, ts: TrainState, history: list[dict], o
         actor_i = jax.tree_util.tree_map(lambda x, i=i: x[i], agent.actor)
         evals.append({**lane, **evaluate(actor_i, config.ddpg.hidden, config.stage,
                                         config.eval_episodes, seed=10_000 + lane["seed"],
-                                        reward=lane["reward"])})
+                                        reward=lane["reward"], obs_layout=s.limits.obs_layout)})
     best = int(np.argmax([e["success_rate"] for e in evals]))
     best_actor = jax.tree_util.tree_map(lambda x: x[best], agent.actor)
     save_policy(out_dir, best_actor,
@@ -257,6 +260,8 @@ def train(config: TrainConfig, out_dir: Path, *, init_from: Path | None = None,
         )
     check_fits(f"training {n_lanes} lane(s) x {config.n_envs} airspaces for {config.steps:,} steps",
                need, seconds, accept_long_run)
+    if init_from is not None and not resume:
+        check_transfer_source(Path(init_from), config)
     folder = OutputFolder(out_dir, RUN_FILES)
     folder.claim(overwrite=overwrite, resume=resume,
                  hint=f" or --resume {out_dir} to continue it")
@@ -275,14 +280,30 @@ def train(config: TrainConfig, out_dir: Path, *, init_from: Path | None = None,
     return summary
 
 
-def transfer_agent(src: Path, ts: TrainState, config: TrainConfig, sharding) -> AgentState:
-    """The final agent of run ``src`` for every lane of ``ts`` (paper: transfer learning)."""
+def check_transfer_source(src: Path, config: TrainConfig) -> tuple[TrainConfig, int]:
+    """The config and lane count of transfer source ``src``; ``RunError`` if it cannot be used.
+
+    Run before the output folder is claimed or anything compiles.
+    """
+    if not (src / "checkpoint.msgpack").is_file():
+        raise RunError(f"--init-from {src}: no trained run there (checkpoint.msgpack missing)")
     src_cfg = read_config(src)
     if src_cfg.ddpg.hidden != config.ddpg.hidden:
         raise RunError(
             f"{src} has networks {src_cfg.ddpg.hidden}, this run {config.ddpg.hidden}: cannot transfer"
         )
-    n_src = src_cfg.seeds * len(read_json(src / "config.json")["rewards"])
+    src_limits, _ = make_stage(src_cfg.stage)
+    limits, _ = make_stage(config.stage)
+    if src_limits.obs_layout != limits.obs_layout:
+        raise RunError(f"{src} observes layout {src_limits.obs_layout!r}, this run "
+                       f"{limits.obs_layout!r}: cannot transfer")
+    rewards = read_json(src / "config.json").get("rewards") or [src_cfg.reward]
+    return src_cfg, src_cfg.seeds * len(rewards)
+
+
+def transfer_agent(src: Path, ts: TrainState, config: TrainConfig, sharding) -> AgentState:
+    """The final agent of run ``src`` for every lane of ``ts`` (paper: transfer learning)."""
+    src_cfg, n_src = check_transfer_source(src, config)
     src_limits, src_params = make_stage(src_cfg.stage, reward=src_cfg.reward)
     src_init, _ = make_train(src_cfg, src_limits)
     template = jax.eval_shape(jax.vmap(src_init, in_axes=(0, None)),

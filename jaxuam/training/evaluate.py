@@ -10,41 +10,45 @@ import functools
 from typing import Any
 
 import jax
-import numpy as np
 
 from jaxuam.config import EnvLimits, EnvParams, make_stage
 from jaxuam.control.policy import PolicyController
+from jaxuam.rollout import estimate as rollout_estimate
 from jaxuam.rollout import make_rollout
-from jaxuam.tally import OUTCOMES, outcome_arrays, outcome_counts, tally
+from jaxuam.tally import OUTCOMES, outcome_counts, tally_flown
 
 
 @functools.cache
 def _runner(limits: EnvLimits, controller: PolicyController):
-    """Jitted ``(keys, params, weights) -> outcome_arrays`` (one compile per limits and network)."""
-    rollout = make_rollout(limits, controller)
-    return jax.jit(lambda keys, params, weights: outcome_arrays(rollout(keys, params, weights)))
+    """The jitted rollout of one policy architecture (compiled once per limits and network)."""
+    return make_rollout(limits, controller)
 
 
 def fly_policy(actor_params: Any, hidden: tuple[int, ...], limits: EnvLimits, params: EnvParams,
                keys: jax.Array) -> dict:
     """The greedy policy in the airspaces drawn from ``keys``: the ``tally`` of their outcomes."""
-    run = _runner(limits, PolicyController(tuple(hidden), limits.obs_layout))
-    out = jax.device_get(run(keys, params, actor_params))
-    ph = params.physics
-    return tally({k: np.asarray(v) for k, v in out.items()}, float(ph.dt_s),
-                 float(ph.arrival_radius_m))
+    rollout = _runner(limits, PolicyController(tuple(hidden), limits.obs_layout))
+    return tally_flown(rollout(keys, params, actor_params), params)
+
+
+def estimate(stage: str, episodes: int) -> tuple[float, float]:
+    """(bytes, seconds) of an evaluation: ``episodes`` airspaces of ``stage`` flown at once."""
+    limits, _ = make_stage(stage)
+    return rollout_estimate(limits, episodes, episodes)
 
 
 def evaluate(actor_params: Any, hidden: tuple[int, ...], stage: str, episodes: int = 1000,
-             seed: int = 0, reward: str = "dot", obs_layout: str = "paper") -> dict:
+             seed: int = 0, reward: str = "dot", obs_layout: str | None = None) -> dict:
     """Greedy policy on ``episodes`` fresh airspaces of ``stage``: outcome shares and a 95% CI.
 
-    The policy sees observations in ``obs_layout``, the layout it was trained on.
+    The policy sees observations in ``obs_layout``, the layout it was trained on (``None``: the
+    stage's own).
 
     Returns a JSON-ready dict: per-outcome ``counts`` and ``rates``, ``success_rate`` with its
     Wilson 95% interval ``success_ci95``, the mean episode return, and the whole ``tally``.
     """
-    limits, params = make_stage(stage, reward=reward, limits_overrides={"obs_layout": obs_layout})
+    overrides = {} if obs_layout is None else {"obs_layout": obs_layout}
+    limits, params = make_stage(stage, reward=reward, limits_overrides=overrides)
     keys = jax.random.split(jax.random.PRNGKey(seed), episodes)
     row = fly_policy(actor_params, hidden, limits, params, keys)
     n = row["uav_flights"]
