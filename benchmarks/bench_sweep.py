@@ -43,11 +43,11 @@ from jaxuam.sweep.cli import PRETRAINED_DIR  # noqa: E402
 from jaxuam.sweep.run import build_controllers, make_sweep  # noqa: E402
 
 
-def _timed_sweep(spec: sweep_spec.SweepSpec, policy, repeats: int,
+def _timed_sweep(spec: sweep_spec.SweepSpec, policies: dict, repeats: int,
                  max_steps: int | None = None) -> tuple[float, float, dict]:
     """(compile s, median run s, outcome) of one sweep call (``max_steps``: cut episodes short)."""
     batch = build_batch(spec, len(jax.devices()))
-    built = build_controllers(spec, policy)
+    built = build_controllers(spec, policies)
     fn, sharding = make_sweep(spec, [c for c, _ in built], batch.local_sizes, jax.devices(),
                               max_steps=max_steps)
     weights = tuple(w for _, w in built)
@@ -89,11 +89,11 @@ def main() -> int:
     for ctrl in controller_names():
         spec = sweep_spec.SweepSpec(ns=(args.n,), densities=(dens,), controllers=(ctrl,),
                                     episodes=args.airspaces)
-        compile_s, run_s, out = _timed_sweep(spec, policy, args.repeats)
+        compile_s, run_s, out = _timed_sweep(spec, {"ddpg": policy}, args.repeats)
         flying_steps = int(out["flight_steps"].sum())
         loop = int(out["steps"].max())
         # The first 100 steps: every airspace is still live, so the slice runs at full size.
-        _, first_s, _ = _timed_sweep(spec, policy, args.repeats, max_steps=100)
+        _, first_s, _ = _timed_sweep(spec, {"ddpg": policy}, args.repeats, max_steps=100)
         first_step_ms[ctrl] = 1000 * first_s / 100
         print(f"| {ctrl} | {compile_s:.1f} | {run_s:.2f} | {loop} | {flying_steps / run_s / 1e6:.2f} M "
               f"| {1000 * run_s / loop:.2f} (full slice: {first_step_ms[ctrl]:.2f}) |")
@@ -127,7 +127,7 @@ def main() -> int:
     spec = sweep_spec.SweepSpec(ns=sweep_spec.parse_int_list(sweep_spec.DEFAULT_NS, "n", lo=1),
                                 densities=sweep_spec.zip_densities(*lists),
                                 controllers=controller_names(), episodes=args.cell_episodes)
-    compile_s, run_s, _ = _timed_sweep(spec, policy, 1)
+    compile_s, run_s, _ = _timed_sweep(spec, {"ddpg": policy}, 1)
     n_cells = len(spec.cells())
     print(f"| default sweep shape, {n_cells} cells x {args.cell_episodes} episodes | compile "
           f"{compile_s:.1f} s, run {run_s:.1f} s = {1000 * run_s / n_cells:.0f} ms per cell |")

@@ -121,7 +121,8 @@ def plot_rate_vs_n(rows: list[dict], key: str, ylabel: str, path: Path) -> Path:
             y = np.array([r[key]["rate"] for r in cell])
             lo = np.array([r[key]["ci95"][0] for r in cell])
             hi = np.array([r[key]["ci95"][1] for r in cell])
-            colour = REGISTRY[ctrl].colour if ctrl in REGISTRY else None
+            base = ctrl.partition("=")[0]
+            colour = REGISTRY[base].colour if base in REGISTRY and base == ctrl else None
             style = DENSITY_STYLES[j % len(DENSITY_STYLES)]
             ax.plot(n, y, style, color=colour, marker=".", label=f"{ctrl}, {dens}")
             ax.fill_between(n, lo, hi, color=colour, alpha=0.12, lw=0)

@@ -355,7 +355,7 @@ def test_the_sweep_and_evaluate_give_the_same_numbers_for_one_policy():
     spec = sweep_spec.SweepSpec(ns=(3,), densities=(sweep_spec.Density(2, 1, 0),),
                                 controllers=("ddpg",), episodes=8, seed=11)
     policy = load_policy_dir(PRETRAINED_DIR)
-    batch, out, _ = run_batch(spec, policy, jax.devices()[:1])
+    batch, out, _ = run_batch(spec, {"ddpg": policy}, jax.devices()[:1])
     (row,) = stats.cell_stats(spec, batch, out)
     valid = np.flatnonzero(batch.valid)
     params = with_counts(sweep_spec.base_params(spec), jnp.asarray(batch.counts[valid]))
@@ -365,3 +365,32 @@ def test_the_sweep_and_evaluate_give_the_same_numbers_for_one_policy():
                 "path_efficiency"):
         assert evaluated[key] == row[key], key
     assert row["uav_flights"] == 24
+
+
+def test_policies_of_two_layouts_compare_in_one_sweep(capsys, tmp_path, monkeypatch):
+    """``ddpg``, the same policy named by its folder, and a policy of another observation layout."""
+    from test_sensing_reward import _no_ppz_layout
+
+    from jaxuam.agents.networks import Actor
+    from jaxuam.airspace import sensing
+    from jaxuam.runio import POLICY_FORMAT, save_policy
+
+    monkeypatch.setitem(sensing.OBS_LAYOUTS, "no_ppz", _no_ppz_layout()[0])
+    other = tmp_path / "other"
+    other.mkdir()
+    params = Actor(hidden=(16, 16)).init(jax.random.PRNGKey(0), jnp.zeros((1, 6)))
+    save_policy(other, params, {"format": POLICY_FORMAT, "obs_layout": "no_ppz", "obs_size": 6,
+                                "action_size": 2, "hidden": [16, 16]})
+    labels = ["ddpg", f"ddpg={PRETRAINED_DIR}", f"ddpg={other}"]
+    out = tmp_path / "sweep"
+    assert main(["--n", "2", "--static", "2", "--dynamic", "1", "--episodes", "4", "--controllers",
+                 ",".join(labels), "--no-figures", "--no-progress", "--out", str(out)]) == 0
+    rows = {r["controller"]: r for r in _cells(out)}
+    assert sorted(rows) == sorted(labels)
+    same = {k: v for k, v in rows["ddpg"].items() if k != "controller"}
+    assert same == {k: v for k, v in rows[labels[1]].items() if k != "controller"}
+    assert int(rows[labels[2]]["uav_flights"]) == 8
+    summary = json.loads((out / "sweep.json").read_text())
+    assert set(summary["policies"]) == set(labels)
+    line = _bad(capsys, "--controllers", f"mvp={other}", "--out", str(tmp_path / "bad"))
+    assert "flies no trained policy" in line

@@ -15,7 +15,7 @@ from pathlib import Path
 from jaxuam import cli
 from jaxuam.control import REGISTRY, controller_names
 from jaxuam.sweep import spec as sweep_spec
-from jaxuam.sweep.spec import SweepSpec
+from jaxuam.sweep.spec import SweepSpec, split_controller
 
 PRETRAINED_DIR = Path(__file__).resolve().parent.parent / "pretrained"
 """The shipped policy (``policy.msgpack`` + ``policy.json``; how it was made: ``PROVENANCE.md``)."""
@@ -45,7 +45,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--episodes", type=int, default=d.episodes, help="airspaces (episodes) per cell")
     names = controller_names()
     p.add_argument("--controllers", default=",".join(names), help="comma list of: " + "; ".join(
-        f"{n} ({REGISTRY[n].description})" for n in names))
+        f"{n} ({REGISTRY[n].description})" for n in names) + "; a policy controller may name "
+        "its run folder, e.g. ddpg,ddpg=runs/new/traffic, to compare policies on the same episodes")
     p.add_argument("--area", default=f"{d.area_m / 1000:g}x{d.area_m / 1000:g}",
                    help="airspace size in km (square)")
     p.add_argument("--placement", default=d.placement, choices=sweep_spec.PLACEMENTS,
@@ -85,20 +86,26 @@ def spec_from_args(args: argparse.Namespace) -> SweepSpec:
     return spec
 
 
-def load_policy_for(spec: SweepSpec, policy: str | None):
-    """The loaded policy the sweep's controllers need, or ``None`` when none needs one."""
+def load_policies(spec: SweepSpec, policy: str | None) -> dict:
+    """The loaded policy of every controller label that flies one (``ddpg`` or ``ddpg=RUN``).
+
+    A bare ``ddpg`` flies ``--policy`` (default: the shipped policy). Policies of any layout this
+    simulator has are accepted: the rollout engine builds each controller's own observation.
+    """
     from jaxuam.runio import RunError, load_policy_dir
 
-    if not any(REGISTRY[c].needs_policy for c in spec.controllers):
-        if policy:
-            raise cli.InputError(f"--policy {policy} is given but none of the controllers "
-                                 f"({', '.join(spec.controllers)}) flies a trained policy")
-        return None
+    labels = [c for c in spec.controllers if REGISTRY[split_controller(c)[0]].needs_policy]
+    if policy and not any(split_controller(c)[1] is None for c in labels):
+        raise cli.InputError(f"--policy {policy} is given but none of the controllers "
+                             f"({', '.join(spec.controllers)}) flies it")
+    loaded = {}
     try:
-        # Any layout this simulator has: the rollout engine builds each controller's own.
-        return load_policy_dir(Path(policy) if policy else PRETRAINED_DIR)
+        for label in labels:
+            run = split_controller(label)[1] or policy
+            loaded[label] = load_policy_dir(Path(run) if run else PRETRAINED_DIR)
     except RunError as err:
         raise cli.InputError(str(err)) from err
+    return loaded
 
 
 class SweepProgress:
@@ -155,7 +162,7 @@ def format_table(spec: SweepSpec, rows: list[dict], caps: dict[float, dict]) -> 
 
 
 def summary(spec: SweepSpec, rows: list[dict], caps: dict, outcome: dict, timing: dict,
-            policy, devices: list) -> dict:
+            policies: dict, devices: list) -> dict:
     """The JSON summary of a finished sweep."""
     from jaxuam.config import LOS_SEPARATION_M
 
@@ -163,7 +170,7 @@ def summary(spec: SweepSpec, rows: list[dict], caps: dict, outcome: dict, timing
         "spec": {"ns": spec.ns, "densities": [d.__dict__ for d in spec.densities],
                  "controllers": spec.controllers, "episodes": spec.episodes,
                  "area_m": spec.area_m, "seed": spec.seed, "placement": spec.placement},
-        "policy": describe_policy(policy),
+        "policies": {label: describe_policy(p) for label, p in policies.items()},
         "los_separation_m": LOS_SEPARATION_M,
         "devices": [str(d) for d in devices],
         "timing_s": {**timing, "per_cell": timing["run_s"] / len(spec.cells())},
@@ -193,7 +200,7 @@ def run(args: argparse.Namespace, folder: cli.OutputFolder) -> int:
     devices = jax.devices()
     need, seconds = sweep_spec.estimate(spec, len(devices))
     cli.check_fits("this sweep", need, seconds, args.accept_long_run)
-    policy = load_policy_for(spec, args.policy)
+    policies = load_policies(spec, args.policy)
     folder.claim(overwrite=args.overwrite)
     n_cells = len(spec.cells())
     print(f"sweep: {n_cells} cells ({len(spec.ns)} N x {len(spec.densities)} densities x "
@@ -202,13 +209,13 @@ def run(args: argparse.Namespace, folder: cli.OutputFolder) -> int:
           f"{sum(n * spec.episodes for _, _, n in spec.cells()):,d} UAV flights, one call on "
           f"{len(devices)} device(s); estimated {cli.format_duration(seconds)}, "
           f"{need / 2**30:.1f} GiB", flush=True)
-    if policy is not None:
-        print(f"ddpg policy: {describe_policy(policy)}", flush=True)
+    for label, policy in policies.items():
+        print(f"{label} policy: {describe_policy(policy)}", flush=True)
     bar = cli.Progress(not args.no_progress)
     t0 = time.perf_counter()
     try:
         batch, outcome, timing = run_batch(
-            spec, policy, devices, SweepProgress(bar, spec, len(devices)),
+            spec, policies, devices, SweepProgress(bar, spec, len(devices)),
             phase=bar.phase)
     finally:
         bar.close()
@@ -217,19 +224,20 @@ def run(args: argparse.Namespace, folder: cli.OutputFolder) -> int:
                                                          *sweep_spec.DEFAULT_THRESHOLDS])}
     timing["wall_including_compile"] = time.perf_counter() - t0
     write_csv(folder.path / "cells.csv", [flat_row(r) for r in rows])
-    write_json(folder.path / "sweep.json", summary(spec, rows, caps, outcome, timing, policy, devices))
+    write_json(folder.path / "sweep.json", summary(spec, rows, caps, outcome, timing, policies,
+                                                   devices))
     print(format_table(spec, rows, caps))
     print(f"compile {timing['compile_s']:.1f} s, run {timing['run_s']:.1f} s "
           f"({1000 * timing['run_s'] / n_cells:.0f} ms per cell), wall "
           f"{timing['wall_including_compile']:.1f} s; wrote cells.csv and sweep.json in {folder.path}")
     if not args.no_figures:
-        paths = write_figures(spec, rows, folder.path, policy)
+        paths = write_figures(spec, rows, folder.path, policies)
         print("figures: " + ", ".join(str(p) for p in paths))
     folder.finish()
     return 0
 
 
-def write_figures(spec: SweepSpec, rows: list[dict], out: Path, policy) -> list[Path]:
+def write_figures(spec: SweepSpec, rows: list[dict], out: Path, policies: dict) -> list[Path]:
     """Figures 10 and 11 from the sweep; 8-9 (crossing) and 12-13 (five UAVs) from recorded flights.
 
     The recorded flights use the first controller of the sweep that needs a policy, else the
@@ -247,9 +255,8 @@ def write_figures(spec: SweepSpec, rows: list[dict], out: Path, policy) -> list[
         plots.plot_rate_vs_n(rows, "collision", "UAV collision rate (Fig. 11)",
                              out / "fig11_collision.png"),
     ]
-    learned = [c for c in spec.controllers if REGISTRY[c].needs_policy]
-    name = (learned or list(spec.controllers))[0]
-    controller, weights = make_controller(name, policy)
+    name = (list(policies) or list(spec.controllers))[0]
+    controller, weights = make_controller(split_controller(name)[0], policies.get(name))
     key = jax.random.PRNGKey(spec.seed)
     limits, params = make_stage("crossing")
     traj = record_episode(limits, params, controller, key, weights)

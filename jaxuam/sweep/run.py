@@ -25,7 +25,7 @@ from jaxuam.config import EnvParams
 from jaxuam.control import Controller, make_controller
 from jaxuam.rollout import fly
 from jaxuam.sweep.batch import Batch, build_batch
-from jaxuam.sweep.spec import SweepSpec, base_params
+from jaxuam.sweep.spec import SweepSpec, base_params, split_controller
 from jaxuam.tally import outcome_arrays
 
 COMPACT_FACTORS = (2, 8)
@@ -44,9 +44,13 @@ def with_counts(params: EnvParams, counts: jax.Array) -> EnvParams:
     return params.replace(scenario=sc)
 
 
-def build_controllers(spec: SweepSpec, policy: Any) -> list[tuple[Controller, Any]]:
-    """``(controller, weights)`` of every controller of the sweep, in order."""
-    return [make_controller(name, policy) for name in spec.controllers]
+def build_controllers(spec: SweepSpec, policies: dict[str, Any]) -> list[tuple[Controller, Any]]:
+    """``(controller, weights)`` of every controller of the sweep, in order.
+
+    ``policies`` maps a controller label (``ddpg`` or ``ddpg=RUN``) to its loaded policy.
+    """
+    return [make_controller(split_controller(label)[0], policies.get(label))
+            for label in spec.controllers]
 
 
 def make_sweep(spec: SweepSpec, controllers: list[Controller], local_sizes: tuple[int, ...],
@@ -88,18 +92,19 @@ def make_sweep(spec: SweepSpec, controllers: list[Controller], local_sizes: tupl
     return jax.jit(sharded), NamedSharding(mesh, batch_spec)
 
 
-def run_batch(spec: SweepSpec, policy: Any, devices: list | None = None,
+def run_batch(spec: SweepSpec, policies: dict[str, Any], devices: list | None = None,
               progress: Progress | None = None, phase: Callable[[str], None] | None = None,
               ) -> tuple[Batch, dict[str, np.ndarray], dict[str, float]]:
     """Compile and run the sweep; returns the batch layout, per-airspace outcomes and timings (s).
 
-    ``policy`` is the loaded policy (``jaxuam.runio.Policy``) of the controllers that need one;
+    ``policies`` maps the labels of the controllers that fly a trained policy to their loaded
+    ``jaxuam.runio.Policy``;
     ``phase(name)`` is told when compiling and when flying start.
     """
     phase = phase or (lambda name: None)
     devices = list(devices if devices is not None else jax.devices())
     batch = build_batch(spec, len(devices))
-    built = build_controllers(spec, policy)
+    built = build_controllers(spec, policies)
     fn, sharding = make_sweep(spec, [c for c, _ in built], batch.local_sizes, devices, progress)
     weights = tuple(w for _, w in built)
     keys = jax.device_put(batch.keys, sharding)

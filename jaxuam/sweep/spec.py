@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 from jaxuam.cli import check_seed
 from jaxuam.config import EnvLimits, EnvParams, make_stage, validate
-from jaxuam.control import controller_names
+from jaxuam.control import REGISTRY, controller_names
 from jaxuam.rollout import estimate as rollout_estimate
 
 DEFAULT_NS = "1..20"
@@ -127,7 +127,9 @@ class SweepSpec:
     Attributes:
         ns: UAV counts per airspace.
         densities: obstacle densities.
-        controllers: registered controller names (``jaxuam.control.controller_names()``).
+        controllers: registered controller names (``jaxuam.control.controller_names()``); a
+            controller that flies a trained policy may name its run folder, ``ddpg=RUN``, so
+            that several policies (of any observation layouts) compare on the same episodes.
         episodes: airspaces per cell.
         area_m: side of the square airspace, metres.
         seed: PRNG seed of the episodes.
@@ -173,12 +175,22 @@ def base_params(spec: SweepSpec) -> EnvParams:
     return params
 
 
+def split_controller(label: str) -> tuple[str, str | None]:
+    """``"ddpg=runs/x"`` -> ``("ddpg", "runs/x")``; ``"mvp"`` -> ``("mvp", None)``."""
+    name, _, run = label.partition("=")
+    return name.strip(), (run.strip() or None) if run else None
+
+
 def check_spec(spec: SweepSpec) -> None:
     """Raise ``ValueError`` for a sweep that cannot run, before anything compiles."""
     known = controller_names()
-    unknown = [c for c in spec.controllers if c not in known]
+    unknown = [c for c in spec.controllers if split_controller(c)[0] not in known]
     if unknown or not spec.controllers:
         raise ValueError(f"unknown controller(s) {unknown}; choose from {', '.join(known)}")
+    for label in spec.controllers:
+        name, run = split_controller(label)
+        if run is not None and not REGISTRY[name].needs_policy:
+            raise ValueError(f"controller {name!r} flies no trained policy: {label!r} cannot name one")
     if len(set(spec.densities)) != len(spec.densities):
         raise ValueError(f"a density is listed twice: {', '.join(d.label for d in spec.densities)}")
     if len(set(spec.controllers)) != len(spec.controllers):
