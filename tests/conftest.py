@@ -23,6 +23,7 @@ from types import SimpleNamespace
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from jaxuam.airspace import ABSENT, FLYING, AirspaceEnv, AirspaceState
 from jaxuam.config import EnvLimits, EnvParams, as_float32, make_stage
@@ -325,3 +326,10 @@ def read_metrics(path: Path, drop: tuple[str, ...] = ("steps_per_s",)) -> list[d
 
 def quiet(*_args, **_kwargs) -> None:
     """A ``log`` that drops messages."""
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _session_compilation_cache():
+    """One persistent compilation cache for the whole session: tests that compile the same
+    program (the same sweep or rollout shapes in several tests) compile it once."""
+    compilation_cache_dir()

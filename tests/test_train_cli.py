@@ -135,6 +135,10 @@ def test_exclusive_modes(capsys, tmp_path):
     assert_bad_input(rc, err, "cannot be combined")
     rc, _, err = run_main(capsys, "--curriculum", "ppz,dense", "--compare-rewards")
     assert_bad_input(rc, err, "--compare-rewards")
+    rc, _, err = run_main(capsys, "--evaluate", tmp_path, "--init-from", tmp_path)
+    assert_bad_input(rc, err, "--init-from has no effect with --evaluate")
+    rc, _, err = run_main(capsys, "--resume", tmp_path, "--compare-rewards")
+    assert_bad_input(rc, err, "--compare-rewards has no effect with --resume")
 
 
 @pytest.mark.parametrize("mode", ["--resume", "--evaluate", "--init-from"])

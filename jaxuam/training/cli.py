@@ -76,6 +76,10 @@ def check_args(args: argparse.Namespace) -> None:
     if args.compare_rewards and args.curriculum:
         raise cli.InputError("--compare-rewards trains one stage; it cannot be combined with "
                              "--curriculum")
+    mode = "--evaluate" if args.evaluate else "--resume" if args.resume else None
+    for name in ("init_from", "compare_rewards"):
+        if mode and getattr(args, name):
+            raise cli.InputError(f"--{name.replace('_', '-')} has no effect with {mode}")
     cli.check_seed(args.seed, args.seeds)  # the reward lanes of --compare-rewards share the seeds
 
 
