@@ -318,15 +318,21 @@ def test_an_existing_sweep_is_replaced_only_with_overwrite(capsys, tmp_path):
     assert sorted(p.name for p in out.iterdir()) == ["cells.csv", "sweep.json"]  # old figure gone
 
 
-def test_interrupted_figures_leave_a_folder_marked_incomplete(capsys, tmp_path, monkeypatch):
-    import jaxuam.sweep.cli as sweep_cli
+def _sweep_interrupted_in(monkeypatch, module, name: str, out) -> None:
+    """Run the tiny sweep with ``module.name`` raising Ctrl-C; it exits with status 130."""
 
     def interrupted(*_args, **_kwargs):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(sweep_cli, "write_figures", interrupted)
-    out = tmp_path / "sweep"
+    monkeypatch.setattr(module, name, interrupted)
     assert main([*TINY, "--out", str(out)]) == 130
+
+
+def test_interrupted_figures_leave_a_folder_marked_incomplete(capsys, tmp_path, monkeypatch):
+    import jaxuam.sweep.cli as sweep_cli
+
+    out = tmp_path / "sweep"
+    _sweep_interrupted_in(monkeypatch, sweep_cli, "write_figures", out)
     err = capsys.readouterr().err.strip().splitlines()
     assert err[-1].startswith("sweep_capacity.py: interrupted;")
     assert "INCOMPLETE" in err[-1] and "cells.csv" in err[-1] and "sweep.json" in err[-1]
@@ -336,12 +342,8 @@ def test_interrupted_figures_leave_a_folder_marked_incomplete(capsys, tmp_path, 
 def test_interrupt_before_anything_is_written_says_so(capsys, tmp_path, monkeypatch):
     import jaxuam.sweep.run as sweep_run
 
-    def interrupted(*_args, **_kwargs):
-        raise KeyboardInterrupt
-
-    monkeypatch.setattr(sweep_run, "build_batch", interrupted)
     out = tmp_path / "sweep"
-    assert main([*TINY, "--out", str(out)]) == 130
+    _sweep_interrupted_in(monkeypatch, sweep_run, "build_batch", out)
     assert "interrupted; " in capsys.readouterr().err
     assert sorted(p.name for p in out.iterdir()) == ["INCOMPLETE"]
 
