@@ -68,8 +68,9 @@ class EnvLimits:
             fallback covers the case where none qualifies).
         placement_candidates: candidate placements per obstacle or PPZ; the first one clear of
             every origin and destination is taken, otherwise the entity is left out (inactive).
-        obs_layout: name of the observation layout (``jaxuam.airspace.sensing.OBS_LAYOUTS``);
-            ``"paper"``: the paper's 8 values (Eq. 3).
+        obs_layout: name of the observation layout (``jaxuam.airspace.sensing.OBS_LAYOUTS``):
+            ``"paper"``, the paper's 8 values (Eq. 3); ``"radar"``, the K nearest obstacles, UAVs
+            and PPZs with relative velocities in the UAV's frame (``jaxuam.airspace.radar``).
     """
 
     max_uavs: int = 1
@@ -200,6 +201,9 @@ class Sensing:
     # A PPZ is seen when its 1 km safety boundary is within 2000 m: a PPZ must be rounded wide.
     ppz_range_m: float = 2000.0
     position_scale_m: float = 10_000.0  # d_f is divided by this (the paper's 10 km airspace)
+    # The radar layout (the paper's "more powerful radar"): obstacles and UAVs are seen when their
+    # safety zone is within 2000 m, 14 s ahead for two UAVs closing head-on at 2 x 70 m/s.
+    radar_range_m: float = 2000.0
 
 
 @struct.dataclass
@@ -311,7 +315,7 @@ _POSITIVE_FIELDS = {
         "ppz_safety_m", "dyn_speed_min_mps", "dyn_half_path_m",
     ),
     "scenario": ("min_trip_m",),
-    "sensing": ("obstacle_range_m", "ppz_range_m", "position_scale_m"),
+    "sensing": ("obstacle_range_m", "ppz_range_m", "position_scale_m", "radar_range_m"),
     "reward": (),
 }
 """Float fields that must be > 0 (and finite)."""

@@ -53,8 +53,11 @@ Step rules, as implemented below (``U`` UAV slots, ``dt`` the step):
    and the sensing of step 5 (the names are those of ``jaxuam.airspace.sensing.OBS_LAYOUTS``; an
    unknown name raises ``ValueError``); the row length is the observation width. ABSENT UAV slots
    read zeros. The paper layout ``"paper"``: ``[(dest - pos) / position_scale,
-   e_obstacle * closeness, e_ppz * closeness, vel / max_speed]``. A new layout is one encoder
-   function and its ``OBS_LAYOUTS`` entry here, next to its counterpart in ``sensing``.
+   e_obstacle * closeness, e_ppz * closeness, vel / max_speed]``. The radar layout ``"radar"``
+   (the rules in ``jaxuam.airspace.radar``'s docstring): own values, then the 8 nearest obstacles
+   or UAVs and the 3 nearest PPZs in range, each relative to the UAV in its destination frame. A
+   new layout is one encoder function and its ``OBS_LAYOUTS`` entry here, next to its counterpart
+   in ``sensing``.
 
 Each rule is one function below (``step`` calls them in this order).
 """
@@ -107,6 +110,7 @@ class PlainParams:
     obstacle_range: float
     ppz_range: float
     position_scale: float
+    radar_range: float
     area: float
     reward_kind: int
     r_arrive: float
@@ -153,6 +157,7 @@ def plain_params(params: Any, limits: Any) -> PlainParams:
         obstacle_range=float(se.obstacle_range_m),
         ppz_range=float(se.ppz_range_m),
         position_scale=float(se.position_scale_m),
+        radar_range=float(se.radar_range_m),
         area=float(limits.area_m),
         reward_kind=kind,
         r_arrive=float(rw.r_arrive),
@@ -202,6 +207,14 @@ def _dyn_positions(center: np.ndarray, axis: np.ndarray, offset: np.ndarray) -> 
         out[k, 0] = center[k, 0] + offset[k] * axis[k, 0]
         out[k, 1] = center[k, 1] + offset[k] * axis[k, 1]
     return out
+
+
+def _dyn_velocities(axis: np.ndarray, direction: list, speed: np.ndarray,
+                    p: PlainParams) -> list:
+    """(vx, vy) of every dynamic obstacle: ``direction * speed * axis`` (m/s)."""
+    del p
+    return [(direction[k] * speed[k] * axis[k, 0], direction[k] * speed[k] * axis[k, 1])
+            for k in range(len(direction))]
 
 
 def _unit(x: float, y: float) -> tuple[float, float]:
@@ -512,13 +525,25 @@ def _rewards(pos0, pos1, dest, flying0, ev: dict, sensed: list[Sensed], p: Plain
 
 # ----------------------------------------------------------------------------- rule 7: observation
 
-Encoder = Callable[[list, list, list, Sensed, PlainParams], list]
-"""``encode(pos, vel, dest, sensed, p) -> row``: one UAV's observation values (Python floats)."""
+class Scene(NamedTuple):
+    """What rule 7 may read: the state after the step, as lists (``U`` UAVs, ``D`` dynamic)."""
+
+    pos: list  # (x, y) per UAV
+    vel: list
+    dest: list
+    status: list
+    world: _World
+    dyn_pos: list  # (x, y) per dynamic obstacle
+    dyn_vel: list  # (vx, vy) per dynamic obstacle: direction * speed * axis
 
 
-def _encode_paper(pos: list, vel: list, dest: list, s: Sensed, p: PlainParams) -> list:
+Encoder = Callable[[int, Scene, Sensed, PlainParams], list]
+"""``encode(i, scene, sensed_i, p) -> row``: UAV ``i``'s observation values (Python floats)."""
+
+
+def _encode_paper(i: int, scene: Scene, s: Sensed, p: PlainParams) -> list:
     """Rule 7, layout ``"paper"``: ``[d_f / scale, e_O c_O, e_PPZ c_PPZ, v / v_max]``."""
-    x, y = pos
+    (x, y), dest, vel = scene.pos[i], scene.dest[i], scene.vel[i]
     (e_ox, e_oy), co = s.toward_obstacle, s.obstacle_closeness
     (e_px, e_py), cp = s.toward_ppz, s.ppz_closeness
     return [
@@ -529,7 +554,87 @@ def _encode_paper(pos: list, vel: list, dest: list, s: Sensed, p: PlainParams) -
     ]
 
 
-OBS_LAYOUTS: dict[str, Encoder] = {"paper": _encode_paper}
+def _frame(x: float, y: float, dest: list) -> tuple[float, float]:
+    """(cos, sin) of the direction from (x, y) to ``dest``; (1, 0) on the destination itself."""
+    dx, dy = dest[0] - x, dest[1] - y
+    n = math.hypot(dx, dy)
+    if n <= 1e-6:
+        return 1.0, 0.0
+    return dx / n, dy / n
+
+
+def _radar_own(i: int, scene: Scene, c: float, s: float, p: PlainParams) -> list:
+    """Radar own values: destination distance, velocity, nearest border (all in UAV i's frame)."""
+    (x, y), dest, (vx, vy) = scene.pos[i], scene.dest[i], scene.vel[i]
+    borders = [(x, -1.0, 0.0), (p.area - x, 1.0, 0.0), (y, 0.0, -1.0), (p.area - y, 0.0, 1.0)]
+    gap, bx, by = borders[0]
+    for b in borders[1:]:
+        if b[0] < gap:
+            gap, bx, by = b
+    close = min(max(1.0 - gap / p.obstacle_range, 0.0), 1.0)
+    turn = lambda u, w: (c * u + s * w, -s * u + c * w)  # noqa: E731
+    fvx, fvy = turn(vx / p.max_speed, vy / p.max_speed)
+    ex, ey = turn(bx, by)
+    return [math.hypot(dest[0] - x, dest[1] - y) / p.position_scale, fvx, fvy,
+            ex * close, ey * close]
+
+
+def _radar_obstacles(i: int, scene: Scene, c: float, s: float, k: int, p: PlainParams) -> list:
+    """The ``k`` nearest obstacle slots of UAV i: 7 values each (``jaxuam.airspace.radar``)."""
+    (x, y), (vx, vy) = scene.pos[i], scene.vel[i]
+    w = scene.world
+    ents = [(q, (0.0, 0.0), 0.0) for q, a in zip(w.static_pos, w.static_active, strict=True)
+             if a]
+    ents += [(q, v, 0.0) for q, v, a in zip(scene.dyn_pos, scene.dyn_vel, w.dyn_active,
+                                                 strict=True) if a]
+    ents += [(scene.pos[j], scene.vel[j], 1.0) for j in range(len(scene.pos))
+             if j != i and scene.status[j] == FLYING]
+    reach = p.radar_range + p.obstacle_safety
+    seen = []
+    for (ex, ey), (evx, evy), uav in ents:  # entity order: static, dynamic, UAVs (ties: first)
+        d = math.hypot(ex - x, ey - y)
+        if d <= reach:
+            seen.append((d, ex - x, ey - y, evx - vx, evy - vy, uav))
+    seen.sort(key=lambda t: t[0])  # a stable sort keeps the entity order among equal distances
+    out = []
+    for d, rx, ry, rvx, rvy, uav in seen[:k]:
+        close = min(max(1.0 - (d - p.obstacle_safety) / p.radar_range, 0.0), 1.0)
+        out += [(c * rx + s * ry) / reach, (-s * rx + c * ry) / reach,
+                (c * rvx + s * rvy) / (2 * p.max_speed), (-s * rvx + c * rvy) / (2 * p.max_speed),
+                close, uav, 1.0]
+    return out + [0.0] * (7 * k - len(out))
+
+
+def _radar_ppzs(i: int, scene: Scene, c: float, s: float, k: int, p: PlainParams) -> list:
+    """The ``k`` nearest PPZ slots of UAV i: 4 values each (``jaxuam.airspace.radar``)."""
+    x, y = scene.pos[i]
+    reach = p.ppz_range + p.ppz_safety
+    seen = []
+    for (qx, qy), active in zip(scene.world.ppz_pos, scene.world.ppz_active, strict=True):
+        d = math.hypot(qx - x, qy - y)
+        if active and d <= reach:
+            seen.append((d, qx - x, qy - y))
+    seen.sort(key=lambda t: t[0])
+    out = []
+    for d, rx, ry in seen[:k]:
+        close = min(max(1.0 - (d - p.ppz_safety) / p.ppz_range, 0.0), 1.0)
+        out += [(c * rx + s * ry) / reach, (-s * rx + c * ry) / reach, close, 1.0]
+    return out + [0.0] * (4 * k - len(out))
+
+
+def radar_encoder(k_obstacles: int, k_ppz: int) -> Encoder:
+    """Rule 7, a radar layout with ``k_obstacles`` and ``k_ppz`` slots (``jaxuam.airspace.radar``)."""
+
+    def encode(i: int, scene: Scene, s: Sensed, p: PlainParams) -> list:
+        del s
+        c, sn = _frame(*scene.pos[i], scene.dest[i])
+        return (_radar_own(i, scene, c, sn, p) + _radar_obstacles(i, scene, c, sn, k_obstacles, p)
+                + _radar_ppzs(i, scene, c, sn, k_ppz, p))
+
+    return encode
+
+
+OBS_LAYOUTS: dict[str, Encoder] = {"paper": _encode_paper, "radar": radar_encoder(8, 3)}
 """Observation encoders by layout name: the same names as ``jaxuam.airspace.sensing.OBS_LAYOUTS``."""
 
 
@@ -543,13 +648,12 @@ def _encoder(limits: Any) -> Encoder:
     return OBS_LAYOUTS[name]
 
 
-def _observation(pos, vel, dest, status, sensed: list[Sensed], encode: Encoder,
-                 p: PlainParams) -> np.ndarray:
+def _observation(scene: Scene, sensed: list[Sensed], encode: Encoder, p: PlainParams) -> np.ndarray:
     """Rule 7: (U, width) rows of ``encode``, width its row length; ABSENT UAV slots read zeros."""
     rows = []
-    for i in range(len(pos)):
-        row = encode(pos[i], vel[i], dest[i], sensed[i], p)
-        rows.append([0.0] * len(row) if status[i] == ABSENT else row)
+    for i in range(len(scene.pos)):
+        row = encode(i, scene, sensed[i], p)
+        rows.append([0.0] * len(row) if scene.status[i] == ABSENT else row)
     width = len(rows[0]) if rows else 0
     return np.array(rows, dtype=np.float64).reshape(len(rows), width)
 
@@ -560,8 +664,11 @@ def observe(state: State, limits: Any, params: Any) -> np.ndarray:
     p = plain_params(params, limits)
     pos, status = state["pos"].tolist(), state["status"].tolist()
     dyn_pos = _dyn_positions(state["dyn_center"], state["dyn_axis"], state["dyn_offset"]).tolist()
-    sensed = _sense(pos, status, _world(state), dyn_pos, p)
-    return _observation(pos, state["vel"].tolist(), state["dest"].tolist(), status, sensed, encode, p)
+    world = _world(state)
+    sensed = _sense(pos, status, world, dyn_pos, p)
+    dyn_vel = _dyn_velocities(state["dyn_axis"], state["dyn_dir"].tolist(), state["dyn_speed"], p)
+    scene = Scene(pos, state["vel"].tolist(), state["dest"].tolist(), status, world, dyn_pos, dyn_vel)
+    return _observation(scene, sensed, encode, p)
 
 
 # ----------------------------------------------------------------------------- step
@@ -622,7 +729,9 @@ def step(state: State, action: np.ndarray, limits: Any, params: Any):
     status1, ev, min_sep = _events(pos0, pos1, dest, status0, flying0, world, dyn, time1, p)  # 4
     sensed = _sense(pos1, status1, world, dyn.pos1, p)  # 5
     reward, dest_dot = _rewards(pos0, pos1, dest, flying0, ev, sensed, p)  # 6
-    obs = _observation(pos1, vel1, dest, status1, sensed, encode, p)  # 7
+    dyn_vel = _dyn_velocities(state["dyn_axis"], dyn.direction, state["dyn_speed"], p)
+    obs = _observation(Scene(pos1, vel1, dest, status1, world, dyn.pos1, dyn_vel), sensed, encode,
+                       p)  # 7
 
     info = _info(ev, flying0, bad, min_sep, sensed, dest_dot, status1)
     terminated = [ev["collided"][i] or ev["entered_ppz"][i] or ev["exited"][i] or ev["arrived"][i]

@@ -82,12 +82,21 @@ CASES = [
     ("traffic", 0, "dot", None, "random"),
     ("traffic", 4, "dot", None, "S"),
 ]
+# The radar layout over whole episodes: many obstacles, moving ones (velocities), many UAVs.
+RADAR_CASES = [
+    ("ppz", 2, "dot", None, "W"),
+    ("dense", 3, "dot", None, "S"),
+    ("dense", 6, "distance", {"n_static": 0, "n_ppz": 0}, "S"),
+    ("swarm", 3, "dot", {"n_uavs": 10}, "random"),
+    ("traffic", 0, "dot", None, "random"),
+]
+CASES = [(*case, "paper") for case in CASES] + [(*case, "radar") for case in RADAR_CASES]
 
 
 def _case_id(case) -> str:
-    stage, seed, reward, overrides, modes = case
+    stage, seed, reward, overrides, modes, layout = case
     extra = "-" + "-".join(f"{k}{v}" for k, v in overrides.items()) if overrides else ""
-    return f"{stage}{extra}-seed{seed}-{reward}-{modes}"
+    return f"{stage}{extra}-seed{seed}-{reward}-{modes}" + ("" if layout == "paper" else f"-{layout}")
 
 
 @functools.cache
@@ -180,8 +189,9 @@ def _compare_states(js, rs: dict, where: str) -> None:
 
 def _run_case(case) -> dict:
     """Step both models over one whole episode, asserting agreement; returns event counts."""
-    stage, seed, reward, overrides, modes = case
-    limits, params = make_stage(stage, reward=reward, scenario_overrides=overrides)
+    stage, seed, reward, overrides, modes, layout = case
+    limits, params = make_stage(stage, reward=reward, scenario_overrides=overrides,
+                                limits_overrides={"obs_layout": layout})
     reset, step = _jax_fns(limits)
     obs, state, base = _to_numpy(reset(jax.random.PRNGKey(seed), params))
     rstate = ref.state_from_jax(state)

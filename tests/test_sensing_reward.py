@@ -346,10 +346,11 @@ def _no_ppz_layout():
     keep = np.r_[0:4, 6:8]
     jax_layout = dataclasses.replace(
         paper, name="no_ppz", fields=fields,
-        encode=lambda state, sensed, params: paper.encode(state, sensed, params)[:, keep])
+        encode=lambda state, sensed, params, limits: (
+            paper.encode(state, sensed, params, limits)[:, keep]))
 
-    def plain(pos, vel, dest, s, p):
-        row = reference.OBS_LAYOUTS["paper"](pos, vel, dest, s, p)
+    def plain(i, scene, s, p):
+        row = reference.OBS_LAYOUTS["paper"](i, scene, s, p)
         return row[:4] + row[6:]
 
     return jax_layout, plain

@@ -77,7 +77,7 @@ class AirspaceEnv:
 
     def observe(self, state: AirspaceState, params: EnvParams) -> jax.Array:
         """(U, size) observation of ``state`` in this environment's layout."""
-        return sense(state, params, self.limits.obs_layout).obs
+        return sense(state, params, self.limits).obs
 
     def step(self, key: jax.Array, state: AirspaceState, action: jax.Array,
              params: EnvParams) -> StepResult:
@@ -108,7 +108,7 @@ class AirspaceEnv:
             time1, self.limits.area_m, params,
         )
         new_state = moved.replace(status=ev.status)
-        sensed = sense(new_state, params, self.limits.obs_layout)
+        sensed = sense(new_state, params, self.limits)
         # The step's direction from the integrated displacement, not pos1 - pos0: positions near
         # 10 km hold ~1e-3 m in float32, too coarse for the direction of a slow UAV.
         e_move = unit(jnp.where(flying[:, None], 0.5 * (state.vel + vel1), 0.0))

@@ -30,6 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
+from jaxuam.airspace import radar
 from jaxuam.airspace.geometry import unit
 from jaxuam.airspace.state import AirspaceState
 
@@ -96,10 +97,10 @@ def obstacle_positions(state: AirspaceState) -> tuple[jax.Array, jax.Array]:
     return pos, mask
 
 
-def sense(state: AirspaceState, params, layout: str) -> Sensed:
-    """Sense every UAV's surroundings and encode its observation in ``layout``.
+def sense(state: AirspaceState, params, limits) -> Sensed:
+    """Sense every UAV's surroundings and encode its observation in ``limits.obs_layout``.
 
-    ``layout`` is a name of ``OBS_LAYOUTS``. Absent UAVs read all zeros.
+    ``limits`` is the ``EnvLimits`` (its layout and airspace size). Absent UAVs read all zeros.
     """
     ph, se = params.physics, params.sensing
     n_uav = state.pos.shape[0]
@@ -115,14 +116,14 @@ def sense(state: AirspaceState, params, layout: str) -> Sensed:
     c_ppz = _closeness(ppz_dist, ph.ppz_safety_m, se.ppz_range_m)
     e_obs, e_ppz = unit(obs_vec), unit(ppz_vec)
     sensed = Sensed(jnp.zeros((n_uav, 0)), e_obs, c_obs, e_ppz, c_ppz, obs_dist)
-    obs = OBS_LAYOUTS[layout].encode(state, sensed, params)
+    obs = OBS_LAYOUTS[limits.obs_layout].encode(state, sensed, params, limits)
     obs = jnp.where(state.active[:, None], obs, 0.0).astype(jnp.float32)
     return sensed.replace(obs=obs)
 
 
-def observe(state: AirspaceState, params, layout: str) -> jax.Array:
-    """(U, size) observation of every UAV in ``layout`` (the paper's: see the module docstring)."""
-    return sense(state, params, layout).obs
+def observe(state: AirspaceState, params, limits) -> jax.Array:
+    """(U, size) observation of every UAV in ``limits.obs_layout`` (module docstring)."""
+    return sense(state, params, limits).obs
 
 
 # ---------------------------------------------------------------------------------------------
@@ -145,16 +146,40 @@ class ObsField:
 
 
 @dataclass(frozen=True)
+class SlotSet:
+    """A field made of ``slots`` interchangeable slots, each holding the named ``values``.
+
+    The value ``"present"`` is the slot's 1 / 0 presence flag (the mask of empty slots); a
+    permutation-invariant network reads the field as a set (``jaxuam.agents.networks``).
+    """
+
+    field: str
+    slots: int
+    values: tuple[str, ...]
+
+    @property
+    def width(self) -> int:
+        """Values per slot."""
+        return len(self.values)
+
+    @property
+    def present(self) -> int:
+        """Index of the presence flag inside a slot."""
+        return self.values.index("present")
+
+
+@dataclass(frozen=True)
 class ObsLayout:
     """An observation layout: its fields in order and the function that encodes them.
 
-    ``encode(state, sensed, params) -> (U, size)`` runs inside ``jit``; ``sense`` zeroes absent
-    UAVs' rows afterwards.
+    ``encode(state, sensed, params, limits) -> (U, size)`` runs inside ``jit``; ``sense`` zeroes
+    absent UAVs' rows afterwards. ``sets`` names the fields that are sets of slots.
     """
 
     name: str
     fields: tuple[ObsField, ...]
-    encode: Callable[[AirspaceState, Sensed, object], jax.Array]
+    encode: Callable[[AirspaceState, Sensed, object, object], jax.Array]
+    sets: tuple[SlotSet, ...] = ()
 
     @property
     def size(self) -> int:
@@ -172,11 +197,22 @@ class ObsLayout:
 
     @property
     def names(self) -> tuple[str, ...]:
-        """One name per value, e.g. ``dest_x``, ``dest_y`` (``field_i`` beyond two values)."""
+        """One name per value: ``dest_x``, ``dest_y``; ``dest_dist``; ``obstacles0_rel_x``, ...
+
+        A field of one value is its name, of two ``_x`` / ``_y``, a set ``<field><slot>_<value>``,
+        anything else ``<field>_<i>``.
+        """
+        sets = {s.field: s for s in self.sets}
         out: list[str] = []
         for f in self.fields:
-            suffixes = ("x", "y") if f.width == 2 else tuple(str(i) for i in range(f.width))
-            out += [f"{f.name}_{s}" for s in suffixes]
+            if f.name in sets:
+                ss = sets[f.name]
+                out += [f"{f.name}{k}_{v}" for k in range(ss.slots) for v in ss.values]
+            elif f.width == 1:
+                out.append(f.name)
+            else:
+                suffixes = ("x", "y") if f.width == 2 else tuple(str(i) for i in range(f.width))
+                out += [f"{f.name}_{s}" for s in suffixes]
         return tuple(out)
 
     def bounds(self, area_m: float, params) -> tuple[np.ndarray, np.ndarray]:
@@ -202,8 +238,9 @@ class ObsLayout:
         return [f"{f.name} ({f.width}): {f.meaning}" for f in self.fields]
 
 
-def _encode_paper(state: AirspaceState, sensed: Sensed, params) -> jax.Array:
+def _encode_paper(state: AirspaceState, sensed: Sensed, params, limits) -> jax.Array:
     """The paper's 8 values: ``[d_f / scale, e_O c_O, e_PPZ c_PPZ, v / v_max]``."""
+    del limits
     ph, se = params.physics, params.sensing
     return jnp.concatenate(
         [
@@ -227,7 +264,38 @@ PAPER_LAYOUT = ObsLayout(
     encode=_encode_paper,
 )
 
-OBS_LAYOUTS: dict[str, ObsLayout] = {PAPER_LAYOUT.name: PAPER_LAYOUT}
+
+
+def radar_layout(name: str, k_obstacles: int, k_ppz: int) -> ObsLayout:
+    """The radar layout with ``k_obstacles`` obstacle and ``k_ppz`` PPZ slots (``airspace.radar``)."""
+
+    def encode(state: AirspaceState, sensed: Sensed, params, limits) -> jax.Array:
+        del sensed
+        return radar.encode_radar(state, params, limits.area_m, k_obstacles, k_ppz)
+
+    w_o, w_p = radar.OBSTACLE_SLOT_WIDTH, radar.PPZ_SLOT_WIDTH
+    return ObsLayout(
+        name=name,
+        fields=(
+            ObsField("dest_dist", 1, "dest", "distance to the destination / position_scale_m"),
+            ObsField("vel", 2, 1.0, "own velocity / max_speed_mps, destination frame"),
+            ObsField("edge", 2, 1.0, "unit vector to the nearest border * its closeness"),
+            ObsField("obstacles", k_obstacles * w_o, 1.0,
+                     f"{k_obstacles} nearest obstacles or UAVs x (rel pos, rel vel, closeness, "
+                     "is_uav, present)"),
+            ObsField("ppzs", k_ppz * w_p, 1.0,
+                     f"{k_ppz} nearest PPZs x (rel centre pos, closeness, present)"),
+        ),
+        encode=encode,
+        sets=(SlotSet("obstacles", k_obstacles, radar.OBSTACLE_VALUES),
+              SlotSet("ppzs", k_ppz, radar.PPZ_VALUES)),
+    )
+
+
+RADAR_LAYOUT = radar_layout("radar", k_obstacles=8, k_ppz=3)
+"""The radar layout: 8 obstacle slots and 3 PPZ slots (73 values)."""
+
+OBS_LAYOUTS: dict[str, ObsLayout] = {PAPER_LAYOUT.name: PAPER_LAYOUT, RADAR_LAYOUT.name: RADAR_LAYOUT}
 """Every observation layout by name; ``EnvLimits.obs_layout`` picks one."""
 
 OBS_SLICES = PAPER_LAYOUT.slices

@@ -65,6 +65,11 @@ class AirspaceState:
         return self.dyn_center + self.dyn_offset[..., None] * self.dyn_axis
 
     @property
+    def dyn_vel(self) -> jax.Array:
+        """(D, 2) current dynamic-obstacle velocities, m/s (the direction of the next step)."""
+        return (self.dyn_dir * self.dyn_speed)[..., None] * self.dyn_axis
+
+    @property
     def flying(self) -> jax.Array:
         """(U,) bool: UAVs still in flight."""
         return self.status == FLYING

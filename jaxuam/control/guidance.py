@@ -65,10 +65,9 @@ def intruders(state: AirspaceState, params: EnvParams) -> Intruders:
     n_uav, n_s, n_d, n_p = (
         state.pos.shape[0], state.static_pos.shape[0], state.dyn_pos.shape[0], state.ppz_pos.shape[0]
     )
-    dyn_vel = (state.dyn_dir * state.dyn_speed)[:, None] * state.dyn_axis
     pos = jnp.concatenate([state.pos, state.static_pos, state.dyn_pos, state.ppz_pos], axis=0)
     vel = jnp.concatenate(
-        [state.vel, jnp.zeros((n_s, 2)), dyn_vel, jnp.zeros((n_p, 2))], axis=0
+        [state.vel, jnp.zeros((n_s, 2)), state.dyn_vel, jnp.zeros((n_p, 2))], axis=0
     )
     present = jnp.concatenate(
         [state.flying, state.static_active, state.dyn_active, state.ppz_active], axis=0

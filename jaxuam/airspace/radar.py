@@ -1,0 +1,153 @@
+"""The radar observation: the K nearest obstacles and UAVs and the K nearest PPZs, in the UAV's frame.
+
+The paper's observation shows one obstacle and one PPZ, without velocities; its conclusion names "a
+more powerful radar" as future work. This is that radar, as the values of the ``"radar"`` layout
+(``jaxuam.airspace.sensing.RADAR_LAYOUT`` registers it; ``docs/design.md``, "Observation layouts").
+
+**Frame.** Every vector is turned into the UAV's *destination frame*: x along the unit vector from
+the UAV to its destination, y 90 degrees to its left (a UAV on its destination reads the world
+frame). A manoeuvre then looks the same wherever and whichever way the trip runs.
+
+**Own values** (5): distance to the destination / ``position_scale_m``; own velocity / ``max_speed_mps``
+(2); the nearest border of the airspace as unit vector * closeness (2), closeness
+``clip(1 - gap / obstacle_range_m, 0, 1)`` with ``gap`` the distance to that border.
+
+**Obstacle slots** (``k_obstacles`` x 7), nearest first, over static and dynamic obstacles and the
+other flying UAVs whose 50 m safety zone is within ``radar_range_m``:
+``[rel_x, rel_y] / (radar_range_m + obstacle_safety_m)`` (entity minus UAV), ``[rel_vx, rel_vy] /
+(2 max_speed_mps)`` (entity velocity minus own), closeness ``clip(1 - gap / radar_range_m, 0, 1)``
+with ``gap = distance - obstacle_safety_m``, ``is_uav`` (1 for another UAV, else 0), ``present``
+(1). **PPZ slots** (``k_ppz`` x 4), nearest boundary first, over active PPZs whose boundary is within
+``ppz_range_m``: ``[rel_x, rel_y] / (ppz_range_m + ppz_safety_m)`` of the centre, closeness by the
+boundary gap over ``ppz_range_m``, ``present``. **Empty slots** (fewer entities in range than
+slots) read all zeros, ``present`` included. Ties in distance go to the lower entity index
+(static, then dynamic, then UAVs, each in slot order).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from jaxuam.airspace.geometry import unit
+from jaxuam.airspace.state import AirspaceState
+
+OBSTACLE_VALUES = ("rel_x", "rel_y", "rel_vx", "rel_vy", "closeness", "is_uav", "present")
+"""The values of one obstacle slot, in order."""
+
+PPZ_VALUES = ("rel_x", "rel_y", "closeness", "present")
+"""The values of one PPZ slot, in order."""
+
+OBSTACLE_SLOT_WIDTH = len(OBSTACLE_VALUES)
+PPZ_SLOT_WIDTH = len(PPZ_VALUES)
+
+OWN_WIDTH = 5
+"""Own values: destination distance, velocity (2), nearest border (2)."""
+
+
+def destination_frame(state: AirspaceState) -> tuple[jax.Array, jax.Array]:
+    """(U,) cosine and sine of the angle from the world x axis to each UAV's destination."""
+    e = unit(state.dest - state.pos)
+    on_dest = (e[:, 0] == 0.0) & (e[:, 1] == 0.0)
+    return jnp.where(on_dest, 1.0, e[:, 0]), e[:, 1]
+
+
+def _turn(x: jax.Array, y: jax.Array, c: jax.Array, s: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """World-frame components (U, ...) in the destination frame of each UAV (c, s: (U,))."""
+    c, s = c.reshape(c.shape + (1,) * (x.ndim - 1)), s.reshape(s.shape + (1,) * (x.ndim - 1))
+    return c * x + s * y, -s * x + c * y
+
+
+def _own(state: AirspaceState, params, area_m: float, c: jax.Array, s: jax.Array) -> jax.Array:
+    """(U, 5) own values: destination distance, velocity, nearest border."""
+    ph, se = params.physics, params.sensing
+    d = state.dest - state.pos
+    dest_dist = jnp.sqrt(d[:, 0] ** 2 + d[:, 1] ** 2) / se.position_scale_m
+    vx, vy = _turn(state.vel[:, 0] / ph.max_speed_mps, state.vel[:, 1] / ph.max_speed_mps, c, s)
+    # Gaps to the west, east, south and north borders and the unit vector toward each.
+    x, y = state.pos[:, 0], state.pos[:, 1]
+    gaps = jnp.stack([x, area_m - x, y, area_m - y], axis=-1)
+    toward = jnp.array([[-1.0, 0.0], [1.0, 0.0], [0.0, -1.0], [0.0, 1.0]])
+    nearest = jnp.argmin(gaps, axis=-1)
+    gap = jnp.min(gaps, axis=-1)
+    closeness = jnp.clip(1.0 - gap / se.obstacle_range_m, 0.0, 1.0)
+    ex, ey = _turn(toward[nearest, 0], toward[nearest, 1], c, s)
+    return jnp.stack([dest_dist, vx, vy, ex * closeness, ey * closeness], axis=-1)
+
+
+def _k_nearest(d2: jax.Array, k: int) -> tuple[jax.Array, jax.Array]:
+    """Indices (U, k) of the ``k`` smallest finite ``d2`` (U, E) per row and whether each is real."""
+    n_ent = d2.shape[1]
+    if n_ent < k:
+        d2 = jnp.concatenate([d2, jnp.full((d2.shape[0], k - n_ent), jnp.inf, d2.dtype)], axis=1)
+    neg, idx = jax.lax.top_k(-d2, k)  # ties: the lower index first
+    return jnp.minimum(idx, max(n_ent - 1, 0)), jnp.isfinite(neg)
+
+
+def _gather(values: jax.Array, idx: jax.Array) -> jax.Array:
+    """``values`` (U, E) at ``idx`` (U, k) per row (0 when there are no entities)."""
+    if values.shape[1] == 0:
+        return jnp.zeros(idx.shape, values.dtype)
+    return jnp.take_along_axis(values, idx, axis=1)
+
+
+def _slots(rx, ry, wx, wy, is_uav, seen, c, s, pos_scale, vel_scale, safety, range_m, k):
+    """(U, k, 7) slots of the ``k`` nearest seen entities (relative (U, E) world components)."""
+    d2 = jnp.where(seen, rx * rx + ry * ry, jnp.inf)
+    idx, real = _k_nearest(d2, k)
+    gx, gy, gwx, gwy = (_gather(v, idx) for v in (rx, ry, wx, wy))
+    px, py = _turn(gx, gy, c, s)
+    vx, vy = _turn(gwx, gwy, c, s)
+    gap = jnp.sqrt(gx * gx + gy * gy) - safety
+    closeness = jnp.clip(1.0 - gap / range_m, 0.0, 1.0)
+    uav = _gather(jnp.broadcast_to(is_uav, rx.shape).astype(rx.dtype), idx)
+    slot = jnp.stack([px / pos_scale, py / pos_scale, vx / vel_scale, vy / vel_scale, closeness,
+                      uav, jnp.ones_like(px)], axis=-1)
+    return jnp.where(real[..., None], slot, 0.0)
+
+
+def _obstacle_slots(state: AirspaceState, params, k: int, c, s) -> jax.Array:
+    """(U, k * 7) values of the obstacle slots."""
+    ph, se = params.physics, params.sensing
+    n_uav = state.pos.shape[0]
+    n_s = state.static_pos.shape[0]
+    pos = jnp.concatenate([state.static_pos, state.dyn_pos, state.pos], axis=0)
+    vel = jnp.concatenate([jnp.zeros_like(state.static_pos), state.dyn_vel, state.vel], axis=0)
+    present = jnp.concatenate([state.static_active, state.dyn_active, state.flying], axis=0)
+    is_uav = jnp.arange(pos.shape[0]) >= pos.shape[0] - n_uav
+    not_self = ~jnp.eye(n_uav, pos.shape[0], k=pos.shape[0] - n_uav, dtype=bool)
+    rx, ry = pos[None, :, 0] - state.pos[:, 0:1], pos[None, :, 1] - state.pos[:, 1:2]
+    wx, wy = vel[None, :, 0] - state.vel[:, 0:1], vel[None, :, 1] - state.vel[:, 1:2]
+    in_range = rx * rx + ry * ry <= (se.radar_range_m + ph.obstacle_safety_m) ** 2
+    seen = present[None, :] & not_self & in_range
+    del n_s
+    slots = _slots(rx, ry, wx, wy, is_uav[None, :], seen, c, s,
+                   se.radar_range_m + ph.obstacle_safety_m, 2.0 * ph.max_speed_mps,
+                   ph.obstacle_safety_m, se.radar_range_m, k)
+    return slots.reshape(n_uav, -1)
+
+
+def _ppz_slots(state: AirspaceState, params, k: int, c, s) -> jax.Array:
+    """(U, k * 4) values of the PPZ slots."""
+    ph, se = params.physics, params.sensing
+    n_uav = state.pos.shape[0]
+    rx = state.ppz_pos[None, :, 0] - state.pos[:, 0:1]
+    ry = state.ppz_pos[None, :, 1] - state.pos[:, 1:2]
+    reach = se.ppz_range_m + ph.ppz_safety_m
+    seen = state.ppz_active[None, :] & (rx * rx + ry * ry <= reach**2)
+    zero = jnp.zeros_like(rx)
+    slots = _slots(rx, ry, zero, zero, jnp.zeros(rx.shape[1:], bool), seen, c, s, reach, 1.0,
+                   ph.ppz_safety_m, se.ppz_range_m, k)
+    # Keep rel position, closeness and present (PPZs do not move and are not UAVs).
+    return slots[..., jnp.array([0, 1, 4, 6])].reshape(n_uav, -1)
+
+
+def encode_radar(state: AirspaceState, params, area_m: float, k_obstacles: int,
+                 k_ppz: int) -> jax.Array:
+    """(U, 5 + 7 k_obstacles + 4 k_ppz) radar observation of every UAV (module docstring)."""
+    c, s = destination_frame(state)
+    return jnp.concatenate([
+        _own(state, params, area_m, c, s),
+        _obstacle_slots(state, params, k_obstacles, c, s),
+        _ppz_slots(state, params, k_ppz, c, s),
+    ], axis=-1)
