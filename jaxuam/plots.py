@@ -58,15 +58,19 @@ def plot_training(history: list[dict], out_dir: Path) -> list[Path]:
     if not history:
         return []
     lanes = sorted({r["lane"] for r in history})
-    fig, axes = plt.subplots(2, 2, figsize=(10, 7), sharex=True)
-    for ax, (key, title) in zip(axes.ravel(), TRAINING_PANELS, strict=True):
+    evaluated = [r for r in history if r.get("eval_score", "") != ""]
+    rows = 3 if evaluated else 2
+    fig, axes = plt.subplots(rows, 2, figsize=(10, 3.5 * rows), sharex=True)
+    for ax, (key, title) in zip(axes[:2].ravel(), TRAINING_PANELS, strict=True):
         for lane in lanes:
             x, y = _lane_series(history, lane, key)
             ax.plot(x, y, label=_label(history, lane), lw=1.2)
         ax.set_title(title)
         ax.set_ylim(-0.02, 1.02)
         ax.grid(alpha=0.3)
-    for ax in axes[1]:
+    if evaluated:
+        _plot_evaluations(history, lanes, axes[2])
+    for ax in axes[-1]:
         ax.set_xlabel("episodes (UAV flights ended)")
     axes[0, 0].legend(fontsize=8)
     fig.suptitle(f"training on stage {history[0].get('stage', '')}".strip())
@@ -75,6 +79,30 @@ def plot_training(history: list[dict], out_dir: Path) -> list[Path]:
     if len({r["reward"] for r in history}) > 1:
         paths.append(plot_reward_comparison(history, out_dir / TRAINING_FIGURES[1]))
     return paths
+
+
+def _plot_evaluations(history: list[dict], lanes: list[int], axes) -> None:
+    """Row 3: the in-loop greedy evaluation: score per lane, and every cell of the first lane."""
+    for lane in lanes:
+        x, _ = _lane_series(history, lane, "episodes")
+        rows = [r for r in history if r["lane"] == lane]
+        keep = [i for i, r in enumerate(rows) if r.get("eval_score", "") != ""]
+        axes[0].plot(x[keep], [float(rows[i]["eval_score"]) for i in keep], marker=".",
+                     label=_label(history, lane), lw=1.2)
+    rows = [r for r in history if r["lane"] == lanes[0]]
+    x, _ = _lane_series(history, lanes[0], "episodes")
+    keep = [i for i, r in enumerate(rows) if r.get("eval_score", "") != ""]
+    cells = [k for k in rows[keep[0]] if k.startswith("eval_") and k not in
+             ("eval_score", "eval_collided")]
+    for k in cells:
+        axes[1].plot(x[keep], [float(rows[i][k]) for i in keep], lw=1.0, label=k[len("eval_"):])
+    axes[0].set_title("greedy evaluation score (best policy kept)")
+    axes[1].set_title(f"greedy success per cell ({_label(history, lanes[0])})")
+    if len(cells) <= 8:
+        axes[1].legend(fontsize=7)
+    for ax in axes:
+        ax.set_ylim(-0.02, 1.02)
+        ax.grid(alpha=0.3)
 
 
 def plot_reward_comparison(history: list[dict], path: Path) -> Path:

@@ -139,6 +139,7 @@ def _check_shapes(template: Any, state: Any, path: Path) -> None:
 def save_policy(run_dir: Path, actor_params: Any, meta: dict) -> None:
     """Write ``policy.msgpack`` (actor parameters) and ``policy.json`` (layout and provenance)."""
     run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
     atomic_write_bytes(run_dir / "policy.msgpack", serialization.to_bytes(jax.device_get(actor_params)))
     write_json(run_dir / "policy.json", {"format": POLICY_FORMAT, **meta})
 
@@ -181,18 +182,26 @@ class Policy:
     """A trained actor loaded from a run folder.
 
     Attributes:
-        params: the actor's parameters (a pytree).
-        hidden: hidden-layer widths.
-        obs_layout: the observation layout it was trained on.
+        params: the actor's variables (a pytree; with its observation statistics if it has them).
+        net: what the network is (``jaxuam.agents.networks.PolicyNet``).
         meta: the whole ``policy.json``.
         source: the folder it came from.
     """
 
     params: Any
-    hidden: tuple[int, ...]
-    obs_layout: str
+    net: Any
     meta: dict
     source: Path
+
+    @property
+    def hidden(self) -> tuple[int, ...]:
+        """Hidden-layer widths."""
+        return self.net.hidden
+
+    @property
+    def obs_layout(self) -> str:
+        """The observation layout it was trained on."""
+        return self.net.obs_layout
 
 
 def load_policy_dir(run_dir: Path, obs_layout: str | None = None) -> Policy:
@@ -201,9 +210,7 @@ def load_policy_dir(run_dir: Path, obs_layout: str | None = None) -> Policy:
     Raises ``RunError`` for a missing folder or file, a corrupt file, an unknown layout, or a
     layout (or size) other than ``obs_layout``'s (when given).
     """
-    import jax.numpy as jnp
-
-    from jaxuam.agents.networks import Actor
+    from jaxuam.agents.networks import PolicyNet
     from jaxuam.airspace.sensing import OBS_LAYOUTS
     from jaxuam.config import ACTION_SIZE
 
@@ -224,9 +231,9 @@ def load_policy_dir(run_dir: Path, obs_layout: str | None = None) -> Policy:
         raise RunError(f"policy of {run_dir} was trained on observation layout {layout!r}; this "
                        f"environment uses {obs_layout!r}")
     try:
-        hidden = tuple(int(w) for w in meta["hidden"])
+        net = PolicyNet.from_meta(meta)
     except (KeyError, TypeError, ValueError) as err:
-        raise RunError(f"{run_dir / 'policy.json'} has no valid 'hidden' layer list: {err}") from err
-    template = Actor(hidden=hidden).init(jax.random.PRNGKey(0), jnp.zeros((1, size)))
-    params, _ = load_policy(run_dir, template)
-    return Policy(params, hidden, layout, meta, run_dir)
+        raise RunError(f"{run_dir / 'policy.json'} does not describe a network ('hidden', "
+                       f"'encoder_features', 'obs_norm'): {err}") from err
+    params, _ = load_policy(run_dir, net.template())
+    return Policy(params, net, meta, run_dir)

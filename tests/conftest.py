@@ -281,13 +281,14 @@ def small_config(**changes):
 
     base = TrainConfig(
         stage="free", reward="dot", preset="default", n_envs=8, steps=600, chunk_steps=200,
-        learning_starts=2000, seeds=2, seed=0, eval_episodes=64, ddpg=small_ddpg(),
+        learning_starts=2000, seeds=2, seed=0, eval_episodes=64, eval_every=0,
+        ddpg=small_ddpg(),
     )
     return dataclasses.replace(base, **changes)
 
 
 SMALL_CLI_ARGS = ["--stage", "free", "--envs", "8", "--chunk-steps", "200", "--seeds", "2",
-                  "--eval-episodes", "64", "--no-progress"]
+                  "--eval-episodes", "64", "--eval-every", "0", "--no-progress"]
 """``train.py`` flags of ``small_config()`` (add ``--steps``; patch the default preset)."""
 
 
@@ -297,10 +298,10 @@ def patch_stage(monkeypatch, physics: dict | None = None, reward: dict | None = 
     Params are data, so the compiled programs stay the same; leaves keep their dtypes. Returns
     the patched ``make_stage``.
     """
-    import jaxuam.training.driver as driver
     import jaxuam.training.evaluate as evaluate
+    import jaxuam.training.mixture as mixture
 
-    original = driver.make_stage
+    original = mixture.make_stage
 
     def cast(tree, changes):
         return tree.replace(**{
@@ -313,7 +314,7 @@ def patch_stage(monkeypatch, physics: dict | None = None, reward: dict | None = 
             physics=cast(params.physics, physics or {}), reward=cast(params.reward, reward or {})
         )
 
-    monkeypatch.setattr(driver, "make_stage", patched)
+    monkeypatch.setattr(mixture, "make_stage", patched)
     monkeypatch.setattr(evaluate, "make_stage", patched)
     return patched
 

@@ -47,10 +47,13 @@ def _reference(hidden: tuple):
     ddpg = DDPG(cfg(hidden=hidden), OBS_SIZE)
 
     def ref(st, batch):
-        q = ddpg.critic.apply(st.critic, batch.obs, batch.action)
-        next_q = ddpg.critic.apply(st.target_critic, batch.next_obs,
+        def critic(tree):  # the single critic of a learner without twin critics
+            return jax.tree_util.tree_map(lambda x: x[0], tree)
+
+        q = ddpg.critic.apply(critic(st.critic), batch.obs, batch.action)
+        next_q = ddpg.critic.apply(critic(st.target_critic), batch.next_obs,
                                    ddpg.actor.apply(st.target_actor, batch.next_obs))
-        next_q_online = ddpg.critic.apply(st.critic, batch.next_obs,
+        next_q_online = ddpg.critic.apply(critic(st.critic), batch.next_obs,
                                           ddpg.actor.apply(st.actor, batch.next_obs))
         return q, next_q, next_q_online
 
@@ -221,19 +224,67 @@ def test_gaussian_exploration_is_clipped_and_epsilon_follows_its_schedule():
     ddpg = DDPG(cfg(noise_std=5.0), OBS_SIZE)
     st = init_state(0)
     obs = jnp.zeros((2000, OBS_SIZE))
-    a = jax.jit(ddpg.explore)(jax.random.PRNGKey(1), st.actor, obs, jnp.int32(0))
+    a = jax.jit(ddpg.explore)(jax.random.PRNGKey(1), st, obs, jnp.int32(0))
     assert float(jnp.max(jnp.abs(a))) <= 1.0 and float(jnp.std(a)) > 0.5
     eps = DDPG(cfg(exploration="epsilon", eps_start=1.0, eps_end=0.0, eps_decay_steps=100), OBS_SIZE)
     explore = jax.jit(eps.explore)
     greedy = jax.jit(eps.act)(st.actor, obs)
-    early = explore(jax.random.PRNGKey(2), st.actor, obs, jnp.int32(0))
-    late = explore(jax.random.PRNGKey(2), st.actor, obs, jnp.int32(1000))
+    early = explore(jax.random.PRNGKey(2), st, obs, jnp.int32(0))
+    late = explore(jax.random.PRNGKey(2), st, obs, jnp.int32(1000))
     assert float(jnp.mean(jnp.all(early == greedy, axis=-1))) < 0.01  # eps = 1: all random
     assert trees_equal(late, greedy)  # eps = 0 after the decay: all greedy
 
 
 @pytest.mark.parametrize("changes", [{"tau": 0.0}, {"tau": 1.5}, {"gamma": 1.0},
-                                     {"exploration": "boltzmann"}, {"batch_size": 0}])
+                                     {"exploration": "boltzmann"}, {"batch_size": 0},
+                                     {"n_step": 0}, {"policy_delay": 0}, {"twin_critics": 1},
+                                     {"target_noise": -0.1}, {"obs_norm": "yes"}])
 def test_invalid_config_raises(changes):
     with pytest.raises(ValueError):
         cfg(**changes)
+
+
+# ------------------------------------------------------------------------ TD3's switches ------
+
+def test_twin_critics_target_is_the_smaller_of_the_two():
+    ddpg, update = learner(twin_critics=True)
+    st = jax.jit(ddpg.init)(jax.random.PRNGKey(3))
+    assert jax.tree_util.tree_leaves(st.critic)[0].shape[0] == 2
+    batch = random_batch(4)
+    q2 = ddpg.q_values(st.target_critic, st.obs_stats, batch.next_obs,
+                       ddpg.act(st.target_actor, batch.next_obs))
+    assert not np.allclose(q2[0], q2[1])  # two independently initialised critics
+    target = ddpg._target(st, batch, jax.random.PRNGKey(0))
+    np.testing.assert_allclose(target, batch.reward + batch.discount * jnp.min(q2, axis=0),
+                               rtol=1e-5, atol=1e-5)
+
+
+def test_target_smoothing_noise_moves_the_target():
+    plain, _ = learner()
+    noisy, _ = learner(target_noise=0.5, target_noise_clip=0.1)
+    st = init_state(5)
+    batch = random_batch(6)
+    t0 = plain._target(st, batch, jax.random.PRNGKey(1))
+    t1 = noisy._target(st, batch, jax.random.PRNGKey(1))
+    assert not np.allclose(t0, t1)
+    # the same key gives the same noise: the target is a function of (state, batch, key)
+    np.testing.assert_array_equal(t1, noisy._target(st, batch, jax.random.PRNGKey(1)))
+
+
+def test_delayed_actor_moves_every_second_update():
+    ddpg, update = learner(policy_delay=2, tau=0.5)
+    st = init_state(7)
+    batch = random_batch(8)
+    one, _ = update(st, batch)
+    two, _ = update(one, batch)
+    assert trees_equal(one.actor, st.actor) and trees_equal(one.target_critic, st.target_critic)
+    assert not trees_equal(one.critic, st.critic)
+    assert not trees_equal(two.actor, one.actor) and not trees_equal(two.target_actor, st.target_actor)
+
+
+def test_layernorm_critic_has_norm_parameters_and_updates():
+    ddpg, update = learner(critic_layernorm=True)
+    st = jax.jit(ddpg.init)(jax.random.PRNGKey(9))
+    assert "LayerNorm_0" in st.critic["params"]
+    new, m = update(st, random_batch(10))
+    assert np.isfinite(float(m["critic_loss"])) and not trees_equal(new.critic, st.critic)

@@ -361,7 +361,7 @@ def test_the_sweep_and_evaluate_give_the_same_numbers_for_one_policy():
     (row,) = stats.cell_stats(spec, batch, out)
     valid = np.flatnonzero(batch.valid)
     params = with_counts(sweep_spec.base_params(spec), jnp.asarray(batch.counts[valid]))
-    evaluated = fly_policy(policy.params, policy.hidden, spec.limits, params,
+    evaluated = fly_policy(policy.params, policy.net, spec.limits, params,
                            jnp.asarray(batch.keys[valid]))
     for key in ("success", "collision", "collision_uav", "timeout", "los_events", "flight_hours",
                 "path_efficiency"):

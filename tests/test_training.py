@@ -29,7 +29,7 @@ from conftest import (
 
 import jaxuam.runio as runio
 import jaxuam.training.driver as driver
-from jaxuam.agents.networks import Actor
+from jaxuam.agents.networks import Actor, PolicyNet
 from jaxuam.agents.replay import init_buffer
 from jaxuam.airspace.state import ABSENT, ARRIVED
 from jaxuam.cli import InputError
@@ -37,11 +37,12 @@ from jaxuam.config import ACTION_SIZE, make_stage
 from jaxuam.rollout import make_rollout
 from jaxuam.runio import RunError, load_checkpoint, load_policy, save_checkpoint, save_policy
 from jaxuam.tally import OUTCOMES
+from jaxuam.training import mixture
 from jaxuam.training.config import TrainConfig
 from jaxuam.training.driver import TrainingDivergedError, buffer_bytes, train
 from jaxuam.training.evaluate import evaluate
-from jaxuam.training.lanes import stack_params
 from jaxuam.training.loop import make_train
+from jaxuam.training.mixture import single_group
 
 OBS_SIZE = make_stage("free")[0].obs_size
 
@@ -56,10 +57,11 @@ def _compilation_cache():
 @functools.cache
 def _template_shapes():
     cfg = small_config()
-    limits, params = make_stage(cfg.stage)
-    init, _ = make_train(cfg, limits)
+    groups = driver.build_groups(cfg)
+    init, _, _ = driver.make_program(cfg, groups)
     keys = jnp.zeros((cfg.seeds, 2), jnp.uint32)
-    return jax.eval_shape(jax.vmap(init), keys, stack_params([params] * cfg.seeds))
+    tables = tuple(g.table for g in groups)
+    return jax.eval_shape(jax.vmap(init, in_axes=(0, None)), keys, tables)
 
 
 def ts_template():
@@ -282,7 +284,8 @@ def test_same_seed_and_config_give_identical_runs(run_a, tmp_path):
         assert la["counts"] == lb["counts"] and la["mean_return"] == lb["mean_return"]
     # The two seeds of the run differ from each other (the comparison above is not vacuous).
     rows = read_metrics(out_a / "metrics.csv")
-    assert all(rows[i]["mean_return"] != rows[i + 1]["mean_return"] for i in range(0, 6, 2))
+    # (In chunk 1 no episode of either seed has ended yet: compare chunks 2 and 3.)
+    assert all(rows[i]["mean_return"] != rows[i + 1]["mean_return"] for i in range(2, 6, 2))
 
 
 def test_resume_after_a_crash_equals_the_uninterrupted_run(run_a, tmp_path, monkeypatch):
@@ -362,14 +365,14 @@ def test_short_run_learns_to_reach_the_destination(tmp_path, monkeypatch):
     summary = run(tmp_path, steps=30 * 200)
     trained = [lane["success_rate"] for lane in summary["lanes"]]
 
-    limits, params = driver.make_stage("free")  # the patched, easy stage
+    limits, params = mixture.make_stage("free")  # the patched, easy stage
     result = make_rollout(limits, RandomPilot())(jax.random.split(jax.random.PRNGKey(123), 256),
                                                  params)
     status = np.asarray(result.state.status)
     random_success = float((status == ARRIVED).sum() / (status != ABSENT).sum())
     untrained = evaluate(
-        jax.jit(Actor(hidden=(16, 16)).init)(jax.random.PRNGKey(0), jnp.zeros((1, OBS_SIZE))), (16, 16),
-        "free", 64, seed=10_000)["success_rate"]
+        jax.jit(Actor(hidden=(16, 16)).init)(jax.random.PRNGKey(0), jnp.zeros((1, OBS_SIZE))),
+        PolicyNet((16, 16)), "free", 64, seed=10_000)["success_rate"]
     assert random_success < 0.2 and untrained < 0.2, (random_success, untrained)
     for s in trained:
         assert s >= max(0.6, random_success + 0.4), (trained, random_success)
@@ -489,9 +492,10 @@ def test_multi_uav_training_stores_every_flying_uav_and_no_absent_slot():
     limits, params = make_stage("traffic", limits_overrides={"max_uavs": 4},
                                 scenario_overrides={"n_uavs": 3})
     cfg = small_config(n_envs=2, chunk_steps=20, learning_starts=10**6, seeds=1)
-    init, chunk = make_train(cfg, limits)
-    ts = jax.jit(init)(jax.random.PRNGKey(0), params)
-    ts, metrics = jax.jit(chunk)(ts, params)
+    init, chunk = make_train(cfg, (single_group(limits, params, cfg.n_envs),))
+    tables = (jax.tree_util.tree_map(lambda x: x[None], params),)
+    ts = jax.jit(init)(jax.random.PRNGKey(0), tables)
+    ts, metrics = jax.jit(chunk)(ts, tables)
     size = int(ts.buffer.size)
     # 2 airspaces x 3 UAVs x 20 steps, less the steps of UAVs that ended (and were reset) early.
     assert 0 < size <= 2 * 3 * 20

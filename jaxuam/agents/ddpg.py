@@ -1,8 +1,15 @@
-"""DDPG (paper, Method: steps 1-15): agent state, action selection and one gradient update.
+"""DDPG (paper, Method: steps 1-15) and TD3's fixes as switches: agent state, acting, one update.
 
-The critic minimises ``(r + discount * Q'(s', mu'(s')) - Q(s, a))^2`` (``discount`` is 0 on
-termination, gamma otherwise: time-outs bootstrap); the actor ascends ``Q(s, mu(s))``; the target
-networks follow ``theta' <- tau theta + (1 - tau) theta'`` (tau = 1: the targets are copies).
+The critic minimises ``(y - Q(s, a))^2`` with ``y = r + discount * Q'(s', mu'(s'))`` (``discount``
+is 0 on termination and gamma^m after m steps otherwise, m = 1 or the n-step return's length:
+time-outs bootstrap); the actor ascends ``Q(s, mu(s))``; the target networks follow
+``theta' <- tau theta + (1 - tau) theta'`` (tau = 1: the targets are copies).
+
+Switches (``DDPGConfig``; each is off in the paper's preset): running observation standardisation
+(``obs_norm``), LayerNorm in the critic (``critic_layernorm``), and TD3's three fixes (Fujimoto et
+al. 2018): clipped double-Q (``twin_critics``: ``y`` uses the smaller of two target critics),
+target-policy smoothing (``target_noise``: clipped Gaussian noise on ``mu'(s')``) and a delayed
+actor (``policy_delay``: the actor and the targets move once every that many critic updates).
 """
 
 from __future__ import annotations
@@ -16,7 +23,8 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from jaxuam.agents.networks import Actor, Critic
+from jaxuam.agents.networks import Actor, Critic, NetSpec
+from jaxuam.agents.normalizer import Stats, as_variables, init_stats, update_stats
 from jaxuam.agents.replay import Transition
 from jaxuam.config import ACTION_SIZE
 
@@ -37,6 +45,14 @@ class DDPGConfig:
         noise_std: std of the Gaussian action noise, in action units ([-1, 1]).
         eps_start, eps_end, eps_decay_steps: epsilon-greedy schedule (linear, in env steps).
         updates_per_step: gradient updates after every parallel environment step.
+        encoder_features: width of the set encoder of a layout with slot sets (radar).
+        obs_norm: standardise observations with running statistics.
+        critic_layernorm: LayerNorm after every hidden layer of the critic.
+        twin_critics: two critics, the target from the smaller (clipped double-Q).
+        target_noise: std of the target-policy smoothing noise (0: none), action units.
+        target_noise_clip: the smoothing noise is clipped to +-this.
+        policy_delay: critic updates per actor and target update (1: every update).
+        n_step: rewards summed before bootstrapping (1: one-step TD).
     """
 
     hidden: tuple[int, ...] = (300, 400)
@@ -53,14 +69,26 @@ class DDPGConfig:
     eps_end: float = 0.05
     eps_decay_steps: int = 10_000
     updates_per_step: int = 1
+    encoder_features: int = 64
+    obs_norm: bool = False
+    critic_layernorm: bool = False
+    twin_critics: bool = False
+    target_noise: float = 0.0
+    target_noise_clip: float = 0.5
+    policy_delay: int = 1
+    n_step: int = 1
 
     def __post_init__(self) -> None:
-        for name in ("batch_size", "buffer_size", "eps_decay_steps", "updates_per_step"):
+        for name in ("obs_norm", "critic_layernorm", "twin_critics"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name} must be true or false, got {getattr(self, name)!r}")
+        for name in ("batch_size", "buffer_size", "eps_decay_steps", "updates_per_step",
+                     "encoder_features", "policy_delay", "n_step"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
         for name in ("gamma", "tau", "lr_actor", "lr_critic", "max_grad_norm", "noise_std",
-                     "eps_start", "eps_end"):
+                     "eps_start", "eps_end", "target_noise", "target_noise_clip"):
             value = getattr(self, name)
             number = isinstance(value, (int, float)) and not isinstance(value, bool)
             if not number or not math.isfinite(value):
@@ -73,6 +101,13 @@ class DDPGConfig:
             raise ValueError(f"tau must be in (0, 1], got {self.tau}")
         if not 0.0 <= self.gamma < 1.0:
             raise ValueError(f"gamma must be in [0, 1), got {self.gamma}")
+        if self.target_noise < 0 or self.target_noise_clip < 0:
+            raise ValueError("target_noise and target_noise_clip must be >= 0")
+
+    @property
+    def n_critics(self) -> int:
+        """Critics trained side by side (2 with ``twin_critics``)."""
+        return 2 if self.twin_critics else 1
 
     def replace(self, **changes) -> DDPGConfig:
         """A copy with some fields changed."""
@@ -81,7 +116,11 @@ class DDPGConfig:
 
 @struct.dataclass
 class AgentState:
-    """Online and target parameters and optimiser states."""
+    """Online and target parameters, optimiser states, observation statistics, update count.
+
+    ``actor`` / ``target_actor`` are the actor's ``{"params": ...}``; ``critic`` /
+    ``target_critic`` stack ``n_critics`` critics' ``{"params": ...}`` on a leading axis.
+    """
 
     actor: dict
     critic: dict
@@ -89,6 +128,8 @@ class AgentState:
     target_critic: dict
     actor_opt: optax.OptState
     critic_opt: optax.OptState
+    obs_stats: Stats
+    updates: jax.Array
 
 
 def _optimizer(lr: float, max_grad_norm: float) -> optax.GradientTransformation:
@@ -97,12 +138,19 @@ def _optimizer(lr: float, max_grad_norm: float) -> optax.GradientTransformation:
 
 
 class DDPG:
-    """The learner: pure functions over ``AgentState`` for one ``DDPGConfig`` and observation size."""
+    """The learner: pure functions over ``AgentState`` for one config and observation spec.
 
-    def __init__(self, config: DDPGConfig, obs_size: int):
-        self.config, self.obs_size = config, obs_size
-        self.actor = Actor(hidden=config.hidden, action_dim=ACTION_SIZE)
-        self.critic = Critic(hidden=config.hidden)
+    ``spec`` is a ``NetSpec`` (``NetSpec.of(layout)``) or an observation size (a flat layout).
+    """
+
+    def __init__(self, config: DDPGConfig, spec: NetSpec | int):
+        self.config = config
+        self.spec = NetSpec.flat(spec) if isinstance(spec, int) else spec
+        self.obs_size = self.spec.size
+        self.actor = make_actor(config, self.spec)
+        self.critic = Critic(hidden=config.hidden, spec=self.spec,
+                             features=config.encoder_features, normalize=config.obs_norm,
+                             layernorm=config.critic_layernorm)
         self.actor_tx = _optimizer(config.lr_actor, config.max_grad_norm)
         self.critic_tx = _optimizer(config.lr_critic, config.max_grad_norm)
 
@@ -110,22 +158,43 @@ class DDPG:
         """Random online networks; targets start as copies (paper, step 3)."""
         k_a, k_c = jax.random.split(key)
         obs = jnp.zeros((1, self.obs_size))
-        actor = self.actor.init(k_a, obs)
-        critic = self.critic.init(k_c, obs, jnp.zeros((1, ACTION_SIZE)))
+        actor = {"params": self.actor.init(k_a, obs)["params"]}
+        keys = jax.random.split(k_c, self.config.n_critics)
+        critic = jax.vmap(
+            lambda k: {"params": self.critic.init(k, obs, jnp.zeros((1, ACTION_SIZE)))["params"]}
+        )(keys)
         return AgentState(
             actor=actor, critic=critic, target_actor=actor, target_critic=critic,
             actor_opt=self.actor_tx.init(actor), critic_opt=self.critic_tx.init(critic),
+            obs_stats=init_stats(self.spec), updates=jnp.zeros((), jnp.int32),
         )
 
-    def act(self, actor_params: dict, obs: jax.Array) -> jax.Array:
-        """Greedy action of the policy, in [-1, 1]."""
-        return self.actor.apply(actor_params, obs)
+    def _vars(self, params: dict, stats: Stats) -> dict:
+        return {**params, "obs_norm": as_variables(stats)} if self.config.obs_norm else params
 
-    def explore(self, key: jax.Array, actor_params: dict, obs: jax.Array,
+    def policy_variables(self, state: AgentState, actor: dict | None = None) -> dict:
+        """The actor's variables as a policy file stores them (with its observation statistics)."""
+        return self._vars(state.actor if actor is None else actor, state.obs_stats)
+
+    def act(self, actor_vars: dict, obs: jax.Array) -> jax.Array:
+        """Greedy action of the policy (``policy_variables``), in [-1, 1]."""
+        return self.actor.apply(actor_vars, obs)
+
+    def q_values(self, critic: dict, stats: Stats, obs: jax.Array, action: jax.Array) -> jax.Array:
+        """(n_critics, ...) Q of every critic of the stacked ``critic``."""
+        return jax.vmap(lambda c: self.critic.apply(self._vars(c, stats), obs, action))(critic)
+
+    def observe(self, state: AgentState, obs: jax.Array, valid: jax.Array) -> AgentState:
+        """Fold new observations (N, size) where ``valid`` into the running statistics."""
+        if not self.config.obs_norm:
+            return state
+        return state.replace(obs_stats=update_stats(state.obs_stats, obs, valid, self.spec))
+
+    def explore(self, key: jax.Array, state: AgentState, obs: jax.Array,
                 env_steps: jax.Array) -> jax.Array:
         """Exploratory action: Gaussian noise, or a uniform random action with probability eps."""
         cfg = self.config
-        greedy = self.act(actor_params, obs)
+        greedy = self.act(self.policy_variables(state), obs)
         k_noise, k_eps = jax.random.split(key)
         if cfg.exploration == "gaussian":
             noise = cfg.noise_std * jax.random.normal(k_noise, greedy.shape)
@@ -136,38 +205,77 @@ class DDPG:
         take_random = jax.random.uniform(k_eps, greedy.shape[:-1] + (1,)) < eps
         return jnp.where(take_random, random_action, greedy)
 
-    def update(self, state: AgentState, batch: Transition) -> tuple[AgentState, dict]:
-        """One critic and one actor gradient step, then the target update.
+    def _target(self, state: AgentState, batch: Transition, key: jax.Array) -> jax.Array:
+        """``y``: the (smallest, with twin critics) target Q of the (smoothed) target action."""
+        cfg, stats = self.config, state.obs_stats
+        next_a = self.actor.apply(self._vars(state.target_actor, stats), batch.next_obs)
+        if cfg.target_noise > 0:
+            noise = cfg.target_noise * jax.random.normal(key, next_a.shape)
+            clip = cfg.target_noise_clip
+            next_a = jnp.clip(next_a + jnp.clip(noise, -clip, clip), -1.0, 1.0)
+        next_q = jnp.min(self.q_values(state.target_critic, stats, batch.next_obs, next_a), axis=0)
+        return jax.lax.stop_gradient(batch.reward + batch.discount * next_q)
 
-        Returns (new state, metrics: critic_loss, actor_loss, q_mean).
+    def _critic_step(self, state: AgentState, batch: Transition, key: jax.Array):
+        target = self._target(state, batch, key)
+
+        def loss(critic):
+            q = self.q_values(critic, state.obs_stats, batch.obs, batch.action)
+            return jnp.sum(jnp.mean((q - target) ** 2, axis=-1)), q
+
+        (c_loss, q), grad = jax.value_and_grad(loss, has_aux=True)(state.critic)
+        upd, opt = self.critic_tx.update(grad, state.critic_opt, state.critic)
+        return optax.apply_updates(state.critic, upd), opt, c_loss, jnp.mean(q[0])
+
+    def _actor_step(self, state: AgentState, critic: dict, batch: Transition):
+        first = jax.tree_util.tree_map(lambda x: x[0], critic)
+
+        def loss(actor):
+            a = self.actor.apply(self._vars(actor, state.obs_stats), batch.obs)
+            return -jnp.mean(self.critic.apply(self._vars(first, state.obs_stats), batch.obs, a))
+
+        a_loss, grad = jax.value_and_grad(loss)(state.actor)
+        upd, opt = self.actor_tx.update(grad, state.actor_opt, state.actor)
+        return optax.apply_updates(state.actor, upd), opt, a_loss
+
+    def update(self, state: AgentState, batch: Transition,
+               key: jax.Array | None = None) -> tuple[AgentState, dict]:
+        """One critic step; every ``policy_delay``-th call also an actor step and the targets.
+
+        ``key`` draws the target-smoothing noise (needed when ``target_noise > 0``). Returns (new
+        state, metrics: critic_loss, actor_loss, q_mean).
         """
         cfg = self.config
-        next_a = self.actor.apply(state.target_actor, batch.next_obs)
-        next_q = self.critic.apply(state.target_critic, batch.next_obs, next_a)
-        target = jax.lax.stop_gradient(batch.reward + batch.discount * next_q)
+        key = jax.random.PRNGKey(0) if key is None else key
+        critic, critic_opt, c_loss, q_mean = self._critic_step(state, batch, key)
 
-        def critic_loss(critic_params):
-            q = self.critic.apply(critic_params, batch.obs, batch.action)
-            return jnp.mean((q - target) ** 2), q
+        def move_actor(_):
+            actor, actor_opt, a_loss = self._actor_step(state, critic, batch)
+            targets = (soft_update(state.target_actor, actor, cfg.tau),
+                       soft_update(state.target_critic, critic, cfg.tau))
+            return actor, actor_opt, targets, a_loss
 
-        (c_loss, q), c_grad = jax.value_and_grad(critic_loss, has_aux=True)(state.critic)
-        c_upd, critic_opt = self.critic_tx.update(c_grad, state.critic_opt, state.critic)
-        critic = optax.apply_updates(state.critic, c_upd)
+        def hold_actor(_):
+            return (state.actor, state.actor_opt, (state.target_actor, state.target_critic),
+                    jnp.zeros((), jnp.float32))
 
-        def actor_loss(actor_params):
-            a = self.actor.apply(actor_params, batch.obs)
-            return -jnp.mean(self.critic.apply(critic, batch.obs, a))
-
-        a_loss, a_grad = jax.value_and_grad(actor_loss)(state.actor)
-        a_upd, actor_opt = self.actor_tx.update(a_grad, state.actor_opt, state.actor)
-        actor = optax.apply_updates(state.actor, a_upd)
-        new = AgentState(
-            actor=actor, critic=critic,
-            target_actor=soft_update(state.target_actor, actor, cfg.tau),
-            target_critic=soft_update(state.target_critic, critic, cfg.tau),
-            actor_opt=actor_opt, critic_opt=critic_opt,
+        if cfg.policy_delay == 1:
+            actor, actor_opt, (t_actor, t_critic), a_loss = move_actor(None)
+        else:
+            actor, actor_opt, (t_actor, t_critic), a_loss = jax.lax.cond(
+                state.updates % cfg.policy_delay == cfg.policy_delay - 1,
+                move_actor, hold_actor, None)
+        new = state.replace(
+            actor=actor, critic=critic, target_actor=t_actor, target_critic=t_critic,
+            actor_opt=actor_opt, critic_opt=critic_opt, updates=state.updates + 1,
         )
-        return new, {"critic_loss": c_loss, "actor_loss": a_loss, "q_mean": jnp.mean(q)}
+        return new, {"critic_loss": c_loss, "actor_loss": a_loss, "q_mean": q_mean}
+
+
+def make_actor(config: DDPGConfig, spec: NetSpec) -> Actor:
+    """The actor network of ``config`` for observations of ``spec``."""
+    return Actor(hidden=config.hidden, action_dim=ACTION_SIZE, spec=spec,
+                 features=config.encoder_features, normalize=config.obs_norm)
 
 
 def soft_update(target: dict, online: dict, tau: float) -> dict:

@@ -162,13 +162,18 @@ class AutoResetEnv:
         return self.env.reset(key, params)
 
     def step(self, key: jax.Array, state: AirspaceState, action: jax.Array,
-             params: EnvParams) -> StepResult:
-        """Step, then reset (with ``key``) if no UAV is flying any more."""
+             params: EnvParams, reset_params: EnvParams | None = None) -> StepResult:
+        """Step, then reset (with ``key``) if no UAV is flying any more.
+
+        The new airspace is drawn with ``reset_params`` (default ``params``): a training mixture
+        draws its next kind of airspace there (``jaxuam.training.mixture``).
+        """
         key_step, key_reset = jax.random.split(key)
         obs, new_state, reward, terminated, truncated, info = self.env.step(
             key_step, state, action, params
         )
-        reset_obs, reset_state_ = self.env.reset(key_reset, params)
+        reset_params = params if reset_params is None else reset_params
+        reset_obs, reset_state_ = self.env.reset(key_reset, reset_params)
         done = new_state.done
         state_out = jax.tree_util.tree_map(
             lambda r, s: jnp.where(done, r, s), reset_state_, new_state

@@ -12,7 +12,7 @@ from typing import Any
 
 import jax
 
-from jaxuam.agents.networks import Actor
+from jaxuam.agents.networks import Actor, PolicyNet
 from jaxuam.airspace.state import AirspaceState
 from jaxuam.config import EnvParams
 from jaxuam.control.base import Entry, Memory, register
@@ -20,16 +20,20 @@ from jaxuam.control.base import Entry, Memory, register
 
 @dataclass(frozen=True)
 class PolicyController:
-    """A deterministic actor network ``obs -> action``; its parameters are the weights."""
+    """A deterministic actor network ``obs -> action``; its variables are the weights."""
 
-    hidden: tuple[int, ...]
-    obs_layout: str
+    net: PolicyNet
     name: str = "ddpg"
 
     @property
+    def obs_layout(self) -> str:
+        """The layout the network reads (the engine builds the observation in it)."""
+        return self.net.obs_layout
+
+    @property
     def actor(self) -> Actor:
-        """The flax module (its parameters come in as ``weights``)."""
-        return Actor(hidden=tuple(self.hidden))
+        """The flax module (its variables come in as ``weights``)."""
+        return self.net.module()
 
     def init(self, state: AirspaceState, params: EnvParams) -> Memory:
         """No memory."""
@@ -44,7 +48,7 @@ class PolicyController:
 
 
 def _build(policy) -> tuple[PolicyController, Any]:
-    return PolicyController(policy.hidden, policy.obs_layout), policy.params
+    return PolicyController(policy.net), policy.params
 
 
 register(Entry("ddpg", _build, "the trained DDPG actor network (the paper's method)",

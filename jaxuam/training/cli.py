@@ -11,9 +11,12 @@ import sys
 from pathlib import Path
 
 from jaxuam import cli
+from jaxuam.agents.ddpg import DDPGConfig
+from jaxuam.airspace.sensing import OBS_LAYOUTS
 from jaxuam.config import REWARD_KINDS, STAGES
 from jaxuam.training.config import TrainConfig
-from jaxuam.training.presets import PRESETS, STAGE_STEPS, TRAIN_STAGES
+from jaxuam.training.mixture import MIXTURES
+from jaxuam.training.presets import PRESET_LAYOUTS, PRESETS, STAGE_STEPS, TRAIN_STAGES
 
 PROG = "train.py"
 
@@ -37,6 +40,17 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--envs", type=int, default=d.n_envs, help="airspaces stepped in parallel per seed")
     p.add_argument("--seeds", type=int, default=d.seeds, help="seeds trained at once (lanes)")
     p.add_argument("--seed", type=int, default=d.seed, help="first seed")
+    p.add_argument("--obs-layout", default=None, choices=sorted(OBS_LAYOUTS),
+                   help="observation layout (default: the preset's: " + ", ".join(
+                       f"{k} {v}" for k, v in PRESET_LAYOUTS.items()) + ")")
+    p.add_argument("--ddpg", default=None, metavar="KEY=VALUE,...",
+                   help="change learner hyper-parameters of the preset, e.g. "
+                   "twin_critics=true,n_step=3 (fields of DDPGConfig)")
+    p.add_argument("--eval-every", type=int, default=d.eval_every,
+                   help="chunks between evaluations inside training (0: none); the best policy "
+                   "is kept (policy.*) beside the last (last/policy.*)")
+    p.add_argument("--eval-during", type=int, default=d.eval_during,
+                   help="episodes per stage (mixture cell) of those evaluations")
     p.add_argument("--updates-per-step", type=int, default=None,
                    help="gradient updates per parallel step (default: the preset's: " + ", ".join(
                        f"{k} {v.updates_per_step}" for k, v in PRESETS.items()) + ")")
@@ -64,9 +78,16 @@ def parser() -> argparse.ArgumentParser:
 
 def check_args(args: argparse.Namespace) -> None:
     """Refuse malformed arguments (``InputError``) before anything is built."""
-    if args.stage not in STAGES:
-        raise cli.InputError(f"unknown stage {args.stage!r}; choose one of {', '.join(STAGES)}")
-    for name in ("envs", "seeds", "chunk_steps", "eval_episodes", "steps", "updates_per_step"):
+    known = (*STAGES, *MIXTURES)
+    if args.stage not in known:
+        raise cli.InputError(f"unknown stage {args.stage!r}; choose one of {', '.join(known)}")
+    if args.evaluate and args.stage not in STAGES:
+        raise cli.InputError(f"--evaluate flies one stage ({', '.join(STAGES)}), not the mixture "
+                             f"{args.stage!r}")
+    if args.eval_every < 0:
+        raise cli.InputError("--eval-every must be >= 0")
+    for name in ("envs", "seeds", "chunk_steps", "eval_episodes", "eval_during", "steps",
+                 "updates_per_step"):
         value = getattr(args, name)
         if value is not None and value < 1:
             raise cli.InputError(f"--{name.replace('_', '-')} must be >= 1")
@@ -83,21 +104,62 @@ def check_args(args: argparse.Namespace) -> None:
     cli.check_seed(args.seed, args.seeds)  # the reward lanes of --compare-rewards share the seeds
 
 
+def ddpg_overrides(text: str | None) -> dict:
+    """``"twin_critics=true,n_step=3"`` -> ``{"twin_critics": True, "n_step": 3}`` (typed by field)."""
+    if not text:
+        return {}
+    fields = {f.name: f for f in DDPGConfig.__dataclass_fields__.values()}
+    out = {}
+    for item in text.split(","):
+        name, eq, value = (part.strip() for part in item.partition("="))
+        if not eq or name not in fields:
+            raise cli.InputError(f"--ddpg {item!r}: expected KEY=VALUE with KEY one of "
+                                 f"{', '.join(sorted(fields))}")
+        default = getattr(DDPGConfig(), name)
+        try:
+            if isinstance(default, bool):
+                if value.lower() not in ("true", "false", "1", "0"):
+                    raise ValueError(value)
+                out[name] = value.lower() in ("true", "1")
+            elif isinstance(default, tuple):
+                out[name] = tuple(int(w) for w in value.split("x"))
+            else:
+                out[name] = type(default)(value)
+        except ValueError as err:
+            raise cli.InputError(f"--ddpg {name}: cannot read {value!r} as "
+                                 f"{type(default).__name__} (tuples as 64x64)") from err
+    return out
+
+
 def config_from_args(args: argparse.Namespace, stage: str) -> TrainConfig:
     """The ``TrainConfig`` that ``train.py``'s arguments describe for ``stage``."""
     ddpg = PRESETS[args.preset]
     if args.updates_per_step is not None:
         ddpg = ddpg.replace(updates_per_step=args.updates_per_step)
-    return TrainConfig.for_stage(
-        stage, steps=args.steps, reward=args.reward, preset=args.preset, n_envs=args.envs,
-        chunk_steps=args.chunk_steps, learning_starts=min(TrainConfig.learning_starts, ddpg.buffer_size),
-        seeds=args.seeds, seed=args.seed, eval_episodes=args.eval_episodes, ddpg=ddpg,
-    )
+    try:
+        ddpg = ddpg.replace(**ddpg_overrides(args.ddpg))
+        return TrainConfig.for_stage(
+            stage, steps=args.steps, reward=args.reward, preset=args.preset, n_envs=args.envs,
+            chunk_steps=args.chunk_steps,
+            learning_starts=min(TrainConfig.learning_starts, ddpg.buffer_size),
+            seeds=args.seeds, seed=args.seed, eval_episodes=args.eval_episodes,
+            obs_layout=args.obs_layout, eval_every=args.eval_every,
+            eval_during=args.eval_during, ddpg=ddpg,
+        )
+    except ValueError as err:
+        raise cli.InputError(str(err)) from err
 
 
 def print_summary(summary: dict, log=print) -> None:
     """One line per lane of a run's final evaluation."""
     for lane in summary["lanes"]:
+        if "stages" in lane:
+            log(f"  seed {lane['seed']} ({lane['reward']}): mean success "
+                f"{lane['success_rate']:.1%} over {len(lane['stages'])} stages")
+            for stage, result in lane["stages"].items():
+                print_summary({"lanes": [{**result, "seed": stage, "reward": lane["reward"]}]},
+                              log)
+            continue
         lo, hi = lane["success_ci95"]
         r = lane["rates"]
         log(f"  seed {lane['seed']} ({lane['reward']}): success {lane['success_rate']:.1%} "
@@ -124,8 +186,8 @@ def run_evaluate(args: argparse.Namespace) -> int:
     cli.check_fits(f"evaluating {args.eval_episodes:,} episodes", need, seconds, args.accept_long_run)
     folder = cli.OutputFolder(out, (name,))
     folder.claim(overwrite=args.overwrite)
-    result = evaluate(policy.params, policy.hidden, args.stage, args.eval_episodes, seed=args.seed,
-                      reward=args.reward, obs_layout=policy.obs_layout)
+    result = evaluate(policy.params, policy.net, args.stage, args.eval_episodes, seed=args.seed,
+                      reward=args.reward)
     result["policy"] = str(run)
     lo, hi = result["success_ci95"]
     print(f"{run} on {args.stage}: success {result['success_rate']:.1%} [95% CI {lo:.1%}, {hi:.1%}] "

@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 
 from jaxuam.agents.ddpg import DDPGConfig
 from jaxuam.config import REWARD_KINDS
-from jaxuam.training.presets import PRESETS, STAGE_STEPS, TRAIN_STAGES
+from jaxuam.training.presets import PRESET_LAYOUTS, PRESETS, STAGE_STEPS, TRAIN_STAGES
 
 
 @dataclass(frozen=True)
@@ -15,7 +15,7 @@ class TrainConfig:
     """One training run (all static). Its defaults are ``train.py``'s.
 
     Attributes:
-        stage: stage preset to train on (``presets.TRAIN_STAGES``).
+        stage: stage preset or mixture to train on (``presets.TRAIN_STAGES``).
         reward: destination term, "dot" (Eq. 7) or "distance" (Eq. 6).
         preset: "default" or "paper" (the learner's hyper-parameters, ``PRESETS``).
         n_envs: airspaces stepped in parallel per seed.
@@ -23,7 +23,12 @@ class TrainConfig:
         chunk_steps: parallel steps per jitted chunk (one log row and checkpoint each).
         learning_starts: transitions in the buffer before updates begin.
         seeds: seeds trained at once (lanes); ``seed`` is the first.
-        eval_episodes: greedy evaluation episodes per seed at the end.
+        eval_episodes: greedy evaluation episodes per seed at the end (per stage of a mixture).
+        obs_layout: observation layout (``jaxuam.airspace.sensing.OBS_LAYOUTS``; from ``preset``
+            unless given, ``presets.PRESET_LAYOUTS``).
+        eval_every: chunks between two evaluations inside the training program (0: none); the
+            best-scoring policy is kept beside the last (``training.inloop_eval``).
+        eval_during: episodes per cell of those evaluations.
         ddpg: learner hyper-parameters (from ``preset`` unless given).
     """
 
@@ -37,17 +42,29 @@ class TrainConfig:
     seeds: int = 1
     seed: int = 0
     eval_episodes: int = 1000
+    obs_layout: str = PRESET_LAYOUTS["default"]
+    eval_every: int = 4
+    eval_during: int = 32
     ddpg: DDPGConfig = field(default_factory=lambda: PRESETS["default"])
 
     def __post_init__(self) -> None:
-        choices = {"stage": TRAIN_STAGES, "reward": tuple(REWARD_KINDS), "preset": tuple(PRESETS)}
+        from jaxuam.training.mixture import MIXTURES
+
+        stages = TRAIN_STAGES + tuple(m for m in MIXTURES if m not in TRAIN_STAGES)
+        choices = {"stage": stages, "reward": tuple(REWARD_KINDS), "preset": tuple(PRESETS)}
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:
                 raise ValueError(f"{name} must be one of {', '.join(allowed)}, got "
                                  f"{getattr(self, name)!r}")
-        for name in ("n_envs", "steps", "chunk_steps", "seeds", "eval_episodes"):
+        for name in ("n_envs", "steps", "chunk_steps", "seeds", "eval_episodes", "eval_during"):
             _check_int(name, getattr(self, name), 1)
         _check_int("learning_starts", self.learning_starts, 0)
+        _check_int("eval_every", self.eval_every, 0)
+        from jaxuam.airspace.sensing import OBS_LAYOUTS
+
+        if self.obs_layout not in OBS_LAYOUTS:
+            raise ValueError(f"obs_layout must be one of {', '.join(OBS_LAYOUTS)}, got "
+                             f"{self.obs_layout!r}")
         _check_int("seed", self.seed, 0)
         if not isinstance(self.ddpg, DDPGConfig):
             raise ValueError(f"ddpg must be a DDPGConfig, got {type(self.ddpg).__name__}")
@@ -56,11 +73,14 @@ class TrainConfig:
     def for_stage(stage: str, steps: int | None = None, **fields) -> TrainConfig:
         """A config for ``stage`` with its default budget (``STAGE_STEPS``) unless ``steps``.
 
-        ``preset`` picks ``ddpg`` unless given; a chunk is never longer than the run.
+        ``preset`` picks ``ddpg`` and ``obs_layout`` unless given; a chunk is never longer than
+        the run.
         """
         steps = STAGE_STEPS.get(stage, 1) if steps is None else steps
         preset = fields.get("preset", TrainConfig.preset)
         fields.setdefault("ddpg", PRESETS.get(preset, PRESETS["default"]))
+        if fields.get("obs_layout") is None:
+            fields["obs_layout"] = PRESET_LAYOUTS.get(preset, PRESET_LAYOUTS["default"])
         chunk = min(fields.pop("chunk_steps", TrainConfig.chunk_steps), steps)
         return TrainConfig(stage=stage, steps=steps, chunk_steps=chunk, **fields)
 

@@ -17,7 +17,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxuam.agents.ddpg import AgentState
+from jaxuam.agents.ddpg import DDPG, AgentState
+from jaxuam.agents.networks import NetSpec, PolicyNet
+from jaxuam.airspace.sensing import OBS_LAYOUTS
 from jaxuam.cli import (
     MEMORY_SHARE,
     InputError,
@@ -27,7 +29,7 @@ from jaxuam.cli import (
     check_fits,
     format_duration,
 )
-from jaxuam.config import ACTION_SIZE, EnvLimits, make_stage
+from jaxuam.config import ACTION_SIZE, EnvLimits
 from jaxuam.plots import TRAINING_FIGURES
 from jaxuam.runio import (
     RunError,
@@ -42,10 +44,16 @@ from jaxuam.tally import OUTCOMES
 from jaxuam.training.config import TrainConfig
 from jaxuam.training.evaluate import estimate as evaluate_estimate
 from jaxuam.training.evaluate import evaluate
-from jaxuam.training.lanes import lane_mesh, lanes_of, per_lane, stack_params
+from jaxuam.training.inloop_eval import EvalSet, make_eval_set
+from jaxuam.training.lanes import lane_mesh, lanes_of, per_lane
 from jaxuam.training.loop import TrainState, make_train
+from jaxuam.training.mixture import BuiltGroup, build, mixture_of
+
+LAST_POLICY_DIR = "last"
+"""Sub-folder of a run with the policy at the end of training (the run folder's own is the best)."""
 
 RUN_FILES = ("config.json", "metrics.csv", "checkpoint.msgpack", "policy.msgpack", "policy.json",
+             f"{LAST_POLICY_DIR}/policy.msgpack", f"{LAST_POLICY_DIR}/policy.json",
              "eval.json", *TRAINING_FIGURES)
 """The files a training run writes."""
 
@@ -67,45 +75,93 @@ def buffer_bytes(config: TrainConfig, n_lanes: int, obs_size: int) -> int:
     return config.ddpg.buffer_size * per_transition * n_lanes
 
 
-def estimate(config: TrainConfig, limits: EnvLimits, n_lanes: int) -> tuple[float, float]:
-    """(bytes of memory, seconds) a run will take, its final evaluation included, from its shapes."""
-    u = limits.max_uavs
-    k = u + limits.max_static + limits.max_dynamic + limits.max_ppz
-    env_bytes = n_lanes * config.n_envs * u * (k * 48 + 8 * limits.obs_size)
-    eval_bytes, eval_s = evaluate_estimate(config.stage, config.eval_episodes)
-    need = buffer_bytes(config, n_lanes, limits.obs_size) + env_bytes + eval_bytes
+def update_macs(config: TrainConfig, obs_size: int) -> float:
+    """Multiply-adds of one forward pass of actor and critics for one transition (approximate).
+
+    The set encoder adds its two layers per slot.
+    """
     d = config.ddpg
-    widths = (limits.obs_size, *d.hidden)
+    widths = (obs_size, *d.hidden)
     layers = sum(a * b for a, b in zip(widths[:-1], widths[1:], strict=True))
-    macs = 2 * layers + d.hidden[-1] * (ACTION_SIZE + 1)  # actor and critic
-    update_s = 10 * d.batch_size * macs / UPDATE_FLOP_RATE
-    step_s = config.n_envs * u * UAV_STEP_S * (1 + k / 10) + d.updates_per_step * update_s
+    spec = NetSpec.of(OBS_LAYOUTS[config.obs_layout])
+    f = d.encoder_features
+    encoder = sum(k * (w * f + f * f) for _, k, w, _ in spec.sets)
+    return (1 + d.n_critics) * (layers + encoder) + d.hidden[-1] * (ACTION_SIZE + 1)
+
+
+def estimate(config: TrainConfig, groups: tuple[BuiltGroup, ...],
+             n_lanes: int) -> tuple[float, float]:
+    """(bytes of memory, seconds) a run will take, its final evaluation included, from its shapes."""
+    obs_size = groups[0].limits.obs_size
+    env_bytes, step_s = 0.0, 0.0
+    for g in groups:
+        lim = g.limits
+        u, k = lim.max_uavs, lim.max_uavs + lim.max_static + lim.max_dynamic + lim.max_ppz
+        env_bytes += n_lanes * g.n_envs * u * (k * 48 + 8 * obs_size)
+        step_s += g.n_envs * u * UAV_STEP_S * (1 + k / 10)
+    eval_bytes, eval_s = 0.0, 0.0
+    for stage in mixture_of(config.stage).eval_stages:
+        b, t = evaluate_estimate(stage, config.eval_episodes)
+        eval_bytes, eval_s = max(eval_bytes, b), eval_s + t
+    need = buffer_bytes(config, n_lanes, obs_size) + env_bytes + eval_bytes
+    d = config.ddpg
+    update_s = 10 * d.batch_size * update_macs(config, obs_size) / UPDATE_FLOP_RATE
+    step_s += d.updates_per_step * update_s
     return need, config.steps * n_lanes * step_s + n_lanes * eval_s
 
 
 @dataclass
 class Setup:
-    """What a run's chunks need: lanes, limits, params per lane, the jitted functions."""
+    """What a run's chunks need: lanes, groups, params tables per lane, the jitted functions."""
 
+    config: TrainConfig
     lanes: list[dict]
-    limits: EnvLimits
+    groups: tuple[BuiltGroup, ...]
+    evals: EvalSet | None
     lane_params: Any
     sharding: Any
     init: Any
     chunk: Any
     n_chunks: int
 
+    @property
+    def limits(self) -> EnvLimits:
+        """The first group's limits (its layout is every group's)."""
+        return self.groups[0].limits
+
+
+def policy_net(config: TrainConfig) -> PolicyNet:
+    """The actor network a run of ``config`` trains."""
+    d = config.ddpg
+    return PolicyNet(tuple(d.hidden), config.obs_layout, d.encoder_features, d.obs_norm)
+
+
+def build_groups(config: TrainConfig, reward: str | None = None) -> tuple[BuiltGroup, ...]:
+    """The airspace groups of ``config`` (``training.mixture``) with ``reward``'s destination term."""
+    return build(config.stage, config.obs_layout, config.n_envs, reward or config.reward)
+
+
+def make_program(config: TrainConfig, groups: tuple[BuiltGroup, ...]):
+    """``(init, chunk, evals)`` of ``config``: the loop of one lane and its in-loop evaluation."""
+    n_chunks = math.ceil(config.steps / config.chunk_steps)
+    evals = None
+    if config.eval_every > 0:
+        evals = make_eval_set(groups, policy_net(config), config.eval_during, config.seed, n_chunks)
+    init, chunk = make_train(config, groups, evals)
+    return init, chunk, evals
+
 
 def setup(config: TrainConfig, rewards: list[str]) -> Setup:
-    """Lanes, limits and the jitted ``init`` and ``chunk`` of every lane, sharded over devices."""
+    """Lanes, groups and the jitted ``init`` and ``chunk`` of every lane, sharded over devices."""
     lanes = lanes_of(config.seed, config.seeds, rewards)
-    limits, _ = make_stage(config.stage, reward=config.reward)
-    lane_params = stack_params([make_stage(config.stage, reward=lane["reward"])[1] for lane in lanes])
-    init, chunk = make_train(config, limits)
+    groups = build_groups(config)
+    tables = [tuple(g.table for g in build_groups(config, lane["reward"])) for lane in lanes]
+    lane_params = jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *tables)
+    init, chunk, evals = make_program(config, groups)
     sharding = lane_mesh(len(lanes))
     return Setup(
-        lanes=lanes, limits=limits, lane_params=jax.device_put(lane_params, sharding),
-        sharding=sharding,
+        config=config, lanes=lanes, groups=groups, evals=evals,
+        lane_params=jax.device_put(lane_params, sharding), sharding=sharding,
         init=jax.jit(per_lane(init, sharding), out_shardings=sharding),
         chunk=jax.jit(per_lane(chunk, sharding), out_shardings=(sharding, sharding),
                       donate_argnums=0),
@@ -141,6 +197,8 @@ def chunk_rows(metrics: dict, chunk_index: int, config: TrainConfig, lanes: list
             "q_mean": m["q_mean"] / upd,
             "updates": int(m["updates"]),
             "steps_per_s": steps_per_s,
+            # In-loop evaluation (blank in chunks without one).
+            **{k: (v if v >= 0 else "") for k, v in m.items() if k.startswith("eval_")},
         })
     return rows
 
@@ -163,8 +221,11 @@ def start(config: TrainConfig, s: Setup, out_dir: Path, resume: bool, init_from:
 
 
 def run_chunks(s: Setup, config: TrainConfig, ts: TrainState, history: list[dict], start_chunk: int,
-               out_dir: Path, bar: Progress) -> TrainState:
-    """Train from chunk ``start_chunk`` to the end, checkpointing after every chunk."""
+               out_dir: Path, bar: Progress, should_stop=None) -> TrainState:
+    """Train from chunk ``start_chunk`` to the end, checkpointing after every chunk.
+
+    ``should_stop()``, when given, is asked after every chunk; true ends the training there.
+    """
     ckpt = out_dir / "checkpoint.msgpack"
     bar.phase(f"training {config.stage}")
     for c in range(start_chunk, s.n_chunks):
@@ -188,40 +249,72 @@ def run_chunks(s: Setup, config: TrainConfig, ts: TrainState, history: list[dict
         succ = float(np.mean([r["success_rate"] for r in rows]))
         bar.update(c + 1 - start_chunk, s.n_chunks - start_chunk,
                    f"chunk {c + 1}/{s.n_chunks}, success {succ:.1%}, {rate:,.0f} env-steps/s")
+        if should_stop is not None and should_stop():
+            break
     bar.close()
     return ts
 
 
 def policy_meta(config: TrainConfig, limits: EnvLimits, lane: int, lanes: list[dict],
-                success: float) -> dict:
-    """``policy.json`` of the best lane: the layout it expects and how it was made."""
+                success: float, which: str = "best") -> dict:
+    """``policy.json`` of a lane's policy: the network, the layout it expects, how it was made.
+
+    ``which``: ``"best"`` (the best in-loop evaluation) or ``"last"`` (the end of training).
+    """
     layout = limits.layout
     return {
-        "obs_layout": layout.name, "obs_size": layout.size, "obs_fields": layout.describe(),
+        **policy_net(config).meta(),
+        "obs_size": layout.size, "obs_fields": layout.describe(),
         "action_size": ACTION_SIZE,
         "action_layout": "(ax, ay) in [-1, 1], scaled by the environment to +-0.3 g",
-        "hidden": list(config.ddpg.hidden), "stage": config.stage, "lane": lane, **lanes[lane],
+        "stage": config.stage, "lane": lane, **lanes[lane], "which": which,
         "eval_success_rate": success,
     }
 
 
+def lane_policies(s: Setup, ts: TrainState) -> list[dict]:
+    """Per lane ``{"best", "last", "best_score"}``: its kept and its final actor variables.
+
+    Without in-loop evaluation (or before the first) the best is the last.
+    """
+    learner_vars = jax.device_get(ts.best)
+    score = np.asarray(jax.device_get(ts.best_score))
+    agent = jax.device_get(ts.agent)
+    out = []
+    for i in range(len(s.lanes)):
+        take = lambda tree, i=i: jax.tree_util.tree_map(lambda x: x[i], tree)  # noqa: E731
+        last = take(DDPG(s.config.ddpg, NetSpec.of(s.limits.layout)).policy_variables(agent))
+        best = take(learner_vars) if score[i] >= 0 else last
+        out.append({"best": best, "last": last, "best_score": float(score[i])})
+    return out
+
+
+def _evaluate_lane(config: TrainConfig, policy: dict, lane: dict) -> dict:
+    """The final greedy evaluation of one lane's policy on every evaluation stage."""
+    net = policy_net(config)
+    by_stage = {stage: evaluate(policy, net, stage, config.eval_episodes,
+                                seed=10_000 + lane["seed"], reward=lane["reward"])
+                for stage in mixture_of(config.stage).eval_stages}
+    rates = [r["success_rate"] for r in by_stage.values()]
+    if len(by_stage) == 1:
+        return {**lane, **next(iter(by_stage.values()))}
+    return {**lane, "success_rate": float(np.mean(rates)), "stages": by_stage}
+
+
 def finish(config: TrainConfig, s: Setup, ts: TrainState, history: list[dict], out_dir: Path,
            train_wall_s: float) -> dict:
-    """Evaluate every lane greedily, keep the best lane's policy, write eval.json and the curves."""
+    """Evaluate every lane's best policy, keep the best lane's (and its last), write eval.json."""
     from jaxuam.plots import plot_training
 
-    agent = jax.device_get(ts.agent)
-    evals = []
     t0 = time.perf_counter()
-    for i, lane in enumerate(s.lanes):
-        actor_i = jax.tree_util.tree_map(lambda x, i=i: x[i], agent.actor)
-        evals.append({**lane, **evaluate(actor_i, config.ddpg.hidden, config.stage,
-                                        config.eval_episodes, seed=10_000 + lane["seed"],
-                                        reward=lane["reward"], obs_layout=s.limits.obs_layout)})
+    policies = lane_policies(s, ts)
+    evals = [{**_evaluate_lane(config, p["best"], lane), "in_loop_best_score": p["best_score"]}
+             for p, lane in zip(policies, s.lanes, strict=True)]
     best = int(np.argmax([e["success_rate"] for e in evals]))
-    best_actor = jax.tree_util.tree_map(lambda x: x[best], agent.actor)
-    save_policy(out_dir, best_actor,
+    save_policy(out_dir, policies[best]["best"],
                 policy_meta(config, s.limits, best, s.lanes, evals[best]["success_rate"]))
+    save_policy(out_dir / LAST_POLICY_DIR, policies[best]["last"],
+                policy_meta(config, s.limits, best, s.lanes, -1.0, which="last"))
     rates = np.array([e["success_rate"] for e in evals])
     summary = {
         "stage": config.stage, "lanes": evals, "best_lane": best,
@@ -248,10 +341,11 @@ def train(config: TrainConfig, out_dir: Path, *, init_from: Path | None = None,
     """
     out_dir = Path(out_dir)
     rewards = rewards or [config.reward]
-    limits, _ = make_stage(config.stage, reward=config.reward)
+    groups = build_groups(config)
     n_lanes = config.seeds * len(rewards)
-    need, seconds = estimate(config, limits, n_lanes)
-    buffers, have = buffer_bytes(config, n_lanes, limits.obs_size), available_memory_bytes()
+    need, seconds = estimate(config, groups, n_lanes)
+    obs_size = groups[0].limits.obs_size
+    buffers, have = buffer_bytes(config, n_lanes, obs_size), available_memory_bytes()
     if buffers > MEMORY_SHARE * have:
         raise InputError(
             f"the replay buffers need {buffers / 2**30:.1f} GiB ({n_lanes} x "
@@ -292,11 +386,9 @@ def check_transfer_source(src: Path, config: TrainConfig) -> tuple[TrainConfig, 
         raise RunError(
             f"{src} has networks {src_cfg.ddpg.hidden}, this run {config.ddpg.hidden}: cannot transfer"
         )
-    src_limits, _ = make_stage(src_cfg.stage)
-    limits, _ = make_stage(config.stage)
-    if src_limits.obs_layout != limits.obs_layout:
-        raise RunError(f"{src} observes layout {src_limits.obs_layout!r}, this run "
-                       f"{limits.obs_layout!r}: cannot transfer")
+    if policy_net(src_cfg) != policy_net(config):
+        raise RunError(f"{src} trains the network {policy_net(src_cfg)}, this run "
+                       f"{policy_net(config)}: cannot transfer")
     rewards = read_json(src / "config.json").get("rewards") or [src_cfg.reward]
     return src_cfg, src_cfg.seeds * len(rewards)
 
@@ -304,13 +396,14 @@ def check_transfer_source(src: Path, config: TrainConfig) -> tuple[TrainConfig, 
 def transfer_agent(src: Path, ts: TrainState, config: TrainConfig, sharding) -> AgentState:
     """The final agent of run ``src`` for every lane of ``ts`` (paper: transfer learning)."""
     src_cfg, n_src = check_transfer_source(src, config)
-    src_limits, src_params = make_stage(src_cfg.stage, reward=src_cfg.reward)
-    src_init, _ = make_train(src_cfg, src_limits)
+    src_groups = build_groups(src_cfg)
+    src_init, _, _ = make_program(src_cfg, src_groups)
     template = jax.eval_shape(jax.vmap(src_init, in_axes=(0, None)),
-                              jnp.zeros((n_src, 2), jnp.uint32), src_params)
+                              jnp.zeros((n_src, 2), jnp.uint32),
+                              tuple(g.table for g in src_groups))
     template = jax.tree_util.tree_map(lambda s: np.zeros(s.shape, s.dtype), template)
     src_ts, _ = load_checkpoint(src / "checkpoint.msgpack", template)
-    idx = np.arange(ts.obs.shape[0]) % n_src
+    idx = np.arange(ts.env_steps.shape[0]) % n_src
     agent = jax.tree_util.tree_map(lambda x: np.asarray(x)[idx], src_ts.agent)
     return jax.device_put(agent, sharding)
 

@@ -11,6 +11,7 @@ from typing import Any
 
 import jax
 
+from jaxuam.agents.networks import PolicyNet
 from jaxuam.config import EnvLimits, EnvParams, make_stage
 from jaxuam.control.policy import PolicyController
 from jaxuam.rollout import estimate as rollout_estimate
@@ -24,10 +25,16 @@ def _runner(limits: EnvLimits, controller: PolicyController):
     return make_rollout(limits, controller)
 
 
-def fly_policy(actor_params: Any, hidden: tuple[int, ...], limits: EnvLimits, params: EnvParams,
+def fly_policy(actor_params: Any, net: PolicyNet, limits: EnvLimits, params: EnvParams,
                keys: jax.Array) -> dict:
-    """The greedy policy in the airspaces drawn from ``keys``: the ``tally`` of their outcomes."""
-    rollout = _runner(limits, PolicyController(tuple(hidden), limits.obs_layout))
+    """The greedy policy in the airspaces drawn from ``keys``: the ``tally`` of their outcomes.
+
+    ``limits`` must use the policy's layout ``net.obs_layout``.
+    """
+    if limits.obs_layout != net.obs_layout:
+        raise ValueError(f"the policy reads layout {net.obs_layout!r}, the limits give "
+                         f"{limits.obs_layout!r}")
+    rollout = _runner(limits, PolicyController(net))
     return tally_flown(rollout(keys, params, actor_params), params)
 
 
@@ -37,20 +44,19 @@ def estimate(stage: str, episodes: int) -> tuple[float, float]:
     return rollout_estimate(limits, episodes, episodes)
 
 
-def evaluate(actor_params: Any, hidden: tuple[int, ...], stage: str, episodes: int = 1000,
-             seed: int = 0, reward: str = "dot", obs_layout: str | None = None) -> dict:
+def evaluate(actor_params: Any, net: PolicyNet, stage: str, episodes: int = 1000,
+             seed: int = 0, reward: str = "dot") -> dict:
     """Greedy policy on ``episodes`` fresh airspaces of ``stage``: outcome shares and a 95% CI.
 
-    The policy sees observations in ``obs_layout``, the layout it was trained on (``None``: the
-    stage's own).
+    The policy sees observations in its own layout ``net.obs_layout``.
 
     Returns a JSON-ready dict: per-outcome ``counts`` and ``rates``, ``success_rate`` with its
     Wilson 95% interval ``success_ci95``, the mean episode return, and the whole ``tally``.
     """
-    overrides = {} if obs_layout is None else {"obs_layout": obs_layout}
-    limits, params = make_stage(stage, reward=reward, limits_overrides=overrides)
+    limits, params = make_stage(stage, reward=reward,
+                                limits_overrides={"obs_layout": net.obs_layout})
     keys = jax.random.split(jax.random.PRNGKey(seed), episodes)
-    row = fly_policy(actor_params, hidden, limits, params, keys)
+    row = fly_policy(actor_params, net, limits, params, keys)
     n = row["uav_flights"]
     counts = outcome_counts(row)
     return {

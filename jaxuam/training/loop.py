@@ -1,10 +1,14 @@
 """The jitted training loop of one lane (PureJaxRL's ``make_train`` shape).
 
-``make_train`` returns two pure functions: ``init(key, params)`` and ``chunk(state, params)``, a
-``lax.scan`` of ``chunk_steps`` iterations. One iteration: exploration, the auto-resetting
-environment step of ``n_envs`` airspaces, replay writes (every flying UAV is one transition),
+``make_train`` returns two pure functions: ``init(key, tables)`` and ``chunk(state, tables)``, a
+``lax.scan`` of ``chunk_steps`` iterations followed, every ``eval_every`` chunks, by a greedy
+evaluation inside the same program. One iteration: exploration, the auto-resetting step of every
+group's airspaces (a resetting airspace draws its next cell of the mixture, ``training.mixture``),
+replay writes (every flying UAV is one transition, n-step with ``n_step > 1``),
 ``updates_per_step`` sampled gradient updates once the buffer holds ``learning_starts``
 transitions, and the metric sums of ``METRIC_KEYS``. Time-outs bootstrap, events do not.
+
+``tables`` holds one stacked params table per group (the lane's reward kind in it).
 """
 
 from __future__ import annotations
@@ -14,11 +18,15 @@ import jax.numpy as jnp
 from flax import struct
 
 from jaxuam.agents.ddpg import DDPG, AgentState
+from jaxuam.agents.networks import NetSpec
+from jaxuam.agents.nstep import Window, init_window, push
 from jaxuam.agents.replay import ReplayBuffer, Transition, add, init_buffer, sample
 from jaxuam.airspace.env import AirspaceEnv, AutoResetEnv
 from jaxuam.airspace.state import AirspaceState
-from jaxuam.config import ACTION_SIZE, EnvLimits, EnvParams
+from jaxuam.config import ACTION_SIZE
 from jaxuam.training.config import TrainConfig
+from jaxuam.training.inloop_eval import EvalSet, evaluate_greedy
+from jaxuam.training.mixture import BuiltGroup, draw_rows, pick
 
 METRIC_KEYS = (
     "episodes", "arrived", "collided", "entered_ppz", "exited", "timed_out", "return_sum",
@@ -28,16 +36,31 @@ METRIC_KEYS = (
 
 
 @struct.dataclass
-class TrainState:
-    """Everything a run needs to continue: one pytree per lane."""
+class GroupState:
+    """One group's airspaces: their states, observations and running returns."""
 
-    agent: AgentState
-    buffer: ReplayBuffer
     env_state: AirspaceState
     obs: jax.Array
     ep_return: jax.Array
+
+
+@struct.dataclass
+class TrainState:
+    """Everything a run needs to continue: one pytree per lane.
+
+    ``best`` is the policy (actor variables) with the best in-loop evaluation so far and
+    ``best_score`` its score (-1 before the first evaluation); ``chunks`` counts chunks done.
+    """
+
+    agent: AgentState
+    buffer: ReplayBuffer
+    groups: tuple[GroupState, ...]
+    window: Window | None
     env_steps: jax.Array
     key: jax.Array
+    best: dict
+    best_score: jax.Array
+    chunks: jax.Array
 
 
 def transitions(obs: jax.Array, action: jax.Array, reward: jax.Array, info: dict,
@@ -64,31 +87,46 @@ def step_metrics(info: dict, ended: jax.Array, ep_return: jax.Array) -> dict:
     }
 
 
-def make_train(config: TrainConfig, limits: EnvLimits):
-    """Build ``init(key, params) -> TrainState`` and ``chunk(state, params) -> (state, metrics)``.
+def _sum_dicts(dicts: list[dict]) -> dict:
+    return jax.tree_util.tree_map(lambda *xs: sum(xs), *dicts)
 
-    Both are pure and unbatched (one lane); ``metrics`` holds the per-chunk sums of ``METRIC_KEYS``.
+
+def make_train(config: TrainConfig, groups: tuple[BuiltGroup, ...], evals: EvalSet | None = None):
+    """Build ``init(key, tables) -> TrainState`` and ``chunk(state, tables) -> (state, metrics)``.
+
+    Both are pure and unbatched (one lane). ``metrics`` holds the per-chunk sums of
+    ``METRIC_KEYS``, and with ``evals`` the in-loop evaluation (``eval_*``; -1 in chunks without).
     """
-    learner = DDPG(config.ddpg, limits.obs_size)
-    env = AutoResetEnv(AirspaceEnv(limits))
-    n_envs, n_updates = config.n_envs, config.ddpg.updates_per_step
+    layout = groups[0].limits.layout
+    learner = DDPG(config.ddpg, NetSpec.of(layout))
+    envs = tuple(AutoResetEnv(AirspaceEnv(g.limits)) for g in groups)
+    n_updates, gamma, n_step = config.ddpg.updates_per_step, config.ddpg.gamma, config.ddpg.n_step
+    slots = sum(g.n_envs * g.limits.max_uavs for g in groups)
 
-    def init(key: jax.Array, params: EnvParams) -> TrainState:
-        k_agent, k_env, k_run = jax.random.split(key, 3)
-        obs, env_state = jax.vmap(env.reset, in_axes=(0, None))(
-            jax.random.split(k_env, n_envs), params
-        )
+    def init(key: jax.Array, tables: tuple) -> TrainState:
+        k_agent, k_run, *k_groups = jax.random.split(key, 2 + len(groups))
+        states = []
+        for g, env, table, k in zip(groups, envs, tables, k_groups, strict=True):
+            k_env, k_row = jax.random.split(k)
+            rows = draw_rows(k_row, g.weights, g.n_envs)
+            obs, env_state = jax.vmap(lambda kk, r, e=env, t=table: e.reset(kk, pick(t, r)))(
+                jax.random.split(k_env, g.n_envs), rows)
+            states.append(GroupState(env_state, obs, jnp.zeros((g.n_envs, g.limits.max_uavs))))
+        agent = learner.init(k_agent)
+        window = init_window(n_step, slots, layout.size, ACTION_SIZE) if n_step > 1 else None
         return TrainState(
-            agent=learner.init(k_agent),
-            buffer=init_buffer(config.ddpg.buffer_size, limits.obs_size, ACTION_SIZE),
-            env_state=env_state, obs=obs, ep_return=jnp.zeros((n_envs, limits.max_uavs)),
-            env_steps=jnp.zeros((), jnp.int32), key=k_run,
+            agent=agent, buffer=init_buffer(config.ddpg.buffer_size, layout.size, ACTION_SIZE),
+            groups=tuple(states), window=window, env_steps=jnp.zeros((), jnp.int32), key=k_run,
+            best=learner.policy_variables(agent), best_score=jnp.full((), -1.0),
+            chunks=jnp.zeros((), jnp.int32),
         )
 
     def learn(agent: AgentState, buffer: ReplayBuffer, key: jax.Array) -> tuple[AgentState, dict]:
         def updates(agent):
             def one(agent, k):
-                return learner.update(agent, sample(buffer, k, config.ddpg.batch_size))
+                k_batch, k_noise = jax.random.split(k)
+                return learner.update(agent, sample(buffer, k_batch, config.ddpg.batch_size),
+                                      k_noise)
 
             agent, m = jax.lax.scan(one, agent, jax.random.split(key, n_updates))
             return agent, jax.tree_util.tree_map(jnp.sum, m)
@@ -101,26 +139,56 @@ def make_train(config: TrainConfig, limits: EnvLimits):
         agent, m = jax.lax.cond(ready, updates, no_updates, agent)
         return agent, {**m, "updates": jnp.where(ready, float(n_updates), 0.0)}
 
-    def iteration(ts: TrainState, params: EnvParams) -> tuple[TrainState, dict]:
-        key, k_act, k_env, k_upd = jax.random.split(ts.key, 4)
-        action = learner.explore(k_act, ts.agent.actor, ts.obs, ts.env_steps)
-        obs, env_state, reward, term, trunc, info = jax.vmap(env.step, in_axes=(0, 0, 0, None))(
-            jax.random.split(k_env, n_envs), ts.env_state, action, params
-        )
+    def step_group(g: BuiltGroup, env, table, gs: GroupState, agent: AgentState, key, env_steps):
+        k_act, k_env, k_row = jax.random.split(key, 3)
+        action = learner.explore(k_act, agent, gs.obs, env_steps)
+        rows = draw_rows(k_row, g.weights, g.n_envs)
+        base = g.base_of(table)
+        obs, env_state, reward, term, trunc, info = jax.vmap(
+            lambda kk, s, a, r: env.step(kk, s, a, base, reset_params=pick(table, r))
+        )(jax.random.split(k_env, g.n_envs), gs.env_state, action, rows)
         valid = info["flying"]
-        batch = transitions(ts.obs, action, reward, info, term, config.ddpg.gamma)
-        buffer = add(ts.buffer, batch, valid.reshape(-1))
-        agent, m = learn(ts.agent, buffer, k_upd)
         ended = valid & (term | trunc)
-        ep_return = ts.ep_return + jnp.where(valid, reward, 0.0)
-        new = TrainState(
-            agent=agent, buffer=buffer, env_state=env_state, obs=obs,
-            ep_return=jnp.where(ended, 0.0, ep_return), env_steps=ts.env_steps + 1, key=key,
-        )
-        return new, {**step_metrics(info, ended, ep_return), **m}
+        ep_return = gs.ep_return + jnp.where(valid, reward, 0.0)
+        batch = transitions(gs.obs, action, reward, info, term, gamma)
+        new = GroupState(env_state, obs, jnp.where(ended, 0.0, ep_return))
+        return new, batch, valid.reshape(-1), ended.reshape(-1), step_metrics(info, ended, ep_return)
 
-    def chunk(ts: TrainState, params: EnvParams) -> tuple[TrainState, dict]:
-        ts, m = jax.lax.scan(lambda s, _: iteration(s, params), ts, None, length=config.chunk_steps)
-        return ts, jax.tree_util.tree_map(jnp.sum, m)
+    def iteration(ts: TrainState, tables: tuple) -> tuple[TrainState, dict]:
+        key, k_upd, *k_groups = jax.random.split(ts.key, 2 + len(groups))
+        out = [step_group(g, env, t, gs, ts.agent, k, ts.env_steps)
+               for g, env, t, gs, k in zip(groups, envs, tables, ts.groups, k_groups, strict=True)]
+        batch = jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs), *[o[1] for o in out])
+        valid = jnp.concatenate([o[2] for o in out])
+        ended = jnp.concatenate([o[3] for o in out])
+        window = ts.window
+        if window is not None:
+            window, batch_n, valid_n = push(window, batch, valid, ended)
+        else:
+            batch_n, valid_n = batch, valid
+        agent = learner.observe(ts.agent, batch.obs, valid)
+        buffer = add(ts.buffer, batch_n, valid_n)
+        agent, m = learn(agent, buffer, k_upd)
+        new = ts.replace(agent=agent, buffer=buffer, groups=tuple(o[0] for o in out),
+                         window=window, env_steps=ts.env_steps + 1, key=key)
+        return new, {**_sum_dicts([o[4] for o in out]), **m}
+
+    def evaluate_and_keep(ts: TrainState) -> tuple[TrainState, dict]:
+        policy = learner.policy_variables(ts.agent)
+        m = evaluate_greedy(evals, policy)
+        better = m["eval_score"] > ts.best_score
+        best = jax.tree_util.tree_map(lambda new, old: jnp.where(better, new, old), policy, ts.best)
+        return ts.replace(best=best, best_score=jnp.maximum(ts.best_score, m["eval_score"])), m
+
+    def chunk(ts: TrainState, tables: tuple) -> tuple[TrainState, dict]:
+        ts, m = jax.lax.scan(lambda s, _: iteration(s, tables), ts, None, length=config.chunk_steps)
+        m = jax.tree_util.tree_map(jnp.sum, m)
+        ts = ts.replace(chunks=ts.chunks + 1)
+        if evals is not None:
+            due = (ts.chunks % config.eval_every == 0) | (ts.chunks == evals.last_chunk)
+            ts, m_eval = jax.lax.cond(due, evaluate_and_keep,
+                                      lambda s: (s, evals.skipped()), ts)
+            m = {**m, **m_eval}
+        return ts, m
 
     return init, chunk

@@ -20,10 +20,14 @@ PRESETS = {
 }
 """Learner hyper-parameters by name (``train.py --preset``)."""
 
-STAGE_STEPS = {"free": 6_000, "ppz": 40_000, "dense": 60_000, "swarm": 10_000, "traffic": 10_000}
-"""Default training budget per stage, parallel steps per seed (``--steps`` overrides)."""
+PRESET_LAYOUTS = {"paper": "paper", "default": "paper"}
+"""The observation layout each preset trains with unless ``--obs-layout`` says otherwise."""
+
+STAGE_STEPS = {"free": 6_000, "ppz": 40_000, "dense": 60_000, "swarm": 10_000, "traffic": 10_000,
+               "generalist": 60_000}
+"""Default training budget per stage or mixture, parallel steps per seed (``--steps`` overrides)."""
 
 TRAIN_STAGES = tuple(STAGE_STEPS)
-"""Stages ``train.py`` trains on. In ``swarm`` and ``traffic`` 10 UAVs share one policy; the
-capacity sweep's shipped policy ends its curriculum in ``traffic``. (``crossing`` is for
-evaluation only.)"""
+"""Stages and mixtures ``train.py`` trains on. In ``swarm`` and ``traffic`` 10 UAVs share one
+policy; ``generalist`` is the mixture of ``jaxuam.training.mixture`` (the shipped pilot).
+(``crossing`` is for evaluation only, and a cell of the mixture.)"""

@@ -1,0 +1,166 @@
+"""What a training run's airspaces are: one stage, or a mixture of stages, UAV counts and densities.
+
+A mixture is a few *groups*; each group is a batch of airspaces with one set of static limits
+(a single-UAV group does not pay for 20 UAV slots) and a table of *cells*. Each cell is one kind
+of airspace (a stage preset with scenario overrides) with a weight; every time an airspace of the
+group resets it draws its next cell by the weights. All groups feed one replay buffer and one
+policy, so the observation layout is the same everywhere. A single stage is a mixture of one
+group of one cell (``mixture_of``).
+
+The ``generalist`` mixture trains the shipped pilot: the single-UAV stages, and self-play traffic
+(every UAV flies the same policy) at 4, 10 and 20 UAVs and four obstacle densities placed
+uniformly, the densest above the capacity sweep's densest (30 static, 4 dynamic).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxuam.config import EnvLimits, EnvParams, make_stage
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One kind of airspace of a group: ``stage`` with ``scenario`` overrides, drawn by ``weight``."""
+
+    stage: str
+    weight: float = 1.0
+    scenario: tuple[tuple[str, Any], ...] = ()
+    label: str = ""
+
+    @property
+    def name(self) -> str:
+        """The cell's name in metrics (the label, or the stage)."""
+        return self.label or self.stage
+
+
+@dataclass(frozen=True)
+class Group:
+    """Airspaces that share static limits: ``share`` of the run's ``n_envs``, and their cells."""
+
+    name: str
+    cells: tuple[Cell, ...]
+    share: float = 1.0
+
+
+def _traffic(n: int, static: int, dynamic: int, weight: float) -> Cell:
+    return Cell("swarm", weight, (("n_uavs", n), ("n_static", static), ("n_dynamic", dynamic),
+                                  ("uniform_placement", 1)), f"traffic_n{n}_s{static}_d{dynamic}")
+
+
+@dataclass(frozen=True)
+class Mixture:
+    """A named training mixture: its groups, and the stages its final evaluation flies."""
+
+    groups: tuple[Group, ...]
+    eval_stages: tuple[str, ...]
+
+
+MIXTURES: dict[str, Mixture] = {
+    "generalist": Mixture(
+        groups=(
+            Group("solo", (Cell("free", 0.5), Cell("ppz", 1.5), Cell("dense", 1.5),
+                           Cell("crossing", 0.5)), share=0.75),
+            Group("traffic", tuple(
+                _traffic(n, s, d, 1.0) for n in (4, 10, 20)
+                for s, d in ((0, 0), (15, 2), (30, 4), (45, 6))
+            ) + (Cell("traffic", 1.0),), share=0.25),
+        ),
+        eval_stages=("free", "ppz", "dense", "crossing", "traffic"),
+    ),
+}
+"""Training mixtures by name (``train.py --stage <name>``)."""
+
+
+@dataclass(frozen=True)
+class BuiltGroup:
+    """A group made concrete: limits, its cells' params stacked (M rows), weights, env count."""
+
+    group: Group
+    limits: EnvLimits
+    table: EnvParams
+    weights: tuple[float, ...]
+    n_envs: int
+
+    @staticmethod
+    def base_of(table: EnvParams) -> EnvParams:
+        """Row 0 of ``table``: its physics, sensing and reward hold for every row (``build``)."""
+        return jax.tree_util.tree_map(lambda x: x[0], table)
+
+
+def mixture_of(stage: str) -> Mixture:
+    """The mixture ``stage`` names, or a mixture of that one stage (one group, one cell)."""
+    if stage in MIXTURES:
+        return MIXTURES[stage]
+    return Mixture((Group(stage, (Cell(stage),)),), (stage,))
+
+
+def _union_limits(cells: tuple[Cell, ...], obs_layout: str) -> EnvLimits:
+    """Limits that hold every cell: the largest of each entity maximum."""
+    fields = {"max_uavs": 1, "max_static": 0, "max_dynamic": 0, "max_ppz": 0}
+    for cell in cells:
+        limits, params = make_stage(cell.stage)
+        given = dict(cell.scenario)
+        for name in fields:
+            count = "n_" + name[len("max_"):]
+            wanted = int(given.get(count, getattr(params.scenario, count)))
+            fields[name] = max(fields[name], getattr(limits, name), wanted)
+    return EnvLimits(**fields, obs_layout=obs_layout)
+
+
+def build(stage: str, obs_layout: str, n_envs: int, reward: str = "dot") -> tuple[BuiltGroup, ...]:
+    """The groups of ``stage`` for a run of ``n_envs`` airspaces in ``obs_layout``.
+
+    Raises ``ValueError`` for a cell that cannot be placed, or a mixture whose cells differ in
+    physics, sensing or reward (they share one step).
+    """
+    groups = mixture_of(stage).groups
+    shares = np.array([g.share for g in groups], float)
+    counts = np.maximum(1, np.floor(n_envs * shares / shares.sum()).astype(int))
+    counts[0] += n_envs - counts.sum()
+    if counts[0] < 1:
+        raise ValueError(f"{n_envs} airspaces cannot hold the {len(groups)} groups of {stage!r}")
+    built = []
+    for group, n in zip(groups, counts, strict=True):
+        limits = _union_limits(group.cells, obs_layout)
+        rows = [make_stage(c.stage, reward=reward, limits_overrides=dataclasses.asdict(limits),
+                           scenario_overrides=dict(c.scenario))[1] for c in group.cells]
+        for row in rows[1:]:
+            for part in ("physics", "sensing", "reward"):
+                same = jax.tree_util.tree_map(lambda a, b: bool(np.all(a == b)),
+                                              getattr(row, part), getattr(rows[0], part))
+                if not all(jax.tree_util.tree_leaves(same)):
+                    raise ValueError(f"the cells of group {group.name!r} differ in {part}")
+        table = jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *rows)
+        built.append(BuiltGroup(group, limits, table, tuple(c.weight for c in group.cells), int(n)))
+    return tuple(built)
+
+
+def single_group(limits: EnvLimits, params: EnvParams, n_envs: int) -> BuiltGroup:
+    """One group of one cell with the given limits and params (tests and custom stages)."""
+    table = jax.tree_util.tree_map(lambda x: jnp.asarray(x)[None], params)
+    return BuiltGroup(Group("custom", (Cell("custom"),)), limits, table, (1.0,), n_envs)
+
+
+def pick(table: EnvParams, row: jax.Array) -> EnvParams:
+    """Row ``row`` of a stacked params table (traced index)."""
+    return jax.tree_util.tree_map(lambda x: x[row], table)
+
+
+def draw_rows(key: jax.Array, weights: tuple[float, ...], n: int) -> jax.Array:
+    """(n,) cells drawn by ``weights`` (all 0 for a one-cell group, without using ``key``)."""
+    if len(weights) == 1:
+        return jnp.zeros((n,), jnp.int32)
+    p = jnp.asarray(weights) / sum(weights)
+    return jax.random.choice(key, len(weights), (n,), p=p).astype(jnp.int32)
+
+
+def cell_names(groups: tuple[BuiltGroup, ...]) -> tuple[str, ...]:
+    """Every cell's name, group by group (the evaluation's columns)."""
+    return tuple(c.name for g in groups for c in g.group.cells)

@@ -1,0 +1,121 @@
+"""Training mixtures, the in-loop evaluation and the best policy kept beside the last."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from conftest import quiet, read_metrics, small_ddpg
+
+from jaxuam.airspace.env import AirspaceEnv, AutoResetEnv
+from jaxuam.config import make_stage
+from jaxuam.runio import load_policy_dir, read_json
+from jaxuam.training import mixture
+from jaxuam.training.config import TrainConfig
+from jaxuam.training.driver import build_groups, policy_net, train
+from jaxuam.training.inloop_eval import evaluate_greedy, make_eval_set
+from jaxuam.training.mixture import Cell, Group, Mixture
+
+TINY = Mixture(
+    groups=(
+        Group("solo", (Cell("free", 1.0), Cell("ppz", 3.0)), share=0.5),
+        Group("many", (Cell("swarm", 1.0, (("n_uavs", 3),), "swarm_n3"),), share=0.5),
+    ),
+    eval_stages=("free", "ppz"),
+)
+
+
+@pytest.fixture
+def tiny(monkeypatch):
+    monkeypatch.setitem(mixture.MIXTURES, "tiny", TINY)
+    return "tiny"
+
+
+def _config(stage: str, **changes) -> TrainConfig:
+    base = TrainConfig(stage="free", n_envs=8, steps=300, chunk_steps=100, learning_starts=500,
+                       eval_episodes=16, obs_layout="radar", eval_every=1, eval_during=4,
+                       ddpg=small_ddpg().replace(buffer_size=5000, hidden=(16,),
+                                                 encoder_features=8))
+    return base.replace(stage=stage, **changes)
+
+
+def test_groups_hold_every_cell_and_split_the_airspaces(tiny, monkeypatch):
+    groups = build_groups(_config(tiny))
+    solo, many = groups
+    assert (solo.n_envs, many.n_envs) == (4, 4)
+    assert (solo.limits.max_uavs, solo.limits.max_static, solo.limits.max_ppz) == (1, 3, 3)
+    assert many.limits.max_uavs == 20 and solo.limits.obs_layout == many.limits.obs_layout == "radar"
+    np.testing.assert_array_equal(np.asarray(solo.table.scenario.n_ppz), [0, 3])
+    np.testing.assert_array_equal(np.asarray(many.table.scenario.n_uavs), [3])
+    assert mixture.cell_names(groups) == ("free", "ppz", "swarm_n3")
+
+
+def test_cells_that_differ_in_physics_are_refused(monkeypatch):
+    bad = Mixture((Group("g", (Cell("free"), Cell("ppz"))),), ("free",))
+    monkeypatch.setitem(mixture.MIXTURES, "bad", bad)
+    real = mixture.make_stage
+
+    def slower(stage, **kw):
+        limits, params = real(stage, **kw)
+        if stage == "ppz":
+            params = params.replace(physics=params.physics.replace(max_speed_mps=jnp.float32(50)))
+        return limits, params
+
+    monkeypatch.setattr(mixture, "make_stage", slower)
+    with pytest.raises(ValueError, match="differ in physics"):
+        mixture.build("bad", "paper", 4)
+
+
+def test_rows_are_drawn_by_their_weights():
+    rows = np.asarray(mixture.draw_rows(jax.random.PRNGKey(0), (1.0, 3.0), 20_000))
+    assert abs(np.mean(rows == 1) - 0.75) < 0.02
+    assert not np.any(mixture.draw_rows(jax.random.PRNGKey(0), (1.0,), 5))
+
+
+def test_a_reset_draws_the_airspace_from_the_reset_params():
+    limits, free = make_stage("ppz")
+    _, crowded = make_stage("ppz", scenario_overrides={"n_static": 3, "n_ppz": 3})
+    free = free.replace(scenario=free.scenario.replace(n_static=jnp.int32(0), n_ppz=jnp.int32(0)))
+    env = AutoResetEnv(AirspaceEnv(limits))
+    _, state = env.reset(jax.random.PRNGKey(0), free)
+    done = state.replace(status=jnp.full_like(state.status, 4))  # every UAV has ended
+    _, new, *_ = jax.jit(env.step)(jax.random.PRNGKey(1), done, jnp.zeros((1, 2)), free, crowded)
+    assert int(new.time) == 0 and int(jnp.sum(new.ppz_active)) == 3
+    assert not np.any(np.asarray(state.ppz_active))
+
+
+@pytest.fixture(scope="module")
+def mixture_run(tmp_path_factory):
+    mp = pytest.MonkeyPatch()
+    mp.setitem(mixture.MIXTURES, "tiny", TINY)
+    out = tmp_path_factory.mktemp("mix")
+    config = _config("tiny")
+    summary = train(config, out, progress=False, log=quiet)
+    yield config, out, summary
+    mp.undo()
+
+
+def test_mixture_run_evaluates_every_cell_and_keeps_the_best(mixture_run):
+    config, out, summary = mixture_run
+    rows = read_metrics(out / "metrics.csv")
+    assert len(rows) == 3
+    for cell in ("free", "ppz", "swarm_n3"):
+        assert all(r[f"eval_{cell}"] != "" for r in rows)  # eval_every = 1
+    scores = [float(r["eval_score"]) for r in rows]
+    cells = [[float(r[f"eval_{c}"]) for c in ("free", "ppz")] for r in rows]
+    # the score: mean over groups of the mean over the group's cells
+    np.testing.assert_allclose(scores, [(np.mean(c) + float(r["eval_swarm_n3"])) / 2
+                                        for c, r in zip(cells, rows, strict=True)], atol=1e-6)
+    best = load_policy_dir(out)
+    last = load_policy_dir(out / "last")
+    assert best.meta["which"] == "best" and last.meta["which"] == "last"
+    assert best.net == last.net == policy_net(config)
+    lane = summary["lanes"][0]
+    np.testing.assert_allclose(lane["in_loop_best_score"], max(scores), atol=1e-6)
+    assert set(lane["stages"]) == {"free", "ppz"} and read_json(out / "eval.json")["lanes"]
+    # the kept policy flown again on the same evaluation episodes scores what the loop recorded
+    evals = make_eval_set(build_groups(config), policy_net(config), config.eval_during,
+                          config.seed, 3)
+    again = jax.jit(lambda p: evaluate_greedy(evals, p))(best.params)
+    np.testing.assert_allclose(float(again["eval_score"]), max(scores), atol=1e-6)
