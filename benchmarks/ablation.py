@@ -39,11 +39,17 @@ ROWS = {
         {"obs_layout": "radar"},
         {**VANILLA, "twin_critics": True, "target_noise": 0.2, "policy_delay": 2}),
     "radar, + 3-step returns": ({"obs_layout": "radar"}, {**VANILLA, "n_step": 3}),
+    "radar, default learner, staged ppz -> dense -> traffic": ({"obs_layout": "radar"}, {}),
 }
-"""Row name -> (TrainConfig changes, DDPGConfig changes) on top of the default preset."""
+"""Row name -> (TrainConfig changes, DDPGConfig changes) on top of the default preset. A "staged"
+row trains ``STAGED`` one after the other (each from the last: the paper's transfer learning),
+a third of the budget each, instead of ``--stage``."""
+
+STAGED = ("ppz", "dense", "traffic")
 
 
-def train_for(config: TrainConfig, budget_s: float, out: Path) -> tuple[dict, float, int]:
+def train_for(config: TrainConfig, budget_s: float, out: Path,
+              init_from: Path | None = None) -> tuple[dict, float, int]:
     """Train ``config`` for ``budget_s`` seconds; (best policy, seconds used, parallel steps)."""
     from jaxuam.cli import OutputFolder
     from jaxuam.training.driver import RUN_FILES
@@ -51,7 +57,7 @@ def train_for(config: TrainConfig, budget_s: float, out: Path) -> tuple[dict, fl
     OutputFolder(out, RUN_FILES).claim(overwrite=True)
     s = setup(config, [config.reward])
     t0 = time.perf_counter()
-    ts, history, done = start(config, s, out, False, None, [config.reward], lambda *_: None)
+    ts, history, done = start(config, s, out, False, init_from, [config.reward], lambda *_: None)
     ts = run_chunks(s, config, ts, history, done, out, Progress(False),
                     should_stop=lambda: time.perf_counter() - t0 > budget_s)
     return lane_policies(s, ts)[0]["best"], time.perf_counter() - t0, len(history) * config.chunk_steps
@@ -82,7 +88,14 @@ def main() -> int:
         config = TrainConfig.for_stage(args.stage, steps=10**7, n_envs=args.envs, ddpg=ddpg,
                                        **train_changes)
         folder = Path(args.out) / f"row{names.index(name) + 1}"
-        best, used, steps = train_for(config, args.budget_s, folder)
+        if "staged" in name:
+            best, used, steps, source = None, 0.0, 0, None
+            for stage in STAGED:
+                cfg = config.replace(stage=stage)
+                best, t, n = train_for(cfg, args.budget_s / len(STAGED), folder / stage, source)
+                used, steps, source = used + t, steps + n, folder / stage
+        else:
+            best, used, steps = train_for(config, args.budget_s, folder)
         net = policy_net(config)
         rates = {st: evaluate(best, net, st, args.episodes, seed=10_000)["success_rate"]
                  for st in stages}

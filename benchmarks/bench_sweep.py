@@ -34,7 +34,6 @@ import jax.numpy as jnp  # noqa: E402
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from bench_train import matmul_peak  # noqa: E402
 
-from jaxuam.agents.networks import Actor  # noqa: E402
 from jaxuam.control import controller_names  # noqa: E402
 from jaxuam.runio import load_policy_dir  # noqa: E402
 from jaxuam.sweep import spec as sweep_spec  # noqa: E402
@@ -102,10 +101,10 @@ def main() -> int:
     rows = args.airspaces * args.n
     obs_size = int(policy.meta["obs_size"])
     obs = jax.random.normal(jax.random.PRNGKey(0), (rows, obs_size), jnp.float32)
-    apply = jax.jit(Actor(hidden=hidden).apply)
+    apply = jax.jit(policy.net.module().apply)
     jax.block_until_ready(apply(actor, obs))
-    widths = (obs_size, *hidden, 2)
-    flops = 2.0 * rows * sum(a * b for a, b in zip(widths[:-1], widths[1:], strict=True))
+    cost = apply.lower(actor, obs).compile().cost_analysis()
+    flops = float((cost[0] if isinstance(cost, list) else cost)["flops"])
     times = []
     for _ in range(max(args.repeats, 5)):
         t0 = time.perf_counter()

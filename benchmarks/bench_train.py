@@ -1,34 +1,45 @@
 """Training throughput: env steps/s, gradient updates/s, the update's share of matmul peak.
 
-    python benchmarks/bench_train.py [--repeats 5] [--preset default]
+    python benchmarks/bench_train.py [--stage generalist] [--preset default] [--batch-sizes 256,512]
+                                     [--run runs/generalist]
 
 In one run, on this machine:
-1. the fused training chunk of the chosen preset (``make_train``; stage ``free``): environment
-   steps per second and gradient updates per second, compile time apart, median of ``--repeats``;
-2. the update step alone (sample a batch + one DDPG update, jitted, scanned 200 times): its
-   floating-point rate from XLA's own cost analysis, as a share of
+1. the fused training chunk of the chosen preset and stage (``make_train``; in-loop evaluation
+   off): environment steps per second and gradient updates per second, compile time apart,
+   median of ``--repeats``;
+2. the update step alone (sample a batch + one update, jitted, scanned 200 times) at every
+   ``--batch-sizes``: its floating-point rate from XLA's own cost analysis, as a share of
 3. the dense matrix-multiply peak measured with a large ``jnp.dot`` (float32);
-4. the same update driven one step at a time from a Python loop (the usual non-fused way).
+4. the same update driven one step at a time from a Python loop (the usual non-fused way);
+5. with ``--run``: the wall-clock time (compilation included, from its ``metrics.csv``) at which
+   that run's in-loop evaluation first reached each target of ``TARGETS``.
 Prints markdown that can be pasted into the README.
 """
 
 from __future__ import annotations
 
 import argparse
+import csv
 import os
 import statistics
 import sys
 import time
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 
 from jaxuam.agents.ddpg import DDPG
+from jaxuam.agents.networks import NetSpec
 from jaxuam.agents.replay import sample
-from jaxuam.config import make_stage
+from jaxuam.training.cli import ddpg_overrides
 from jaxuam.training.config import TrainConfig
+from jaxuam.training.driver import build_groups
 from jaxuam.training.loop import make_train
 from jaxuam.training.presets import PRESETS
+
+TARGETS = {"crossing": 0.99, "ppz": 0.97, "dense": 0.95}
+"""Greedy success targets of the learned pilot (issue 9), per stage."""
 
 
 def _median_time(fn, repeats: int) -> float:
@@ -49,73 +60,48 @@ def matmul_peak(n: int, repeats: int) -> float:
     return 2.0 * n**3 / _median_time(lambda: f(a, b), repeats)
 
 
-def main() -> int:
-    """Run the benchmark and print the tables."""
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--preset", default="default", choices=sorted(PRESETS))
-    p.add_argument("--repeats", type=int, default=5)
-    p.add_argument("--envs", type=int, default=64)
-    p.add_argument("--updates-per-step", type=int, default=4)
-    p.add_argument("--matmul-n", type=int, default=4096)
-    args = p.parse_args()
-    ddpg = PRESETS[args.preset]
-    if args.preset == "paper":
-        ddpg = ddpg.replace(buffer_size=200_000)  # the rate does not depend on the capacity
-    ddpg = ddpg.replace(updates_per_step=args.updates_per_step)
-    cfg = TrainConfig(stage="free", n_envs=args.envs, chunk_steps=100, learning_starts=1, ddpg=ddpg)
-    limits, params = make_stage("free")
-    print(f"jax {jax.__version__} on {os.cpu_count()} cores, {len(jax.devices())} device(s); preset "
-          f"{args.preset}: hidden {ddpg.hidden}, batch {ddpg.batch_size}, {cfg.n_envs} airspaces, "
-          f"{ddpg.updates_per_step} updates per step; median of {args.repeats}\n")
-
-    # 1. The fused training chunk.
-    init, chunk = make_train(cfg, limits)
-    ts = jax.jit(init)(jax.random.PRNGKey(0), params)
-    chunk_j = jax.jit(chunk)
+def chunk_throughput(cfg: TrainConfig, repeats: int) -> tuple[float, float, float, object]:
+    """(compile s, env steps/s, updates/s, a filled buffer) of the fused chunk of ``cfg``."""
+    groups = build_groups(cfg)
+    tables = tuple(g.table for g in groups)
+    init, chunk = make_train(cfg, groups)
+    ts = jax.jit(init)(jax.random.PRNGKey(0), tables)
     t0 = time.perf_counter()
-    compiled = chunk_j.lower(ts, params).compile()
+    compiled = jax.jit(chunk).lower(ts, tables).compile()
     compile_s = time.perf_counter() - t0
-    ts, _ = compiled(ts, params)  # fill the buffer past learning_starts
+    ts, _ = compiled(ts, tables)  # fill the buffer past learning_starts
     state = {"ts": ts}
 
     def run_chunk():
-        state["ts"], m = compiled(state["ts"], params)
+        state["ts"], m = compiled(state["ts"], tables)
         return m
 
-    t_chunk = _median_time(run_chunk, args.repeats)
-    env_rate = cfg.chunk_steps * cfg.n_envs / t_chunk
-    upd_rate = cfg.chunk_steps * ddpg.updates_per_step / t_chunk
+    t_chunk = _median_time(run_chunk, repeats)
+    return (compile_s, cfg.chunk_steps * cfg.n_envs / t_chunk,
+            cfg.chunk_steps * cfg.ddpg.updates_per_step / t_chunk, state["ts"].buffer)
 
-    # 2. The update step alone, scanned inside jit, and its FLOPs from XLA's cost analysis.
-    learner = DDPG(ddpg, limits.obs_size)
+
+def update_rates(cfg: TrainConfig, buf, batch: int, repeats: int) -> tuple[float, float, float]:
+    """(FLOPs per update, updates/s scanned in jit, updates/s from a Python loop) at ``batch``."""
+    ddpg = cfg.ddpg.replace(batch_size=batch)
+    learner = DDPG(ddpg, NetSpec.of(build_groups(cfg)[0].limits.layout))
     agent = learner.init(jax.random.PRNGKey(1))
-    buf = state["ts"].buffer
     n_scan = 200
 
     def one(agent, key):
-        agent, m = learner.update(agent, sample(buf, key, ddpg.batch_size))
+        k_batch, k_noise = jax.random.split(key)
+        agent, m = learner.update(agent, sample(buf, k_batch, batch), k_noise)
         return agent, m["critic_loss"]
-
-    def single(agent, key):
-        return one(agent, key)
 
     scanned = jax.jit(lambda a, k: jax.lax.scan(one, a, jax.random.split(k, n_scan)))
     keys = jax.random.PRNGKey(2)
     jax.block_until_ready(scanned(agent, keys))
-    t_scan = _median_time(lambda: scanned(agent, keys), args.repeats)
-    single_j = jax.jit(single)
+    fused_rate = n_scan / _median_time(lambda: scanned(agent, keys), repeats)
+    single_j = jax.jit(one)
     cost = single_j.lower(agent, keys).compile().cost_analysis()
     cost = cost[0] if isinstance(cost, list) else cost
-    flops = float(cost["flops"])
-    fused_rate = n_scan / t_scan
-    achieved = flops * fused_rate
-
-    # 3. Matmul peak in the same run.
-    peak = matmul_peak(args.matmul_n, args.repeats)
-
-    # 4. The same update from a Python loop, one dispatch per update.
-    jax.block_until_ready(single_j(agent, keys))
     step_keys = list(jax.random.split(keys, n_scan))
+    jax.block_until_ready(single_j(agent, keys))
 
     def python_loop():
         a = agent
@@ -124,20 +110,74 @@ def main() -> int:
         return loss
 
     jax.block_until_ready(python_loop())
-    loop_rate = n_scan / _median_time(python_loop, args.repeats)
+    return float(cost["flops"]), fused_rate, n_scan / _median_time(python_loop, repeats)
 
+
+def time_to_targets(run: Path) -> list[str]:
+    """Rows: wall seconds at which ``run``'s in-loop evaluation first reached each target."""
+    with open(run / "metrics.csv", newline="") as f:
+        rows = [r for r in csv.DictReader(f) if r["lane"] == "0"]
+    cfg = __import__("json").loads((run / "config.json").read_text())["train"]
+    wall, out = 0.0, []
+    reached: dict[str, tuple[float, int, float]] = {}
+    for r in rows:
+        wall += cfg["chunk_steps"] * cfg["n_envs"] / float(r["steps_per_s"])
+        for stage, target in TARGETS.items():
+            value = r.get(f"eval_{stage}", "")
+            if value != "" and float(value) >= target and stage not in reached:
+                reached[stage] = (wall, int(r["parallel_steps"]), float(value))
+    for stage, target in TARGETS.items():
+        if stage in reached:
+            t, steps, v = reached[stage]
+            out.append(f"| {stage} >= {target:.0%} | {t / 60:.1f} min ({steps:,} steps, "
+                       f"in-loop {v:.0%}) |")
+        else:
+            out.append(f"| {stage} >= {target:.0%} | not reached in {wall / 60:.1f} min |")
+    return out
+
+
+def main() -> int:
+    """Run the benchmark and print the tables."""
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--preset", default="default", choices=sorted(PRESETS))
+    p.add_argument("--stage", default="generalist")
+    p.add_argument("--obs-layout", default=None)
+    p.add_argument("--ddpg", default=None, help="learner changes, as train.py --ddpg")
+    p.add_argument("--repeats", type=int, default=5)
+    p.add_argument("--envs", type=int, default=TrainConfig.n_envs)
+    p.add_argument("--batch-sizes", default=None, help="update batch sizes (default: the preset's)")
+    p.add_argument("--matmul-n", type=int, default=4096)
+    p.add_argument("--run", default=None, help="a training run folder: time to each target")
+    args = p.parse_args()
+    ddpg = PRESETS[args.preset].replace(**ddpg_overrides(args.ddpg))
+    ddpg = ddpg.replace(buffer_size=min(ddpg.buffer_size, 200_000))  # the rate does not depend on it
+    cfg = TrainConfig.for_stage(args.stage, steps=100, n_envs=args.envs, learning_starts=1,
+                                preset=args.preset, obs_layout=args.obs_layout, eval_every=0,
+                                ddpg=ddpg)
+    batches = [int(b) for b in (args.batch_sizes or str(ddpg.batch_size)).split(",")]
+    print(f"jax {jax.__version__} on {os.cpu_count()} cores, {len(jax.devices())} device(s); "
+          f"{args.stage}, preset {args.preset}, layout {cfg.obs_layout}: hidden {ddpg.hidden}, "
+          f"batch {ddpg.batch_size}, {cfg.n_envs} airspaces, {ddpg.updates_per_step} updates "
+          f"per step; median of {args.repeats}\n")
+    compile_s, env_rate, upd_rate, buf = chunk_throughput(cfg, args.repeats)
+    peak = matmul_peak(args.matmul_n, args.repeats)
     print("| measurement | value |")
     print("|---|---|")
     print(f"| training chunk compile | {compile_s:.1f} s |")
     print(f"| environment steps / s during training | {env_rate:,.0f} |")
     print(f"| gradient updates / s during training | {upd_rate:,.0f} |")
-    print(f"| update step FLOPs (XLA cost analysis) | {flops / 1e6:.2f} MFLOP |")
-    print(f"| update step, scanned in jit | {fused_rate:,.0f} updates/s = "
-          f"{achieved / 1e9:.1f} GFLOP/s |")
     print(f"| float32 matmul peak ({args.matmul_n}^2 jnp.dot) | {peak / 1e9:.1f} GFLOP/s |")
-    print(f"| update step share of matmul peak | {achieved / peak:.1%} |")
-    print(f"| same update from a Python loop | {loop_rate:,.0f} updates/s "
-          f"({fused_rate / loop_rate:.2f}x slower than scanned) |")
+    for batch in batches:
+        flops, fused, loop = update_rates(cfg, buf, batch, args.repeats)
+        print(f"| update, batch {batch}: FLOPs (XLA cost analysis) | {flops / 1e6:.1f} MFLOP |")
+        print(f"| update, batch {batch}: scanned in jit | {fused:,.0f} updates/s = "
+              f"{flops * fused / 1e9:.1f} GFLOP/s = {flops * fused / peak:.1%} of matmul peak |")
+        print(f"| update, batch {batch}: from a Python loop | {loop:,.0f} updates/s "
+              f"({fused / loop:.2f}x slower than scanned) |")
+    if args.run:
+        print("\n| target (in-loop evaluation) | time to reach it |")
+        print("|---|---|")
+        print("\n".join(time_to_targets(Path(args.run))))
     return 0
 
 

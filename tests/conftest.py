@@ -262,11 +262,15 @@ def subprocess_env(n_devices: int | None = None, share_cache: bool = True) -> di
 
 
 def small_ddpg():
-    """Learner of the training tests: (16, 16) networks, batch 64, 20k-transition buffer."""
+    """Learner of the training tests: (16, 16) networks, batch 64, 20k-transition buffer, plain
+    DDPG (the default preset's switches off: one-step returns, one critic)."""
     from jaxuam.training.presets import PRESETS
 
-    return PRESETS["default"].replace(hidden=(16, 16), batch_size=64, buffer_size=20_000, gamma=0.9,
-                                      updates_per_step=4)
+    return PRESETS["default"].replace(
+        hidden=(16, 16), batch_size=64, buffer_size=20_000, gamma=0.9, updates_per_step=4,
+        noise_std=0.3, obs_norm=False, critic_layernorm=False, twin_critics=False,
+        target_noise=0.0, policy_delay=1, n_step=1,
+    )
 
 
 def small_config(**changes):
@@ -282,13 +286,14 @@ def small_config(**changes):
     base = TrainConfig(
         stage="free", reward="dot", preset="default", n_envs=8, steps=600, chunk_steps=200,
         learning_starts=2000, seeds=2, seed=0, eval_episodes=64, eval_every=0,
-        ddpg=small_ddpg(),
+        obs_layout="paper", ddpg=small_ddpg(),
     )
     return dataclasses.replace(base, **changes)
 
 
 SMALL_CLI_ARGS = ["--stage", "free", "--envs", "8", "--chunk-steps", "200", "--seeds", "2",
-                  "--eval-episodes", "64", "--eval-every", "0", "--no-progress"]
+                  "--eval-episodes", "64", "--eval-every", "0", "--obs-layout", "paper",
+                  "--no-progress"]
 """``train.py`` flags of ``small_config()`` (add ``--steps``; patch the default preset)."""
 
 

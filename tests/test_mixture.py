@@ -35,8 +35,11 @@ def tiny(monkeypatch):
 def _config(stage: str, **changes) -> TrainConfig:
     base = TrainConfig(stage="free", n_envs=8, steps=300, chunk_steps=100, learning_starts=500,
                        eval_episodes=16, obs_layout="radar", eval_every=1, eval_during=4,
+                       # every learner switch on: the whole default recipe runs end to end
                        ddpg=small_ddpg().replace(buffer_size=5000, hidden=(16,),
-                                                 encoder_features=8))
+                                                 encoder_features=8, obs_norm=True,
+                                                 critic_layernorm=True, twin_critics=True,
+                                                 target_noise=0.2, policy_delay=2, n_step=3))
     return base.replace(stage=stage, **changes)
 
 

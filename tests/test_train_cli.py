@@ -89,7 +89,8 @@ def test_config_from_args():
     parse = cli.parser().parse_args
     cfg = cli.config_from_args(parse([]), "free")
     assert cfg.steps == presets.STAGE_STEPS["free"] and cfg.preset == "default"
-    assert cfg.ddpg == presets.PRESETS["default"] and cfg.ddpg.updates_per_step == 4
+    assert cfg.ddpg == presets.PRESETS["default"] and cfg.ddpg.updates_per_step == 2
+    assert cfg.obs_layout == "radar" and cfg.ddpg.twin_critics and cfg.ddpg.n_step == 3
     assert cfg.learning_starts == 2000 and cfg.chunk_steps == 250 and cfg.n_envs == 64
     # The CLI's defaults are the dataclass's (declared once).
     assert cfg == cli.TrainConfig()
@@ -101,6 +102,35 @@ def test_config_from_args():
                                          "7", "--reward", "distance"]), "ppz")
     assert (custom.ddpg.updates_per_step, custom.seeds, custom.seed, custom.reward) == (
         2, 3, 7, "distance")
+
+
+def test_ddpg_overrides_layout_and_evaluation_flags():
+    parse = cli.parser().parse_args
+    cfg = cli.config_from_args(parse(["--ddpg", "twin_critics=true,n_step=3,hidden=32x16,tau=0.5",
+                                      "--obs-layout", "radar", "--eval-every", "0",
+                                      "--eval-during", "7"]), "ppz")
+    assert (cfg.ddpg.twin_critics, cfg.ddpg.n_step, cfg.ddpg.hidden, cfg.ddpg.tau) == (
+        True, 3, (32, 16), 0.5)
+    assert (cfg.obs_layout, cfg.eval_every, cfg.eval_during) == ("radar", 0, 7)
+    assert cli.config_from_args(parse(["--preset", "paper"]), "ppz").obs_layout == "paper"
+    assert cli.config_from_args(parse(["--stage", "generalist"]), "generalist").steps == (
+        presets.STAGE_STEPS["generalist"])
+
+
+@pytest.mark.parametrize(("value", "fragment"), [
+    ("twin=true", "KEY one of"), ("n_step", "KEY=VALUE"), ("n_step=three", "cannot read"),
+    ("obs_norm=maybe", "cannot read"), ("n_step=0", "n_step must be an integer >= 1"),
+])
+def test_bad_ddpg_overrides_are_refused(capsys, value, fragment):
+    rc, _, err = run_main(capsys, "--ddpg", value)
+    assert_bad_input(rc, err, fragment)
+
+
+def test_bad_evaluation_and_time_flags_are_refused(capsys):
+    assert_bad_input(*run_main(capsys, "--eval-every", "-1")[::2], "--eval-every must be >= 0")
+    assert_bad_input(*run_main(capsys, "--max-minutes", "0")[::2], "--max-minutes must be > 0")
+    assert_bad_input(*run_main(capsys, "--evaluate", "x", "--stage", "generalist")[::2],
+                     "not the mixture")
 
 
 def test_small_cli_args_describe_small_config(monkeypatch):

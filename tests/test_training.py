@@ -505,3 +505,13 @@ def test_multi_uav_training_stores_every_flying_uav_and_no_absent_slot():
     # An absent slot observes all zeros; no written transition comes from one.
     assert np.all(np.any(written != 0.0, axis=-1))
     assert np.all(data.obs[size:] == 0.0)
+
+
+def test_a_time_budget_stops_after_the_chunk_that_spends_it(run_a, tmp_path):
+    out_a, _ = run_a
+    summary = train(small_config(), tmp_path, progress=False, log=quiet, max_train_s=0.0)
+    rows = read_metrics(tmp_path / "metrics.csv")
+    assert [r["chunk"] for r in rows] == ["1", "1"] and summary["parallel_steps"] == 200
+    assert rows == read_metrics(out_a / "metrics.csv")[:2]  # the same first chunk as a full run
+    assert (tmp_path / "policy.json").is_file() and (tmp_path / "last" / "policy.json").is_file()
+    assert not (tmp_path / "INCOMPLETE").exists()

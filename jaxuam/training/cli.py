@@ -70,6 +70,9 @@ def parser() -> argparse.ArgumentParser:
                    help="train with both rewards in one call and draw the paper's Figure 3")
     p.add_argument("--evaluate", default=None, metavar="RUN",
                    help="evaluate the policy of RUN on --stage instead of training (writes to --out)")
+    p.add_argument("--max-minutes", type=float, default=None,
+                   help="stop training after this many minutes (compilation included), then "
+                   "evaluate and save as usual; eval.json records the steps reached")
     p.add_argument("--accept-long-run", action="store_true",
                    help=f"run even if estimated to take over {cli.format_duration(cli.LONG_RUN_S)}")
     p.add_argument("--no-progress", action="store_true", help="no progress line")
@@ -86,6 +89,8 @@ def check_args(args: argparse.Namespace) -> None:
                              f"{args.stage!r}")
     if args.eval_every < 0:
         raise cli.InputError("--eval-every must be >= 0")
+    if args.max_minutes is not None and not args.max_minutes > 0:
+        raise cli.InputError("--max-minutes must be > 0")
     for name in ("envs", "seeds", "chunk_steps", "eval_episodes", "eval_during", "steps",
                  "updates_per_step"):
         value = getattr(args, name)
@@ -231,7 +236,8 @@ def run_training(args: argparse.Namespace) -> int:
         out = root / stage if len(stages) > 1 else root
         summary = train(config_from_args(args, stage), out, init_from=init_from, rewards=rewards,
                         overwrite=args.overwrite, progress=not args.no_progress,
-                        accept_long_run=args.accept_long_run)
+                        accept_long_run=args.accept_long_run,
+                        max_train_s=None if args.max_minutes is None else 60 * args.max_minutes)
         print(f"{stage}: wrote {out} (train {summary['train_wall_s']:.0f} s)")
         print_summary(summary)
         init_from = out

@@ -99,9 +99,12 @@ class TrainConfig:
         """Inverse of ``to_json``; ``ValueError`` or ``TypeError`` for a malformed dict.
 
         Configs written before ``updates_per_step`` moved into the learner's hyper-parameters
-        hold it at the top level; it is moved.
+        hold it at the top level; it is moved. Configs written before observation layouts and
+        the in-loop evaluation were all trained on the paper's layout without one.
         """
         d = dict(d)
+        d.setdefault("obs_layout", "paper")
+        d.setdefault("eval_every", 0)
         ddpg = dict(d.pop("ddpg"))
         if "updates_per_step" in d:
             ddpg.setdefault("updates_per_step", d.pop("updates_per_step"))

@@ -318,6 +318,7 @@ def finish(config: TrainConfig, s: Setup, ts: TrainState, history: list[dict], o
     rates = np.array([e["success_rate"] for e in evals])
     summary = {
         "stage": config.stage, "lanes": evals, "best_lane": best,
+        "parallel_steps": int(max((r["parallel_steps"] for r in history), default=0)),
         "success_rate_mean": float(rates.mean()), "success_rate_std": float(rates.std()),
         "train_wall_s": train_wall_s, "eval_wall_s": time.perf_counter() - t0,
     }
@@ -328,8 +329,12 @@ def finish(config: TrainConfig, s: Setup, ts: TrainState, history: list[dict], o
 
 def train(config: TrainConfig, out_dir: Path, *, init_from: Path | None = None,
           resume: bool = False, overwrite: bool = False, rewards: list[str] | None = None,
-          progress: bool = True, accept_long_run: bool = False, log=print) -> dict:
+          progress: bool = True, accept_long_run: bool = False, max_train_s: float | None = None,
+          log=print) -> dict:
     """Train (or continue) a run in ``out_dir``; returns the final evaluation summary.
+
+    ``max_train_s``: stop training after the chunk that passes this many seconds (compilation
+    included), then evaluate and save as usual; ``eval.json`` records the steps reached.
 
     ``train_wall_s`` counts the chunks (compilation included), not the final evaluation.
 
@@ -344,6 +349,8 @@ def train(config: TrainConfig, out_dir: Path, *, init_from: Path | None = None,
     groups = build_groups(config)
     n_lanes = config.seeds * len(rewards)
     need, seconds = estimate(config, groups, n_lanes)
+    if max_train_s is not None:
+        seconds = min(seconds, max_train_s + estimate(config.replace(steps=1), groups, n_lanes)[1])
     obs_size = groups[0].limits.obs_size
     buffers, have = buffer_bytes(config, n_lanes, obs_size), available_memory_bytes()
     if buffers > MEMORY_SHARE * have:
@@ -368,7 +375,8 @@ def train(config: TrainConfig, out_dir: Path, *, init_from: Path | None = None,
         f"{n_lanes} lane(s) x {config.n_envs} airspaces, {config.steps:,} steps in {s.n_chunks} "
         f"chunks on {s.sharding.mesh.devices.size} device(s); estimated {format_duration(seconds)}")
     t0 = time.perf_counter()
-    ts = run_chunks(s, config, ts, history, done, out_dir, Progress(progress))
+    stop = None if max_train_s is None else (lambda: time.perf_counter() - t0 > max_train_s)
+    ts = run_chunks(s, config, ts, history, done, out_dir, Progress(progress), should_stop=stop)
     summary = finish(config, s, ts, history, out_dir, time.perf_counter() - t0)
     folder.finish()
     return summary
