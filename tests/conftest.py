@@ -286,14 +286,14 @@ def small_config(**changes):
     base = TrainConfig(
         stage="free", reward="dot", preset="default", n_envs=8, steps=600, chunk_steps=200,
         learning_starts=2000, seeds=2, seed=0, eval_episodes=64, eval_every=0,
-        obs_layout="paper", ddpg=small_ddpg(),
+        obs_layout="paper", checkpoint_every_s=0.0, ddpg=small_ddpg(),
     )
     return dataclasses.replace(base, **changes)
 
 
 SMALL_CLI_ARGS = ["--stage", "free", "--envs", "8", "--chunk-steps", "200", "--seeds", "2",
                   "--eval-episodes", "64", "--eval-every", "0", "--obs-layout", "paper",
-                  "--no-progress"]
+                  "--checkpoint-every-s", "0", "--no-progress"]
 """``train.py`` flags of ``small_config()`` (add ``--steps``; patch the default preset)."""
 
 

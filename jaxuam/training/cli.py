@@ -70,6 +70,9 @@ def parser() -> argparse.ArgumentParser:
                    help="train with both rewards in one call and draw the paper's Figure 3")
     p.add_argument("--evaluate", default=None, metavar="RUN",
                    help="evaluate the policy of RUN on --stage instead of training (writes to --out)")
+    p.add_argument("--checkpoint-every-s", type=float, default=d.checkpoint_every_s,
+                   help="seconds between checkpoints (0: after every chunk; the last is always "
+                   "saved): a crash loses at most this much training")
     p.add_argument("--max-minutes", type=float, default=None,
                    help="stop training after this many minutes (compilation included), then "
                    "evaluate and save as usual; eval.json records the steps reached")
@@ -149,7 +152,7 @@ def config_from_args(args: argparse.Namespace, stage: str) -> TrainConfig:
             learning_starts=min(TrainConfig.learning_starts, ddpg.buffer_size),
             seeds=args.seeds, seed=args.seed, eval_episodes=args.eval_episodes,
             obs_layout=args.obs_layout, eval_every=args.eval_every,
-            eval_during=args.eval_during, ddpg=ddpg,
+            eval_during=args.eval_during, checkpoint_every_s=args.checkpoint_every_s, ddpg=ddpg,
         )
     except ValueError as err:
         raise cli.InputError(str(err)) from err

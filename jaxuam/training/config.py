@@ -29,6 +29,9 @@ class TrainConfig:
         eval_every: chunks between two evaluations inside the training program (0: none); the
             best-scoring policy is kept beside the last (``training.inloop_eval``).
         eval_during: episodes per cell of those evaluations.
+        checkpoint_every_s: seconds between two checkpoints (0: after every chunk); the last
+            chunk is always saved. A checkpoint holds the replay buffer (hundreds of MB), so
+            writing one after every chunk can cost more than the chunk.
         ddpg: learner hyper-parameters (from ``preset`` unless given).
     """
 
@@ -45,6 +48,7 @@ class TrainConfig:
     obs_layout: str = PRESET_LAYOUTS["default"]
     eval_every: int = 4
     eval_during: int = 32
+    checkpoint_every_s: float = 60.0
     ddpg: DDPGConfig = field(default_factory=lambda: PRESETS["default"])
 
     def __post_init__(self) -> None:
@@ -60,6 +64,9 @@ class TrainConfig:
             _check_int(name, getattr(self, name), 1)
         _check_int("learning_starts", self.learning_starts, 0)
         _check_int("eval_every", self.eval_every, 0)
+        value = self.checkpoint_every_s
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not value >= 0:
+            raise ValueError(f"checkpoint_every_s must be a number >= 0, got {value!r}")
         from jaxuam.airspace.sensing import OBS_LAYOUTS
 
         if self.obs_layout not in OBS_LAYOUTS:

@@ -222,11 +222,12 @@ def start(config: TrainConfig, s: Setup, out_dir: Path, resume: bool, init_from:
 
 def run_chunks(s: Setup, config: TrainConfig, ts: TrainState, history: list[dict], start_chunk: int,
                out_dir: Path, bar: Progress, should_stop=None) -> TrainState:
-    """Train from chunk ``start_chunk`` to the end, checkpointing after every chunk.
+    """Train from chunk ``start_chunk`` to the end, checkpointing every ``checkpoint_every_s``.
 
     ``should_stop()``, when given, is asked after every chunk; true ends the training there.
     """
     ckpt = out_dir / "checkpoint.msgpack"
+    saved_chunk, saved_at = start_chunk, time.perf_counter()
     bar.phase(f"training {config.stage}")
     for c in range(start_chunk, s.n_chunks):
         t0 = time.perf_counter()
@@ -236,20 +237,24 @@ def run_chunks(s: Setup, config: TrainConfig, ts: TrainState, history: list[dict
         losses = np.concatenate([np.ravel(metrics[k]) for k in ("critic_loss", "actor_loss", "q_mean")])
         if not np.all(np.isfinite(losses)):
             bar.close()
-            kept = (f"the last good checkpoint (after chunk {c}) is kept in {ckpt}" if c > 0
-                    else "no checkpoint had been written yet")
+            kept = (f"the last good checkpoint (after chunk {saved_chunk}) is kept in {ckpt}"
+                    if saved_chunk > 0 else "no checkpoint had been written yet")
             raise TrainingDivergedError(
                 f"a loss became NaN or infinite in chunk {c + 1}; training stopped; {kept}"
             )
         rate = config.chunk_steps * config.n_envs * len(s.lanes) / dt
         rows = chunk_rows(metrics, c + 1, config, s.lanes, rate, history)
         history.extend(rows)
-        save_checkpoint(ckpt, ts, {"chunks_done": c + 1, "history": history})
+        stop = should_stop is not None and should_stop()
+        due = time.perf_counter() - saved_at >= config.checkpoint_every_s
+        if due or stop or c + 1 == s.n_chunks:
+            save_checkpoint(ckpt, ts, {"chunks_done": c + 1, "history": history})
+            saved_chunk, saved_at = c + 1, time.perf_counter()
         write_csv(out_dir / "metrics.csv", history)
         succ = float(np.mean([r["success_rate"] for r in rows]))
         bar.update(c + 1 - start_chunk, s.n_chunks - start_chunk,
                    f"chunk {c + 1}/{s.n_chunks}, success {succ:.1%}, {rate:,.0f} env-steps/s")
-        if should_stop is not None and should_stop():
+        if stop:
             break
     bar.close()
     return ts
