@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -78,7 +79,7 @@ def main() -> int:
     stages = mixture_of(args.stage).eval_stages
     print(f"ablation on {args.stage}: {args.budget_s:.0f} s of training per row (compile "
           f"included), {args.episodes} greedy episodes per stage; {sys.platform}, "
-          f"{__import__('os').cpu_count()} CPUs\n")
+          f"{os.cpu_count()} CPUs\n")
     print("| row | steps | " + " | ".join(stages) + " |")
     print("|---|---:|" + "---:|" * len(stages))
     results = {}

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import json
 import os
 import statistics
 import sys
@@ -117,7 +118,7 @@ def time_to_targets(run: Path) -> list[str]:
     """Rows: wall seconds at which ``run``'s in-loop evaluation first reached each target."""
     with open(run / "metrics.csv", newline="") as f:
         rows = [r for r in csv.DictReader(f) if r["lane"] == "0"]
-    cfg = __import__("json").loads((run / "config.json").read_text())["train"]
+    cfg = json.loads((run / "config.json").read_text())["train"]
     wall, out = 0.0, []
     reached: dict[str, tuple[float, int, float]] = {}
     for r in rows:

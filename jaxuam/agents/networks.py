@@ -145,6 +145,17 @@ class ObsEncoder(nn.Module):
         return jnp.concatenate(parts, axis=-1)
 
 
+def _encode(net: nn.Module, obs: jax.Array) -> jax.Array:
+    """``obs`` through the network's ``ObsEncoder`` when it has sets or standardises, else as is.
+
+    Called inside a compact ``__call__``; the submodule is named ``encoder`` (policy files and
+    the ``obs_norm`` collection use that name).
+    """
+    if net.spec is None or not (net.spec.sets or net.normalize):
+        return obs
+    return ObsEncoder(net.spec, net.features, net.normalize, name="encoder")(obs)
+
+
 class Actor(nn.Module):
     """Deterministic policy: observation (..., size) -> action (..., 2) in [-1, 1] (tanh).
 
@@ -161,9 +172,7 @@ class Actor(nn.Module):
     @nn.compact
     def __call__(self, obs: jax.Array) -> jax.Array:
         """Return the action for ``obs``."""
-        x = obs
-        if self.spec is not None and (self.spec.sets or self.normalize):
-            x = ObsEncoder(self.spec, self.features, self.normalize, name="encoder")(obs)
+        x = _encode(self, obs)
         for width in self.hidden:
             x = nn.relu(nn.Dense(width)(x))
         # Small final weights of both signs: the initial policy outputs near-zero accelerations.
@@ -185,10 +194,7 @@ class Critic(nn.Module):
     @nn.compact
     def __call__(self, obs: jax.Array, action: jax.Array) -> jax.Array:
         """Return Q(obs, action)."""
-        x = obs
-        if self.spec is not None and (self.spec.sets or self.normalize):
-            x = ObsEncoder(self.spec, self.features, self.normalize, name="encoder")(obs)
-        x = jnp.concatenate([x, action], axis=-1)
+        x = jnp.concatenate([_encode(self, obs), action], axis=-1)
         for width in self.hidden:
             x = nn.Dense(width)(x)
             x = nn.relu(nn.LayerNorm()(x) if self.layernorm else x)

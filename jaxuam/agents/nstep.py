@@ -51,19 +51,25 @@ def push(window: Window, step: Transition, valid: jax.Array,
 
 
 def _oldest_return(window: Window) -> Transition:
-    """The n-step transition that starts at the window's oldest step (module docstring)."""
+    """The n-step transition that starts at the window's oldest step (module docstring).
+
+    One ``lax.scan`` over the window's steps, oldest first, carrying the discounted sum, the
+    product of the discounts so far, whether the episode is still running, and the bootstrap
+    discount and next observation of the last step reached.
+    """
     s = window.steps
     n = s.reward.shape[0]
-    ret = jnp.zeros_like(s.reward[0])
-    scale = jnp.ones_like(ret)  # product of the discounts so far
-    alive = jnp.ones_like(ret, dtype=bool)
-    boot, next_obs = jnp.zeros_like(ret), s.next_obs[0]
-    for k in range(n):
+
+    def add_step(carry, k):
+        ret, scale, alive, boot, next_obs = carry
         ret = ret + jnp.where(alive, scale * s.reward[k], 0.0)
         last = alive & (window.ended[k] | (k == n - 1))
         boot = jnp.where(last, scale * s.discount[k], boot)
         next_obs = jnp.where(last[:, None], s.next_obs[k], next_obs)
-        scale = scale * s.discount[k]
-        alive = alive & ~window.ended[k]
+        return (ret, scale * s.discount[k], alive & ~window.ended[k], boot, next_obs), None
+
+    zero = jnp.zeros_like(s.reward[0])
+    start = (zero, jnp.ones_like(zero), jnp.ones_like(zero, dtype=bool), zero, s.next_obs[0])
+    (ret, _, _, boot, next_obs), _ = jax.lax.scan(add_step, start, jnp.arange(n))
     return Transition(obs=s.obs[0], action=s.action[0], reward=ret, next_obs=next_obs,
                       discount=boot)

@@ -110,7 +110,6 @@ def _obstacle_slots(state: AirspaceState, params, k: int, c, s) -> jax.Array:
     """(U, k * 7) values of the obstacle slots."""
     ph, se = params.physics, params.sensing
     n_uav = state.pos.shape[0]
-    n_s = state.static_pos.shape[0]
     pos = jnp.concatenate([state.static_pos, state.dyn_pos, state.pos], axis=0)
     vel = jnp.concatenate([jnp.zeros_like(state.static_pos), state.dyn_vel, state.vel], axis=0)
     present = jnp.concatenate([state.static_active, state.dyn_active, state.flying], axis=0)
@@ -120,7 +119,6 @@ def _obstacle_slots(state: AirspaceState, params, k: int, c, s) -> jax.Array:
     wx, wy = vel[None, :, 0] - state.vel[:, 0:1], vel[None, :, 1] - state.vel[:, 1:2]
     in_range = rx * rx + ry * ry <= (se.radar_range_m + ph.obstacle_safety_m) ** 2
     seen = present[None, :] & not_self & in_range
-    del n_s
     slots = _slots(rx, ry, wx, wy, is_uav[None, :], seen, c, s,
                    se.radar_range_m + ph.obstacle_safety_m, 2.0 * ph.max_speed_mps,
                    ph.obstacle_safety_m, se.radar_range_m, k)

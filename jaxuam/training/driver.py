@@ -282,14 +282,15 @@ def lane_policies(s: Setup, ts: TrainState) -> list[dict]:
 
     Without in-loop evaluation (or before the first) the best is the last.
     """
-    learner_vars = jax.device_get(ts.best)
+    kept = jax.device_get(ts.best)
     score = np.asarray(jax.device_get(ts.best_score))
-    agent = jax.device_get(ts.agent)
+    learner = DDPG(s.config.ddpg, NetSpec.of(s.limits.layout))
+    final = learner.policy_variables(jax.device_get(ts.agent))
     out = []
     for i in range(len(s.lanes)):
         take = lambda tree, i=i: jax.tree_util.tree_map(lambda x: x[i], tree)  # noqa: E731
-        last = take(DDPG(s.config.ddpg, NetSpec.of(s.limits.layout)).policy_variables(agent))
-        best = take(learner_vars) if score[i] >= 0 else last
+        last = take(final)
+        best = take(kept) if score[i] >= 0 else last
         out.append({"best": best, "last": last, "best_score": float(score[i])})
     return out
 

@@ -91,6 +91,64 @@ def _sum_dicts(dicts: list[dict]) -> dict:
     return jax.tree_util.tree_map(lambda *xs: sum(xs), *dicts)
 
 
+def _reset_group(g: BuiltGroup, env: AutoResetEnv, table, key: jax.Array) -> GroupState:
+    """Fresh airspaces of one group, each drawn from its own cell of the group's table."""
+    k_env, k_row = jax.random.split(key)
+    rows = draw_rows(k_row, g.weights, g.n_envs)
+    obs, env_state = jax.vmap(lambda kk, r: env.reset(kk, pick(table, r)))(
+        jax.random.split(k_env, g.n_envs), rows)
+    return GroupState(env_state, obs, jnp.zeros((g.n_envs, g.limits.max_uavs)))
+
+
+def _step_group(learner: DDPG, gamma: float, g: BuiltGroup, env: AutoResetEnv, table,
+                gs: GroupState, agent: AgentState, key: jax.Array, env_steps: jax.Array):
+    """One exploratory step of a group: (new group state, transitions, valid, ended, metrics)."""
+    k_act, k_env, k_row = jax.random.split(key, 3)
+    action = learner.explore(k_act, agent, gs.obs, env_steps)
+    rows = draw_rows(k_row, g.weights, g.n_envs)
+    base = g.base_of(table)
+    obs, env_state, reward, term, trunc, info = jax.vmap(
+        lambda kk, s, a, r: env.step(kk, s, a, base, reset_params=pick(table, r))
+    )(jax.random.split(k_env, g.n_envs), gs.env_state, action, rows)
+    valid = info["flying"]
+    ended = valid & (term | trunc)
+    ep_return = gs.ep_return + jnp.where(valid, reward, 0.0)
+    batch = transitions(gs.obs, action, reward, info, term, gamma)
+    new = GroupState(env_state, obs, jnp.where(ended, 0.0, ep_return))
+    return new, batch, valid.reshape(-1), ended.reshape(-1), step_metrics(info, ended, ep_return)
+
+
+def _learn(learner: DDPG, config: TrainConfig, agent: AgentState, buffer: ReplayBuffer,
+           key: jax.Array) -> tuple[AgentState, dict]:
+    """``updates_per_step`` sampled updates once the buffer holds ``learning_starts``."""
+    n_updates = config.ddpg.updates_per_step
+
+    def updates(agent):
+        def one(agent, k):
+            k_batch, k_noise = jax.random.split(k)
+            return learner.update(agent, sample(buffer, k_batch, config.ddpg.batch_size), k_noise)
+
+        agent, m = jax.lax.scan(one, agent, jax.random.split(key, n_updates))
+        return agent, jax.tree_util.tree_map(jnp.sum, m)
+
+    def no_updates(agent):
+        zero = jnp.zeros((), jnp.float32)
+        return agent, {"critic_loss": zero, "actor_loss": zero, "q_mean": zero}
+
+    ready = buffer.size >= config.learning_starts
+    agent, m = jax.lax.cond(ready, updates, no_updates, agent)
+    return agent, {**m, "updates": jnp.where(ready, float(n_updates), 0.0)}
+
+
+def _evaluate_and_keep(learner: DDPG, evals: EvalSet, ts: TrainState) -> tuple[TrainState, dict]:
+    """The in-loop evaluation of the current policy; it becomes ``best`` if it scores higher."""
+    policy = learner.policy_variables(ts.agent)
+    m = evaluate_greedy(evals, policy)
+    better = m["eval_score"] > ts.best_score
+    best = jax.tree_util.tree_map(lambda new, old: jnp.where(better, new, old), policy, ts.best)
+    return ts.replace(best=best, best_score=jnp.maximum(ts.best_score, m["eval_score"])), m
+
+
 def make_train(config: TrainConfig, groups: tuple[BuiltGroup, ...], evals: EvalSet | None = None):
     """Build ``init(key, tables) -> TrainState`` and ``chunk(state, tables) -> (state, metrics)``.
 
@@ -100,85 +158,38 @@ def make_train(config: TrainConfig, groups: tuple[BuiltGroup, ...], evals: EvalS
     layout = groups[0].limits.layout
     learner = DDPG(config.ddpg, NetSpec.of(layout))
     envs = tuple(AutoResetEnv(AirspaceEnv(g.limits)) for g in groups)
-    n_updates, gamma, n_step = config.ddpg.updates_per_step, config.ddpg.gamma, config.ddpg.n_step
+    n_step = config.ddpg.n_step
     slots = sum(g.n_envs * g.limits.max_uavs for g in groups)
 
     def init(key: jax.Array, tables: tuple) -> TrainState:
         k_agent, k_run, *k_groups = jax.random.split(key, 2 + len(groups))
-        states = []
-        for g, env, table, k in zip(groups, envs, tables, k_groups, strict=True):
-            k_env, k_row = jax.random.split(k)
-            rows = draw_rows(k_row, g.weights, g.n_envs)
-            obs, env_state = jax.vmap(lambda kk, r, e=env, t=table: e.reset(kk, pick(t, r)))(
-                jax.random.split(k_env, g.n_envs), rows)
-            states.append(GroupState(env_state, obs, jnp.zeros((g.n_envs, g.limits.max_uavs))))
+        states = tuple(_reset_group(g, env, t, k)
+                       for g, env, t, k in zip(groups, envs, tables, k_groups, strict=True))
         agent = learner.init(k_agent)
         window = init_window(n_step, slots, layout.size, ACTION_SIZE) if n_step > 1 else None
         return TrainState(
             agent=agent, buffer=init_buffer(config.ddpg.buffer_size, layout.size, ACTION_SIZE),
-            groups=tuple(states), window=window, env_steps=jnp.zeros((), jnp.int32), key=k_run,
+            groups=states, window=window, env_steps=jnp.zeros((), jnp.int32), key=k_run,
             best=learner.policy_variables(agent), best_score=jnp.full((), -1.0),
             chunks=jnp.zeros((), jnp.int32),
         )
 
-    def learn(agent: AgentState, buffer: ReplayBuffer, key: jax.Array) -> tuple[AgentState, dict]:
-        def updates(agent):
-            def one(agent, k):
-                k_batch, k_noise = jax.random.split(k)
-                return learner.update(agent, sample(buffer, k_batch, config.ddpg.batch_size),
-                                      k_noise)
-
-            agent, m = jax.lax.scan(one, agent, jax.random.split(key, n_updates))
-            return agent, jax.tree_util.tree_map(jnp.sum, m)
-
-        def no_updates(agent):
-            zero = jnp.zeros((), jnp.float32)
-            return agent, {"critic_loss": zero, "actor_loss": zero, "q_mean": zero}
-
-        ready = buffer.size >= config.learning_starts
-        agent, m = jax.lax.cond(ready, updates, no_updates, agent)
-        return agent, {**m, "updates": jnp.where(ready, float(n_updates), 0.0)}
-
-    def step_group(g: BuiltGroup, env, table, gs: GroupState, agent: AgentState, key, env_steps):
-        k_act, k_env, k_row = jax.random.split(key, 3)
-        action = learner.explore(k_act, agent, gs.obs, env_steps)
-        rows = draw_rows(k_row, g.weights, g.n_envs)
-        base = g.base_of(table)
-        obs, env_state, reward, term, trunc, info = jax.vmap(
-            lambda kk, s, a, r: env.step(kk, s, a, base, reset_params=pick(table, r))
-        )(jax.random.split(k_env, g.n_envs), gs.env_state, action, rows)
-        valid = info["flying"]
-        ended = valid & (term | trunc)
-        ep_return = gs.ep_return + jnp.where(valid, reward, 0.0)
-        batch = transitions(gs.obs, action, reward, info, term, gamma)
-        new = GroupState(env_state, obs, jnp.where(ended, 0.0, ep_return))
-        return new, batch, valid.reshape(-1), ended.reshape(-1), step_metrics(info, ended, ep_return)
-
     def iteration(ts: TrainState, tables: tuple) -> tuple[TrainState, dict]:
         key, k_upd, *k_groups = jax.random.split(ts.key, 2 + len(groups))
-        out = [step_group(g, env, t, gs, ts.agent, k, ts.env_steps)
+        out = [_step_group(learner, config.ddpg.gamma, g, env, t, gs, ts.agent, k, ts.env_steps)
                for g, env, t, gs, k in zip(groups, envs, tables, ts.groups, k_groups, strict=True)]
         batch = jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs), *[o[1] for o in out])
         valid = jnp.concatenate([o[2] for o in out])
         ended = jnp.concatenate([o[3] for o in out])
-        window = ts.window
+        window, batch_n, valid_n = ts.window, batch, valid
         if window is not None:
             window, batch_n, valid_n = push(window, batch, valid, ended)
-        else:
-            batch_n, valid_n = batch, valid
         agent = learner.observe(ts.agent, batch.obs, valid)
         buffer = add(ts.buffer, batch_n, valid_n)
-        agent, m = learn(agent, buffer, k_upd)
+        agent, m = _learn(learner, config, agent, buffer, k_upd)
         new = ts.replace(agent=agent, buffer=buffer, groups=tuple(o[0] for o in out),
                          window=window, env_steps=ts.env_steps + 1, key=key)
         return new, {**_sum_dicts([o[4] for o in out]), **m}
-
-    def evaluate_and_keep(ts: TrainState) -> tuple[TrainState, dict]:
-        policy = learner.policy_variables(ts.agent)
-        m = evaluate_greedy(evals, policy)
-        better = m["eval_score"] > ts.best_score
-        best = jax.tree_util.tree_map(lambda new, old: jnp.where(better, new, old), policy, ts.best)
-        return ts.replace(best=best, best_score=jnp.maximum(ts.best_score, m["eval_score"])), m
 
     def chunk(ts: TrainState, tables: tuple) -> tuple[TrainState, dict]:
         ts, m = jax.lax.scan(lambda s, _: iteration(s, tables), ts, None, length=config.chunk_steps)
@@ -186,7 +197,7 @@ def make_train(config: TrainConfig, groups: tuple[BuiltGroup, ...], evals: EvalS
         ts = ts.replace(chunks=ts.chunks + 1)
         if evals is not None:
             due = (ts.chunks % config.eval_every == 0) | (ts.chunks == evals.last_chunk)
-            ts, m_eval = jax.lax.cond(due, evaluate_and_keep,
+            ts, m_eval = jax.lax.cond(due, lambda s: _evaluate_and_keep(learner, evals, s),
                                       lambda s: (s, evals.skipped()), ts)
             m = {**m, **m_eval}
         return ts, m
