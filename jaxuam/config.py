@@ -35,8 +35,12 @@ LOS_SEPARATION_M = 150.0
 """Loss of separation: two UAVs closer than this, metres (about 500 ft, the horizontal size of the
 near-mid-air-collision volume of manned aviation; three times the 50 m collision distance)."""
 
-REWARD_KINDS = {"dot": 0, "distance": 1}
-"""Destination-term of the reward: the dot-product term (Eq. 7) or the distance term (Eq. 6)."""
+REWARD_KINDS = {"dot": 0, "distance": 1, "progress": 2}
+"""Destination term of the reward: the dot-product term (Eq. 7), the distance term (Eq. 6) or the
+progress term (beyond the paper: distance gained per longest step)."""
+
+PAPER_REWARDS = ("dot", "distance")
+"""The two destination terms the paper compares (its Figure 3, ``train.py --compare-rewards``)."""
 
 
 def _check_shape_int(name: str, value: object, lo: int) -> None:
@@ -217,7 +221,8 @@ class RewardParams:
     myopic critic (measured: training plateaued with PPZ entry the main failure).
     """
 
-    kind: int = REWARD_KINDS["dot"]  # 0: dot-product term (Eq. 7); 1: distance term (Eq. 6)
+    # 0: dot-product term (Eq. 7); 1: distance term (Eq. 6); 2: progress term (beyond the paper)
+    kind: int = REWARD_KINDS["dot"]
     r_arrive: float = 20.0  # R1, Eq. 5 and 8
     r_exit: float = -20.0  # R2
     r_collide: float = -50.0  # R3, Eq. 8
@@ -233,6 +238,11 @@ class RewardParams:
     # at 1 km and 0 at the destination.
     dist_alpha_per_m: float = 1.0 / 2000.0
     dist_beta: float = 1.0
+    # Progress term: distance gained toward the destination per longest step, minus 0.1 per step.
+    # Eq. 7 pays 0.8-0.9 for a well-aimed step at any speed, so the paper's pilots fly at 14-40 m/s
+    # of the 70 allowed and a detour costs more the slower they fly (measured on the generalist and
+    # the shipped policy: ``docs/design.md``, "The progress reward").
+    progress_beta: float = 0.1
     # Eq. 8 R6 / R7: -w * closeness * max(e_toward . e_displacement, 0): penalised for moving
     # toward the nearest obstacle / PPZ, in proportion to how close it is (closeness in [0, 1]).
     # Moving away scores 0, higher than moving toward, as the paper asks ("increases when the UAV
@@ -434,7 +444,8 @@ def make_stage(
 
     Args:
         stage: one of ``STAGES``.
-        reward: ``"dot"`` (Eq. 7) or ``"distance"`` (Eq. 6) for the destination term.
+        reward: ``"dot"`` (Eq. 7), ``"distance"`` (Eq. 6) or ``"progress"`` for the destination
+            term (``REWARD_KINDS``).
         limits_overrides: fields of ``EnvLimits`` to change (e.g. ``{"max_uavs": 50}``).
         scenario_overrides: fields of ``Scenario`` to change (e.g. ``{"n_uavs": 20}``).
 

@@ -47,6 +47,7 @@ except ImportError as exc:  # pragma: no cover - exercised only without the extr
     ) from exc
 
 from jaxuam.airspace.env import AirspaceEnv
+from jaxuam.airspace.sensing import world_action
 from jaxuam.airspace.state import STATUS_NAMES, AirspaceState
 from jaxuam.config import ACTION_SIZE, EnvLimits, EnvParams, make_stage
 
@@ -77,6 +78,7 @@ def _compiled(limits: EnvLimits) -> tuple[Callable, Callable]:
 
     def step(key: jax.Array, state: AirspaceState, action: jax.Array, params: EnvParams):
         key, sub = jax.random.split(key)
+        action = world_action(limits.obs_layout, state, action)  # the observation's frame
         obs, state, reward, terminated, truncated, info = env.step(sub, state, action, params)
         info = {k: info[k] for k in (*EVENT_KEYS, "nearest_obstacle_m")}
         return key, obs, state, reward, terminated, truncated, info
@@ -112,7 +114,9 @@ class JaxUamEnv(gym.Env):
     Observation (obs_size,) float32 in the layout ``limits.obs_layout`` (``jaxuam.airspace.sensing``;
     the paper's 8 values: destination vector, nearest obstacle, nearest PPZ, velocity), bounded by
     ``AirspaceEnv.observation_space``. Action (2,) float32 in [-1, 1]: acceleration per axis as a
-    fraction of 0.3 g (NaN / infinite actions count as zero and set ``info["bad_action"]``).
+    fraction of 0.3 g (NaN / infinite actions count as zero and set ``info["bad_action"]``), in the
+    observation's frame: the world's for the paper layout, the destination frame (along and left of
+    the trip) for the radar layout (``jaxuam.airspace.radar.action_to_world``).
 
     Attributes:
         stage: the stage preset's name.
@@ -136,7 +140,7 @@ class JaxUamEnv(gym.Env):
         Args:
             stage: ``"free"``, ``"ppz"``, ``"dense"`` or ``"crossing"`` (``"swarm"`` is multi-UAV
                 and refused).
-            reward: ``"dot"`` (Eq. 7) or ``"distance"`` (Eq. 6) destination term.
+            reward: ``"dot"`` (Eq. 7), ``"distance"`` (Eq. 6) or ``"progress"`` destination term.
             render_mode: must be ``None``; this adapter does not render.
             limits_overrides: ``EnvLimits`` fields to change (``max_uavs`` must stay 1).
             scenario_overrides: ``Scenario`` fields to change (``n_uavs`` must stay 1).

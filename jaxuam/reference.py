@@ -45,8 +45,9 @@ Step rules, as implemented below (``U`` UAV slots, ``dt`` the step):
 6. *Reward* (paper Eq. 8), only for UAVs flying at the start of the step, else 0:
    ``R1 arrived + R2 exited + R3 collided + R4 ppz + destination term + R6 + R7`` with the
    destination term Eq. 7 (dot product of the unit vector to the destination at the start of the
-   step and the unit displacement) or Eq. 6 (distance to the destination after the step) by
-   ``reward.kind``, and ``R6 / R7 = -w closeness max(e_toward . e_displacement, 0)`` from the sensing of
+   step and the unit displacement), Eq. 6 (distance to the destination after the step) or the
+   progress term (distance to the destination before minus after the step, over
+   ``max_speed dt``, minus ``progress_beta``) by ``reward.kind``, and ``R6 / R7 = -w closeness max(e_toward . e_displacement, 0)`` from the sensing of
    step 5 (after the move).
 7. *Observation* after the step, in the layout ``limits.obs_layout``: ``OBS_LAYOUTS`` maps each
    layout name to a function that builds one UAV's row from its position, velocity, destination
@@ -123,6 +124,7 @@ class PlainParams:
     dot_threshold: float
     dist_alpha: float
     dist_beta: float
+    progress_beta: float
     w_obstacle: float
     w_ppz: float
 
@@ -144,8 +146,9 @@ def plain_params(params: Any, limits: Any) -> PlainParams:
         return hit[1]
     ph, se, rw = params.physics, params.sensing, params.reward
     kind = int(rw.kind)
-    if kind not in (0, 1):
-        raise ValueError(f"reward.kind must be 0 (dot, Eq. 7) or 1 (distance, Eq. 6), got {kind}")
+    if kind not in (0, 1, 2):
+        raise ValueError(f"reward.kind must be 0 (dot, Eq. 7), 1 (distance, Eq. 6) or 2 (progress), "
+                         f"got {kind}")
     plain = PlainParams(
         dt=float(ph.dt_s),
         max_steps=int(ph.max_steps),
@@ -170,6 +173,7 @@ def plain_params(params: Any, limits: Any) -> PlainParams:
         dot_threshold=float(rw.dot_threshold),
         dist_alpha=float(rw.dist_alpha_per_m),
         dist_beta=float(rw.dist_beta),
+        progress_beta=float(rw.progress_beta),
         w_obstacle=float(rw.w_obstacle),
         w_ppz=float(rw.w_ppz),
     )
@@ -498,9 +502,12 @@ def _reward_one(x0, y0, x1, y1, dest: list, s: Sensed, ev: dict, i: int, p: Plai
             r_dest = p.dot_alpha * dot - p.dot_beta
         else:
             r_dest = p.dot_gamma * dot - p.dot_beta
-    else:  # Eq. 6
+    elif p.reward_kind == 1:  # Eq. 6
         dist = math.hypot(dest[0] - x1, dest[1] - y1)
         r_dest = p.dist_beta * math.exp(-p.dist_alpha * dist) - p.dist_beta
+    else:  # progress: metres gained toward the destination per longest step
+        gained = math.hypot(dest[0] - x0, dest[1] - y0) - math.hypot(dest[0] - x1, dest[1] - y1)
+        r_dest = gained / (p.max_speed * p.dt) - p.progress_beta
     (ox, oy), (qx, qy) = s.toward_obstacle, s.toward_ppz
     r6 = -p.w_obstacle * s.obstacle_closeness * max(ox * mx + oy * my, 0.0)
     r7 = -p.w_ppz * s.ppz_closeness * max(qx * mx + qy * my, 0.0)

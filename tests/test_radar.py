@@ -9,7 +9,7 @@ from conftest import HAND_LIMIT_FIELDS, hand_params, make_state
 
 from jaxuam.airspace import radar
 from jaxuam.airspace.env import AirspaceEnv
-from jaxuam.airspace.sensing import RADAR_LAYOUT, radar_layout
+from jaxuam.airspace.sensing import RADAR_LAYOUT, radar_layout, world_action
 from jaxuam.config import EnvLimits
 
 LIMITS = EnvLimits(**HAND_LIMIT_FIELDS, obs_layout="radar")
@@ -131,3 +131,31 @@ def test_any_slot_count_registers_and_keeps_the_nearest(k):
     full = _obs([{"pos": C}], static=statics)[0]
     n = min(k, 2)
     np.testing.assert_allclose(row[5:5 + n * W_O], full[5:5 + n * W_O], atol=1e-6)
+
+
+@pytest.mark.parametrize("dest", [(8000.0, 5000.0), (5000.0, 9000.0), (1000.0, 2000.0)])
+def test_action_is_read_in_the_destination_frame(dest):
+    # (1, 0) accelerates straight at the destination, (0, 1) to the left of the trip, whatever
+    # way the trip runs; the paper layout's actions are already world-frame.
+    state = make_state([{"pos": C, "dest": dest}], limits=LIMITS)
+    e = np.subtract(dest, C) / np.hypot(*np.subtract(dest, C))
+    along = np.asarray(world_action("radar", state, jax.numpy.asarray([[1.0, 0.0]] * 3)))[0]
+    left = np.asarray(world_action("radar", state, jax.numpy.asarray([[0.0, 1.0]] * 3)))[0]
+    np.testing.assert_allclose(along, e, atol=1e-6)
+    np.testing.assert_allclose(left, [-e[1], e[0]], atol=1e-6)
+    a = jax.numpy.asarray([[0.3, -0.7]] * 3)
+    np.testing.assert_array_equal(np.asarray(world_action("paper", state, a)), np.asarray(a))
+
+
+def test_the_action_frame_is_the_observation_frame():
+    # Accelerating along the trip from rest gives a velocity the radar reads as straight ahead.
+    env = AirspaceEnv(LIMITS)
+    state = make_state([{"pos": C, "dest": (2000.0, 8000.0)}], limits=LIMITS)
+    action = world_action("radar", state, jax.numpy.asarray([[1.0, 0.0]] * 3))
+    _, state1, *_ = jax.jit(env.step)(jax.random.PRNGKey(0), state, action, hand_params())
+    vel = _obs_state(state1)[0, RADAR_LAYOUT.slices["vel"]]
+    assert vel[0] > 0.0 and abs(vel[1]) < 1e-4 * vel[0]
+
+
+def _obs_state(state) -> np.ndarray:
+    return np.asarray(OBSERVE(state, hand_params()))

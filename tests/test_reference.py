@@ -57,7 +57,7 @@ LOITER_PERIOD = 50.0
 CASES = [
     ("free", 0, "dot", None, "S"),
     ("free", 1, "distance", None, "W"),
-    ("free", 2, "dot", None, "E"),
+    ("free", 2, "progress", None, "E"),
     ("free", 3, "dot", None, "L"),
     ("ppz", 0, "dot", None, "S"),
     ("ppz", 1, "distance", None, "S"),
@@ -66,7 +66,7 @@ CASES = [
     ("dense", 0, "dot", None, "S"),
     ("dense", 3, "dot", None, "S"),
     ("dense", 4, "distance", None, "W"),
-    ("dense", 5, "dot", None, "L"),
+    ("dense", 5, "progress", None, "L"),
     # The dense preset with its static obstacles and PPZs switched off (same limits, same compiled
     # step): in the full preset a straight flight meets a static obstacle or a PPZ first (no
     # dynamic-obstacle hit in 60 episodes tried), here the two dynamic obstacles sweeping across
@@ -76,7 +76,7 @@ CASES = [
     ("crossing", 0, "dot", None, "S"),
     ("crossing", 1, "distance", None, "W"),
     ("crossing", 2, "dot", None, "E"),
-    ("swarm", 0, "dot", {"n_uavs": 10}, "random"),
+    ("swarm", 0, "progress", {"n_uavs": 10}, "random"),
     ("swarm", 3, "dot", {"n_uavs": 10}, "random"),
     ("swarm", 9, "distance", {"n_uavs": 10}, "random"),
     ("traffic", 0, "dot", None, "random"),
@@ -88,7 +88,7 @@ RADAR_CASES = [
     ("dense", 3, "dot", None, "S"),
     ("dense", 6, "distance", {"n_static": 0, "n_ppz": 0}, "S"),
     ("swarm", 3, "dot", {"n_uavs": 10}, "random"),
-    ("traffic", 0, "dot", None, "random"),
+    ("traffic", 0, "progress", None, "random"),
 ]
 CASES = [(*case, "paper") for case in CASES] + [(*case, "radar") for case in RADAR_CASES]
 

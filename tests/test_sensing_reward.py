@@ -16,7 +16,7 @@ from jaxuam.airspace import (
     SENTINEL,
     TIMED_OUT,
 )
-from jaxuam.airspace.reward import distance_term, dot_term, reward_eq5
+from jaxuam.airspace.reward import distance_term, dot_term, progress_term, reward_eq5
 from jaxuam.config import EnvLimits, RewardParams
 
 C = np.array([5000.0, 5000.0])
@@ -224,6 +224,39 @@ def test_env_reward_distance_kind():
     # Closer is better, and the term is always negative before arriving.
     r_near, _, _ = _reward({"pos": (7000.0, 5000.0), "dest": DEST}, params)
     assert r < r_near < 0.0
+
+
+@pytest.mark.parametrize(
+    "vel, expected",
+    # east at 30 m/s gains ~30 m of the 70 m longest step; north gains nothing (0.15 m lost);
+    # west loses 30 m; hovering gains nothing: every step also pays progress_beta
+    [((30.0, 0.0), 30.0 / 70.0), ((0.0, 30.0), -0.15 / 70.0), ((-30.0, 0.0), -30.0 / 70.0),
+     ((0.0, 0.0), 0.0)],
+)
+def test_env_reward_progress_by_velocity(vel, expected):
+    params = hand_params(reward="progress")
+    assert int(params.reward.kind) == 2
+    r, _, _ = _reward({"pos": tuple(C), "vel": vel, "dest": DEST}, params)
+    assert r == pytest.approx(expected - RP.progress_beta, abs=2e-4)
+
+
+def test_progress_pays_speed_where_dot_does_not():
+    slow = {"pos": tuple(C), "vel": (20.0, 0.0), "dest": DEST}
+    fast = {"pos": tuple(C), "vel": (70.0, 0.0), "dest": DEST}
+    dot = [_reward(u)[0] for u in (slow, fast)]
+    progress = [_reward(u, hand_params(reward="progress"))[0] for u in (slow, fast)]
+    assert dot[0] == pytest.approx(dot[1], abs=1e-5)
+    assert progress[1] > progress[0] + 0.5
+
+
+def test_progress_term_telescopes_over_a_path():
+    # A detour's progress sums to (start distance - end distance) / max step, whatever the path.
+    path = jnp.asarray([[0.0, 0.0], [400.0, 300.0], [900.0, 350.0], [1200.0, -200.0], [2000.0, 0.0]])
+    dest = jnp.asarray([3000.0, 0.0])
+    dist = jnp.linalg.norm(dest - path, axis=-1)
+    steps = progress_term(dist[:-1], dist[1:], 70.0, RP)
+    total = float(jnp.sum(steps + RP.progress_beta))
+    assert total == pytest.approx((3000.0 - 1000.0) / 70.0, rel=1e-5)
 
 
 def test_make_stage_distance_reward_kind():

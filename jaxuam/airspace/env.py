@@ -112,7 +112,8 @@ class AirspaceEnv:
         # The step's direction from the integrated displacement, not pos1 - pos0: positions near
         # 10 km hold ~1e-3 m in float32, too coarse for the direction of a slow UAV.
         e_move = unit(jnp.where(flying[:, None], 0.5 * (state.vel + vel1), 0.0))
-        dest_r = destination_term(state.pos, pos1, e_move, state.dest, params.reward)
+        max_step_m = params.physics.max_speed_mps * params.physics.dt_s
+        dest_r = destination_term(state.pos, pos1, e_move, state.dest, max_step_m, params.reward)
         reward = jnp.where(flying, reward_eq8(ev, dest_r, sensed, e_move, params.reward), 0.0)
         terminated = ev.collided | ev.entered_ppz | ev.exited | ev.arrived
         info = {

@@ -6,7 +6,11 @@ more powerful radar" as future work. This is that radar, as the values of the ``
 
 **Frame.** Every vector is turned into the UAV's *destination frame*: x along the unit vector from
 the UAV to its destination, y 90 degrees to its left (a UAV on its destination reads the world
-frame). A manoeuvre then looks the same wherever and whichever way the trip runs.
+frame). A manoeuvre then looks the same wherever and whichever way the trip runs. A policy that
+reads this layout also acts in this frame: its action ``(a_x, a_y)`` accelerates along and to the
+left of the trip, and ``action_to_world`` turns it into the world-frame action the environment
+steps with (the observation does not tell the world's orientation, so no policy could steer in the
+world frame from it).
 
 **Own values** (5): distance to the destination / ``position_scale_m``; own velocity / ``max_speed_mps``
 (2); the nearest border of the airspace as unit vector * closeness (2), closeness
@@ -56,6 +60,17 @@ def _turn(x: jax.Array, y: jax.Array, c: jax.Array, s: jax.Array) -> tuple[jax.A
     """World-frame components (U, ...) in the destination frame of each UAV (c, s: (U,))."""
     c, s = c.reshape(c.shape + (1,) * (x.ndim - 1)), s.reshape(s.shape + (1,) * (x.ndim - 1))
     return c * x + s * y, -s * x + c * y
+
+
+def action_to_world(state: AirspaceState, action: jax.Array) -> jax.Array:
+    """(U, 2) actions in each UAV's destination frame turned into the world frame.
+
+    The inverse of the turn the observation applies; the environment then clips each world axis
+    to [-1, 1] (+-0.3 g), as for any controller.
+    """
+    c, s = destination_frame(state)
+    ax, ay = action[:, 0], action[:, 1]
+    return jnp.stack([c * ax - s * ay, s * ax + c * ay], axis=-1)
 
 
 def _own(state: AirspaceState, params, area_m: float, c: jax.Array, s: jax.Array) -> jax.Array:

@@ -1,7 +1,8 @@
 """The paper's two reward compositions: Eq. 5 (no obstacles) and Eq. 8 (obstacles and PPZs).
 
-The destination term is either the distance term (Eq. 6) or the dot-product term (Eq. 7), chosen
-by ``RewardParams.kind``. Eq. 8 adds the collision and PPZ-entry penalties (R3, R4) and the
+The destination term is the distance term (Eq. 6), the dot-product term (Eq. 7) or, beyond the
+paper, the progress term (the distance gained toward the destination, in units of the longest
+possible step), chosen by ``RewardParams.kind``. Eq. 8 adds the collision and PPZ-entry penalties (R3, R4) and the
 dot-product terms that penalise moving toward the nearest obstacle (R6) and PPZ (R7). Without obstacles
 and PPZs, R3, R4, R6 and R7 are zero and Eq. 8 equals Eq. 5, so the environment always uses Eq. 8.
 Constants and the reasoning for their values are in ``config.RewardParams``.
@@ -34,16 +35,31 @@ def distance_term(dist_to_dest_m: jax.Array, rp: RewardParams) -> jax.Array:
     return rp.dist_beta * jnp.exp(-rp.dist_alpha_per_m * dist_to_dest_m) - rp.dist_beta
 
 
+def progress_term(dist0_m: jax.Array, dist1_m: jax.Array, max_step_m: jax.Array,
+                  rp: RewardParams) -> jax.Array:
+    """Beyond the paper: ``(D_F before - D_F after) / max_step - beta``.
+
+    ``max_step_m`` is the longest step (maximum speed times the time step, m): a step at full speed
+    straight at the destination earns ``1 - beta``. The sum over a flight telescopes to the trip
+    length in steps, so a detour costs what it lengthens the flight and flying slower earns less per
+    step; Eq. 7 pays a well-aimed step the same at any speed.
+    """
+    return (dist0_m - dist1_m) / max_step_m - rp.progress_beta
+
+
 def destination_term(pos0: jax.Array, pos1: jax.Array, e_move: jax.Array, dest: jax.Array,
-                     rp: RewardParams) -> jax.Array:
-    """The destination term of Eq. 5 / R5 of Eq. 8, per UAV: Eq. 7 or Eq. 6 by ``rp.kind``.
+                     max_step_m: jax.Array, rp: RewardParams) -> jax.Array:
+    """The destination term of Eq. 5 / R5 of Eq. 8, per UAV: Eq. 7, Eq. 6 or progress by ``rp.kind``.
 
     ``pos0`` / ``pos1`` are the positions before / after the step (m), ``e_move`` the unit
-    displacement of the step.
+    displacement of the step, ``max_step_m`` the longest possible step (m).
     """
+    dist0, dist1 = norm(dest - pos0), norm(dest - pos1)
     dot = dot_term(unit(dest - pos0), e_move, rp)
-    dist = distance_term(norm(dest - pos1), rp)
-    return jnp.where(rp.kind == REWARD_KINDS["dot"], dot, dist)
+    dist = distance_term(dist1, rp)
+    progress = progress_term(dist0, dist1, max_step_m, rp)
+    return jnp.select([rp.kind == REWARD_KINDS["dot"], rp.kind == REWARD_KINDS["distance"]],
+                      [dot, dist], progress)
 
 
 def reward_eq5(events: Events, dest_term: jax.Array, rp: RewardParams) -> jax.Array:

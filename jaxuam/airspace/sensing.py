@@ -174,12 +174,16 @@ class ObsLayout:
 
     ``encode(state, sensed, params, limits) -> (U, size)`` runs inside ``jit``; ``sense`` zeroes
     absent UAVs' rows afterwards. ``sets`` names the fields that are sets of slots.
+    ``to_world(state, action) -> action`` turns a policy's (U, 2) action from the frame its
+    observation is in into the world frame the environment steps in (identity for a world-frame
+    layout): a policy that sees the world turned must steer in the same turned frame.
     """
 
     name: str
     fields: tuple[ObsField, ...]
     encode: Callable[[AirspaceState, Sensed, object, object], jax.Array]
     sets: tuple[SlotSet, ...] = ()
+    to_world: Callable[[AirspaceState, jax.Array], jax.Array] = lambda state, action: action
 
     @property
     def size(self) -> int:
@@ -289,6 +293,7 @@ def radar_layout(name: str, k_obstacles: int, k_ppz: int) -> ObsLayout:
         encode=encode,
         sets=(SlotSet("obstacles", k_obstacles, radar.OBSTACLE_VALUES),
               SlotSet("ppzs", k_ppz, radar.PPZ_VALUES)),
+        to_world=radar.action_to_world,
     )
 
 
@@ -297,6 +302,11 @@ RADAR_LAYOUT = radar_layout("radar", k_obstacles=8, k_ppz=3)
 
 OBS_LAYOUTS: dict[str, ObsLayout] = {PAPER_LAYOUT.name: PAPER_LAYOUT, RADAR_LAYOUT.name: RADAR_LAYOUT}
 """Every observation layout by name; ``EnvLimits.obs_layout`` picks one."""
+
+def world_action(obs_layout: str, state: AirspaceState, action: jax.Array) -> jax.Array:
+    """A policy's (U, 2) action in layout ``obs_layout``'s frame, turned into the world frame."""
+    return OBS_LAYOUTS[obs_layout].to_world(state, action)
+
 
 OBS_SLICES = PAPER_LAYOUT.slices
 """Where each quantity sits in the paper layout's observation vector."""

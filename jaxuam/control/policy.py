@@ -13,6 +13,7 @@ from typing import Any
 import jax
 
 from jaxuam.agents.networks import Actor, PolicyNet
+from jaxuam.airspace.sensing import world_action
 from jaxuam.airspace.state import AirspaceState
 from jaxuam.config import EnvParams
 from jaxuam.control.base import Entry, Memory, register
@@ -42,9 +43,9 @@ class PolicyController:
 
     def act(self, weights: Any, memory: Memory, state: AirspaceState, obs: jax.Array,
             params: EnvParams) -> tuple[jax.Array, Memory]:
-        """The greedy action of the actor for every UAV's observation."""
-        del state, params
-        return self.actor.apply(weights, obs), memory
+        """The greedy action of the actor for every UAV's observation, in the world frame."""
+        del params
+        return world_action(self.obs_layout, state, self.actor.apply(weights, obs)), memory
 
 
 def _build(policy) -> tuple[PolicyController, Any]:

@@ -13,7 +13,7 @@ from pathlib import Path
 from jaxuam import cli
 from jaxuam.agents.ddpg import DDPGConfig
 from jaxuam.airspace.sensing import OBS_LAYOUTS
-from jaxuam.config import REWARD_KINDS, STAGES
+from jaxuam.config import PAPER_REWARDS, REWARD_KINDS, STAGES
 from jaxuam.training.config import TrainConfig
 from jaxuam.training.mixture import MIXTURES
 from jaxuam.training.presets import PRESET_LAYOUTS, PRESETS, STAGE_STEPS, TRAIN_STAGES
@@ -32,7 +32,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--stage", default=d.stage, help="stage to train on: " + ", ".join(TRAIN_STAGES)
                    + "; --evaluate also takes " + ", ".join(s for s in STAGES if s not in TRAIN_STAGES))
     p.add_argument("--reward", default=d.reward, choices=list(REWARD_KINDS),
-                   help="destination term of the reward: dot product (Eq. 7) or distance (Eq. 6)")
+                   help="destination term of the reward: dot product (Eq. 7), distance (Eq. 6) or "
+                        "progress (distance gained per longest step; beyond the paper)")
     p.add_argument("--preset", default=d.preset, choices=sorted(PRESETS),
                    help="learner hyper-parameters: ours (fast on CPU) or the paper's Table 1")
     p.add_argument("--steps", type=int, default=None,
@@ -231,7 +232,7 @@ def run_training(args: argparse.Namespace) -> int:
         if s not in TRAIN_STAGES:
             raise cli.InputError(f"cannot train on stage {s!r}; training stages are "
                                  f"{', '.join(TRAIN_STAGES)}")
-    rewards = list(REWARD_KINDS) if args.compare_rewards else None
+    rewards = list(PAPER_REWARDS) if args.compare_rewards else None
     init_from = Path(args.init_from) if args.init_from else None
     default_out = f"runs/{'-'.join(stages)}-{'compare' if rewards else args.reward}-seed{args.seed}"
     root = Path(args.out or default_out)

@@ -16,7 +16,8 @@ class TrainConfig:
 
     Attributes:
         stage: stage preset or mixture to train on (``presets.TRAIN_STAGES``).
-        reward: destination term, "dot" (Eq. 7) or "distance" (Eq. 6).
+        reward: destination term, "dot" (Eq. 7), "distance" (Eq. 6) or "progress"
+            (``jaxuam.config.REWARD_KINDS``).
         preset: "default" or "paper" (the learner's hyper-parameters, ``PRESETS``).
         n_envs: airspaces stepped in parallel per seed.
         steps: parallel environment steps per seed (each steps all ``n_envs`` airspaces).

@@ -22,6 +22,7 @@ from jaxuam.agents.networks import NetSpec
 from jaxuam.agents.nstep import Window, init_window, push
 from jaxuam.agents.replay import ReplayBuffer, Transition, add, init_buffer, sample
 from jaxuam.airspace.env import AirspaceEnv, AutoResetEnv
+from jaxuam.airspace.sensing import world_action
 from jaxuam.airspace.state import AirspaceState
 from jaxuam.config import ACTION_SIZE
 from jaxuam.training.config import TrainConfig
@@ -104,11 +105,13 @@ def _step_group(learner: DDPG, gamma: float, g: BuiltGroup, env: AutoResetEnv, t
                 gs: GroupState, agent: AgentState, key: jax.Array, env_steps: jax.Array):
     """One exploratory step of a group: (new group state, transitions, valid, ended, metrics)."""
     k_act, k_env, k_row = jax.random.split(key, 3)
-    action = learner.explore(k_act, agent, gs.obs, env_steps)
+    action = learner.explore(k_act, agent, gs.obs, env_steps)  # in the layout's frame: stored
     rows = draw_rows(k_row, g.weights, g.n_envs)
     base = g.base_of(table)
+    layout = g.limits.obs_layout
     obs, env_state, reward, term, trunc, info = jax.vmap(
-        lambda kk, s, a, r: env.step(kk, s, a, base, reset_params=pick(table, r))
+        lambda kk, s, a, r: env.step(kk, s, world_action(layout, s, a), base,
+                                     reset_params=pick(table, r))
     )(jax.random.split(k_env, g.n_envs), gs.env_state, action, rows)
     valid = info["flying"]
     ended = valid & (term | trunc)
