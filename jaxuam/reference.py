@@ -47,8 +47,9 @@ Step rules, as implemented below (``U`` UAV slots, ``dt`` the step):
    destination term Eq. 7 (dot product of the unit vector to the destination at the start of the
    step and the unit displacement), Eq. 6 (distance to the destination after the step) or the
    progress term (distance to the destination before minus after the step, over
-   ``max_speed dt``, minus ``progress_beta``) by ``reward.kind``, and ``R6 / R7 = -w closeness max(e_toward . e_displacement, 0)`` from the sensing of
-   step 5 (after the move).
+   ``max_speed dt``, minus ``progress_beta``) by ``reward.kind``, and
+   ``R6 / R7 = -w closeness max(e_toward . e_displacement, 0)`` from the sensing of step 5 (after
+   the move).
 7. *Observation* after the step, in the layout ``limits.obs_layout``: ``OBS_LAYOUTS`` maps each
    layout name to a function that builds one UAV's row from its position, velocity, destination
    and the sensing of step 5 (the names are those of ``jaxuam.airspace.sensing.OBS_LAYOUTS``; an

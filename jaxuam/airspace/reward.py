@@ -2,10 +2,11 @@
 
 The destination term is the distance term (Eq. 6), the dot-product term (Eq. 7) or, beyond the
 paper, the progress term (the distance gained toward the destination, in units of the longest
-possible step), chosen by ``RewardParams.kind``. Eq. 8 adds the collision and PPZ-entry penalties (R3, R4) and the
-dot-product terms that penalise moving toward the nearest obstacle (R6) and PPZ (R7). Without obstacles
-and PPZs, R3, R4, R6 and R7 are zero and Eq. 8 equals Eq. 5, so the environment always uses Eq. 8.
-Constants and the reasoning for their values are in ``config.RewardParams``.
+possible step), chosen by ``RewardParams.kind``. Eq. 8 adds the collision and PPZ-entry penalties
+(R3, R4) and the dot-product terms that penalise moving toward the nearest obstacle (R6) and PPZ
+(R7). Without obstacles and PPZs, R3, R4, R6 and R7 are zero and Eq. 8 equals Eq. 5, so the
+environment always uses Eq. 8. Constants and the reasoning for their values are in
+``config.RewardParams``.
 """
 
 from __future__ import annotations
