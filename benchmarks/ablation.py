@@ -3,7 +3,8 @@
     python benchmarks/ablation.py --budget-s 600 --stage generalist --rows all [--out runs/ablation]
 
 Rows (``ROWS``): the paper's observation against the radar; vanilla DDPG against each addition
-alone and all together; the staged transfer against the mixture. Every row trains from seed 0
+alone and all together; the progress reward against Eq. 7; the staged transfer against the
+mixture. Every row trains from seed 0
 with the default preset changed as the row says, for ``--budget-s`` seconds of wall-clock
 (compilation included), keeping the best policy of its in-loop evaluation; then that policy flies
 ``--episodes`` greedy airspaces of every evaluation stage (seed 10 000, the same episodes for
@@ -40,6 +41,7 @@ ROWS = {
         {"obs_layout": "radar"},
         {**VANILLA, "twin_critics": True, "target_noise": 0.2, "policy_delay": 2}),
     "radar, + 3-step returns": ({"obs_layout": "radar"}, {**VANILLA, "n_step": 3}),
+    "radar, default learner, progress reward": ({"obs_layout": "radar", "reward": "progress"}, {}),
     "radar, default learner, staged ppz -> dense -> traffic": ({"obs_layout": "radar"}, {}),
 }
 """Row name -> (TrainConfig changes, DDPGConfig changes) on top of the default preset. A "staged"
