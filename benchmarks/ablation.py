@@ -74,6 +74,8 @@ def main() -> int:
     p.add_argument("--rows", default="all", help="comma-separated row numbers (1-based) or all")
     p.add_argument("--episodes", type=int, default=500)
     p.add_argument("--envs", type=int, default=TrainConfig.n_envs)
+    p.add_argument("--eval-every", type=int, default=8, help="chunks between in-loop evaluations")
+    p.add_argument("--eval-during", type=int, default=16, help="episodes per cell in the loop")
     p.add_argument("--out", default="runs/ablation")
     args = p.parse_args()
     names = list(ROWS)
@@ -89,7 +91,8 @@ def main() -> int:
         train_changes, ddpg_changes = ROWS[name]
         ddpg = PRESETS["default"].replace(**ddpg_changes)
         config = TrainConfig.for_stage(args.stage, steps=10**7, n_envs=args.envs, ddpg=ddpg,
-                                       **train_changes)
+                                       eval_every=args.eval_every, eval_during=args.eval_during,
+                                       checkpoint_every_s=args.budget_s, **train_changes)
         folder = Path(args.out) / f"row{names.index(name) + 1}"
         if "staged" in name:
             best, used, steps, source = None, 0.0, 0, None

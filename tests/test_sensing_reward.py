@@ -431,9 +431,9 @@ def test_a_policy_is_refused_where_its_layout_differs(tmp_path, monkeypatch):
     from jaxuam.sweep.cli import PRETRAINED_DIR
 
     monkeypatch.setitem(sensing.OBS_LAYOUTS, "no_ppz", _no_ppz_layout()[0])
-    assert load_policy_dir(PRETRAINED_DIR, "paper").obs_layout == "paper"
-    with pytest.raises(RunError, match="trained on observation layout 'paper'; this environment "
+    assert load_policy_dir(PRETRAINED_DIR, "radar").obs_layout == "radar"
+    with pytest.raises(RunError, match="trained on observation layout 'radar'; this environment "
                                        "uses 'no_ppz'"):
         load_policy_dir(PRETRAINED_DIR, "no_ppz")
     meta = json.loads((PRETRAINED_DIR / "policy.json").read_text())
-    assert meta["obs_layout"] == "paper" and meta["obs_size"] == 8
+    assert meta["obs_layout"] == "radar" and meta["obs_size"] == 73

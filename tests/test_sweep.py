@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import math
 import subprocess
@@ -185,12 +186,16 @@ def test_shipped_policy_loads_and_is_documented():
     from jaxuam.control import make_controller
     from jaxuam.runio import load_policy_dir
 
-    policy = load_policy_dir(PRETRAINED_DIR, "paper")
-    assert policy.meta["obs_size"] == 8 and policy.meta["action_size"] == 2
-    assert policy.obs_layout == "paper"
+    from conftest import make_state
+
+    policy = load_policy_dir(PRETRAINED_DIR, "radar")
+    assert policy.meta["obs_size"] == 73 and policy.meta["action_size"] == 2
+    assert policy.obs_layout == "radar" and "destination frame" in policy.meta["action_layout"]
     controller, weights = make_controller("ddpg", policy)
-    out, _ = controller.act(weights, controller.init(None, None), None, jnp.zeros((3, 8)), None)
-    assert out.shape == (3, 2) and np.all(np.abs(np.asarray(out)) <= 1.0)
+    state = make_state([{"pos": (5000.0, 5000.0), "dest": (9000.0, 5000.0)}])
+    out, _ = controller.act(weights, controller.init(None, None), state, jnp.zeros((3, 73)), None)
+    # turned into the world frame, each axis may reach sqrt(2)
+    assert out.shape == (3, 2) and np.all(np.abs(np.asarray(out)) <= np.sqrt(2.0) + 1e-6)
     provenance = (PRETRAINED_DIR / "PROVENANCE.md").read_text()
     assert "python train.py" in provenance
 
@@ -361,7 +366,8 @@ def test_the_sweep_and_evaluate_give_the_same_numbers_for_one_policy():
     (row,) = stats.cell_stats(spec, batch, out)
     valid = np.flatnonzero(batch.valid)
     params = with_counts(sweep_spec.base_params(spec), jnp.asarray(batch.counts[valid]))
-    evaluated = fly_policy(policy.params, policy.net, spec.limits, params,
+    limits = dataclasses.replace(spec.limits, obs_layout=policy.obs_layout)
+    evaluated = fly_policy(policy.params, policy.net, limits, params,
                            jnp.asarray(batch.keys[valid]))
     for key in ("success", "collision", "collision_uav", "timeout", "los_events", "flight_hours",
                 "path_efficiency"):

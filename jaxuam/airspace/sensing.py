@@ -175,8 +175,9 @@ class ObsLayout:
     ``encode(state, sensed, params, limits) -> (U, size)`` runs inside ``jit``; ``sense`` zeroes
     absent UAVs' rows afterwards. ``sets`` names the fields that are sets of slots.
     ``to_world(state, action) -> action`` turns a policy's (U, 2) action from the frame its
-    observation is in into the world frame the environment steps in (identity for a world-frame
-    layout): a policy that sees the world turned must steer in the same turned frame.
+    observation is in (``action_frame``, in words) into the world frame the environment steps in
+    (identity for a world-frame layout): a policy that sees the world turned must steer in the
+    same turned frame.
     """
 
     name: str
@@ -184,6 +185,7 @@ class ObsLayout:
     encode: Callable[[AirspaceState, Sensed, object, object], jax.Array]
     sets: tuple[SlotSet, ...] = ()
     to_world: Callable[[AirspaceState, jax.Array], jax.Array] = lambda state, action: action
+    action_frame: str = "world frame"
 
     @property
     def size(self) -> int:
@@ -294,6 +296,7 @@ def radar_layout(name: str, k_obstacles: int, k_ppz: int) -> ObsLayout:
         sets=(SlotSet("obstacles", k_obstacles, radar.OBSTACLE_VALUES),
               SlotSet("ppzs", k_ppz, radar.PPZ_VALUES)),
         to_world=radar.action_to_world,
+        action_frame="destination frame (x toward the destination, y to its left)",
     )
 
 

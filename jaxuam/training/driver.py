@@ -271,7 +271,8 @@ def policy_meta(config: TrainConfig, limits: EnvLimits, lane: int, lanes: list[d
         **policy_net(config).meta(),
         "obs_size": layout.size, "obs_fields": layout.describe(),
         "action_size": ACTION_SIZE,
-        "action_layout": "(ax, ay) in [-1, 1], scaled by the environment to +-0.3 g",
+        "action_layout": f"(ax, ay) in [-1, 1] in the {layout.action_frame}, scaled by the "
+                         "environment to +-0.3 g",
         "stage": config.stage, "lane": lane, **lanes[lane], "which": which,
         "eval_success_rate": success,
     }
