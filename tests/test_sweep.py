@@ -183,10 +183,10 @@ def test_cell_statistics_on_a_known_outcome():
 
 
 def test_shipped_policy_loads_and_is_documented():
+    from conftest import make_state
+
     from jaxuam.control import make_controller
     from jaxuam.runio import load_policy_dir
-
-    from conftest import make_state
 
     policy = load_policy_dir(PRETRAINED_DIR, "radar")
     assert policy.meta["obs_size"] == 73 and policy.meta["action_size"] == 2
