@@ -58,7 +58,7 @@ def test_wheel_ships_the_pretrained_policy(wheel):
     names = set(wheel.namelist())
     for name in PRETRAINED:
         assert f"jaxuam/pretrained/{name}" in names, name
-    # Every file of the folder ships (eval_swarm.json, and whatever is added later).
+    # Every file of the folder ships (whatever is added later too).
     shipped = {p.name for p in (ROOT / "jaxuam" / "pretrained").iterdir() if p.is_file()}
     assert {f"jaxuam/pretrained/{n}" for n in shipped} <= names
     # Byte for byte: the msgpack is binary.
