@@ -31,11 +31,10 @@ import jax
 import jax.numpy as jnp
 
 from jaxuam.agents.ddpg import DDPG
-from jaxuam.agents.networks import NetSpec
 from jaxuam.agents.replay import sample
 from jaxuam.training.cli import ddpg_overrides
 from jaxuam.training.config import TrainConfig
-from jaxuam.training.driver import build_groups
+from jaxuam.training.driver import build_groups, policy_net
 from jaxuam.training.loop import make_train
 from jaxuam.training.presets import PRESETS
 
@@ -85,7 +84,7 @@ def chunk_throughput(cfg: TrainConfig, repeats: int) -> tuple[float, float, floa
 def update_rates(cfg: TrainConfig, buf, batch: int, repeats: int) -> tuple[float, float, float]:
     """(FLOPs per update, updates/s scanned in jit, updates/s from a Python loop) at ``batch``."""
     ddpg = cfg.ddpg.replace(batch_size=batch)
-    learner = DDPG(ddpg, NetSpec.of(build_groups(cfg)[0].limits.layout))
+    learner = DDPG(ddpg, policy_net(cfg).spec)
     agent = learner.init(jax.random.PRNGKey(1))
     n_scan = 200
 

@@ -239,9 +239,9 @@ class RewardParams:
     dist_alpha_per_m: float = 1.0 / 2000.0
     dist_beta: float = 1.0
     # Progress term: distance gained toward the destination per longest step, minus 0.1 per step.
-    # Eq. 7 pays 0.8-0.9 for a well-aimed step at any speed, so the paper's pilots fly at 14-40 m/s
-    # of the 70 allowed and a detour costs more the slower they fly (measured on the generalist and
-    # the shipped policy: ``docs/design.md``, "The progress reward").
+    # Eq. 7 pays 0.8-0.9 for a well-aimed step at any speed, so its pilots fly at 14-40 m/s of the
+    # 70 allowed and a detour costs more the slower they fly (``docs/design.md``, "The progress
+    # reward is a switch").
     progress_beta: float = 0.1
     # Eq. 8 R6 / R7: -w * closeness * max(e_toward . e_displacement, 0): penalised for moving
     # toward the nearest obstacle / PPZ, in proportion to how close it is (closeness in [0, 1]).

@@ -69,8 +69,7 @@ def action_to_world(state: AirspaceState, action: jax.Array) -> jax.Array:
     to [-1, 1] (+-0.3 g), as for any controller.
     """
     c, s = destination_frame(state)
-    ax, ay = action[:, 0], action[:, 1]
-    return jnp.stack([c * ax - s * ay, s * ax + c * ay], axis=-1)
+    return jnp.stack(_turn(action[:, 0], action[:, 1], c, -s), axis=-1)  # turn back by the angle
 
 
 def _own(state: AirspaceState, params, area_m: float, c: jax.Array, s: jax.Array) -> jax.Array:

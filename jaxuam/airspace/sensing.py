@@ -306,6 +306,7 @@ RADAR_LAYOUT = radar_layout("radar", k_obstacles=8, k_ppz=3)
 OBS_LAYOUTS: dict[str, ObsLayout] = {PAPER_LAYOUT.name: PAPER_LAYOUT, RADAR_LAYOUT.name: RADAR_LAYOUT}
 """Every observation layout by name; ``EnvLimits.obs_layout`` picks one."""
 
+
 def world_action(obs_layout: str, state: AirspaceState, action: jax.Array) -> jax.Array:
     """A policy's (U, 2) action in layout ``obs_layout``'s frame, turned into the world frame."""
     return OBS_LAYOUTS[obs_layout].to_world(state, action)
