@@ -35,12 +35,22 @@ LOS_SEPARATION_M = 150.0
 """Loss of separation: two UAVs closer than this, metres (about 500 ft, the horizontal size of the
 near-mid-air-collision volume of manned aviation; three times the 50 m collision distance)."""
 
+CONFLICT_LOOKAHEAD_S = 30.0
+"""Conflict look-ahead, seconds (``jaxuam.separation``): two UAVs closing head-on at 2 x 70 m/s
+cover 4.2 km in it, five braking distances; BlueSky's 300 s is sized for airliners at 5 NM."""
+
 REWARD_KINDS = {"dot": 0, "distance": 1, "progress": 2}
 """Destination term of the reward: the dot-product term (Eq. 7), the distance term (Eq. 6) or the
 progress term (beyond the paper: distance gained per longest step)."""
 
 PAPER_REWARDS = ("dot", "distance")
 """The two destination terms the paper compares (its Figure 3, ``train.py --compare-rewards``)."""
+
+
+MAX_UNPLACED_SHARE = 0.01
+"""A configuration in which more than this share of any kind of entity would be left out by
+placement (or of destinations drawn without the endpoint spacing) is refused before compiling
+(``jaxuam.airspace.scenario.expected_unplaced``): its entity counts would not hold."""
 
 
 def _check_shape_int(name: str, value: object, lo: int) -> None:
@@ -70,8 +80,13 @@ class EnvLimits:
         destination_candidates: uniform draws per destination; the first one at least
             ``min_trip_m`` from the origin is taken (no rejection loop; a farthest-corner
             fallback covers the case where none qualifies).
-        placement_candidates: candidate placements per obstacle or PPZ; the first one clear of
-            every origin and destination is taken, otherwise the entity is left out (inactive).
+        spacing_candidates: further uniform draws per destination, for when none of the first
+            ``destination_candidates`` is spaced from the other endpoints.
+        placement_candidates: candidate placements per obstacle or PPZ along its owner's trip;
+            the first one clear of every origin and destination is taken.
+        uniform_candidates: uniform candidate placements per obstacle or PPZ, the fallback when
+            no along-trip one is clear (the only ones with ``uniform_placement``); without a
+            clear one the entity is left out (inactive).
         obs_layout: name of the observation layout (``jaxuam.airspace.sensing.OBS_LAYOUTS``):
             ``"paper"``, the paper's 8 values (Eq. 3); ``"radar"``, the K nearest obstacles, UAVs
             and PPZs with relative velocities in the UAV's frame (``jaxuam.airspace.radar``).
@@ -86,11 +101,14 @@ class EnvLimits:
     edge_margin_m: float = 500.0
     origin_cell_factor: float = 1.25
     destination_candidates: int = 16
+    spacing_candidates: int = 48
     placement_candidates: int = 8
+    uniform_candidates: int = 128
     obs_layout: str = "paper"
 
     def __post_init__(self) -> None:
-        for name in ("max_uavs", "destination_candidates", "placement_candidates"):
+        for name in ("max_uavs", "destination_candidates", "spacing_candidates",
+                     "placement_candidates", "uniform_candidates"):
             _check_shape_int(name, getattr(self, name), 1)
         for name in ("max_static", "max_dynamic", "max_ppz"):
             _check_shape_int(name, getattr(self, name), 0)
@@ -182,6 +200,10 @@ class Scenario:
     # Extra clearance between an origin or destination and any safety zone, metres, so that a
     # UAV neither starts in a zone nor must enter one to arrive (arrival radius is 100 m).
     endpoint_clearance_m: float = 200.0
+    # Least distance between any two endpoints (an origin or destination) of different UAVs,
+    # metres: vertiports are real places. 300 m = two loss-of-separation distances, so two UAVs
+    # hovering at neighbouring pads are not in a loss of separation.
+    endpoint_spacing_m: float = 300.0
     static_t_lo: float = 0.1
     static_t_hi: float = 0.9
     static_lateral_m: float = 150.0  # a point obstacle with 50 m safety blocks 1/3 of the time
@@ -204,7 +226,8 @@ class Sensing:
     obstacle_range_m: float = 1000.0
     # A PPZ is seen when its 1 km safety boundary is within 2000 m: a PPZ must be rounded wide.
     ppz_range_m: float = 2000.0
-    position_scale_m: float = 10_000.0  # d_f is divided by this (the paper's 10 km airspace)
+    # d_f is divided by this: the paper's 10 km airspace (``make_stage`` sets the airspace's side)
+    position_scale_m: float = 10_000.0
     # The radar layout (the paper's "more powerful radar"): obstacles and UAVs are seen when their
     # safety zone is within 2000 m, 14 s ahead for two UAVs closing head-on at 2 x 70 m/s.
     radar_range_m: float = 2000.0
@@ -331,7 +354,8 @@ _POSITIVE_FIELDS = {
 """Float fields that must be > 0 (and finite)."""
 
 _NON_NEGATIVE_FIELDS = {
-    "scenario": ("endpoint_clearance_m", "static_lateral_m", "ppz_lateral_m"),
+    "scenario": ("endpoint_clearance_m", "endpoint_spacing_m", "static_lateral_m",
+                 "ppz_lateral_m"),
 }
 """Float fields that must be >= 0 (and finite): clearances and lateral offsets."""
 
@@ -393,6 +417,7 @@ def validate(limits: EnvLimits, params: EnvParams) -> None:
             f"airspace with a {limits.edge_margin_m:g} m edge margin; n_uavs must be in "
             f"[1, {limits.origin_slots}] here (or enlarge area_m)"
         )
+    _check_placeable(limits, params)
     # The farthest corner of the usable square is at least usable * sqrt(2) / 2 from any point in
     # it: that is the longest trip the destination draw can always honour.
     longest_sure_trip = limits.usable_m * math.sqrt(2.0) / 2.0
@@ -401,6 +426,21 @@ def validate(limits: EnvLimits, params: EnvParams) -> None:
             f"min_trip_m must be in (0, {longest_sure_trip:.0f}] for a {limits.area_m:g} m airspace, "
             f"got {sc.min_trip_m}"
         )
+
+
+def _check_placeable(limits: EnvLimits, params: EnvParams) -> None:
+    """Refuse counts that placement could not honour (``MAX_UNPLACED_SHARE``)."""
+    from jaxuam.airspace.scenario import expected_unplaced  # here: scenario imports config
+
+    n = int(np.max(np.asarray(params.scenario.n_uavs)))
+    for kind, share in expected_unplaced(limits, params).items():
+        if share > MAX_UNPLACED_SHARE:
+            raise ValueError(
+                f"{kind} cannot be placed as asked: with {n} UAVs in a {limits.area_m / 1000:g} x "
+                f"{limits.area_m / 1000:g} km airspace about "
+                f"{share:.1%} of them would find no spot clear of every origin and destination "
+                f"(more than {MAX_UNPLACED_SHARE:.0%}); use fewer UAVs or {kind}, or a larger area"
+            )
 
 
 def _stage_defaults(stage: str) -> tuple[dict, dict]:
@@ -462,6 +502,9 @@ def make_stage(
     limits = EnvLimits(**limit_fields)
     params = EnvParams(
         scenario=Scenario(**scenario_fields),
+        # Positions are observed relative to the airspace's size, so that a policy trained in
+        # 10 km x 10 km sees values in its training range in a larger airspace too.
+        sensing=Sensing(position_scale_m=limits.area_m),
         reward=RewardParams(kind=REWARD_KINDS[reward]),
     )
     validate(limits, params)

@@ -20,7 +20,23 @@ TRAINING_FIGURES = ("training_curves.png", "reward_comparison.png")
 SWEEP_FIGURES = ("fig08_crossing_distances.png", "fig09_crossing_speed_accel.png",
                  "fig10_success.png", "fig11_collision.png", "fig12_swarm_itineraries.png",
                  "fig13_swarm_time_series.png")
-"""The figures a sweep writes (the paper's Figures 8-13)."""
+"""The paper's Figures 8-13, written by every sweep."""
+
+DENSITY_METRICS = (
+    ("success", "UAV success rate", "success"),
+    ("collision", "UAV collision rate", "collision"),
+    ("los_per_flight_hour", "losses of separation per flight hour", "los_per_hour"),
+    ("conflicts_per_flight_hour", "conflicts per flight hour", "conflicts_per_hour"),
+    ("ipr", "intrusion prevention rate (conflicts - LoS) / conflicts", "ipr"),
+    ("dep", "domino effect parameter (vs straight flight)", "dep"),
+    ("los_severity_mean", "mean LoS severity (1 - closest / 150 m)", "los_severity"),
+    ("path_efficiency", "path efficiency (arrivals)", "path_efficiency"),
+    ("time_efficiency", "time efficiency (arrivals)", "time_efficiency"),
+)
+"""(cell-row key, axis label, file stem) of every metric drawn against traffic density."""
+
+METRIC_FIGURES = tuple(f"density_{stem}.png" for _, _, stem in DENSITY_METRICS)
+"""The air-traffic figures a sweep writes: one metric against density each (``plot_metric``)."""
 
 TRAINING_PANELS = (
     ("success_rate", "success rate (Fig. 4)"),
@@ -165,6 +181,95 @@ def plot_rate_vs_n(rows: list[dict], key: str, ylabel: str, path: Path) -> Path:
               title_fontsize=7)
     _save(fig, path)
     return path
+
+
+def _controller_colour(label: str) -> str | None:
+    base = label.partition("=")[0]
+    return REGISTRY[base].colour if base in REGISTRY and base == label else None
+
+
+def _metric_series(cell: list[dict], key: str) -> tuple[np.ndarray, np.ndarray | None,
+                                                        np.ndarray | None]:
+    """Values of ``key`` over a controller's rows, and their 95% bounds where the rows have them."""
+    first = cell[0][key]
+    if isinstance(first, dict):
+        return (np.array([r[key]["rate"] for r in cell]),
+                np.array([r[key]["ci95"][0] for r in cell]),
+                np.array([r[key]["ci95"][1] for r in cell]))
+    y = np.array([r[key] for r in cell], dtype=float)
+    if f"{key}_ci95" in cell[0]:
+        bounds = np.array([r[f"{key}_ci95"] for r in cell], dtype=float)
+        return y, bounds[:, 0], bounds[:, 1]
+    return y, None, None
+
+
+def plot_metric(rows: list[dict], key: str, ylabel: str, path: Path,
+                threshold: float | None = None, capacities: dict | None = None,
+                log_y: bool = False) -> Path:
+    """One metric against traffic density, a panel per obstacle density, every controller on it.
+
+    The x axis is UAVs per 100 km^2 (the dimensionless traffic density on the top axis); 95%
+    bands where the metric has them. With ``threshold`` a horizontal line marks it, and
+    ``capacities`` ((controller, density) -> ``Capacity``) marks each controller's capacity with
+    a vertical line (a triangle at the edge when it lies above the swept range).
+    """
+    densities = list(dict.fromkeys(r["density"] for r in rows))
+    controllers = list(dict.fromkeys(r["controller"] for r in rows))
+    fig, axes = plt.subplots(1, len(densities), figsize=(4.6 * len(densities), 4.2), sharey=True,
+                             squeeze=False)
+    per_density = rows[0]["uavs_per_100km2"] / max(rows[0]["traffic_density"], 1e-12)
+    for ax, dens in zip(axes[0], densities, strict=True):
+        for ctrl in controllers:
+            cell = sorted((r for r in rows if r["controller"] == ctrl and r["density"] == dens),
+                          key=lambda r: r["n_uavs"])
+            if not cell:
+                continue
+            x = np.array([r["uavs_per_100km2"] for r in cell])
+            y, lo, hi = _metric_series(cell, key)
+            colour = _controller_colour(ctrl)
+            line, = ax.plot(x, y, marker=".", color=colour, label=ctrl)
+            if lo is not None:
+                ax.fill_between(x, lo, hi, where=np.isfinite(y), color=line.get_color(),
+                                alpha=0.12, lw=0)
+            cap = (capacities or {}).get((ctrl, dens))
+            if cap is not None and cap.n_uavs > 0:
+                if cap.above_range:
+                    ax.plot([cap.uavs_per_100km2], [threshold], marker=">", color=line.get_color(),
+                            ms=8)
+                else:
+                    ax.axvline(cap.uavs_per_100km2, color=line.get_color(), ls=":", lw=1.2)
+        if threshold is not None:
+            ax.axhline(threshold, color="k", ls="--", lw=0.8)
+        if log_y:
+            ax.set_yscale("symlog", linthresh=0.1)
+        ax.set_title(f"density {dens}")
+        ax.set_xlabel("UAVs per 100 km$^2$")
+        top = ax.secondary_xaxis("top", functions=(lambda v: v / per_density,
+                                                   lambda v: v * per_density))
+        top.set_xlabel(r"traffic density N$\pi$S$^2$/A", fontsize=8)
+    axes[0, 0].set_ylabel(ylabel)
+    axes[0, 0].legend(fontsize=8)
+    note = "" if capacities is None else (f"\ndashed: threshold {threshold:g} on the lower 95% "
+                                          "bound; dotted: capacity; >: above the swept range")
+    for ax in axes[0]:
+        ax.grid(alpha=0.3)
+    fig.suptitle(f"{ylabel} against traffic density{note}", y=1.02 + 0.04 * bool(note))
+    _save(fig, path)
+    return path
+
+
+def plot_density_metrics(rows: list[dict], out_dir: Path, threshold: float,
+                         capacities: dict) -> list[Path]:
+    """Every ``DENSITY_METRICS`` figure of a sweep into ``out_dir``.
+
+    The success figure marks ``threshold`` and the ``capacities`` at it.
+    """
+    paths = []
+    for (key, label, _), name in zip(DENSITY_METRICS, METRIC_FIGURES, strict=True):
+        marks = {"threshold": threshold, "capacities": capacities} if key == "success" else {}
+        paths.append(plot_metric(rows, key, label, Path(out_dir) / name,
+                                 log_y=key.endswith("per_flight_hour"), **marks))
+    return paths
 
 
 def _finish(fig, axes, title: str, path: Path) -> Path:

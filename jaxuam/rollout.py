@@ -2,7 +2,7 @@
 
 Evaluation (``train.py --evaluate``), the recorded trajectories of the figures, the demo and
 the capacity sweep all fly through ``fly``. Per airspace it keeps a ``FlightLog`` (return,
-distance flown, flight time, collision kinds, losses of separation); ``jaxuam.tally`` turns
+distance flown, flight time, collision kinds, conflicts and losses of separation); ``jaxuam.tally`` turns
 final statuses and logs into rates.
 
 The loop stops once no UAV of any airspace flies (or after ``max_steps``). Options:
@@ -31,8 +31,9 @@ from flax import struct
 
 from jaxuam.airspace.env import AirspaceEnv
 from jaxuam.airspace.state import AirspaceState
-from jaxuam.config import LOS_SEPARATION_M, EnvLimits, EnvParams
+from jaxuam.config import EnvLimits, EnvParams
 from jaxuam.control.base import Controller
+from jaxuam.separation import PairLog, empty_pairs, pair_step
 
 REPORT_EVERY_STEPS = 25
 """A running rollout reports its step to ``report`` this often."""
@@ -55,7 +56,7 @@ def estimate(limits: EnvLimits, n_airspaces: float, at_once: float, work: float 
     summed over the airspaces (default: every airspace full, ``max_uavs`` UAVs).
     """
     u, k = limits.max_uavs, limits.max_uavs + limits.max_static + limits.max_dynamic + limits.max_ppz
-    per_airspace = 4 * (24 * u + 8 * k) + u * u
+    per_airspace = 4 * (24 * u + 8 * k) + 6 * u * u  # the pair log: 2 bools and a float
     need = n_airspaces * per_airspace + at_once * 48 * u * k + 1.5 * 2**30
     work = n_airspaces * u * (k + 8) if work is None else work
     return need, work * STEPS_PER_FLIGHT_ESTIMATE / PAIR_CHECKS_PER_S
@@ -71,8 +72,7 @@ class FlightLog:
         flight_steps: steps flown.
         collided_uav: its collision involved another UAV.
         collided_obstacle: its collision involved a static or dynamic obstacle.
-        in_los: (U, U) pairs (upper triangle) in loss of separation after the last step.
-        los_events: () pairs that entered a loss of separation (each pair-event once).
+        pairs: conflicts and losses of separation between UAVs (``jaxuam.separation``).
     """
 
     episode_return: jax.Array
@@ -80,8 +80,7 @@ class FlightLog:
     flight_steps: jax.Array
     collided_uav: jax.Array
     collided_obstacle: jax.Array
-    in_los: jax.Array
-    los_events: jax.Array
+    pairs: PairLog
 
 
 def empty_log(n_uavs: int) -> FlightLog:
@@ -90,23 +89,8 @@ def empty_log(n_uavs: int) -> FlightLog:
     return FlightLog(
         episode_return=jnp.zeros((n_uavs,), jnp.float32), flown_m=jnp.zeros((n_uavs,), jnp.float32),
         flight_steps=jnp.zeros((n_uavs,), jnp.int32), collided_uav=zb, collided_obstacle=zb,
-        in_los=jnp.zeros((n_uavs, n_uavs), bool), los_events=jnp.zeros((), jnp.int32),
+        pairs=empty_pairs(n_uavs),
     )
-
-
-def los_step(in_los: jax.Array, pos: jax.Array, flying: jax.Array) -> tuple[jax.Array, jax.Array]:
-    """Losses of separation of one airspace after a step, counted once per pair-event.
-
-    ``in_los`` (U, U) bool: pairs (upper triangle) in loss of separation after the last step;
-    ``pos`` (U, 2) positions after this step, metres; ``flying`` (U,) UAVs that flew this step.
-    Returns the new ``in_los`` and the number of pairs that entered a loss of separation now.
-    """
-    n = pos.shape[0]
-    px, py = pos[:, 0], pos[:, 1]
-    sep_sq = (px[:, None] - px[None, :]) ** 2 + (py[:, None] - py[None, :]) ** 2
-    upper = jnp.triu(jnp.ones((n, n), bool), k=1)
-    now = (sep_sq < LOS_SEPARATION_M**2) & flying[:, None] & flying[None, :] & upper
-    return now, jnp.sum(now & ~in_los, dtype=jnp.int32)
 
 
 def update_log(log: FlightLog, before: AirspaceState, after: AirspaceState, reward: jax.Array,
@@ -115,15 +99,13 @@ def update_log(log: FlightLog, before: AirspaceState, after: AirspaceState, rewa
     flying = before.flying
     dx = after.pos[:, 0] - before.pos[:, 0]
     dy = after.pos[:, 1] - before.pos[:, 1]
-    in_los, new_los = los_step(log.in_los, after.pos, flying)
     return FlightLog(
         episode_return=log.episode_return + reward,
         flown_m=log.flown_m + jnp.where(flying, jnp.sqrt(dx * dx + dy * dy), 0.0),
         flight_steps=log.flight_steps + flying.astype(jnp.int32),
         collided_uav=log.collided_uav | info["collided_uav"],
         collided_obstacle=log.collided_obstacle | info["collided_static"] | info["collided_dynamic"],
-        in_los=in_los,
-        los_events=log.los_events + new_los,
+        pairs=pair_step(log.pairs, after.pos, after.vel, flying),
     )
 
 

@@ -14,7 +14,8 @@ import pytest
 from conftest import SINGLE_STAGES, compiled, keys, stage, to_np, trees_equal
 
 from jaxuam.airspace import ABSENT, FLYING
-from jaxuam.airspace.scenario import origin_grid
+from jaxuam.airspace.scenario import expected_unplaced, origin_grid
+from jaxuam.config import make_stage
 
 N = 256
 # config id -> (stage, stage() keywords). "@native": the preset's own limits (other shapes).
@@ -26,11 +27,17 @@ CONFIGS = {
     "dense-4uav": ("dense", {"n_uavs": 4, "max_uavs": 4}),
     "swarm-20": ("swarm", {"n_uavs": 20}),
     "swarm-64": ("swarm", {"n_uavs": 64, "max_uavs": 64}),
+    # The sweep's hardest accepted PPZ case: 20 UAVs share 3 uniformly placed PPZs.
+    "sweep-ppz-20": ("swarm", {"n_uavs": 20, "max_uavs": 20, "scenario": {
+        "n_ppz": 3, "uniform_placement": 1}, "limits": {"max_ppz": 3}}),
 }
-ALL = ("free", "ppz", "dense", "crossing", "swarm", "ppz@native", "crossing@native", "dense-4uav")
-WITH_ZONES = ("ppz", "dense", "crossing", "ppz@native", "crossing@native", "dense-4uav")
-# Largest accepted share of resets in which placement left an entity out.
-DROP_LIMIT = {"dense-4uav": 0.05}
+ALL = ("free", "ppz", "dense", "crossing", "swarm", "ppz@native", "crossing@native", "dense-4uav",
+       "sweep-ppz-20")
+WITH_ZONES = ("ppz", "dense", "crossing", "ppz@native", "crossing@native", "dense-4uav",
+              "sweep-ppz-20")
+# Largest accepted share of resets in which placement left an entity out (the uniform fallback
+# keeps the counts: none is expected anywhere).
+DROP_LIMIT: dict[str, float] = {}
 _CACHE: dict = {}
 
 
@@ -38,7 +45,14 @@ def _resets(cid: str):
     """(limits, params, numpy state) of 256 resets of a configuration."""
     if cid not in _CACHE:
         name, kw = CONFIGS[cid]
-        limits, params = stage(name, **kw)
+        if "scenario" in kw:
+            kw = dict(kw)
+            limits, params = make_stage(name, limits_overrides={"max_uavs": kw["max_uavs"],
+                                                                **kw["limits"]},
+                                        scenario_overrides={"n_uavs": kw["n_uavs"],
+                                                            **kw["scenario"]})
+        else:
+            limits, params = stage(name, **kw)
         _, st = compiled(limits).vreset(keys(N, seed=100 + len(_CACHE)), params)
         _CACHE[cid] = (limits, params, to_np(st))
     return _CACHE[cid]
@@ -153,7 +167,7 @@ def test_active_counts_equal_requested(name, capsys):
         with capsys.disabled():
             if dropped > 0:
                 print(f"\n[{name}] {what}: placement dropped an entity in {dropped:.2%} of resets")
-        limit = DROP_LIMIT.get(name, 0.01)
+        limit = DROP_LIMIT.get(name, 0.0)
         assert dropped <= limit, f"{name} {what}: dropped in {dropped:.2%} of resets"
     assert np.all((st.status != ABSENT).sum(axis=1) == int(sc.n_uavs))
 
@@ -171,6 +185,35 @@ def test_multi_uav_origins_pairwise_900m(name):
     lo, hi = limits.edge_margin_m, limits.area_m - limits.edge_margin_m
     assert o.min() >= lo and o.max() <= hi
     assert np.linalg.norm(st.dest[:, :n] - st.origin[:, :n], axis=-1).min() >= 4000.0 - 1e-3
+
+
+@pytest.mark.parametrize("name", ["swarm", "swarm-20", "swarm-64", "dense-4uav", "sweep-ppz-20"])
+def test_endpoints_of_different_uavs_are_spaced(name):
+    limits, params, st = _resets(name)
+    n = int(params.scenario.n_uavs)
+    ends = _endpoints(params, st).astype(np.float64)  # (B, 2n, 2): origins then destinations
+    owner = np.concatenate([np.arange(n), np.arange(n)])
+    d = np.linalg.norm(ends[:, :, None] - ends[:, None, :], axis=-1)
+    d[:, owner[:, None] == owner[None, :]] = np.inf  # a UAV's own origin and destination
+    assert d.min() >= float(params.scenario.endpoint_spacing_m) - 1e-2
+
+
+def test_counts_that_placement_cannot_honour_are_refused():
+    # 30 UAVs leave almost no spot 1.2 km from all 60 endpoints for a PPZ in 10 km x 10 km.
+    with pytest.raises(ValueError, match="PPZs cannot be placed as asked.*30 UAVs"):
+        make_stage("swarm", limits_overrides={"max_uavs": 30, "max_ppz": 3},
+                   scenario_overrides={"n_uavs": 30, "n_ppz": 3, "uniform_placement": 1})
+    # ... and a larger airspace holds them.
+    limits, params = make_stage("swarm", limits_overrides={"max_uavs": 30, "max_ppz": 3,
+                                                           "area_m": 20_000.0},
+                                scenario_overrides={"n_uavs": 30, "n_ppz": 3})
+    assert expected_unplaced(limits, params)["PPZs"] < 1e-6
+
+
+def test_position_scale_follows_the_airspace():
+    for side in (10_000.0, 40_000.0):
+        _, params = make_stage("swarm", limits_overrides={"area_m": side})
+        assert float(params.sensing.position_scale_m) == side
 
 
 def test_stage_counts_are_the_presets():

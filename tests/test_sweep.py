@@ -18,7 +18,6 @@ from conftest import subprocess_env
 
 from jaxuam.airspace.state import ARRIVED, COLLIDED
 from jaxuam.control import controller_names
-from jaxuam.rollout import los_step
 from jaxuam.stats import poisson_interval, wilson_interval
 from jaxuam.sweep import batch as sweep_batch
 from jaxuam.sweep import spec as sweep_spec
@@ -104,31 +103,22 @@ def test_poisson_interval_close_to_exact():
 
 
 def _row(ctrl, dens, n, lo):
-    return {"controller": ctrl, "density": dens, "n_uavs": n, "success": {"rate": lo, "ci95": [lo, 1.0]}}
+    return {"controller": ctrl, "density": dens, "n_uavs": n, "uavs_per_100km2": float(n),
+            "success": {"rate": lo, "ci95": [lo, 1.0]}}
 
 
 def test_capacity_rule():
     rows = [_row("mvp", "a", n, lo) for n, lo in ((1, 0.99), (2, 0.9), (5, 0.85), (10, 0.7), (20, 0.9))]
     rows += [_row("ddpg", "a", n, lo) for n, lo in ((1, 0.5), (2, 0.99))]
-    assert stats.capacity(rows, 0.8) == {("mvp", "a"): 5, ("ddpg", "a"): 0}
-    assert stats.capacity(rows, 0.95) == {("mvp", "a"): 1, ("ddpg", "a"): 0}
+
+    def caps(t):
+        return {k: (c.n_uavs, c.above_range) for k, c in stats.capacity(rows, t).items()}
+
+    assert caps(0.8) == {("mvp", "a"): (5, False), ("ddpg", "a"): (0, False)}
+    assert caps(0.95) == {("mvp", "a"): (1, False), ("ddpg", "a"): (0, False)}
     # A later N recovering above the threshold does not count: capacity is where it first fails.
-    assert stats.capacity(rows, 0.6)[("mvp", "a")] == 20
-
-
-def test_los_counted_once_per_pair_event():
-    flying = jnp.array([True, True, True])
-    in_los = jnp.zeros((3, 3), bool)
-    far, near = 1000.0, 100.0
-    events = 0
-    for gap in (far, near, near, near, far, near):
-        pos = jnp.array([[0.0, 0.0], [gap, 0.0], [5000.0, 0.0]])
-        in_los, new = los_step(in_los, pos, flying)
-        events += int(new)
-    assert events == 2  # entered twice; staying inside counts once
-    pos = jnp.array([[0.0, 0.0], [near, 0.0], [5000.0, 0.0]])
-    _, new = los_step(jnp.zeros((3, 3), bool), pos, jnp.array([True, False, True]))
-    assert int(new) == 0  # a UAV that has ended does not lose separation
+    assert caps(0.6)[("mvp", "a")] == (20, True)  # every swept N passes: above the range
+    assert stats.capacity(rows, 0.8)[("mvp", "a")].uavs_per_100km2 == pytest.approx(5.0)
 
 
 # ------------------------------------------------------------------------------ the batch -----
@@ -162,7 +152,10 @@ def test_cell_statistics_on_a_known_outcome():
         "flown_m": np.array([[5000.0, 5000.0], [4100.0, 9000.0]], np.float32),
         "origin": np.zeros((2, 2, 2), np.float32),
         "dest": np.array([[[4100.0, 0.0], [0.0, 4100.0]], [[4100.0, 0.0], [0.0, 4100.0]]], np.float32),
+        "conflicts": np.array([4, 4]),
         "los_events": np.array([1, 3]),
+        "los_severity_sum": np.array([0.5, 0.7], np.float32),
+        "los_severity_max": np.array([0.5, 0.3], np.float32),
         "placed": np.zeros((2, 3), np.int32),
         "steps": np.array([400, 400]),
     }
@@ -175,8 +168,23 @@ def test_cell_statistics_on_a_known_outcome():
     # Straight-line distance minus the 100 m arrival radius over the distance flown, arrivals only.
     assert row["path_efficiency"] == pytest.approx(np.mean([0.8, 0.8, 4000 / 4100]), abs=1e-4)
     assert row["mean_flight_time_s"] == pytest.approx(200.0)
+    assert row["ipr"]["rate"] == pytest.approx(4 / 8)  # 8 conflicts, 4 became losses
+    assert row["los_severity_mean"] == pytest.approx(1.2 / 4)
+    assert row["los_severity_max"] == pytest.approx(0.5)
+    assert row["uavs_per_100km2"] == pytest.approx(2.0)  # 2 UAVs in 100 km^2
+    assert row["dep"] == 0.0  # straight flight is its own "without resolution"
     lo, hi = row["success"]["ci95"]
     assert (lo, hi) == wilson_interval(3, 4)
+
+
+def test_domino_effect_parameter_against_straight_flight():
+    rows = [{"controller": c, "density": "a", "n_uavs": n, "conflicts": k}
+            for c, n, k in (("straight", 5, 10), ("mvp", 5, 15), ("mvp", 9, 3), ("apf", 5, 4),
+                            ("straight", 2, 0), ("mvp", 2, 1))]
+    stats.add_domino_effect(rows)
+    dep = {(r["controller"], r["n_uavs"]): r["dep"] for r in rows}
+    assert dep[("mvp", 5)] == pytest.approx(0.5) and dep[("apf", 5)] == pytest.approx(-0.6)
+    assert math.isnan(dep[("mvp", 9)]) and math.isnan(dep[("mvp", 2)])  # no baseline conflicts
 
 
 # ------------------------------------------------------------------------ the shipped policy --

@@ -5,15 +5,20 @@ Every draw is loop-free with a fixed number of candidates, so ``reset`` is one s
 * Origins sit on a jittered grid (cell side ``origin_spacing_m * origin_cell_factor``, jitter
   ``(cell - spacing) / 2`` per axis), so any two are at least ``origin_spacing_m`` apart. Cells are
   shuffled; UAV ``i`` takes cell ``i`` of the shuffle. A lone UAV is uniform over the usable square.
-* A destination is the first of ``destination_candidates`` uniform draws at least ``min_trip_m``
-  from its origin, or else the corner of the usable square farthest from the origin.
+* A destination is the first of ``destination_candidates`` uniform draws (then
+  ``spacing_candidates`` more) at least ``min_trip_m`` from its origin and ``endpoint_spacing_m``
+  from every other origin and every destination drawn before it (UAVs are served in index order,
+  one ``lax.scan``); without one, the first draw far enough from the origin, or else the corner of
+  the usable square farthest from the origin.
 * Obstacle / PPZ ``k`` belongs to UAV ``k mod n_uavs``. It is placed at a random fraction ``t`` of
   that UAV's trip plus a random lateral offset (it stands in the way). It takes the first of
   ``placement_candidates`` placements whose safety zone (for a dynamic obstacle: along its whole
-  path) stays ``endpoint_clearance_m`` clear of every origin and destination; if none does, the
-  entity is left out (inactive). Origins and destinations are therefore never inside a zone.
-  With ``uniform_placement`` the candidates are uniform over the usable square instead (the same
-  clearance rule applies).
+  path) stays ``endpoint_clearance_m`` clear of every origin and destination, or else the first
+  clear one of ``uniform_candidates`` uniform draws over the usable square (the fallback that keeps
+  the requested counts); if none is clear, the entity is left out (inactive). ``validate`` refuses
+  configurations where that is expected for more than ``MAX_UNPLACED_SHARE`` of the entities.
+  Origins and destinations are therefore never inside a zone. With ``uniform_placement`` only the
+  uniform draws are used (the same clearance rule applies).
 """
 
 from __future__ import annotations
@@ -25,6 +30,49 @@ import numpy as np
 from jaxuam.airspace.geometry import norm, perpendicular, point_segment_distance, unit
 from jaxuam.airspace.state import ABSENT, FLYING, AirspaceState
 from jaxuam.config import EnvLimits, EnvParams
+
+
+def expected_unplaced(limits: EnvLimits, params: EnvParams) -> dict[str, float]:
+    """Expected share left out, per kind of entity, and of destinations drawn without spacing.
+
+    A model for the check before compiling, not the draw itself: the ``2 N`` endpoints (N the
+    largest UAV count) are taken as independent and uniform over the usable square of area
+    ``A``; a uniform candidate is clear when it is outside every endpoint's exclusion area
+    ``a`` (a disc of radius safety + clearance; a dynamic obstacle's swept stadium), so
+    ``P(clear) = (1 - a / A)^(2N)`` and an entity is left out when none of its
+    ``uniform_candidates`` is clear (the along-trip candidates, tried first, are ignored: the
+    model errs on the side of refusing). A destination goes unspaced when none of its candidates
+    is both ``min_trip_m`` from its origin (worst case: an origin at the centre) and
+    ``endpoint_spacing_m`` from the other endpoints.
+    """
+    sc, ph = params.scenario, params.physics
+    n = int(np.max(np.asarray(sc.n_uavs)))
+    area = limits.usable_m**2
+
+    def left_out(excluded_m2: float, candidates: int, also: float = 1.0) -> float:
+        p_clear = also * max(1.0 - excluded_m2 / area, 0.0) ** (2 * n)
+        return (1.0 - p_clear) ** candidates
+
+    clear = float(np.max(np.asarray(sc.endpoint_clearance_m)))
+    counts = {"static obstacles": sc.n_static, "dynamic obstacles": sc.n_dynamic, "PPZs": sc.n_ppz}
+    half = float(np.max(np.asarray(ph.dyn_half_path_m)))
+    radius = {"static obstacles": float(np.max(np.asarray(ph.obstacle_safety_m))) + clear,
+              "dynamic obstacles": float(np.max(np.asarray(ph.obstacle_safety_m))) + clear,
+              "PPZs": float(np.max(np.asarray(ph.ppz_safety_m))) + clear}
+    out = {}
+    for kind, count in counts.items():
+        if int(np.max(np.asarray(count))) > 0:
+            r = radius[kind]
+            swept = 4.0 * half * r if kind == "dynamic obstacles" else 0.0
+            out[kind] = left_out(np.pi * r * r + swept, limits.uniform_candidates)
+    if n > 1:
+        trip = float(np.max(np.asarray(sc.min_trip_m)))
+        far = max(1.0 - np.pi * trip * trip / area, 0.0)
+        spacing = float(np.max(np.asarray(sc.endpoint_spacing_m)))
+        out["destinations"] = left_out(np.pi * spacing * spacing,
+                                       limits.destination_candidates + limits.spacing_candidates,
+                                       also=far)
+    return out
 
 
 def origin_grid(limits: EnvLimits) -> tuple[np.ndarray, float]:
@@ -51,17 +99,38 @@ def sample_origins(key: jax.Array, limits: EnvLimits, params: EnvParams) -> jax.
 
 def sample_destinations(key: jax.Array, origins: jax.Array, limits: EnvLimits,
                         params: EnvParams) -> jax.Array:
-    """(U, 2) destinations at least ``min_trip_m`` from their origins, inside the usable square."""
+    """(U, 2) destinations inside the usable square, spaced from every other endpoint (metres).
+
+    The first ``destination_candidates`` draws come from ``key`` and the ``spacing_candidates``
+    more from a key of their own, so a lone UAV's destination does not depend on the latter.
+    """
+    sc = params.scenario
     lo, hi = limits.edge_margin_m, limits.area_m - limits.edge_margin_m
-    cand = jax.random.uniform(
-        key, (limits.max_uavs, limits.destination_candidates, 2), minval=lo, maxval=hi
-    )
-    far_enough = norm(cand - origins[:, None, :]) >= params.scenario.min_trip_m
-    first = jnp.argmax(far_enough, axis=1)
-    chosen = jnp.take_along_axis(cand, first[:, None, None], axis=1)[:, 0]
+    u = limits.max_uavs
+    first = jax.random.uniform(key, (u, limits.destination_candidates, 2), minval=lo, maxval=hi)
+    more = jax.random.uniform(jax.random.fold_in(key, 1), (u, limits.spacing_candidates, 2),
+                              minval=lo, maxval=hi)
+    cand = jnp.concatenate([first, more], axis=1)  # (U, C, 2)
+    far_enough = norm(cand - origins[:, None, :]) >= sc.min_trip_m  # (U, C)
+    active = jnp.arange(u) < sc.n_uavs
     centre = (lo + hi) / 2.0
     corner = jnp.where(origins < centre, hi, lo)  # the farthest corner, per axis
-    return jnp.where(jnp.any(far_enough, axis=1)[:, None], chosen, corner)
+
+    def pick(dests, i):
+        # dests: (U, 2) destinations so far; slots >= i are not drawn yet (masked below).
+        others = active & (jnp.arange(u) != i)
+        before = others & (jnp.arange(u) < i)
+        gap_o = norm(cand[i][:, None, :] - origins[None, :, :])  # (C, U)
+        gap_d = norm(cand[i][:, None, :] - dests[None, :, :])
+        spaced = jnp.all(((gap_o >= sc.endpoint_spacing_m) | ~others[None, :])
+                         & ((gap_d >= sc.endpoint_spacing_m) | ~before[None, :]), axis=-1)
+        good = far_enough[i] & spaced
+        k = jnp.where(jnp.any(good), jnp.argmax(good), jnp.argmax(far_enough[i]))
+        dest = jnp.where(jnp.any(far_enough[i]), cand[i, k], corner[i])
+        return dests.at[i].set(dest), None
+
+    dests, _ = jax.lax.scan(pick, jnp.zeros((u, 2), cand.dtype), jnp.arange(u))
+    return dests
 
 
 def _place_along_trips(
@@ -78,15 +147,18 @@ def _place_along_trips(
     clearance_m: jax.Array,
     half_path_m: jax.Array | float,
     n_candidates: int,
+    n_uniform: int,
     uniform: jax.Array,
     square_m: tuple[float, float],
 ) -> tuple[jax.Array, jax.Array, jax.Array]:
-    """Place ``n_slots`` entities along their owners' trips, or uniformly if ``uniform``.
+    """Place ``n_slots`` entities along their owners' trips (else uniformly), or uniformly.
 
-    Returns (centre (n, 2) m, path axis (n, 2) unit, active (n,) bool). With ``half_path_m > 0``
-    the entity sweeps ``centre +- half_path_m * axis`` and the whole path must be clear. Uniform
-    candidates are drawn in ``square_m`` = (lo, hi) per axis from a key of their own, so the
-    along-trip draws are the same with or without them.
+    ``n_candidates`` draws along the trip come first, then ``n_uniform`` uniform ones: the first
+    clear eligible draw is taken (with ``uniform`` only the uniform ones are eligible). Returns
+    (centre (n, 2) m, path axis (n, 2) unit, active (n,) bool). With ``half_path_m > 0`` the entity
+    sweeps ``centre +- half_path_m * axis`` and the whole path must be clear. Uniform candidates
+    are drawn in ``square_m`` = (lo, hi) per axis from a key of their own, so the along-trip
+    draws are the same with or without them.
     """
     owner = jnp.arange(n_slots) % jnp.maximum(n_uavs, 1)
     o, d = origins[owner], dests[owner]  # (n, 2)
@@ -95,18 +167,19 @@ def _place_along_trips(
     k_t, k_l = jax.random.split(key)
     t = jax.random.uniform(k_t, (n_slots, n_candidates), minval=t_lo, maxval=t_hi)
     lat = jax.random.uniform(k_l, (n_slots, n_candidates), minval=-1.0, maxval=1.0) * lateral_m
-    cand = o[:, None, :] + t[..., None] * trip[:, None, :] + lat[..., None] * axis[:, None, :]
-    spread = jax.random.uniform(jax.random.fold_in(key, 1), cand.shape, minval=square_m[0],
-                                maxval=square_m[1])
-    cand = jnp.where(uniform != 0, spread, cand)
-    ends_a = cand - half_path_m * axis[:, None, :]  # (n, C, 2)
+    along = o[:, None, :] + t[..., None] * trip[:, None, :] + lat[..., None] * axis[:, None, :]
+    spread = jax.random.uniform(jax.random.fold_in(key, 1), (n_slots, n_uniform, 2),
+                                minval=square_m[0], maxval=square_m[1])
+    cand = jnp.concatenate([along, spread], axis=1)  # (n, C + C_u, 2): along the trip first
+    eligible = jnp.where(uniform != 0, jnp.arange(cand.shape[1]) >= n_candidates, True)
+    ends_a = cand - half_path_m * axis[:, None, :]  # (n, C + C_u, 2)
     ends_b = cand + half_path_m * axis[:, None, :]
     endpoints = jnp.concatenate([origins, dests], axis=0)  # (2U, 2)
     endpoint_on = jnp.concatenate([uav_active, uav_active], axis=0)
     gap = point_segment_distance(
         endpoints[None, None, :, :], ends_a[:, :, None, :], ends_b[:, :, None, :]
     )  # (n, C, 2U)
-    clear = jnp.all((gap > clearance_m) | ~endpoint_on, axis=-1)  # (n, C)
+    clear = jnp.all((gap > clearance_m) | ~endpoint_on, axis=-1) & eligible  # (n, C)
     first = jnp.argmax(clear, axis=1)
     centre = jnp.take_along_axis(cand, first[:, None, None], axis=1)[:, 0]
     active = (jnp.arange(n_slots) < count) & jnp.any(clear, axis=1)
@@ -125,7 +198,8 @@ def reset_state(key: jax.Array, limits: EnvLimits, params: EnvParams) -> Airspac
         return _place_along_trips(
             k, n_slots, count, origins, dests, uav_active, sc.n_uavs, t_lo, t_hi, lateral,
             safety + sc.endpoint_clearance_m, half_path, limits.placement_candidates,
-            sc.uniform_placement, (limits.edge_margin_m, limits.area_m - limits.edge_margin_m),
+            limits.uniform_candidates, sc.uniform_placement,
+            (limits.edge_margin_m, limits.area_m - limits.edge_margin_m),
         )
 
     static_pos, _, static_active = place(

@@ -150,13 +150,14 @@ def format_table(spec: SweepSpec, rows: list[dict], caps: dict[float, dict]) -> 
     head = f"{'controller':<9} {'density':<9} " + " ".join(f"{n:>4d}" for n in spec.ns)
     head += "  " + "  ".join(f"cap@{t:g}" for t in caps)
     lines = ["UAV success rate (%) against N; capacity = largest N up to which the lower 95% bound "
-             "stays >= the threshold", head]
+             "stays >= the threshold (>=N: not reached inside the swept range)", head]
     for ctrl in spec.controllers:
         for dens in spec.densities:
             by_n = {r["n_uavs"]: r for r in rows
                     if r["controller"] == ctrl and r["density"] == dens.label}
             cells = " ".join(f"{100 * by_n[n]['success']['rate']:4.0f}" for n in spec.ns)
-            capstr = "  ".join(f"{caps[t][(ctrl, dens.label)]:>{len(f'cap@{t:g}')}d}" for t in caps)
+            capstr = "  ".join(f"{caps[t][(ctrl, dens.label)].label:>{len(f'cap@{t:g}')}}"
+                               for t in caps)
             lines.append(f"{ctrl:<9} {dens.label:<9} {cells}  {capstr}")
     return "\n".join(lines)
 
@@ -175,7 +176,9 @@ def summary(spec: SweepSpec, rows: list[dict], caps: dict, outcome: dict, timing
         "devices": [str(d) for d in devices],
         "timing_s": {**timing, "per_cell": timing["run_s"] / len(spec.cells())},
         "loop_steps": int(outcome["steps"].max()),
-        "capacity": {f"{t:g}": [{"controller": c, "density": d, "capacity": v}
+        "capacity": {f"{t:g}": [{"controller": c, "density": d, "capacity": v.n_uavs,
+                                 "above_range": v.above_range,
+                                 "uavs_per_100km2": v.uavs_per_100km2}
                                 for (c, d), v in caps[t].items()] for t in caps},
         "cells": rows,
     }
@@ -231,17 +234,21 @@ def run(args: argparse.Namespace, folder: cli.OutputFolder) -> int:
           f"({1000 * timing['run_s'] / n_cells:.0f} ms per cell), wall "
           f"{timing['wall_including_compile']:.1f} s; wrote cells.csv and sweep.json in {folder.path}")
     if not args.no_figures:
-        paths = write_figures(spec, rows, folder.path, policies)
+        paths = write_figures(spec, rows, folder.path, policies,
+                              caps[sweep_spec.DEFAULT_THRESHOLDS[1]])
         print("figures: " + ", ".join(str(p) for p in paths))
     folder.finish()
     return 0
 
 
-def write_figures(spec: SweepSpec, rows: list[dict], out: Path, policies: dict) -> list[Path]:
-    """Figures 10 and 11 from the sweep; 8-9 (crossing) and 12-13 (five UAVs) from recorded flights.
+def write_figures(spec: SweepSpec, rows: list[dict], out: Path, policies: dict,
+                  capacities: dict) -> list[Path]:
+    """Every figure of a sweep; returns their paths.
 
-    The recorded flights use the first controller of the sweep that needs a policy, else the
-    first controller.
+    Every metric against density (success with ``capacities`` marked); the paper's Figures 10
+    and 11 from the sweep, 8-9 (crossing) and 12-13 (five UAVs) from recorded flights. The
+    recorded flights use the first controller of the sweep that needs a policy, else the first
+    controller.
     """
     import jax
 
@@ -250,7 +257,8 @@ def write_figures(spec: SweepSpec, rows: list[dict], out: Path, policies: dict) 
     from jaxuam.control import make_controller
     from jaxuam.trajectory import record_episode
 
-    paths = [
+    paths = plots.plot_density_metrics(rows, out, sweep_spec.DEFAULT_THRESHOLDS[1], capacities)
+    paths += [
         plots.plot_rate_vs_n(rows, "success", "UAV success rate (Fig. 10)", out / "fig10_success.png"),
         plots.plot_rate_vs_n(rows, "collision", "UAV collision rate (Fig. 11)",
                              out / "fig11_collision.png"),
@@ -280,9 +288,9 @@ def main(argv: list[str] | None = None) -> int:
 
     set_cpu_devices()
     args = parser().parse_args(argv)
-    from jaxuam.plots import SWEEP_FIGURES
+    from jaxuam.plots import METRIC_FIGURES, SWEEP_FIGURES
 
-    folder = cli.OutputFolder(Path(args.out), TABLES + SWEEP_FIGURES)
+    folder = cli.OutputFolder(Path(args.out), TABLES + METRIC_FIGURES + SWEEP_FIGURES)
     return cli.main_wrapper(PROG, lambda: run(args, folder), folder.kept)
 
 

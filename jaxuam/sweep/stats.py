@@ -2,32 +2,38 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
+from jaxuam.config import LOS_SEPARATION_M
 from jaxuam.sweep.batch import Batch
 from jaxuam.sweep.spec import SweepSpec, base_params
 from jaxuam.tally import tally
 
+BASELINE = "straight"
+"""The controller whose conflicts are the "without resolution" of the domino effect parameter."""
+
 CELL_FIELDS = ("status", "collided_uav", "collided_obstacle", "flight_steps", "flown_m", "origin",
-               "dest", "los_events")
+               "dest", "conflicts", "los_events", "los_severity_sum", "los_severity_max")
 """The per-airspace outcomes a cell's tally reads."""
 
 
 def cell_stats(spec: SweepSpec, batch: Batch, out: dict[str, np.ndarray]) -> list[dict]:
     """One row per cell: every rate with its Wilson 95% interval, LoS per flight hour, efficiency."""
     physics = base_params(spec).physics
-    dt_s, arrival_m = float(physics.dt_s), float(physics.arrival_radius_m)
     rows = []
     for ci, (ctrl, dens, n) in enumerate(spec.cells()):
         # The cell's airspaces in episode order, whatever the device layout, so that float sums
         # add in the same order on any number of devices.
         sel = np.flatnonzero((batch.cell == ci) & batch.valid)
         sel = sel[np.argsort(batch.episode[sel], kind="stable")]
-        counted = tally({k: out[k][sel] for k in CELL_FIELDS}, dt_s, arrival_m)
+        counted = tally({k: out[k][sel] for k in CELL_FIELDS}, physics)
         placed = out["placed"][sel]
         rows.append({
             "controller": ctrl, "density": dens.label, "n_static": dens.static,
             "n_dynamic": dens.dynamic, "n_ppz": dens.ppz, "n_uavs": n,
+            **traffic_density(n, spec.area_m),
             **counted,
             # Mean entities actually placed per airspace (placement leaves out an entity that has
             # no candidate spot clear of every origin and destination).
@@ -35,26 +41,71 @@ def cell_stats(spec: SweepSpec, batch: Batch, out: dict[str, np.ndarray]) -> lis
             "placed_dynamic": float(placed[:, 1].mean()),
             "placed_ppz": float(placed[:, 2].mean()),
         })
+    add_domino_effect(rows)
     return rows
 
 
-def capacity(rows: list[dict], threshold: float) -> dict[tuple[str, str], int]:
-    """Per (controller, density): the capacity, in UAVs per airspace.
+def traffic_density(n_uavs: int, area_m: float) -> dict[str, float]:
+    """Two densities of N UAVs in a square airspace of side ``area_m`` (metres).
 
-    The largest N up to which the lower 95% bound on UAV success stays at or above ``threshold``
-    (every swept N up to it qualifies); 0 if the smallest swept N already fails.
+    ``uavs_per_100km2``; ``traffic_density``, dimensionless: the expected number of UAVs inside
+    one loss-of-separation disc (radius ``LOS_SEPARATION_M``) were the N spread uniformly,
+    ``N pi S^2 / A``, so that airspaces of different sizes compare.
     """
-    out: dict[tuple[str, str], int] = {}
+    area_m2 = float(area_m) ** 2
+    return {"uavs_per_100km2": n_uavs * 1e8 / area_m2,
+            "traffic_density": n_uavs * np.pi * LOS_SEPARATION_M**2 / area_m2}
+
+
+def add_domino_effect(rows: list[dict]) -> None:
+    """Give every row its domino effect parameter ``dep`` (NaN without a baseline or conflicts).
+
+    DEP = (conflicts with resolution - conflicts without) / conflicts without, on the same
+    episodes; "without" is the ``BASELINE`` controller's row of the same density and N.
+    """
+    without = {(r["density"], r["n_uavs"]): r["conflicts"] for r in rows
+               if r["controller"] == BASELINE}
+    for r in rows:
+        base = without.get((r["density"], r["n_uavs"]), 0)
+        r["dep"] = (r["conflicts"] - base) / base if base else float("nan")
+
+
+@dataclass(frozen=True)
+class Capacity:
+    """The capacity of one (controller, density).
+
+    Attributes:
+        n_uavs: the largest N up to which the lower 95% bound on UAV success stays at or above
+            the threshold (every swept N up to it qualifies); 0 if the smallest N already fails.
+        above_range: the largest swept N still qualifies, so the capacity is at least
+            ``n_uavs`` and was not found inside the sweep's range.
+        uavs_per_100km2: ``n_uavs`` as a density.
+    """
+
+    n_uavs: int
+    above_range: bool
+    uavs_per_100km2: float
+
+    @property
+    def label(self) -> str:
+        """``12``, or ``>=64`` when the capacity lies above the swept range."""
+        return f">={self.n_uavs}" if self.above_range else str(self.n_uavs)
+
+
+def capacity(rows: list[dict], threshold: float) -> dict[tuple[str, str], Capacity]:
+    """Per (controller, density): the ``Capacity`` at ``threshold``."""
+    out: dict[tuple[str, str], Capacity] = {}
     groups: dict[tuple[str, str], list[dict]] = {}
     for r in rows:
         groups.setdefault((r["controller"], r["density"]), []).append(r)
     for key, group in groups.items():
-        cap = 0
-        for r in sorted(group, key=lambda r: r["n_uavs"]):
+        group = sorted(group, key=lambda r: r["n_uavs"])
+        cap, density = 0, 0.0
+        for r in group:
             if r["success"]["ci95"][0] < threshold:
                 break
-            cap = r["n_uavs"]
-        out[key] = cap
+            cap, density = r["n_uavs"], r["uavs_per_100km2"]
+        out[key] = Capacity(cap, cap == group[-1]["n_uavs"], density)
     return out
 
 
