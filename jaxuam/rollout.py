@@ -32,7 +32,7 @@ from flax import struct
 from jaxuam.airspace.env import AirspaceEnv
 from jaxuam.airspace.state import AirspaceState
 from jaxuam.config import EnvLimits, EnvParams
-from jaxuam.control.base import Controller
+from jaxuam.control.base import Controller, bind_limits
 from jaxuam.separation import PairLog, empty_pairs, pair_step
 
 REPORT_EVERY_STEPS = 25
@@ -269,6 +269,7 @@ def fly(limits: EnvLimits, controller: Controller, weights: Any, keys: jax.Array
     """
     if record and (compact or max_steps is None):
         raise ValueError("a recorded rollout needs a Python int max_steps and no compaction")
+    controller = bind_limits(controller, limits)
     engine = _Engine(controller_env(limits, controller), controller, weights, params_axes(params))
     steps = params.physics.max_steps if max_steps is None else max_steps
     c = engine.reset(keys, params)

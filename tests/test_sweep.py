@@ -287,7 +287,7 @@ def test_small_sweep_end_to_end_and_two_devices_equal_one(tmp_path):
     assert "one call on 1 device(s)" in one.stdout and "one call on 2 device(s)" in two.stdout
     assert _cells(tmp_path / "one") == _cells(tmp_path / "two")
     rows = _cells(tmp_path / "one")
-    assert len(rows) == 2 * 2 * 4
+    assert len(rows) == 2 * 2 * len(controller_names())
     for r in rows:
         assert int(r["episodes"]) == 6 and int(r["uav_flights"]) == 6 * int(r["n_uavs"])
         outcomes = sum(float(r[k]) for k in ("success", "collision", "ppz_entry", "exit", "timeout"))

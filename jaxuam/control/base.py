@@ -13,6 +13,9 @@ A controller flies the UAVs of one airspace. It is two pure functions and some s
 controller asks for; ``None``: any layout, the controller reads the state). The baselines see the
 whole state, as a ground station with surveillance would; a policy sees only its observation.
 
+A controller that needs the airspace's static limits (the planner: its size) declares a field
+``limits``; the rollout engine fills it in before flying (``bind_limits``).
+
 ``register`` adds a controller to ``REGISTRY`` under its name; ``make_controller`` builds one.
 Every module of the ``jaxuam.control`` package is imported when the package is, so a new
 controller is one file that calls ``register`` (plus its test).
@@ -20,6 +23,7 @@ controller is one file that calls ``register`` (plus its test).
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Protocol
@@ -106,6 +110,14 @@ def register_stateless(fn: Callable, *, name: str, description: str, colour: str
     """Register ``fn(state, obs, params) -> action`` as a controller without memory or weights."""
     controller = Stateless(name, fn)
     return register(Entry(name, lambda _policy: (controller, None), description, colour, rank))
+
+
+def bind_limits(controller: Controller, limits: Any) -> Controller:
+    """``controller`` with its ``limits`` field set, if it has one (else unchanged)."""
+    if dataclasses.is_dataclass(controller) and any(
+            f.name == "limits" for f in dataclasses.fields(controller)):
+        return dataclasses.replace(controller, limits=limits)
+    return controller
 
 
 def controller_names() -> tuple[str, ...]:

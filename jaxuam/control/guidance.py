@@ -46,8 +46,9 @@ class Intruders(NamedTuple):
     """Everything a UAV must avoid, as (U, K) arrays per component, K = U + S + D + P entities.
 
     ``rx, ry``: entity position minus UAV position (m); ``wx, wy``: entity velocity (m/s);
-    ``radius``: (K,) its safety distance (m); ``is_ppz``: (K,) bool; ``mask``: (U, K) whether the
-    entity is present and not the UAV itself.
+    ``radius``: (K,) its safety distance (m); ``is_ppz``: (K,) bool; ``fixed``: (K,) bool, a
+    static obstacle or a PPZ; ``mask``: (U, K) whether the entity is present and not the UAV
+    itself.
     """
 
     rx: jax.Array
@@ -56,6 +57,7 @@ class Intruders(NamedTuple):
     wy: jax.Array
     radius: jax.Array
     is_ppz: jax.Array
+    fixed: jax.Array
     mask: jax.Array
 
 
@@ -72,7 +74,9 @@ def intruders(state: AirspaceState, params: EnvParams) -> Intruders:
     present = jnp.concatenate(
         [state.flying, state.static_active, state.dyn_active, state.ppz_active], axis=0
     )
-    is_ppz = jnp.arange(pos.shape[0]) >= n_uav + n_s + n_d
+    index = jnp.arange(pos.shape[0])
+    is_ppz = index >= n_uav + n_s + n_d
+    fixed = is_ppz | ((index >= n_uav) & (index < n_uav + n_s))
     radius = jnp.where(is_ppz, ph.ppz_safety_m, ph.obstacle_safety_m)
     not_self = ~jnp.eye(n_uav, pos.shape[0], dtype=bool)
     return Intruders(
@@ -82,5 +86,6 @@ def intruders(state: AirspaceState, params: EnvParams) -> Intruders:
         wy=jnp.broadcast_to(vel[None, :, 1], (n_uav, pos.shape[0])),
         radius=radius,
         is_ppz=is_ppz,
+        fixed=fixed,
         mask=present[None, :] & not_self,
     )

@@ -11,7 +11,7 @@ import jax.numpy as jnp
 from jaxuam.airspace.state import AirspaceState
 from jaxuam.config import EnvParams
 from jaxuam.control.base import register_stateless
-from jaxuam.control.guidance import EPS_M, intruders, nominal_velocity, track
+from jaxuam.control.guidance import EPS_M, Intruders, intruders, nominal_velocity, track
 
 MVP_LOOKAHEAD_S = 40.0
 """Conflict look-ahead for obstacles and UAVs, seconds: 2.8 km at 70 m/s, three times the
@@ -34,11 +34,25 @@ MVP_HEAD_ON_M = 10.0
 def mvp(state: AirspaceState, obs: jax.Array, params: EnvParams) -> jax.Array:
     """State-based conflict detection and Modified Voltage Potential resolution (BlueSky's MVP).
 
-    Detection: for every entity, the closest point of approach (CPA) of the UAV flying its
-    nominal velocity (straight at the destination, braking to arrive) against the entity's
-    current velocity. A conflict is a CPA inside the protected zone (``MVP_PZ_FACTOR_*`` times
-    the safety distance) that is still ahead (``t_cpa > 0``) and is entered within
-    ``MVP_LOOKAHEAD_S``.
+    Flies ``resolve`` around the nominal velocity (straight at the destination, braking to
+    arrive).
+    """
+    del obs
+    nx, ny = nominal_velocity(state, params)
+    vx, vy = resolve(params, nx, ny, intruders(state, params))
+    return track(state, params, vx, vy)
+
+
+def resolve(params: EnvParams, nx: jax.Array, ny: jax.Array, it: Intruders,
+            fixed_horizon_s: jax.Array | None = None) -> tuple[jax.Array, jax.Array]:
+    """(U,) x and y of the resolved velocity (m/s) around the nominal velocity ``nx, ny``.
+
+    Detection: for every entity of ``it``, the closest point of approach (CPA) of the UAV flying
+    its nominal velocity against the entity's current velocity. A conflict is a CPA inside the
+    protected zone (``MVP_PZ_FACTOR_*`` times the safety distance) that is still ahead
+    (``t_cpa > 0``) and is entered within ``MVP_LOOKAHEAD_S`` (for fixed entities, static
+    obstacles and PPZs, also within ``fixed_horizon_s`` (U,) when given: a nominal velocity that
+    holds only until a route's next waypoint).
 
     Resolution, as in BlueSky's ``MVP``: the velocity change that moves the CPA to the edge of the
     protected zone (times ``MVP_RESO_FACTOR``), along the miss vector, reached by ``t_cpa``; the
@@ -46,12 +60,9 @@ def mvp(state: AirspaceState, obs: jax.Array, params: EnvParams) -> jax.Array:
     obstacles and PPZs do not move out of the way.
 
     Resume: detection uses the nominal velocity, not the resolved one, so a conflict stays on
-    until its CPA is passed and then the UAV turns back to the destination by itself; a pure
+    until its CPA is passed and then the UAV turns back to its nominal velocity by itself; a pure
     function needs no resolution memory for that.
     """
-    del obs
-    it = intruders(state, params)
-    nx, ny = nominal_velocity(state, params)
     vrx, vry = it.wx - nx[:, None], it.wy - ny[:, None]  # entity velocity relative to the UAV
     vrel2 = jnp.maximum(vrx * vrx + vry * vry, EPS_M)
     t_cpa = -(it.rx * vrx + it.ry * vry) / vrel2
@@ -60,6 +71,8 @@ def mvp(state: AirspaceState, obs: jax.Array, params: EnvParams) -> jax.Array:
     rpz = it.radius * jnp.where(it.is_ppz, MVP_PZ_FACTOR_PPZ, MVP_PZ_FACTOR_OBSTACLE)
     t_in = t_cpa - jnp.sqrt(jnp.maximum(rpz * rpz - d_cpa * d_cpa, 0.0) / vrel2)
     lookahead = jnp.where(it.is_ppz, MVP_LOOKAHEAD_PPZ_S, MVP_LOOKAHEAD_S)
+    if fixed_horizon_s is not None:
+        lookahead = jnp.where(it.fixed, jnp.minimum(lookahead, fixed_horizon_s[:, None]), lookahead)
     conflict = it.mask & (d_cpa < rpz) & (t_cpa > 0.0) & (t_in < lookahead)
 
     dist = jnp.maximum(jnp.sqrt(it.rx * it.rx + it.ry * it.ry), EPS_M)
@@ -77,9 +90,7 @@ def mvp(state: AirspaceState, obs: jax.Array, params: EnvParams) -> jax.Array:
     erratum = jnp.sqrt((1.0 - a * a) * (1.0 - b * b)) + a * b
     intrusion = jnp.where(outside, reach / jnp.maximum(erratum, EPS_M), reach) - d_cpa
     k = jnp.where(conflict, intrusion / (jnp.maximum(jnp.abs(t_cpa), params.physics.dt_s) * d_cpa), 0.0)
-    vx = nx - jnp.sum(k * cx, axis=1)
-    vy = ny - jnp.sum(k * cy, axis=1)
-    return track(state, params, vx, vy)
+    return nx - jnp.sum(k * cx, axis=1), ny - jnp.sum(k * cy, axis=1)
 
 
 register_stateless(mvp, name="mvp", colour="tab:green", rank=3,
