@@ -2,18 +2,19 @@
 
 Every zone a route avoids is a circle (centre, radius). Each gets ``k`` vertices (its ring
 size), the corners of the regular polygon circumscribing it (radius ``r / cos(pi / k)``), so
-that the polygon's edges touch the circle from outside and a route along them never enters it. The
-graph's nodes are those vertices (a vertex inside another circle or outside the airspace is
-dropped); two nodes are joined when the segment between them stays outside every circle. The
-route from a start to a goal is the shortest path through the graph (Bellman-Ford toward the
-goal, ``MAX_HOPS`` rounds), or the straight segment when that is clear.
+that the polygon's edges touch the circle from outside and a route along them never enters it.
+The graph's nodes are those vertices (a vertex inside another circle or outside the airspace is
+dropped); two nodes are joined when the segment between them stays outside every circle. One
+graph, with its all-pairs shortest paths (Floyd-Warshall), serves every route of a map
+(``graph``); the route from a start to a goal (``plan``) enters the graph at one node it sees
+and leaves it at another, by the shortest such path, or is the straight segment when clear.
 
 This is the tangent graph of the circles up to the polygon's resolution: with 12 vertices a
 route is at most ``1 / cos(15 deg) - 1`` = 3.5% longer around a zone than the exact tangent
 route, with 6 at most 15.5% (only around small zones, where that is a few metres). Every shape
-is fixed (circles, ring sizes, hops), so a route is one static program that ``vmap`` runs for
-every UAV of every airspace. A graph costs ``V^2 C`` segment tests for ``V`` vertices and ``C``
-circles, a route ``MAX_HOPS V^2`` relaxations.
+is fixed (circles, ring sizes, waypoints), so a route is one static program that ``vmap`` runs for
+every UAV of every airspace. A graph costs ``V^2 C`` segment tests and ``V^3`` relaxations for
+``V`` vertices and ``C`` circles, once per map; a route ``V^2``.
 """
 
 from __future__ import annotations
@@ -26,8 +27,9 @@ import numpy as np
 
 from jaxuam.airspace.geometry import closest_approach_sq, norm
 
-MAX_HOPS = 16
-"""Bellman-Ford rounds: the most graph nodes a route passes through, plus one."""
+MAX_WAYPOINTS = 24
+"""Waypoints of a route: the graph nodes it passes through, then the goal repeated (a route
+round three PPZs on 12-gons passes at most about 20 nodes)."""
 
 TOUCH_TOLERANCE_M = 0.5
 """A segment this close to a circle still counts as clear: polygon edges touch their circle."""
@@ -37,7 +39,7 @@ class Route(NamedTuple):
     """A planned route.
 
     Attributes:
-        waypoints: (MAX_HOPS + 2, 2) the nodes to fly through, metres, then the goal repeated.
+        waypoints: (MAX_WAYPOINTS, 2) the nodes to fly through, metres, then the goal repeated.
         length_m: () its length, metres (``inf`` when no route avoids every zone).
     """
 
@@ -81,21 +83,18 @@ def _valid_nodes(nodes: jax.Array, owner: np.ndarray, centres: jax.Array, radii:
     return owner_on & inside & free
 
 
-def _to_goal(weights: jax.Array, first: jax.Array) -> tuple[jax.Array, jax.Array]:
-    """Bellman-Ford toward the goal: (V,) cost to the goal and next node (V = the goal)."""
+def all_pairs(weights: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Floyd-Warshall: (V, V) shortest distances and the next node on each shortest path."""
     n = weights.shape[0]
+    nxt0 = jnp.broadcast_to(jnp.arange(n, dtype=jnp.int32)[None, :], (n, n))
 
-    def relax(carry, _):
-        cost, nxt = carry
-        via = weights + cost[None, :]  # (V, V): the edge v -> w, then w's route
-        best_w = jnp.argmin(via, axis=1)
-        best = jnp.min(via, axis=1)
-        better = best < cost
-        return (jnp.where(better, best, cost), jnp.where(better, best_w, nxt)), None
+    def through(k, carry):
+        dist, nxt = carry
+        via = dist[:, k, None] + dist[None, k, :]
+        better = via < dist
+        return jnp.where(better, via, dist), jnp.where(better, nxt[:, k, None], nxt)
 
-    start = (first, jnp.full((n,), n, jnp.int32))
-    (cost, nxt), _ = jax.lax.scan(relax, start, None, length=MAX_HOPS)
-    return cost, nxt
+    return jax.lax.fori_loop(0, n, through, (weights, nxt0))
 
 
 class Graph(NamedTuple):
@@ -104,12 +103,14 @@ class Graph(NamedTuple):
     Attributes:
         nodes: (V, 2) polygon vertices, metres.
         valid: (V,) nodes a route may use.
-        weights: (V, V) edge lengths, metres (``inf`` where two nodes do not see each other).
+        dist: (V, V) shortest distances through the graph, metres (``inf``: no path).
+        nxt: (V, V) int32, the node after ``i`` on the shortest path from ``i`` to ``j``.
     """
 
     nodes: jax.Array
     valid: jax.Array
-    weights: jax.Array
+    dist: jax.Array
+    nxt: jax.Array
 
 
 def graph(centres: jax.Array, radii: jax.Array, active: jax.Array, ring_sizes: tuple[int, ...],
@@ -124,7 +125,9 @@ def graph(centres: jax.Array, radii: jax.Array, active: jax.Array, ring_sizes: t
     seen = clear(nodes[:, None, :], nodes[None, :, :], centres, radii, active)
     seen = seen & valid[:, None] & valid[None, :]
     weights = jnp.where(seen, norm(nodes[:, None, :] - nodes[None, :, :]), jnp.inf)
-    return Graph(nodes=nodes, valid=valid, weights=weights)
+    weights = jnp.where(jnp.eye(nodes.shape[0], dtype=bool), 0.0, weights)
+    dist, nxt = all_pairs(weights)
+    return Graph(nodes=nodes, valid=valid, dist=dist, nxt=nxt)
 
 
 def plan(g: Graph, start: jax.Array, goal: jax.Array, centres: jax.Array, radii: jax.Array,
@@ -135,20 +138,22 @@ def plan(g: Graph, start: jax.Array, goal: jax.Array, centres: jax.Array, radii:
     """
     nodes, n = g.nodes, g.nodes.shape[0]
     inf = jnp.float32(jnp.inf)
-    to_goal = jnp.where(g.valid & clear(nodes, goal[None, :], centres, radii, active),
-                        norm(nodes - goal), inf)
-    cost, nxt = _to_goal(g.weights, to_goal)
-    from_start = jnp.where(g.valid & clear(start[None, :], nodes, centres, radii, active),
-                           norm(nodes - start) + cost, inf)
+    enter = jnp.where(g.valid & clear(start[None, :], nodes, centres, radii, active),
+                      norm(nodes - start), inf)  # (V,): start -> first node
+    leave = jnp.where(g.valid & clear(nodes, goal[None, :], centres, radii, active),
+                      norm(nodes - goal), inf)  # (V,): last node -> goal
+    total = enter[:, None] + g.dist + leave[None, :]  # (V, V): through first v and last w
+    best = jnp.argmin(total)
+    v, w = best // n, best % n
     direct = clear(start, goal, centres, radii, active)
-    first = jnp.where(direct, n, jnp.argmin(from_start))
-    length = jnp.where(direct, norm(goal - start), jnp.min(from_start, initial=inf))
-    first = jnp.where(jnp.isfinite(length), first, n)
-    chain = jnp.concatenate([nxt, jnp.array([n], jnp.int32)])
+    length = jnp.where(direct, norm(goal - start), total.reshape(-1)[best])
+    # Node index n stands for the goal: a direct or impossible route goes straight there.
+    first = jnp.where(direct | ~jnp.isfinite(length), n, v).astype(jnp.int32)
     points = jnp.concatenate([nodes, goal[None, :]])
 
     def follow(node, _):
-        return chain[node], points[node]
+        after = jnp.where(node == w, n, g.nxt[jnp.minimum(node, n - 1), w])
+        return jnp.where(node == n, n, after).astype(jnp.int32), points[node]
 
-    _, waypoints = jax.lax.scan(follow, first.astype(jnp.int32), None, length=MAX_HOPS + 2)
+    _, waypoints = jax.lax.scan(follow, first, None, length=MAX_WAYPOINTS)
     return Route(waypoints=waypoints, length_m=length)
