@@ -12,7 +12,7 @@ import sys
 import time
 from pathlib import Path
 
-from jaxuam import cli
+from jaxuam import cli, distributed
 from jaxuam.control import REGISTRY, controller_names
 from jaxuam.sweep import spec as sweep_spec
 from jaxuam.sweep.spec import SweepSpec, split_controller
@@ -64,6 +64,7 @@ def parser() -> argparse.ArgumentParser:
                    help=f"run even if estimated to take over {cli.format_duration(cli.LONG_RUN_S)}")
     p.add_argument("--no-figures", action="store_true", help="write no figures")
     p.add_argument("--no-progress", action="store_true", help="no progress line")
+    distributed.add_flags(p)
     return p
 
 
@@ -113,11 +114,13 @@ class SweepProgress:
 
     XLA may run the controller slices in any order, even side by side, so each (device, slice)
     is tracked on its own. A slice's progress is the share of its UAV flights that have ended.
+    A process hears only from its own ``n_local`` devices and shows their share.
     """
 
-    def __init__(self, bar: cli.Progress, spec: SweepSpec, n_devices: int):
-        self.bar, self.controllers, self.n_devices = bar, spec.controllers, n_devices
-        self.flights = [self._slice_flights(spec, c, n_devices) for c in spec.controllers]
+    def __init__(self, bar: cli.Progress, spec: SweepSpec, n_devices: int, n_local: int):
+        self.bar, self.controllers, self.n_devices = bar, spec.controllers, n_local
+        self.flights = [self._slice_flights(spec, c, n_devices) * n_local // n_devices
+                        for c in spec.controllers]
         self.latest: dict[tuple[int, int], int] = {}
 
     def __call__(self, device, slice_index, step, flying) -> None:
@@ -201,31 +204,35 @@ def run(args: argparse.Namespace, folder: cli.OutputFolder) -> int:
     from jaxuam.sweep.stats import capacity, cell_stats, flat_row
 
     devices = jax.devices()
+    writer = distributed.is_writer()
     need, seconds = sweep_spec.estimate(spec, len(devices))
     cli.check_fits("this sweep", need, seconds, args.accept_long_run)
     policies = load_policies(spec, args.policy)
-    folder.claim(overwrite=args.overwrite)
+    if writer:
+        folder.claim(overwrite=args.overwrite)
     n_cells = len(spec.cells())
     print(f"sweep: {n_cells} cells ({len(spec.ns)} N x {len(spec.densities)} densities x "
           f"{len(spec.controllers)} controllers) x {spec.episodes} episodes = "
           f"{n_cells * spec.episodes:,d} airspaces, "
           f"{sum(n * spec.episodes for _, _, n in spec.cells()):,d} UAV flights, one call on "
-          f"{len(devices)} device(s); estimated {cli.format_duration(seconds)}, "
-          f"{need / 2**30:.1f} GiB", flush=True)
+          f"{len(devices)} device(s) in {jax.process_count()} process(es); estimated "
+          f"{cli.format_duration(seconds)}, {need / 2**30:.1f} GiB", flush=True)
     for label, policy in policies.items():
         print(f"{label} policy: {describe_policy(policy)}", flush=True)
-    bar = cli.Progress(not args.no_progress)
+    bar = cli.Progress(writer and not args.no_progress)
     t0 = time.perf_counter()
     try:
         batch, outcome, timing = run_batch(
-            spec, policies, devices, SweepProgress(bar, spec, len(devices)),
-            phase=bar.phase)
+            spec, policies, devices,
+            SweepProgress(bar, spec, len(devices), jax.local_device_count()), phase=bar.phase)
     finally:
         bar.close()
     rows = cell_stats(spec, batch, outcome)
     caps = {t: capacity(rows, t) for t in dict.fromkeys([args.threshold,
                                                          *sweep_spec.DEFAULT_THRESHOLDS])}
     timing["wall_including_compile"] = time.perf_counter() - t0
+    if not writer:  # only process 0 writes
+        return 0
     write_csv(folder.path / "cells.csv", [flat_row(r) for r in rows])
     write_json(folder.path / "sweep.json", summary(spec, rows, caps, outcome, timing, policies,
                                                    devices))
@@ -291,7 +298,16 @@ def main(argv: list[str] | None = None) -> int:
     from jaxuam.plots import METRIC_FIGURES, SWEEP_FIGURES
 
     folder = cli.OutputFolder(Path(args.out), TABLES + METRIC_FIGURES + SWEEP_FIGURES)
-    return cli.main_wrapper(PROG, lambda: run(args, folder), folder.kept)
+
+    def go() -> int:
+        try:
+            cluster = distributed.cluster_from(args)
+        except ValueError as err:
+            raise cli.InputError(str(err)) from err
+        distributed.initialize(cluster)
+        return run(args, folder)
+
+    return cli.main_wrapper(PROG, go, folder.kept)
 
 
 if __name__ == "__main__":

@@ -1,5 +1,8 @@
 """The sweep's one jitted call: every controller slice flown by the rollout engine, on every device.
 
+The devices may belong to several processes (``jaxuam.distributed``): every process builds the
+same host-side batch, puts its share on its devices, and gathers the whole result.
+
 ``shard_map`` runs, on each device, the device's share of every controller slice, one slice after
 the other; each slice is one ``jaxuam.rollout.fly`` (its own ``while_loop``, compacted toward the
 end). Counts of UAVs and obstacles are per-airspace data; the shapes are the sweep's maxima.
@@ -23,6 +26,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from jaxuam.config import EnvParams
 from jaxuam.control import Controller, make_controller
+from jaxuam.distributed import gather, global_array
 from jaxuam.rollout import fly
 from jaxuam.sweep.batch import Batch, build_batch
 from jaxuam.sweep.spec import SweepSpec, base_params, split_controller
@@ -106,15 +110,18 @@ def run_batch(spec: SweepSpec, policies: dict[str, Any], devices: list | None = 
     batch = build_batch(spec, len(devices))
     built = build_controllers(spec, policies)
     fn, sharding = make_sweep(spec, [c for c, _ in built], batch.local_sizes, devices, progress)
-    weights = tuple(w for _, w in built)
-    keys = jax.device_put(batch.keys, sharding)
-    counts = jax.device_put(batch.counts, sharding)
+    # Every process holds the whole host-side batch and policies; each puts its share on its
+    # devices (one process: the same as a device_put).
+    replicated = NamedSharding(sharding.mesh, PartitionSpec())
+    weights = jax.tree_util.tree_map(lambda w: global_array(np.asarray(w), replicated),
+                                     tuple(w for _, w in built))
+    keys = global_array(batch.keys, sharding)
+    counts = global_array(batch.counts, sharding)
     t0 = time.perf_counter()
     phase("compiling")
     compiled = fn.lower(keys, counts, weights).compile()
     t1 = time.perf_counter()
     phase("flying")
-    out = compiled(keys, counts, weights)
-    out = jax.tree_util.tree_map(np.asarray, out)
+    out = gather(compiled(keys, counts, weights))
     t2 = time.perf_counter()
     return batch, out, {"compile_s": t1 - t0, "run_s": t2 - t1}

@@ -1,0 +1,129 @@
+"""Several processes, one global mesh: ``jax.distributed`` on CPU, from flags or the environment.
+
+A user who outgrows one machine runs the same command on several (or several times on one):
+
+* ``--coordinator HOST:PORT --num-processes N --process-id I`` on every process, or
+* the environment variables ``JAX_COORDINATOR_ADDRESS``, ``JAX_NUM_PROCESSES`` and
+  ``JAX_PROCESS_ID`` (flags win), or
+* ``--coordinator auto`` under Slurm or Open MPI, where JAX reads the job's own variables.
+
+CPU processes exchange data with gloo (``jax_cpu_collectives_implementation``). After
+``initialize`` ``jax.devices()`` lists every process's devices (one global mesh);
+``global_array`` puts a host array that every process holds on a sharding of that mesh, and
+``gather`` brings a sharded result back to every process. Only process 0 writes files
+(``is_writer``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import re
+from dataclasses import dataclass
+
+import numpy as np
+
+ENV_COORDINATOR = "JAX_COORDINATOR_ADDRESS"
+ENV_NUM_PROCESSES = "JAX_NUM_PROCESSES"
+ENV_PROCESS_ID = "JAX_PROCESS_ID"
+AUTO = "auto"
+"""``--coordinator auto``: let JAX detect the cluster (Slurm, Open MPI)."""
+
+INIT_TIMEOUT_S = 120
+"""How long a process waits for the others to join, seconds."""
+
+
+@dataclass(frozen=True)
+class Cluster:
+    """How this process joins a multi-process run (``None`` everywhere: auto-detection)."""
+
+    coordinator: str | None
+    num_processes: int | None
+    process_id: int | None
+
+
+def add_flags(parser: argparse.ArgumentParser) -> None:
+    """The ``--coordinator``, ``--num-processes`` and ``--process-id`` flags of a CLI."""
+    g = parser.add_argument_group("several processes (jax.distributed; default: one process)")
+    g.add_argument("--coordinator", default=None, metavar="HOST:PORT",
+                   help=f"address of process 0 (or '{AUTO}' under Slurm / Open MPI; "
+                   f"default: ${ENV_COORDINATOR})")
+    g.add_argument("--num-processes", type=int, default=None, metavar="N",
+                   help=f"processes in the run (default: ${ENV_NUM_PROCESSES})")
+    g.add_argument("--process-id", type=int, default=None, metavar="I",
+                   help=f"this process, 0..N-1 (default: ${ENV_PROCESS_ID})")
+
+
+def _env_int(name: str) -> int | None:
+    value = os.environ.get(name)
+    if value is None or not value.strip():
+        return None
+    if not re.fullmatch(r"\s*\d+\s*", value):
+        raise ValueError(f"${name} must be a non-negative integer, got {value!r}")
+    return int(value)
+
+
+def cluster_from(args: argparse.Namespace) -> Cluster | None:
+    """The cluster the flags and environment describe, or ``None`` for a single process.
+
+    Raises ``ValueError`` for an incomplete or inconsistent description.
+    """
+    coordinator = args.coordinator or os.environ.get(ENV_COORDINATOR) or None
+    n = args.num_processes if args.num_processes is not None else _env_int(ENV_NUM_PROCESSES)
+    pid = args.process_id if args.process_id is not None else _env_int(ENV_PROCESS_ID)
+    if coordinator is None:
+        if n is not None or pid is not None:
+            raise ValueError("--num-processes / --process-id need --coordinator HOST:PORT "
+                             f"(or ${ENV_COORDINATOR})")
+        return None
+    if coordinator == AUTO:
+        return Cluster(None, n, pid)
+    if not re.fullmatch(r"[^:\s]+:\d{1,5}", coordinator):
+        raise ValueError(f"--coordinator must be HOST:PORT or {AUTO}, got {coordinator!r}")
+    if n is None or pid is None:
+        raise ValueError("--coordinator HOST:PORT needs --num-processes and --process-id "
+                         f"(or ${ENV_NUM_PROCESSES} and ${ENV_PROCESS_ID})")
+    if n < 1 or not 0 <= pid < n:
+        raise ValueError(f"--process-id must be in [0, {n - 1}] for {n} processes, got {pid}")
+    return Cluster(coordinator, n, pid)
+
+
+def initialize(cluster: Cluster | None) -> None:
+    """Join the run ``cluster`` describes (nothing for a single process).
+
+    Call before JAX first uses a device, after the host device count is set.
+    """
+    if cluster is None:
+        return
+    import jax
+
+    jax.config.update("jax_cpu_collectives_implementation", "gloo")
+    jax.distributed.initialize(coordinator_address=cluster.coordinator,
+                               num_processes=cluster.num_processes,
+                               process_id=cluster.process_id,
+                               initialization_timeout=INIT_TIMEOUT_S)
+
+
+def is_writer() -> bool:
+    """Whether this process writes files and prints results (process 0)."""
+    import jax
+
+    return jax.process_index() == 0
+
+
+def global_array(host: np.ndarray, sharding):
+    """``host`` (the same on every process) as one array laid out by ``sharding``."""
+    import jax
+
+    host = np.asarray(host)
+    return jax.make_array_from_callback(host.shape, sharding, lambda index: host[index])
+
+
+def gather(tree):
+    """Every leaf of ``tree`` (global arrays) as a whole numpy array, on every process."""
+    import jax
+    from jax.experimental import multihost_utils
+
+    if jax.process_count() == 1:
+        return jax.tree_util.tree_map(np.asarray, tree)
+    return jax.tree_util.tree_map(np.asarray, multihost_utils.process_allgather(tree, tiled=True))
