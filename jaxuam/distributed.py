@@ -9,8 +9,8 @@ A user who outgrows one machine runs the same command on several (or several tim
 
 CPU processes exchange data with gloo (``jax_cpu_collectives_implementation``). After
 ``initialize`` ``jax.devices()`` lists every process's devices (one global mesh);
-``global_array`` puts a host array that every process holds on a sharding of that mesh, and
-``gather`` brings a sharded result back to every process. Only process 0 writes files
+``global_array`` (``put`` for a pytree) puts a host array that every process holds on a sharding
+of that mesh, and ``gather`` brings a sharded result back to every process. Only process 0 writes files
 (``is_writer``).
 """
 
@@ -117,6 +117,13 @@ def global_array(host: np.ndarray, sharding):
 
     host = np.asarray(host)
     return jax.make_array_from_callback(host.shape, sharding, lambda index: host[index])
+
+
+def put(tree, sharding):
+    """``global_array`` of every leaf of ``tree`` (the same on every process)."""
+    import jax
+
+    return jax.tree_util.tree_map(lambda x: global_array(np.asarray(x), sharding), tree)
 
 
 def gather(tree):

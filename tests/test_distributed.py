@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import argparse
+import csv
+import json
 import socket
 import subprocess
 import sys
@@ -82,3 +84,32 @@ def test_two_processes_write_the_cells_of_one(tmp_path):
     assert [p.returncode for p in procs] == [0, 0], [o[1][-2000:] for o in outs]
     assert "2 device(s) in 2 process(es)" in outs[0][0]
     assert (tmp_path / "two" / "cells.csv").read_bytes() == (tmp_path / "one" / "cells.csv").read_bytes()
+
+
+TRAIN = ["--stage", "free", "--steps", "200", "--seeds", "2", "--envs", "4", "--chunk-steps", "100",
+         "--eval-episodes", "4", "--eval-every", "0", "--no-progress"]
+
+
+def _train(out: Path, *extra: str, n_devices: int, share_cache: bool = True) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, str(ROOT / "train.py"), *TRAIN, "--out", str(out),
+                             *extra], env=subprocess_env(n_devices, share_cache=share_cache),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def test_two_process_training_gives_the_metrics_of_one(tmp_path):
+    one = _train(tmp_path / "one", n_devices=2)
+    assert one.wait(timeout=600) == 0, one.stderr.read()[-2000:]
+    port = _free_port()
+    procs = [_train(tmp_path / "two", "--coordinator", f"localhost:{port}", "--num-processes", "2",
+                    "--process-id", str(i), n_devices=1, share_cache=False) for i in range(2)]
+    outs = [p.communicate(timeout=600) for p in procs]
+    assert [p.returncode for p in procs] == [0, 0], [o[1][-2000:] for o in outs]
+    rows = [list(csv.DictReader(open(tmp_path / run / "metrics.csv"))) for run in ("one", "two")]
+    for a, b in zip(*rows, strict=True):
+        a.pop("steps_per_s"), b.pop("steps_per_s")
+        assert a == b
+    evals = [json.loads((tmp_path / run / "eval.json").read_text()) for run in ("one", "two")]
+    assert [e["lanes"] for e in evals[:1]] == [evals[1]["lanes"]]
+    policy = [(tmp_path / run / "policy.msgpack").read_bytes() for run in ("one", "two")]
+    assert policy[0] == policy[1]
+    assert not (tmp_path / "two" / "INCOMPLETE").exists()

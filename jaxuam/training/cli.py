@@ -10,7 +10,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from jaxuam import cli
+from jaxuam import cli, distributed
 from jaxuam.agents.ddpg import DDPGConfig
 from jaxuam.airspace.sensing import OBS_LAYOUTS
 from jaxuam.config import PAPER_REWARDS, REWARD_KINDS, STAGES
@@ -80,6 +80,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--accept-long-run", action="store_true",
                    help=f"run even if estimated to take over {cli.format_duration(cli.LONG_RUN_S)}")
     p.add_argument("--no-progress", action="store_true", help="no progress line")
+    distributed.add_flags(p)
     return p
 
 
@@ -194,9 +195,13 @@ def run_evaluate(args: argparse.Namespace) -> int:
     need, seconds = evaluate_estimate(args.stage, args.eval_episodes)
     cli.check_fits(f"evaluating {args.eval_episodes:,} episodes", need, seconds, args.accept_long_run)
     folder = cli.OutputFolder(out, (name,))
-    folder.claim(overwrite=args.overwrite)
+    writer = distributed.is_writer()  # every process evaluates; process 0 writes
+    if writer:
+        folder.claim(overwrite=args.overwrite)
     result = evaluate(policy.params, policy.net, args.stage, args.eval_episodes, seed=args.seed,
                       reward=args.reward)
+    if not writer:
+        return 0
     result["policy"] = str(run)
     lo, hi = result["success_ci95"]
     print(f"{run} on {args.stage}: success {result['success_rate']:.1%} [95% CI {lo:.1%}, {hi:.1%}] "
@@ -219,7 +224,8 @@ def run_resume(args: argparse.Namespace) -> int:
     config = read_config(run)
     summary = train(config, run, resume=True, rewards=read_json(run / "config.json").get("rewards"),
                     progress=not args.no_progress, accept_long_run=args.accept_long_run)
-    print_summary(summary)
+    if distributed.is_writer():
+        print_summary(summary)
     return 0
 
 
@@ -242,8 +248,9 @@ def run_training(args: argparse.Namespace) -> int:
                         overwrite=args.overwrite, progress=not args.no_progress,
                         accept_long_run=args.accept_long_run,
                         max_train_s=None if args.max_minutes is None else 60 * args.max_minutes)
-        print(f"{stage}: wrote {out} (train {summary['train_wall_s']:.0f} s)")
-        print_summary(summary)
+        if distributed.is_writer():
+            print(f"{stage}: wrote {out} (train {summary['train_wall_s']:.0f} s)")
+            print_summary(summary)
         init_from = out
     return 0
 
@@ -273,7 +280,16 @@ def main(argv: list[str] | None = None) -> int:
 
     args = parser().parse_args(argv)
     set_cpu_devices()
-    return cli.main_wrapper(PROG, lambda: run(args), lambda: interrupted(args))
+
+    def go() -> int:
+        try:
+            cluster = distributed.cluster_from(args)
+        except ValueError as err:
+            raise cli.InputError(str(err)) from err
+        distributed.initialize(cluster)
+        return run(args)
+
+    return cli.main_wrapper(PROG, go, lambda: interrupted(args))
 
 
 def interrupted(args: argparse.Namespace) -> str:

@@ -30,6 +30,7 @@ from jaxuam.cli import (
     format_duration,
 )
 from jaxuam.config import ACTION_SIZE, EnvLimits
+from jaxuam.distributed import gather, is_writer, put
 from jaxuam.plots import TRAINING_FIGURES
 from jaxuam.runio import (
     RunError,
@@ -161,7 +162,7 @@ def setup(config: TrainConfig, rewards: list[str]) -> Setup:
     sharding = lane_mesh(len(lanes))
     return Setup(
         config=config, lanes=lanes, groups=groups, evals=evals,
-        lane_params=jax.device_put(lane_params, sharding), sharding=sharding,
+        lane_params=put(lane_params, sharding), sharding=sharding,
         init=jax.jit(per_lane(init, sharding), out_shardings=sharding),
         chunk=jax.jit(per_lane(chunk, sharding), out_shardings=(sharding, sharding),
                       donate_argnums=0),
@@ -206,14 +207,14 @@ def chunk_rows(metrics: dict, chunk_index: int, config: TrainConfig, lanes: list
 def start(config: TrainConfig, s: Setup, out_dir: Path, resume: bool, init_from: Path | None,
           rewards: list[str], log) -> tuple[TrainState, list[dict], int]:
     """The state to train from: fresh, resumed from the checkpoint, or transferred from a run."""
-    keys = jax.device_put(jnp.stack([jax.random.PRNGKey(lane["seed"]) for lane in s.lanes]),
-                          s.sharding)
+    keys = put(jnp.stack([jax.random.PRNGKey(lane["seed"]) for lane in s.lanes]), s.sharding)
     ts = s.init(keys, s.lane_params)
     if resume:
-        ts, meta = load_checkpoint(out_dir / "checkpoint.msgpack", jax.device_get(ts))
+        ts, meta = load_checkpoint(out_dir / "checkpoint.msgpack", gather(ts))
         log(f"resuming {out_dir} after chunk {meta['chunks_done']}/{s.n_chunks}")
-        return jax.device_put(ts, s.sharding), meta["history"], meta["chunks_done"]
-    write_json(out_dir / "config.json", {"train": config.to_json(), "rewards": rewards})
+        return put(ts, s.sharding), meta["history"], meta["chunks_done"]
+    if is_writer():
+        write_json(out_dir / "config.json", {"train": config.to_json(), "rewards": rewards})
     if init_from is not None:
         ts = ts.replace(agent=transfer_agent(Path(init_from), ts, config, s.sharding))
         log(f"transfer learning: starting from the agent of {init_from}")
@@ -232,7 +233,7 @@ def run_chunks(s: Setup, config: TrainConfig, ts: TrainState, history: list[dict
     for c in range(start_chunk, s.n_chunks):
         t0 = time.perf_counter()
         ts, metrics = s.chunk(ts, s.lane_params)
-        metrics = jax.device_get(metrics)
+        metrics = gather(metrics)
         dt = time.perf_counter() - t0
         losses = np.concatenate([np.ravel(metrics[k]) for k in ("critic_loss", "actor_loss", "q_mean")])
         if not np.all(np.isfinite(losses)):
@@ -248,9 +249,12 @@ def run_chunks(s: Setup, config: TrainConfig, ts: TrainState, history: list[dict
         stop = should_stop is not None and should_stop()
         due = time.perf_counter() - saved_at >= config.checkpoint_every_s
         if due or stop or c + 1 == s.n_chunks:
-            save_checkpoint(ckpt, ts, {"chunks_done": c + 1, "history": history})
+            state = gather(ts)  # every process takes part; process 0 writes
+            if is_writer():
+                save_checkpoint(ckpt, state, {"chunks_done": c + 1, "history": history})
             saved_chunk, saved_at = c + 1, time.perf_counter()
-        write_csv(out_dir / "metrics.csv", history)
+        if is_writer():
+            write_csv(out_dir / "metrics.csv", history)
         succ = float(np.mean([r["success_rate"] for r in rows]))
         bar.update(c + 1 - start_chunk, s.n_chunks - start_chunk,
                    f"chunk {c + 1}/{s.n_chunks}, success {succ:.1%}, {rate:,.0f} env-steps/s")
@@ -283,10 +287,9 @@ def lane_policies(s: Setup, ts: TrainState) -> list[dict]:
 
     Without in-loop evaluation (or before the first) the best is the last.
     """
-    kept = jax.device_get(ts.best)
-    score = np.asarray(jax.device_get(ts.best_score))
+    kept, score, agent = gather((ts.best, ts.best_score, ts.agent))
     learner = DDPG(s.config.ddpg, NetSpec.of(s.limits.layout))
-    final = learner.policy_variables(jax.device_get(ts.agent))
+    final = learner.policy_variables(agent)
     out = []
     for i in range(len(s.lanes)):
         take = lambda tree, i=i: jax.tree_util.tree_map(lambda x: x[i], tree)  # noqa: E731
@@ -318,10 +321,6 @@ def finish(config: TrainConfig, s: Setup, ts: TrainState, history: list[dict], o
     evals = [{**_evaluate_lane(config, p["best"], lane), "in_loop_best_score": p["best_score"]}
              for p, lane in zip(policies, s.lanes, strict=True)]
     best = int(np.argmax([e["success_rate"] for e in evals]))
-    save_policy(out_dir, policies[best]["best"],
-                policy_meta(config, s.limits, best, s.lanes, evals[best]["success_rate"]))
-    save_policy(out_dir / LAST_POLICY_DIR, policies[best]["last"],
-                policy_meta(config, s.limits, best, s.lanes, -1.0, which="last"))
     rates = np.array([e["success_rate"] for e in evals])
     summary = {
         "stage": config.stage, "lanes": evals, "best_lane": best,
@@ -329,6 +328,12 @@ def finish(config: TrainConfig, s: Setup, ts: TrainState, history: list[dict], o
         "success_rate_mean": float(rates.mean()), "success_rate_std": float(rates.std()),
         "train_wall_s": train_wall_s, "eval_wall_s": time.perf_counter() - t0,
     }
+    if not is_writer():  # every process evaluates (on its own devices); process 0 writes
+        return summary
+    save_policy(out_dir, policies[best]["best"],
+                policy_meta(config, s.limits, best, s.lanes, evals[best]["success_rate"]))
+    save_policy(out_dir / LAST_POLICY_DIR, policies[best]["last"],
+                policy_meta(config, s.limits, best, s.lanes, -1.0, which="last"))
     write_json(out_dir / "eval.json", summary)
     plot_training(history, out_dir)
     return summary
@@ -371,8 +376,11 @@ def train(config: TrainConfig, out_dir: Path, *, init_from: Path | None = None,
     if init_from is not None and not resume:
         check_transfer_source(Path(init_from), config)
     folder = OutputFolder(out_dir, RUN_FILES)
-    folder.claim(overwrite=overwrite, resume=resume,
-                 hint=f" or --resume {out_dir} to continue it")
+    if is_writer():
+        folder.claim(overwrite=overwrite, resume=resume,
+                     hint=f" or --resume {out_dir} to continue it")
+    else:
+        log = _quiet
     s = setup(config, rewards)
     ts, history, done = start(config, s, out_dir, resume, init_from, rewards, log)
     if config.ddpg.tau == 1.0:
@@ -385,8 +393,13 @@ def train(config: TrainConfig, out_dir: Path, *, init_from: Path | None = None,
     stop = None if max_train_s is None else (lambda: time.perf_counter() - t0 > max_train_s)
     ts = run_chunks(s, config, ts, history, done, out_dir, Progress(progress), should_stop=stop)
     summary = finish(config, s, ts, history, out_dir, time.perf_counter() - t0)
-    folder.finish()
+    if is_writer():
+        folder.finish()
     return summary
+
+
+def _quiet(*_args) -> None:
+    """The log of a process other than 0: it prints nothing."""
 
 
 def check_transfer_source(src: Path, config: TrainConfig) -> tuple[TrainConfig, int]:
@@ -420,7 +433,7 @@ def transfer_agent(src: Path, ts: TrainState, config: TrainConfig, sharding) -> 
     src_ts, _ = load_checkpoint(src / "checkpoint.msgpack", template)
     idx = np.arange(ts.env_steps.shape[0]) % n_src
     agent = jax.tree_util.tree_map(lambda x: np.asarray(x)[idx], src_ts.agent)
-    return jax.device_put(agent, sharding)
+    return put(agent, sharding)
 
 
 def read_config(run: Path) -> TrainConfig:

@@ -17,9 +17,18 @@ def lanes_of(seed: int, seeds: int, rewards: list[str]) -> list[dict]:
 
 
 def lane_mesh(n_lanes: int) -> NamedSharding:
-    """Sharding of the lane axis over the largest number of devices that divides it."""
+    """Sharding of the lane axis over the largest number of devices that divides it.
+
+    With several processes (``jaxuam.distributed``) every process must hold lanes: a lane count
+    that leaves one idle is refused (``ValueError``).
+    """
     devices = jax.devices()
     n_dev = max(d for d in range(1, len(devices) + 1) if n_lanes % d == 0)
+    used = {d.process_index for d in devices[:n_dev]}
+    if len(used) < jax.process_count():
+        raise ValueError(
+            f"{n_lanes} lane(s) cannot be shared by {jax.process_count()} processes with "
+            f"{len(devices)} devices in all: give --seeds a multiple of {len(devices)}")
     return NamedSharding(Mesh(np.array(devices[:n_dev]), ("lane",)), P("lane"))
 
 
