@@ -211,7 +211,7 @@ def plot_metric(rows: list[dict], key: str, ylabel: str, path: Path,
     The x axis is UAVs per 100 km^2 (the dimensionless traffic density on the top axis); 95%
     bands where the metric has them. With ``threshold`` a horizontal line marks it, and
     ``capacities`` ((controller, density) -> ``Capacity``) marks each controller's capacity with
-    a vertical line (a triangle at the edge when it lies above the swept range).
+    a vertical line (a triangle on the top edge when it lies above the swept range).
     """
     densities = list(dict.fromkeys(r["density"] for r in rows))
     controllers = list(dict.fromkeys(r["controller"] for r in rows))
@@ -233,9 +233,9 @@ def plot_metric(rows: list[dict], key: str, ylabel: str, path: Path,
                                 alpha=0.12, lw=0)
             cap = (capacities or {}).get((ctrl, dens))
             if cap is not None and cap.n_uavs > 0:
-                if cap.above_range:
-                    ax.plot([cap.uavs_per_100km2], [threshold], marker=">", color=line.get_color(),
-                            ms=8)
+                if cap.above_range:  # a triangle on the top edge, at the largest swept density
+                    ax.plot([cap.uavs_per_100km2], [0.97], marker=">", color=line.get_color(),
+                            ms=8, transform=ax.get_xaxis_transform(), clip_on=False)
                 else:
                     ax.axvline(cap.uavs_per_100km2, color=line.get_color(), ls=":", lw=1.2)
         if threshold is not None:
@@ -249,8 +249,10 @@ def plot_metric(rows: list[dict], key: str, ylabel: str, path: Path,
         top.set_xlabel(r"traffic density N$\pi$S$^2$/A", fontsize=8)
     axes[0, 0].set_ylabel(ylabel)
     axes[0, 0].legend(fontsize=8)
-    note = "" if capacities is None else (f"\ndashed: threshold {threshold:g} on the lower 95% "
-                                          "bound; dotted: capacity; >: above the swept range")
+    note = ""
+    if capacities is not None:
+        note = "\n" + (f"dashed: threshold {threshold:g} on the lower 95% bound of success; "
+                       if threshold is not None else "") + "dotted: capacity; >: above the range"
     for ax in axes[0]:
         ax.grid(alpha=0.3)
     fig.suptitle(f"{ylabel} against traffic density{note}", y=1.02 + 0.04 * bool(note))
@@ -262,13 +264,14 @@ def plot_density_metrics(rows: list[dict], out_dir: Path, threshold: float,
                          capacities: dict) -> list[Path]:
     """Every ``DENSITY_METRICS`` figure of a sweep into ``out_dir``.
 
-    The success figure marks ``threshold`` and the ``capacities`` at it.
+    Every figure marks the ``capacities`` (found at ``threshold``); the success figure also the
+    threshold itself.
     """
     paths = []
     for (key, label, _), name in zip(DENSITY_METRICS, METRIC_FIGURES, strict=True):
-        marks = {"threshold": threshold, "capacities": capacities} if key == "success" else {}
         paths.append(plot_metric(rows, key, label, Path(out_dir) / name,
-                                 log_y=key.endswith("per_flight_hour"), **marks))
+                                 threshold if key == "success" else None, capacities,
+                                 log_y=key.endswith("per_flight_hour")))
     return paths
 
 

@@ -14,6 +14,7 @@ from jaxuam.airspace.env import AirspaceEnv
 from jaxuam.airspace.state import ARRIVED, COLLIDED
 from jaxuam.config import EnvLimits, make_stage
 from jaxuam.control import REGISTRY, Stateless, controller_names, make_controller
+from jaxuam.control.base import bind_limits
 from jaxuam.rollout import make_rollout
 
 BASELINES = tuple(n for n in controller_names() if not REGISTRY[n].needs_policy)
@@ -37,6 +38,7 @@ def test_registry_lists_every_controller_once_in_rank_order():
 def test_baseline_actions_in_limits(name):
     limits, params = make_stage("traffic")
     controller, weights = make_controller(name)
+    controller = bind_limits(controller, limits)  # the planner needs the airspace's size
     env = AirspaceEnv(limits)
     keys = jax.random.split(jax.random.PRNGKey(3), 32)
     obs, state = jax.jit(jax.vmap(env.reset, in_axes=(0, None)))(keys, params)
@@ -84,12 +86,15 @@ def _fly(limits, state, name):
                                                      "max_dynamic": 1, "max_ppz": 1},
                            scenario_overrides={"n_uavs": 2})
     controller, weights = make_controller(name)
+    controller = bind_limits(controller, limits)
     env = AirspaceEnv(limits)
     step = jax.jit(env.step)
-    act = jax.jit(lambda s, o: controller.act(weights, (), s, o, params)[0])
+    act = jax.jit(lambda m, s, o: controller.act(weights, m, s, o, params))
     obs = env.observe(state, params)
+    memory = controller.init(state, params)
     for _ in range(400):
-        obs, state, *_ = step(None, state, act(state, obs), params)
+        action, memory = act(memory, state, obs)
+        obs, state, *_ = step(None, state, action, params)
         if not bool(jnp.any(state.flying)):
             break
     return np.asarray(state.status)
@@ -102,6 +107,7 @@ def test_mvp_resolves_a_head_on_conflict_that_straight_does_not():
          {"pos": (8000.0, 5000.0), "dest": (2000.0, 5000.0)}], limits=limits)
     assert np.all(_fly(limits, state, "straight") == COLLIDED)
     assert np.all(_fly(limits, state, "mvp") == ARRIVED)
+    assert np.all(_fly(limits, state, "planner") == ARRIVED)
 
 
 def test_apf_and_mvp_go_around_an_obstacle_on_the_line():
@@ -111,18 +117,20 @@ def test_apf_and_mvp_go_around_an_obstacle_on_the_line():
     assert _fly(limits, state, "straight")[0] == COLLIDED
     assert _fly(limits, state, "apf")[0] == ARRIVED
     assert _fly(limits, state, "mvp")[0] == ARRIVED
+    assert _fly(limits, state, "planner")[0] == ARRIVED
 
 
 def test_avoidance_baselines_beat_straight_on_traffic():
     limits, params = make_stage("traffic")
     keys = jax.random.split(jax.random.PRNGKey(7), 40)
     success = {}
-    for name in ("straight", "apf", "mvp"):
+    for name in ("straight", "apf", "mvp", "planner"):
         controller, weights = make_controller(name)
         status = np.asarray(make_rollout(limits, controller)(keys, params, weights).state.status)
         success[name] = float(np.mean(status == ARRIVED))
     assert success["mvp"] > success["straight"] + 0.2
     assert success["apf"] > success["straight"] + 0.1
+    assert success["planner"] > success["straight"] + 0.2
 
 
 def test_stateless_wraps_a_function():

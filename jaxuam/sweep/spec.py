@@ -141,7 +141,7 @@ class SweepSpec:
     ns: tuple[int, ...]
     densities: tuple[Density, ...]
     controllers: tuple[str, ...]
-    episodes: int = 200
+    episodes: int = 100
     area_m: float = 10_000.0
     seed: int = 0
     placement: str = "uniform"
