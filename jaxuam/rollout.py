@@ -35,6 +35,10 @@ from jaxuam.config import EnvLimits, EnvParams
 from jaxuam.control.base import Controller, bind_limits
 from jaxuam.separation import PairLog, empty_pairs, pair_step
 
+INIT_BATCH = 64
+"""Airspaces whose controller memory is built at once at reset (bounds the planner's memory:
+about 1 MB per airspace of 50 zones while its route graph is built)."""
+
 REPORT_EVERY_STEPS = 25
 """A running rollout reports its step to ``report`` this often."""
 
@@ -159,12 +163,20 @@ class _Engine:
         self.env, self.controller, self.weights, self.axes = env, controller, weights, axes
 
     def reset(self, keys: jax.Array, params: EnvParams) -> _Carry:
-        def one(key, p):
-            obs, state = self.env.reset(key, p)
-            memory = self.controller.init(state, p)
-            return obs, state, memory, empty_log(self.env.limits.max_uavs)
+        """Reset every airspace and build the controller's memory of each.
 
-        obs, state, memory, log = jax.vmap(one, in_axes=(0, self.axes))(keys, params)
+        The memory is built ``INIT_BATCH`` airspaces at a time: a planner's route graphs are
+        large while they are built, small once built.
+        """
+        u = self.env.limits.max_uavs
+        obs, state = jax.vmap(self.env.reset, in_axes=(0, self.axes))(keys, params)
+        n = keys.shape[0]
+        each = jax.tree_util.tree_map(  # every params leaf with one value per airspace
+            lambda x, ax: x if ax == 0 else jnp.broadcast_to(x, (n,) + jnp.shape(x)),
+            params, self.axes)
+        memory = jax.lax.map(lambda a: self.controller.init(*a), (state, each),
+                             batch_size=min(INIT_BATCH, n))
+        log = jax.vmap(lambda _: empty_log(u))(keys)
         return _Carry(obs, state, memory, log, params)
 
     def step(self, c: _Carry) -> tuple[_Carry, jax.Array]:

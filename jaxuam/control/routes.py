@@ -11,7 +11,7 @@ and leaves it at another, by the shortest such path, or is the straight segment 
 
 This is the tangent graph of the circles up to the polygon's resolution: with 12 vertices a
 route is at most ``1 / cos(15 deg) - 1`` = 3.5% longer around a zone than the exact tangent
-route, with 6 at most 15.5% (only around small zones, where that is a few metres). Every shape
+route, with 4 (a square) at most 41% (the planner uses it only around small zones). Every shape
 is fixed (circles, ring sizes, waypoints), so a route is one static program that ``vmap`` runs for
 every UAV of every airspace. A graph costs ``V^2 C`` segment tests and ``V^3`` relaxations for
 ``V`` vertices and ``C`` circles, once per map; a route ``V^2``.
@@ -142,11 +142,15 @@ def plan(g: Graph, start: jax.Array, goal: jax.Array, centres: jax.Array, radii:
                       norm(nodes - start), inf)  # (V,): start -> first node
     leave = jnp.where(g.valid & clear(nodes, goal[None, :], centres, radii, active),
                       norm(nodes - goal), inf)  # (V,): last node -> goal
-    total = enter[:, None] + g.dist + leave[None, :]  # (V, V): through first v and last w
-    best = jnp.argmin(total)
-    v, w = best // n, best % n
+    # Through first node v and last node w: min over w for every v, then over v (two reductions,
+    # so no (V, V) array per route is kept).
+    through = g.dist + leave[None, :]
+    last = jnp.argmin(through, axis=1)  # (V,): the best last node after each first node
+    via = enter + jnp.min(through, axis=1)
+    v = jnp.argmin(via)
+    w = last[v]
     direct = clear(start, goal, centres, radii, active)
-    length = jnp.where(direct, norm(goal - start), total.reshape(-1)[best])
+    length = jnp.where(direct, norm(goal - start), via[v])
     # Node index n stands for the goal: a direct or impossible route goes straight there.
     first = jnp.where(direct | ~jnp.isfinite(length), n, v).astype(jnp.int32)
     points = jnp.concatenate([nodes, goal[None, :]])
