@@ -36,8 +36,9 @@ from jaxuam.control.base import Controller, bind_limits
 from jaxuam.separation import PairLog, empty_pairs, pair_step
 
 INIT_BATCH = 64
-"""Airspaces whose controller memory is built at once at reset (bounds the planner's memory:
-about 1 MB per airspace of 50 zones while its route graph is built)."""
+"""Airspaces reset at once (bounds the memory of the reset: placement checks 136 candidates per
+entity against every endpoint, 2 MB per airspace of 64 UAVs and 30 obstacles, and a planner's
+route graph about 1 MB per airspace of 50 zones while it is built)."""
 
 REPORT_EVERY_STEPS = 25
 """A running rollout reports its step to ``report`` this often."""
@@ -165,18 +166,21 @@ class _Engine:
     def reset(self, keys: jax.Array, params: EnvParams) -> _Carry:
         """Reset every airspace and build the controller's memory of each.
 
-        The memory is built ``INIT_BATCH`` airspaces at a time: a planner's route graphs are
-        large while they are built, small once built.
+        ``INIT_BATCH`` airspaces at a time: placement's candidate checks and a planner's route
+        graphs are large while they are built, small once built.
         """
         u = self.env.limits.max_uavs
-        obs, state = jax.vmap(self.env.reset, in_axes=(0, self.axes))(keys, params)
         n = keys.shape[0]
         each = jax.tree_util.tree_map(  # every params leaf with one value per airspace
             lambda x, ax: x if ax == 0 else jnp.broadcast_to(x, (n,) + jnp.shape(x)),
             params, self.axes)
-        memory = jax.lax.map(lambda a: self.controller.init(*a), (state, each),
-                             batch_size=min(INIT_BATCH, n))
-        log = jax.vmap(lambda _: empty_log(u))(keys)
+
+        def one(args):
+            key, p = args
+            obs, state = self.env.reset(key, p)
+            return obs, state, self.controller.init(state, p), empty_log(u)
+
+        obs, state, memory, log = batched_map(one, (keys, each), INIT_BATCH)
         return _Carry(obs, state, memory, log, params)
 
     def step(self, c: _Carry) -> tuple[_Carry, jax.Array]:
@@ -193,6 +197,21 @@ class _Engine:
             c.obs, c.state, c.memory, c.log, c.params
         )
         return _Carry(obs, state, memory, log, c.params), action
+
+
+def batched_map(fn: Callable, xs: Any, batch: int) -> Any:
+    """``vmap(fn)(xs)`` computed ``batch`` rows at a time (a ``lax.map`` over padded batches).
+
+    Unlike ``lax.map(..., batch_size=)`` it accepts outputs with a zero-sized axis (a state
+    without obstacle slots).
+    """
+    n = jax.tree_util.tree_leaves(xs)[0].shape[0]
+    batch = max(1, min(batch, n))
+    chunks = -(-n // batch)
+    take = jnp.minimum(jnp.arange(chunks * batch), n - 1)  # pad with copies of the last row
+    split = jax.tree_util.tree_map(lambda x: x[take].reshape((chunks, batch) + x.shape[1:]), xs)
+    out = jax.lax.map(jax.vmap(fn), split)
+    return jax.tree_util.tree_map(lambda y: y.reshape((chunks * batch,) + y.shape[2:])[:n], out)
 
 
 def _live(c: _Carry) -> jax.Array:
