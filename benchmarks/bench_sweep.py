@@ -11,7 +11,7 @@ In one run, on this machine (the batch sharded over every JAX device, one per co
    one full-slice ``ddpg`` step (timed on the first 100 steps, while every airspace is live), and
    its floating-point rate as a share of
 3. the dense matrix-multiply peak measured with a large ``jnp.dot`` (float32);
-4. the default sweep's shape (N = 1..20, 3 densities, 4 controllers) at ``--cell-episodes``
+4. the default sweep's shape (N = 1..20, 3 densities, every controller) at ``--cell-episodes``
    episodes per cell: run time per cell.
 Prints markdown that can be pasted into the README.
 """
