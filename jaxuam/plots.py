@@ -255,7 +255,7 @@ def plot_metric(rows: list[dict], key: str, ylabel: str, path: Path,
                        if threshold is not None else "") + "dotted: capacity; >: above the range"
     for ax in axes[0]:
         ax.grid(alpha=0.3)
-    fig.suptitle(f"{ylabel} against traffic density{note}", y=1.02 + 0.04 * bool(note))
+    fig.suptitle(f"{ylabel} against traffic density{note}", y=1.06 + 0.07 * bool(note))
     _save(fig, path)
     return path
 

@@ -165,6 +165,21 @@ def format_table(spec: SweepSpec, rows: list[dict], caps: dict[float, dict]) -> 
     return "\n".join(lines)
 
 
+def undecidable(rows: list[dict], caps: dict) -> list[str]:
+    """A note per threshold that some cell has too few flights to reach even when all arrive."""
+    from jaxuam.stats import wilson_interval
+
+    fewest = min(r["uav_flights"] for r in rows)
+    notes = []
+    for t in caps:
+        if wilson_interval(fewest, fewest)[0] < t:
+            need = next(n for n in range(1, 10**6) if wilson_interval(n, n)[0] >= t)
+            notes.append(f"note: a cell of {fewest} UAV flights cannot show {t:g} (all arriving "
+                         f"gives a lower bound of {wilson_interval(fewest, fewest)[0]:.3f}); the "
+                         f"{t:g} capacity needs >= {need} flights per cell (--episodes)")
+    return notes
+
+
 def summary(spec: SweepSpec, rows: list[dict], caps: dict, outcome: dict, timing: dict,
             policies: dict, devices: list) -> dict:
     """The JSON summary of a finished sweep."""
@@ -237,22 +252,24 @@ def run(args: argparse.Namespace, folder: cli.OutputFolder) -> int:
     write_json(folder.path / "sweep.json", summary(spec, rows, caps, outcome, timing, policies,
                                                    devices))
     print(format_table(spec, rows, caps))
+    for line in undecidable(rows, caps):
+        print(line)
     print(f"compile {timing['compile_s']:.1f} s, run {timing['run_s']:.1f} s "
           f"({1000 * timing['run_s'] / n_cells:.0f} ms per cell), wall "
           f"{timing['wall_including_compile']:.1f} s; wrote cells.csv and sweep.json in {folder.path}")
     if not args.no_figures:
-        paths = write_figures(spec, rows, folder.path, policies,
-                              caps[sweep_spec.DEFAULT_THRESHOLDS[1]])
+        paths = write_figures(spec, rows, folder.path, policies, args.threshold,
+                              caps[args.threshold])
         print("figures: " + ", ".join(str(p) for p in paths))
     folder.finish()
     return 0
 
 
-def write_figures(spec: SweepSpec, rows: list[dict], out: Path, policies: dict,
+def write_figures(spec: SweepSpec, rows: list[dict], out: Path, policies: dict, threshold: float,
                   capacities: dict) -> list[Path]:
     """Every figure of a sweep; returns their paths.
 
-    Every metric against density (success with ``capacities`` marked); the paper's Figures 10
+    Every metric against density (the ``capacities`` at ``threshold`` marked); the paper's Figures 10
     and 11 from the sweep, 8-9 (crossing) and 12-13 (five UAVs) from recorded flights. The
     recorded flights use the first controller of the sweep that needs a policy, else the first
     controller.
@@ -264,7 +281,7 @@ def write_figures(spec: SweepSpec, rows: list[dict], out: Path, policies: dict,
     from jaxuam.control import make_controller
     from jaxuam.trajectory import record_episode
 
-    paths = plots.plot_density_metrics(rows, out, sweep_spec.DEFAULT_THRESHOLDS[1], capacities)
+    paths = plots.plot_density_metrics(rows, out, threshold, capacities)
     paths += [
         plots.plot_rate_vs_n(rows, "success", "UAV success rate (Fig. 10)", out / "fig10_success.png"),
         plots.plot_rate_vs_n(rows, "collision", "UAV collision rate (Fig. 11)",
