@@ -104,6 +104,17 @@ def initialize(cluster: Cluster | None) -> None:
                                initialization_timeout=INIT_TIMEOUT_S)
 
 
+def join(args: argparse.Namespace) -> None:
+    """``initialize`` the cluster the CLI's ``args`` describe; a bad one is an ``InputError``."""
+    from jaxuam.cli import InputError
+
+    try:
+        cluster = cluster_from(args)
+    except ValueError as err:
+        raise InputError(str(err)) from err
+    initialize(cluster)
+
+
 def is_writer() -> bool:
     """Whether this process writes files and prints results (process 0)."""
     import jax

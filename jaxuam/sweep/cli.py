@@ -317,11 +317,7 @@ def main(argv: list[str] | None = None) -> int:
     folder = cli.OutputFolder(Path(args.out), TABLES + METRIC_FIGURES + SWEEP_FIGURES)
 
     def go() -> int:
-        try:
-            cluster = distributed.cluster_from(args)
-        except ValueError as err:
-            raise cli.InputError(str(err)) from err
-        distributed.initialize(cluster)
+        distributed.join(args)
         return run(args, folder)
 
     return cli.main_wrapper(PROG, go, folder.kept)

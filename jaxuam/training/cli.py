@@ -282,11 +282,7 @@ def main(argv: list[str] | None = None) -> int:
     set_cpu_devices()
 
     def go() -> int:
-        try:
-            cluster = distributed.cluster_from(args)
-        except ValueError as err:
-            raise cli.InputError(str(err)) from err
-        distributed.initialize(cluster)
+        distributed.join(args)
         return run(args)
 
     return cli.main_wrapper(PROG, go, lambda: interrupted(args))
