@@ -47,7 +47,7 @@ def _timed_sweep(spec: sweep_spec.SweepSpec, policies: dict, repeats: int,
     """(compile s, median run s, outcome) of one sweep call (``max_steps``: cut episodes short)."""
     batch = build_batch(spec, len(jax.devices()))
     built = build_controllers(spec, policies)
-    fn, sharding = make_sweep(spec, [c for c, _ in built], batch.local_sizes, jax.devices(),
+    fn, sharding = make_sweep(spec, [c for c, _ in built], batch.groups, jax.devices(),
                               max_steps=max_steps)
     weights = tuple(w for _, w in built)
     keys = jax.device_put(batch.keys, sharding)

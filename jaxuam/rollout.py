@@ -163,24 +163,18 @@ class _Engine:
     def __init__(self, env: AirspaceEnv, controller: Controller, weights: Any, axes: EnvParams):
         self.env, self.controller, self.weights, self.axes = env, controller, weights, axes
 
-    def reset(self, keys: jax.Array, params: EnvParams) -> _Carry:
-        """Reset every airspace and build the controller's memory of each.
+    def start(self, state: AirspaceState, params: EnvParams) -> _Carry:
+        """The carry of freshly reset airspaces ``state``: observations, memories, empty logs.
 
-        ``INIT_BATCH`` airspaces at a time: placement's candidate checks and a planner's route
-        graphs are large while they are built, small once built.
+        The memories are built ``INIT_BATCH`` airspaces at a time (a planner's route graphs are
+        large while they are built, small once built).
         """
         u = self.env.limits.max_uavs
-        n = keys.shape[0]
-        each = jax.tree_util.tree_map(  # every params leaf with one value per airspace
-            lambda x, ax: x if ax == 0 else jnp.broadcast_to(x, (n,) + jnp.shape(x)),
-            params, self.axes)
-
-        def one(args):
-            key, p = args
-            obs, state = self.env.reset(key, p)
-            return obs, state, self.controller.init(state, p), empty_log(u)
-
-        obs, state, memory, log = batched_map(one, (keys, each), INIT_BATCH)
+        obs = jax.vmap(self.env.observe, in_axes=(0, self.axes))(state, params)
+        memory = batched_map(lambda a: self.controller.init(*a),
+                             (state, per_airspace(params, self.axes, state.time.shape[0])),
+                             INIT_BATCH)
+        log = jax.vmap(lambda _: empty_log(u))(state.time)
         return _Carry(obs, state, memory, log, params)
 
     def step(self, c: _Carry) -> tuple[_Carry, jax.Array]:
@@ -197,6 +191,23 @@ class _Engine:
             c.obs, c.state, c.memory, c.log, c.params
         )
         return _Carry(obs, state, memory, log, c.params), action
+
+
+def per_airspace(params: EnvParams, axes: EnvParams, n: int) -> EnvParams:
+    """``params`` with every leaf given one value per airspace (shared scalars broadcast)."""
+    return jax.tree_util.tree_map(
+        lambda x, ax: x if ax == 0 else jnp.broadcast_to(x, (n,) + jnp.shape(x)), params, axes)
+
+
+def reset_airspaces(limits: EnvLimits, keys: jax.Array, params: EnvParams) -> AirspaceState:
+    """Fresh airspaces, one per key, reset ``INIT_BATCH`` at a time.
+
+    Placement's candidate checks are large while they run. The state does not depend on the
+    controller that will fly it, so one reset can serve several controllers (the sweep's).
+    """
+    env = AirspaceEnv(limits)
+    each = per_airspace(params, params_axes(params), keys.shape[0])
+    return batched_map(lambda a: env.reset(*a)[1], (keys, each), INIT_BATCH)
 
 
 def batched_map(fn: Callable, xs: Any, batch: int) -> Any:
@@ -289,21 +300,23 @@ def _run_recorded(engine: _Engine, c: _Carry, max_steps: int,
     return jnp.asarray(max_steps, jnp.int32), c, trace
 
 
-def fly(limits: EnvLimits, controller: Controller, weights: Any, keys: jax.Array,
+def fly(limits: EnvLimits, controller: Controller, weights: Any, keys: jax.Array | None,
         params: EnvParams, *, max_steps: int | None = None, compact: tuple[int, ...] = (),
-        record: bool = False, report: Callable | None = None) -> Flown:
+        record: bool = False, report: Callable | None = None,
+        start: AirspaceState | None = None) -> Flown:
     """Fly ``controller`` in ``len(keys)`` fresh airspaces until every UAV has ended.
 
-    A pure function (call it under ``jit``; ``make_rollout`` does). ``max_steps`` defaults to
-    the params' episode length; with ``record`` it must be given, as a Python int (the length of
-    the recorded arrays). See the module docstring for ``compact``, ``record`` and ``report``.
+    A pure function (call it under ``jit``; ``make_rollout`` does). ``start``: airspaces already
+    reset (``reset_airspaces``), flown instead of resetting from ``keys``. ``max_steps`` defaults
+    to the params' episode length; with ``record`` it must be given, as a Python int (the length
+    of the recorded arrays). See the module docstring for ``compact``, ``record`` and ``report``.
     """
     if record and (compact or max_steps is None):
         raise ValueError("a recorded rollout needs a Python int max_steps and no compaction")
     controller = bind_limits(controller, limits)
     engine = _Engine(controller_env(limits, controller), controller, weights, params_axes(params))
     steps = params.physics.max_steps if max_steps is None else max_steps
-    c = engine.reset(keys, params)
+    c = engine.start(reset_airspaces(limits, keys, params) if start is None else start, params)
     trace = None
     if record:
         t, c, trace = _run_recorded(engine, c, steps, params.physics.max_accel_mps2)

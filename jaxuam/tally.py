@@ -43,6 +43,25 @@ def outcome_arrays(flown: Flown) -> dict[str, jax.Array]:
     return out
 
 
+PER_UAV_OUTCOMES = ("status", "origin", "dest", "flown_m", "flight_steps", "collided_uav",
+                    "collided_obstacle", "episode_return")
+"""The ``outcome_arrays`` with a UAV axis (second, after the airspaces)."""
+
+
+def pad_uavs(out: dict[str, jax.Array], n_uavs: int) -> dict[str, jax.Array]:
+    """``outcome_arrays`` of airspaces flown with fewer UAV slots, padded to ``n_uavs`` slots.
+
+    The padding reads as absent UAVs: status ``ABSENT``, every other value 0.
+    """
+    padded = dict(out)
+    for name in PER_UAV_OUTCOMES:
+        x = out[name]
+        width = [(0, 0)] * x.ndim
+        width[1] = (0, n_uavs - x.shape[1])
+        padded[name] = jnp.pad(x, width, constant_values=ABSENT if name == "status" else 0)
+    return padded
+
+
 def rate(k: int, n: int) -> dict:
     """``k`` of ``n`` as ``{"rate", "ci95": [lo, hi] (Wilson), "count"}``."""
     lo, hi = wilson_interval(int(k), int(n))

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 from conftest import subprocess_env
 
-from jaxuam.airspace.state import ARRIVED, COLLIDED
+from jaxuam.airspace.state import ABSENT, ARRIVED, COLLIDED
 from jaxuam.control import controller_names
 from jaxuam.stats import poisson_interval, wilson_interval
 from jaxuam.sweep import batch as sweep_batch
@@ -125,19 +125,61 @@ def test_capacity_rule():
 
 
 def test_batch_layout_gives_every_controller_the_same_episodes():
-    spec = sweep_spec.SweepSpec(ns=(1, 3), densities=sweep_spec.zip_densities((0, 2), (0,), (0,)),
+    spec = sweep_spec.SweepSpec(ns=(1, 3, 17, 40),
+                                densities=sweep_spec.zip_densities((0, 2), (0,), (0,)),
                                 controllers=("ddpg", "mvp"), episodes=3)
+    assert spec.uav_classes == (20, 40) and spec.uav_class(17) == 20 and spec.uav_class(21) == 40
     for n_dev in (1, 2):
         b = sweep_batch.build_batch(spec, n_dev)
-        assert sum(b.local_sizes) * n_dev == len(b.cell)
+        assert b.per_device * n_dev == len(b.cell)
+        assert [g.max_uavs for g in b.groups] == [20, 40]
         cells = spec.cells()
         keys = {}
         for i in np.flatnonzero(b.valid):
             ctrl, dens, n = cells[b.cell[i]]
             keys.setdefault((dens, n, int(b.episode[i])), {})[ctrl] = tuple(b.keys[i])
             assert tuple(b.counts[i]) == (n, dens.static, dens.dynamic, dens.ppz)
-        assert len(keys) == 2 * 2 * 3
+        assert len(keys) == 4 * 2 * 3
         assert all(len(v) == 2 and v["ddpg"] == v["mvp"] for v in keys.values())
+        # Slice g * 2 + c: group g's airspaces of controller c, all with N inside the class; row
+        # by row both controllers of a group hold the same episodes (reset once for both).
+        for g, group in enumerate(b.groups):
+            rows = [b.slice_rows(g * 2 + c) for c in range(2)]
+            assert all(b.counts[r, 0].max() <= group.max_uavs for r in rows)
+            assert {cells[b.cell[i]][0] for i in rows[1]} == {"mvp"}
+            np.testing.assert_array_equal(b.keys[rows[0]], b.keys[rows[1]])
+            np.testing.assert_array_equal(b.counts[rows[0]], b.counts[rows[1]])
+        assert sorted(np.concatenate([b.slice_rows(i) for i in range(4)])) == list(range(len(b.cell)))
+
+
+def test_uav_classes_halve_down_to_the_smallest():
+    def classes(ns):
+        return sweep_spec.SweepSpec(ns=ns, densities=(), controllers=()).uav_classes
+
+    assert classes(tuple(range(1, 65))) == (16, 32, 64)
+    assert classes(tuple(range(1, 21))) == (20,)
+    assert classes((1, 2, 5)) == (5,)
+    assert classes((1000,)) == (1000,)
+    assert classes((3, 1000)) == (16, 1000)
+    assert classes((3, 40)) == (20, 40)
+
+
+def test_a_cell_flies_the_same_in_its_own_uav_class_and_beside_a_larger_one():
+    from jaxuam.sweep.run import run_batch
+
+    dens = sweep_spec.zip_densities((3,), (1,), (0,))
+    flown = {}
+    for ns in ((2,), (2, 40)):
+        spec = sweep_spec.SweepSpec(ns=ns, densities=dens, controllers=("mvp",), episodes=4)
+        batch, out, _ = run_batch(spec, {})
+        assert [g.max_uavs for g in batch.groups] == [2] if ns == (2,) else [20, 40]
+        assert out["status"].shape[1] == max(ns)  # padded to the sweep's largest N
+        rows = np.flatnonzero(batch.valid & (batch.counts[:, 0] == 2))
+        rows = rows[np.argsort(batch.episode[rows])]
+        flown[ns] = {k: out[k][rows][:, :2] for k in ("status", "flight_steps", "dest")}
+        assert np.all(out["status"][rows][:, 2:] == ABSENT)
+    for k in ("status", "flight_steps", "dest"):
+        np.testing.assert_array_equal(flown[(2,)][k], flown[(2, 40)][k])
 
 
 def test_cell_statistics_on_a_known_outcome():

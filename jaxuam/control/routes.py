@@ -13,7 +13,7 @@ This is the tangent graph of the circles up to the polygon's resolution: with 12
 route is at most ``1 / cos(15 deg) - 1`` = 3.5% longer around a zone than the exact tangent
 route, with 4 (a square) at most 41% (the planner uses it only around small zones). Every shape
 is fixed (circles, ring sizes, waypoints), so a route is one static program that ``vmap`` runs for
-every UAV of every airspace. A graph costs ``V^2 C`` segment tests and ``V^3`` relaxations for
+every UAV of every airspace. A graph costs ``V^2 C / 2`` segment tests and ``V^3`` relaxations for
 ``V`` vertices and ``C`` circles, once per map; a route ``V^2``.
 """
 
@@ -83,18 +83,36 @@ def _valid_nodes(nodes: jax.Array, owner: np.ndarray, centres: jax.Array, radii:
     return owner_on & inside & free
 
 
-def all_pairs(weights: jax.Array) -> tuple[jax.Array, jax.Array]:
-    """Floyd-Warshall: (V, V) shortest distances and the next node on each shortest path."""
-    n = weights.shape[0]
-    nxt0 = jnp.broadcast_to(jnp.arange(n, dtype=jnp.int32)[None, :], (n, n))
+def all_pairs(weights: jax.Array, valid: jax.Array) -> jax.Array:
+    """Floyd-Warshall: (V, V) shortest distances through the graph of edge ``weights``.
 
-    def through(k, carry):
-        dist, nxt = carry
-        via = dist[:, k, None] + dist[None, k, :]
-        better = via < dist
-        return jnp.where(better, via, dist), jnp.where(better, nxt[:, k, None], nxt)
+    Only ``valid`` nodes (V,) are relaxed through, in index order (a node without edges changes
+    nothing), so a map with few zones loops only over its own nodes. Distances only (no
+    next-node table): ``next_node`` recovers a path's nodes from them.
+    """
+    order = jnp.argsort(~valid, stable=True).astype(jnp.int32)  # the valid nodes first
+    n_valid = jnp.sum(valid, dtype=jnp.int32)
 
-    return jax.lax.fori_loop(0, n, through, (weights, nxt0))
+    def through(carry):
+        i, dist = carry
+        k = order[i]
+        return i + 1, jnp.minimum(dist, dist[:, k, None] + dist[None, k, :])
+
+    _, dist = jax.lax.while_loop(lambda c: c[0] < n_valid, through, (jnp.int32(0), weights))
+    return dist
+
+
+def upper_pairs(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Static layout of the ``n (n - 1) / 2`` unordered pairs of ``n`` nodes.
+
+    Returns the pairs' first and second nodes ``(P,)`` (``i < j``) and, per ordered pair, the
+    index of its unordered pair ``(n, n)`` (the diagonal points at pair 0; mask it).
+    """
+    first, second = np.triu_indices(n, k=1)
+    index = np.zeros((n, n), np.int32)
+    index[first, second] = np.arange(first.size)
+    index[second, first] = np.arange(first.size)
+    return first.astype(np.int32), second.astype(np.int32), index
 
 
 class Graph(NamedTuple):
@@ -103,14 +121,14 @@ class Graph(NamedTuple):
     Attributes:
         nodes: (V, 2) polygon vertices, metres.
         valid: (V,) nodes a route may use.
+        weights: (V, V) edge lengths, metres (``inf``: no edge; 0 on the diagonal).
         dist: (V, V) shortest distances through the graph, metres (``inf``: no path).
-        nxt: (V, V) int32, the node after ``i`` on the shortest path from ``i`` to ``j``.
     """
 
     nodes: jax.Array
     valid: jax.Array
+    weights: jax.Array
     dist: jax.Array
-    nxt: jax.Array
 
 
 def graph(centres: jax.Array, radii: jax.Array, active: jax.Array, ring_sizes: tuple[int, ...],
@@ -118,16 +136,28 @@ def graph(centres: jax.Array, radii: jax.Array, active: jax.Array, ring_sizes: t
     """The visibility graph around the active circles.
 
     ``ring_sizes`` (static) gives each circle's vertex count; nodes must lie in
-    ``[lo_m, hi_m]^2`` (inside the airspace).
+    ``[lo_m, hi_m]^2`` (inside the airspace). Each unordered pair of nodes is tested once.
     """
     nodes = ring_vertices(centres, radii, ring_sizes)
+    n = nodes.shape[0]
     valid = _valid_nodes(nodes, ring_layout(ring_sizes)[0], centres, radii, active, lo_m, hi_m)
-    seen = clear(nodes[:, None, :], nodes[None, :, :], centres, radii, active)
+    first, second, index = upper_pairs(n)
+    seen_pair = clear(nodes[first], nodes[second], centres, radii, active)  # (P,)
+    off_diagonal = ~np.eye(n, dtype=bool)
+    seen = (seen_pair[index] if first.size else jnp.zeros((n, n), bool)) & off_diagonal
     seen = seen & valid[:, None] & valid[None, :]
     weights = jnp.where(seen, norm(nodes[:, None, :] - nodes[None, :, :]), jnp.inf)
-    weights = jnp.where(jnp.eye(nodes.shape[0], dtype=bool), 0.0, weights)
-    dist, nxt = all_pairs(weights)
-    return Graph(nodes=nodes, valid=valid, dist=dist, nxt=nxt)
+    weights = jnp.where(off_diagonal, weights, 0.0)
+    return Graph(nodes=nodes, valid=valid, weights=weights, dist=all_pairs(weights, valid))
+
+
+def next_node(g: Graph, node: jax.Array, target: jax.Array) -> jax.Array:
+    """() int32: the node after ``node`` on a shortest path from it to ``target`` through ``g``.
+
+    The neighbour ``k`` minimising ``weights[node, k] + dist[k, target]`` (ties: the lower index).
+    """
+    hop = jnp.where(jnp.arange(g.nodes.shape[0]) == node, jnp.inf, g.weights[node])
+    return jnp.argmin(hop + g.dist[:, target]).astype(jnp.int32)
 
 
 def plan(g: Graph, start: jax.Array, goal: jax.Array, centres: jax.Array, radii: jax.Array,
@@ -142,13 +172,11 @@ def plan(g: Graph, start: jax.Array, goal: jax.Array, centres: jax.Array, radii:
                       norm(nodes - start), inf)  # (V,): start -> first node
     leave = jnp.where(g.valid & clear(nodes, goal[None, :], centres, radii, active),
                       norm(nodes - goal), inf)  # (V,): last node -> goal
-    # Through first node v and last node w: min over w for every v, then over v (two reductions,
-    # so no (V, V) array per route is kept).
-    through = g.dist + leave[None, :]
-    last = jnp.argmin(through, axis=1)  # (V,): the best last node after each first node
-    via = enter + jnp.min(through, axis=1)
+    # Through first node v and last node w: the best v from a plain min over w, then w for that
+    # v alone (no (V, V) argmin per route).
+    via = enter + jnp.min(g.dist + leave[None, :], axis=1)  # (V,)
     v = jnp.argmin(via)
-    w = last[v]
+    w = jnp.argmin(g.dist[v] + leave)
     direct = clear(start, goal, centres, radii, active)
     length = jnp.where(direct, norm(goal - start), via[v])
     # Node index n stands for the goal: a direct or impossible route goes straight there.
@@ -156,7 +184,7 @@ def plan(g: Graph, start: jax.Array, goal: jax.Array, centres: jax.Array, radii:
     points = jnp.concatenate([nodes, goal[None, :]])
 
     def follow(node, _):
-        after = jnp.where(node == w, n, g.nxt[jnp.minimum(node, n - 1), w])
+        after = jnp.where(node == w, n, next_node(g, jnp.minimum(node, n - 1), w))
         return jnp.where(node == n, n, after).astype(jnp.int32), points[node]
 
     _, waypoints = jax.lax.scan(follow, first, None, length=MAX_WAYPOINTS)

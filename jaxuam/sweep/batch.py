@@ -1,11 +1,15 @@
-"""Which airspace goes where: the sweep's batch over controller slices and devices.
+"""Which airspace goes where: the sweep's batch over UAV classes, controller slices and devices.
 
 Each controller gets its own slice of airspaces, so no airspace pays for another controller's
-computation (a ``vmap`` over a ``switch`` would compute every branch). The slices are padded to a
-multiple of the device count and interleaved so that every device holds an equal share of every
-slice. The same (N, density, episode) draws the same airspace for every controller (its key
-depends on those and the seed only), so the controllers are compared on identical episodes, and
-a cell's result does not depend on which other cells are in the sweep.
+computation (a ``vmap`` over a ``switch`` would compute every branch), and within it each UAV
+class (``SweepSpec.uav_classes``) its own: an airspace of 3 UAVs is not padded to the sweep's 64.
+The slices are padded to a multiple of the device count and interleaved so that every device
+holds an equal share of every slice. The same (N, density, episode) draws the same airspace for
+every controller (its key depends on those and the seed only), so the controllers are compared on
+identical episodes, and a cell's result does not depend on which other cells are in the sweep (up
+to the last float bits of distances and returns, which the padded shapes can change). On every
+device the slices of one class hold the same episodes in the same order, so the sweep resets
+them once for all controllers.
 """
 
 from __future__ import annotations
@@ -20,11 +24,19 @@ from jaxuam.sweep.spec import Density, SweepSpec
 
 
 @dataclass(frozen=True)
+class Group:
+    """One UAV class of the batch: its slot count and each controller slice's airspaces per device."""
+
+    max_uavs: int
+    local: int
+
+
+@dataclass(frozen=True)
 class Batch:
     """Host-side description of the global batch (numpy arrays of length ``B``).
 
-    ``local_sizes[c]`` airspaces of controller ``c`` sit on every device, one after the other;
-    device ``d`` holds rows ``[d * L, (d + 1) * L)`` with ``L = sum(local_sizes)``.
+    On every device, for each group (UAV class, ascending) and in it for each controller, one
+    slice of ``group.local`` airspaces, one after the other: slice ``g * n_controllers + c``.
     """
 
     keys: np.ndarray  # (B, 2) uint32 PRNG keys
@@ -32,8 +44,22 @@ class Batch:
     cell: np.ndarray  # (B,) index into spec.cells()
     episode: np.ndarray  # (B,) episode number within its cell
     valid: np.ndarray  # (B,) False for padding
-    local_sizes: tuple[int, ...]
+    groups: tuple[Group, ...]
+    n_controllers: int
     n_devices: int
+
+    @property
+    def per_device(self) -> int:
+        """Airspaces on each device."""
+        return self.n_controllers * sum(g.local for g in self.groups)
+
+    def slice_rows(self, index: int) -> np.ndarray:
+        """Global row indices of slice ``index`` (every device's share)."""
+        sizes = [g.local for g in self.groups for _ in range(self.n_controllers)]
+        start = int(np.sum(sizes[:index]))
+        return np.concatenate([np.arange(d * self.per_device + start,
+                                         d * self.per_device + start + sizes[index])
+                               for d in range(self.n_devices)])
 
 
 def episode_key(seed: int, n: int, density: Density, episode: int) -> np.ndarray:
@@ -44,8 +70,44 @@ def episode_key(seed: int, n: int, density: Density, episode: int) -> np.ndarray
     return np.asarray(key)
 
 
+def _slice_cells(spec: SweepSpec, cells: list, controller: str, uav_class: int) -> list[int]:
+    """Indices into ``cells`` of one controller's cells in one UAV class, in order."""
+    return [i for i, (c, _, n) in enumerate(cells) if c == controller and spec.uav_class(n) == uav_class]
+
+
+def slice_flights(spec: SweepSpec, n_devices: int) -> list[int]:
+    """UAV flights of every slice of ``build_batch``'s layout (in slice order), padding included."""
+    cells, flights = spec.cells(), []
+    for u in spec.uav_classes:
+        for c in spec.controllers:
+            ns = [cells[i][2] for i in _slice_cells(spec, cells, c, u)]
+            pad = -(len(ns) * spec.episodes) % n_devices
+            flights.append(spec.episodes * sum(ns) + pad * ns[-1])
+    return flights
+
+
+def _controller_slice(spec: SweepSpec, cells: list, controller: str, uav_class: int,
+                      keys_of: dict, n_devices: int) -> tuple[int, dict[str, np.ndarray]]:
+    """The airspaces of one controller in one UAV class: (airspaces per device, arrays).
+
+    Padded to a multiple of the devices with copies of the last airspace.
+    """
+    idx = _slice_cells(spec, cells, controller, uav_class)
+    cell_ids = np.repeat(np.array(idx), spec.episodes)
+    episodes = np.tile(np.arange(spec.episodes), len(idx))
+    keys = np.concatenate([keys_of[(cells[i][1], cells[i][2])] for i in idx])
+    counts = np.repeat(np.array([[cells[i][2], cells[i][1].static, cells[i][1].dynamic,
+                                  cells[i][1].ppz] for i in idx], np.int32), spec.episodes, axis=0)
+    local = math.ceil(len(cell_ids) / n_devices)
+    pad = local * n_devices - len(cell_ids)
+    valid = np.concatenate([np.ones(len(cell_ids), bool), np.zeros(pad, bool)])
+    take = np.concatenate([np.arange(len(cell_ids)), np.full(pad, len(cell_ids) - 1)])
+    return local, {"keys": keys[take], "counts": counts[take], "cell": cell_ids[take],
+                   "episode": episodes[take], "valid": valid}
+
+
 def build_batch(spec: SweepSpec, n_devices: int) -> Batch:
-    """Lay out every cell's episodes over controller slices and devices."""
+    """Lay out every cell's episodes over UAV classes, controller slices and devices."""
     cells = spec.cells()
     keys_of = {}
     for _, d, n in cells:
@@ -53,24 +115,14 @@ def build_batch(spec: SweepSpec, n_devices: int) -> Batch:
             keys_of[(d, n)] = np.stack(
                 [episode_key(spec.seed, n, d, e) for e in range(spec.episodes)]
             )
-    per_ctrl = []
-    for c in spec.controllers:
-        idx = [i for i, cell in enumerate(cells) if cell[0] == c]
-        cell_ids = np.repeat(np.array(idx), spec.episodes)
-        episodes = np.tile(np.arange(spec.episodes), len(idx))
-        keys = np.concatenate([keys_of[(cells[i][1], cells[i][2])] for i in idx])
-        counts = np.repeat(
-            np.array([[cells[i][2], cells[i][1].static, cells[i][1].dynamic, cells[i][1].ppz]
-                      for i in idx], np.int32), spec.episodes, axis=0)
-        local = math.ceil(len(cell_ids) / n_devices)
-        pad = local * n_devices - len(cell_ids)
-        valid = np.concatenate([np.ones(len(cell_ids), bool), np.zeros(pad, bool)])
-        take = np.concatenate([np.arange(len(cell_ids)), np.full(pad, len(cell_ids) - 1)])
-        per_ctrl.append((local, {"keys": keys[take], "counts": counts[take], "cell": cell_ids[take],
-                                 "episode": episodes[take], "valid": valid}))
+    groups, slices = [], []
+    for u in spec.uav_classes:
+        parts = [_controller_slice(spec, cells, c, u, keys_of, n_devices) for c in spec.controllers]
+        groups.append(Group(u, parts[0][0]))
+        slices += parts
     rows = {"keys": [], "counts": [], "cell": [], "episode": [], "valid": []}
     for dev in range(n_devices):
-        for local, arrays in per_ctrl:
+        for local, arrays in slices:
             for name, arr in arrays.items():
                 rows[name].append(arr[dev * local:(dev + 1) * local])
     return Batch(
@@ -79,6 +131,7 @@ def build_batch(spec: SweepSpec, n_devices: int) -> Batch:
         cell=np.concatenate(rows["cell"]),
         episode=np.concatenate(rows["episode"]),
         valid=np.concatenate(rows["valid"]),
-        local_sizes=tuple(p[0] for p in per_ctrl),
+        groups=tuple(groups),
+        n_controllers=len(spec.controllers),
         n_devices=n_devices,
     )

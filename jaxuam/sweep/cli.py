@@ -112,40 +112,37 @@ def load_policies(spec: SweepSpec, policy: str | None) -> dict:
 class SweepProgress:
     """Adapts the sweep's in-loop reports ``(device, slice, step, flying)`` to ``cli.Progress``.
 
-    XLA may run the controller slices in any order, even side by side, so each (device, slice)
-    is tracked on its own. A slice's progress is the share of its UAV flights that have ended.
-    A process hears only from its own ``n_local`` devices and shows their share.
+    XLA may run the slices (one per UAV class and controller, ``jaxuam.sweep.batch``) in any
+    order, even side by side, so each (device, slice) is tracked on its own. A slice's progress
+    is the share of its UAV flights that have ended. A process hears only from its own
+    ``n_local`` devices and shows their share.
     """
 
     def __init__(self, bar: cli.Progress, spec: SweepSpec, n_devices: int, n_local: int):
-        self.bar, self.controllers, self.n_devices = bar, spec.controllers, n_local
-        self.flights = [self._slice_flights(spec, c, n_devices) * n_local // n_devices
-                        for c in spec.controllers]
+        from jaxuam.sweep.batch import slice_flights  # imports jax: not before the input checks
+
+        self.bar, self.spec, self.n_devices = bar, spec, n_local
+        self.flights = [f * n_local // n_devices for f in slice_flights(spec, n_devices)]
         self.latest: dict[tuple[int, int], int] = {}
 
     def __call__(self, device, slice_index, step, flying) -> None:
         """Record one report and show the reporting slice and the whole sweep's progress."""
-        c = int(slice_index)
-        self.latest[(int(device), c)] = int(flying)
-        ended = sum(self._ended(k) for k in range(len(self.controllers)))
-        flying_now = sum(f for (_, k), f in self.latest.items() if k == c)
+        k = int(slice_index)
+        self.latest[(int(device), k)] = int(flying)
+        ended = sum(self._ended(i) for i in range(len(self.flights)))
+        flying_now = sum(f for (_, i), f in self.latest.items() if i == k)
+        n_ctrl = len(self.spec.controllers)
+        u = self.spec.uav_classes[k // n_ctrl]
         self.bar.update(ended, sum(self.flights),
-                        f"{self.controllers[c]} ({c + 1}/{len(self.controllers)}) step {int(step)}, "
-                        f"{flying_now:,d} UAVs flying, {ended / max(sum(self.flights), 1):.0%} of "
-                        "all flights ended")
+                        f"{self.spec.controllers[k % n_ctrl]} (slice {k + 1}/{len(self.flights)}, "
+                        f"up to {u} UAVs) step {int(step)}, {flying_now:,d} UAVs flying, "
+                        f"{ended / max(sum(self.flights), 1):.0%} of all flights ended")
 
-    @staticmethod
-    def _slice_flights(spec: SweepSpec, controller: str, n_devices: int) -> int:
-        """UAV flights of a controller's slice, its padding (copies of the last airspace) included."""
-        ns = [n for ctrl, _, n in spec.cells() if ctrl == controller]
-        pad = -(len(ns) * spec.episodes) % n_devices
-        return spec.episodes * sum(ns) + pad * ns[-1]
-
-    def _ended(self, c: int) -> int:
-        reports = [f for (_, k), f in self.latest.items() if k == c]
+    def _ended(self, k: int) -> int:
+        reports = [f for (_, i), f in self.latest.items() if i == k]
         if len(reports) < self.n_devices:
             return 0
-        return max(self.flights[c] - sum(reports), 0)
+        return max(self.flights[k] - sum(reports), 0)
 
 
 def format_table(spec: SweepSpec, rows: list[dict], caps: dict[float, dict]) -> str:

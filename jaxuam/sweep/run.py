@@ -5,7 +5,10 @@ same host-side batch, puts its share on its devices, and gathers the whole resul
 
 ``shard_map`` runs, on each device, the device's share of every controller slice, one slice after
 the other; each slice is one ``jaxuam.rollout.fly`` (its own ``while_loop``, compacted toward the
-end). Counts of UAVs and obstacles are per-airspace data; the shapes are the sweep's maxima.
+end). The slices come in groups, one per UAV class (``SweepSpec.uav_classes``: each group's
+airspaces have as many UAV slots as its largest N needs); every controller slice of a group flies
+the same episodes, so they are reset once for all controllers. Counts of UAVs and obstacles are
+per-airspace data; the shapes are the group's UAV class and the sweep's largest obstacle counts.
 
 Determinism: the results are the same on any number of devices (tested; measured bit for bit
 on 1 and 2 devices over 18,000 UAV flights, flown distances included). An earlier layout, all
@@ -27,10 +30,10 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from jaxuam.config import EnvParams
 from jaxuam.control import Controller, make_controller
 from jaxuam.distributed import gather, global_array
-from jaxuam.rollout import fly
-from jaxuam.sweep.batch import Batch, build_batch
+from jaxuam.rollout import fly, reset_airspaces
+from jaxuam.sweep.batch import Batch, Group, build_batch
 from jaxuam.sweep.spec import SweepSpec, base_params, split_controller
-from jaxuam.tally import outcome_arrays
+from jaxuam.tally import outcome_arrays, pad_uavs
 
 COMPACT_FACTORS = (2, 8)
 """A controller slice shrinks to 1/2, then 1/8 of its airspaces once its live ones fit
@@ -57,32 +60,40 @@ def build_controllers(spec: SweepSpec, policies: dict[str, Any]) -> list[tuple[C
             for label in spec.controllers]
 
 
-def make_sweep(spec: SweepSpec, controllers: list[Controller], local_sizes: tuple[int, ...],
+def make_sweep(spec: SweepSpec, controllers: list[Controller], groups: tuple[Group, ...],
                devices: list, progress: Progress | None = None, max_steps: int | None = None):
     """Build the jitted ``sweep(keys, counts, weights) -> dict`` over ``devices``.
 
-    ``keys`` (B, 2) and ``counts`` (B, 4) follow ``build_batch``'s layout; ``weights`` holds one
-    entry per controller (its traced parameters, ``None`` for the baselines). The result holds,
-    per airspace, ``tally.outcome_arrays`` and ``steps`` (the loop steps of the device).
-    ``max_steps`` cuts the episodes short (benchmarks only; default: the model's 800 steps).
+    ``keys`` (B, 2) and ``counts`` (B, 4) follow ``build_batch``'s layout (its ``groups``);
+    ``weights`` holds one entry per controller (its traced parameters, ``None`` for the
+    baselines). The result holds, per airspace, ``tally.outcome_arrays`` (padded to the sweep's
+    largest N) and ``steps`` (the loop steps of the device). ``max_steps`` cuts the episodes short
+    (benchmarks only; default: the model's 800 steps).
     """
-    limits, params0 = spec.limits, base_params(spec)
-    offsets = np.concatenate([[0], np.cumsum(local_sizes)]).astype(int)
+    params0, n_uavs = base_params(spec), spec.limits.max_uavs
 
-    def slice_report(device: jax.Array, c: int):
+    def slice_report(device: jax.Array, index: int):
         if progress is None:
             return None
-        return lambda t, flying: jax.debug.callback(progress, device, c, t, flying)
+        return lambda t, flying: jax.debug.callback(progress, device, index, t, flying)
 
     def local(keys, counts, weights):
         device = jax.lax.axis_index("d")
-        outs, t_end = [], jnp.zeros((), jnp.int32)
-        for c, controller in enumerate(controllers):
-            rows = slice(offsets[c], offsets[c + 1])
-            flown = fly(limits, controller, weights[c], keys[rows], with_counts(params0, counts[rows]),
-                        max_steps=max_steps, compact=COMPACT_FACTORS, report=slice_report(device, c))
-            outs.append(outcome_arrays(flown))
-            t_end = jnp.maximum(t_end, flown.steps)
+        outs, t_end, row = [], jnp.zeros((), jnp.int32), 0
+        for g, group in enumerate(groups):
+            limits = spec.class_limits(group.max_uavs)
+            # Every controller slice of a group holds the same episodes in the same order
+            # (``build_batch``): one reset serves them all.
+            first = slice(row, row + group.local)
+            params = with_counts(params0, counts[first])
+            start = reset_airspaces(limits, keys[first], params)
+            for c, controller in enumerate(controllers):
+                flown = fly(limits, controller, weights[c], None, params, start=start,
+                            max_steps=max_steps, compact=COMPACT_FACTORS,
+                            report=slice_report(device, g * len(controllers) + c))
+                outs.append(pad_uavs(outcome_arrays(flown), n_uavs))
+                t_end = jnp.maximum(t_end, flown.steps)
+            row += group.local * len(controllers)
         out = {k: jnp.concatenate([o[k] for o in outs]) for k in outs[0]}
         out["steps"] = jnp.broadcast_to(t_end, out["status"].shape[:1])
         return out
@@ -109,7 +120,7 @@ def run_batch(spec: SweepSpec, policies: dict[str, Any], devices: list | None = 
     devices = list(devices if devices is not None else jax.devices())
     batch = build_batch(spec, len(devices))
     built = build_controllers(spec, policies)
-    fn, sharding = make_sweep(spec, [c for c, _ in built], batch.local_sizes, devices, progress)
+    fn, sharding = make_sweep(spec, [c for c, _ in built], batch.groups, devices, progress)
     # Every process holds the whole host-side batch and policies; each puts its share on its
     # devices (one process: the same as a device_put).
     replicated = NamedSharding(sharding.mesh, PartitionSpec())

@@ -34,6 +34,17 @@ DEFAULT_THRESHOLDS = (0.8, 0.95)
 """Capacity thresholds on the lower 95% bound of UAV success (the paper's level, and a strict one)."""
 
 
+UAV_CLASS_FACTOR = 2
+"""The sweep flies its cells in UAV classes: airspaces of N UAVs are padded to the smallest of
+``M, M / 2, M / 4, ...`` (``M`` the sweep's largest N, halved down to ``MIN_CLASS_UAVS``) that
+holds N, not all to ``M``: a step costs about U (U + obstacles) per airspace of U slots."""
+
+MIN_CLASS_UAVS = 16
+"""The smallest UAV class. Each class compiles its own copy of every controller's step (and
+reset): on the default sweep (N = 1..20) classes of 10 and 20 UAVs ran 34 s faster but compiled
+29 s longer than one class of 20, so it keeps one; N = 1..64 flies in classes of 16, 32, 64."""
+
+
 MAX_LIST_VALUES = 10_000
 """Longest list ``parse_int_list`` accepts (a range is sized before it is expanded)."""
 
@@ -156,6 +167,26 @@ class SweepSpec:
             max_ppz=max(d.ppz for d in self.densities),
             area_m=self.area_m,
         )
+
+    @property
+    def uav_classes(self) -> tuple[int, ...]:
+        """The UAV slot counts the cells are flown in, ascending (``UAV_CLASS_FACTOR``)."""
+        return tuple(sorted({self.uav_class(n) for n in self.ns}))
+
+    def uav_class(self, n: int) -> int:
+        """The UAV slots an airspace of ``n`` UAVs is flown in (the smallest class holding it)."""
+        ladder, size = [], max(self.ns)
+        while True:
+            ladder.append(size)
+            smaller = math.ceil(size / UAV_CLASS_FACTOR)
+            if smaller < MIN_CLASS_UAVS or smaller == size:
+                break
+            size = smaller
+        return min(c for c in ladder if c >= n)
+
+    def class_limits(self, n_uavs: int) -> EnvLimits:
+        """The sweep's limits with ``n_uavs`` UAV slots (one UAV class)."""
+        return dataclasses.replace(self.limits, max_uavs=n_uavs)
 
     def cells(self) -> list[tuple[str, Density, int]]:
         """Every (controller, density, N) cell, controller-major."""
