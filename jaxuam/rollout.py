@@ -47,6 +47,9 @@ STEPS_PER_FLIGHT_ESTIMATE = 250
 """Loop steps a UAV flight takes on average, for time estimates (trips of 4-13 km at up to
 70 m/s, and some hovering until the 800-step time-out)."""
 
+JAX_BASE_BYTES = 1.5 * 2**30
+"""Memory of JAX and the compiler beside the arrays, for memory estimates."""
+
 PAIR_CHECKS_PER_S = 2.5e7
 """UAV-entity checks per second per CPU device, for time estimates: one UAV-step costs about
 ``UAVs + static + dynamic + PPZs + 8`` of them. Calibrated on the default sweep (2-core machine)."""
@@ -57,12 +60,12 @@ def estimate(limits: EnvLimits, n_airspaces: float, at_once: float, work: float 
     """(bytes of memory, seconds) to fly ``n_airspaces`` airspaces, ``at_once`` of them per step.
 
     Memory: every airspace's state and log, the pairwise temporaries of ``at_once`` airspaces'
-    step, and about 1.5 GiB for JAX and the compiler. ``work``: the UAV-entity checks of one step
+    step, and ``JAX_BASE_BYTES`` for JAX and the compiler. ``work``: the UAV-entity checks of one step
     summed over the airspaces (default: every airspace full, ``max_uavs`` UAVs).
     """
     u, k = limits.max_uavs, limits.max_uavs + limits.max_static + limits.max_dynamic + limits.max_ppz
     per_airspace = 4 * (24 * u + 8 * k) + 6 * u * u  # the pair log: 2 bools and a float
-    need = n_airspaces * per_airspace + at_once * 48 * u * k + 1.5 * 2**30
+    need = n_airspaces * per_airspace + at_once * 48 * u * k + JAX_BASE_BYTES
     work = n_airspaces * u * (k + 8) if work is None else work
     return need, work * STEPS_PER_FLIGHT_ESTIMATE / PAIR_CHECKS_PER_S
 

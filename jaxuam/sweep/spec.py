@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from jaxuam.cli import check_seed
 from jaxuam.config import EnvLimits, EnvParams, make_stage, validate
 from jaxuam.control import REGISTRY, controller_names
+from jaxuam.rollout import JAX_BASE_BYTES
 from jaxuam.rollout import estimate as rollout_estimate
 
 DEFAULT_NS = "1..20"
@@ -252,12 +253,17 @@ def check_spec(spec: SweepSpec) -> None:
 def estimate(spec: SweepSpec, n_devices: int) -> tuple[float, float]:
     """(bytes of memory, seconds) the sweep will take, estimated from its shapes.
 
-    The controller slices run one after the other, so the step temporaries are those of one
-    slice's share of a device (``jaxuam.rollout.estimate``).
+    Per UAV class (``jaxuam.rollout.estimate``): a padded UAV slot costs as much as a flying UAV.
+    Every class's airspaces are held at once; the slices run one after the other, so the step
+    temporaries are those of the largest slice's share of a device.
     """
-    n_airspaces = len(spec.cells()) * spec.episodes
-    slice_local = n_airspaces / max(len(spec.controllers), 1) / n_devices
-    work = sum(spec.episodes * n * (n + d.static + d.dynamic + d.ppz + 8)
-               for _, d, n in spec.cells())
-    need, seconds = rollout_estimate(spec.limits, n_airspaces, slice_local, work)
-    return need, seconds / n_devices
+    need, seconds, temporaries = 0.0, 0.0, 0.0
+    for u in spec.uav_classes:
+        cells = [(d, n) for _, d, n in spec.cells() if spec.uav_class(n) == u]
+        n_airspaces = len(cells) * spec.episodes
+        at_once = n_airspaces / max(len(spec.controllers), 1) / n_devices
+        work = sum(spec.episodes * u * (u + d.static + d.dynamic + d.ppz + 8) for d, n in cells)
+        held, s = rollout_estimate(spec.class_limits(u), n_airspaces, 0, work)
+        need, seconds = need + held - JAX_BASE_BYTES, seconds + s
+        temporaries = max(temporaries, rollout_estimate(spec.class_limits(u), 0, at_once, 0)[0])
+    return need + temporaries, seconds / n_devices
