@@ -50,9 +50,10 @@ STEPS_PER_FLIGHT_ESTIMATE = 250
 JAX_BASE_BYTES = 1.5 * 2**30
 """Memory of JAX and the compiler beside the arrays, for memory estimates."""
 
-PAIR_CHECKS_PER_S = 2.5e7
+PAIR_CHECKS_PER_S = 2.0e7
 """UAV-entity checks per second per CPU device, for time estimates: one UAV-step costs about
-``UAVs + static + dynamic + PPZs + 8`` of them. Calibrated on the default sweep (2-core machine)."""
+``UAVs + static + dynamic + PPZs + 8`` of them. Calibrated on the sweeps of N = 1..20 and 1..64
+with every controller (2-core machine: estimates 169 s and 2081 s against 190 s and 1926 s run)."""
 
 
 def estimate(limits: EnvLimits, n_airspaces: float, at_once: float, work: float | None = None,
