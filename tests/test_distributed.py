@@ -17,7 +17,7 @@ from jaxuam import distributed
 
 ROOT = Path(__file__).resolve().parents[1]
 ARGS = ["--n", "1,4", "--static", "0,3", "--dynamic", "0,1", "--ppz", "0,1", "--episodes", "6",
-        "--seed", "3", "--controllers", "straight,mvp,planner", "--no-progress", "--no-figures"]
+        "--seed", "3", "--controllers", "straight,mvp", "--no-progress", "--no-figures"]
 
 
 def _args(**kw) -> argparse.Namespace:

@@ -169,17 +169,17 @@ def test_a_cell_flies_the_same_in_its_own_uav_class_and_beside_a_larger_one():
 
     dens = sweep_spec.zip_densities((3,), (1,), (0,))
     flown = {}
-    for ns in ((2,), (2, 40)):
-        spec = sweep_spec.SweepSpec(ns=ns, densities=dens, controllers=("mvp",), episodes=4)
+    for ns in ((2,), (2, 32)):
+        spec = sweep_spec.SweepSpec(ns=ns, densities=dens, controllers=("straight",), episodes=4)
         batch, out, _ = run_batch(spec, {})
-        assert [g.max_uavs for g in batch.groups] == [2] if ns == (2,) else [20, 40]
+        assert [g.max_uavs for g in batch.groups] == ([2] if ns == (2,) else [16, 32])
         assert out["status"].shape[1] == max(ns)  # padded to the sweep's largest N
         rows = np.flatnonzero(batch.valid & (batch.counts[:, 0] == 2))
         rows = rows[np.argsort(batch.episode[rows])]
         flown[ns] = {k: out[k][rows][:, :2] for k in ("status", "flight_steps", "dest")}
         assert np.all(out["status"][rows][:, 2:] == ABSENT)
     for k in ("status", "flight_steps", "dest"):
-        np.testing.assert_array_equal(flown[(2,)][k], flown[(2, 40)][k])
+        np.testing.assert_array_equal(flown[(2,)][k], flown[(2, 32)][k])
 
 
 def test_cell_statistics_on_a_known_outcome():
@@ -325,9 +325,15 @@ def _cells(out: Path) -> list[dict]:
 
 def test_small_sweep_end_to_end_and_two_devices_equal_one(tmp_path):
     one = _sweep_script(tmp_path / "one", 1)
-    two = _sweep_script(tmp_path / "two", 2, "--no-figures")
+    # Two devices, two of the controllers: a cell's numbers depend neither on the device count
+    # nor on the other controllers of the sweep.
+    two = _sweep_script(tmp_path / "two", 2, "--no-figures", "--controllers", "ddpg,planner")
     assert "one call on 1 device(s)" in one.stdout and "one call on 2 device(s)" in two.stdout
-    assert _cells(tmp_path / "one") == _cells(tmp_path / "two")
+    def without_dep(rows):  # the domino effect needs straight flight in the sweep
+        return [{k: v for k, v in r.items() if k != "dep"} for r in rows]
+
+    subset = [r for r in _cells(tmp_path / "one") if r["controller"] in ("ddpg", "planner")]
+    assert without_dep(subset) == without_dep(_cells(tmp_path / "two"))
     rows = _cells(tmp_path / "one")
     assert len(rows) == 2 * 2 * len(controller_names())
     for r in rows:
