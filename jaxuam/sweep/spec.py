@@ -250,12 +250,18 @@ def check_spec(spec: SweepSpec) -> None:
             )
 
 
+HELD_COPIES = 2
+"""Copies of every airspace's state and log a sweep holds at its peak (the shared reset, the
+flying slice's carry and the results). The sweep of N = 1..64 peaked at about 6.8 GB RSS; one
+copy was estimated at 4.7 GiB in all."""
+
+
 def estimate(spec: SweepSpec, n_devices: int) -> tuple[float, float]:
     """(bytes of memory, seconds) the sweep will take, estimated from its shapes.
 
     Per UAV class (``jaxuam.rollout.estimate``): a padded UAV slot costs as much as a flying UAV.
-    Every class's airspaces are held at once; the slices run one after the other, so the step
-    temporaries are those of the largest slice's share of a device.
+    Every class's airspaces are held at once, ``HELD_COPIES`` times; the slices run one after the
+    other, so the step temporaries are those of the largest slice's share of a device.
     """
     need, seconds, temporaries = 0.0, 0.0, 0.0
     for u in spec.uav_classes:
@@ -264,6 +270,6 @@ def estimate(spec: SweepSpec, n_devices: int) -> tuple[float, float]:
         at_once = n_airspaces / max(len(spec.controllers), 1) / n_devices
         work = sum(spec.episodes * u * (u + d.static + d.dynamic + d.ppz + 8) for d, n in cells)
         held, s = rollout_estimate(spec.class_limits(u), n_airspaces, 0, work)
-        need, seconds = need + held - JAX_BASE_BYTES, seconds + s
+        need, seconds = need + HELD_COPIES * (held - JAX_BASE_BYTES), seconds + s
         temporaries = max(temporaries, rollout_estimate(spec.class_limits(u), 0, at_once, 0)[0])
     return need + temporaries, seconds / n_devices
