@@ -14,7 +14,6 @@ them once for all controllers.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import jax
@@ -75,13 +74,18 @@ def _slice_cells(spec: SweepSpec, cells: list, controller: str, uav_class: int) 
     return [i for i, (c, _, n) in enumerate(cells) if c == controller and spec.uav_class(n) == uav_class]
 
 
+def _padding(n_rows: int, n_devices: int) -> int:
+    """Copies of a slice's last airspace that make its ``n_rows`` a multiple of the devices."""
+    return -n_rows % n_devices
+
+
 def slice_flights(spec: SweepSpec, n_devices: int) -> list[int]:
     """UAV flights of every slice of ``build_batch``'s layout (in slice order), padding included."""
     cells, flights = spec.cells(), []
     for u in spec.uav_classes:
         for c in spec.controllers:
             ns = [cells[i][2] for i in _slice_cells(spec, cells, c, u)]
-            pad = -(len(ns) * spec.episodes) % n_devices
+            pad = _padding(len(ns) * spec.episodes, n_devices)
             flights.append(spec.episodes * sum(ns) + pad * ns[-1])
     return flights
 
@@ -98,8 +102,8 @@ def _controller_slice(spec: SweepSpec, cells: list, controller: str, uav_class: 
     keys = np.concatenate([keys_of[(cells[i][1], cells[i][2])] for i in idx])
     counts = np.repeat(np.array([[cells[i][2], cells[i][1].static, cells[i][1].dynamic,
                                   cells[i][1].ppz] for i in idx], np.int32), spec.episodes, axis=0)
-    local = math.ceil(len(cell_ids) / n_devices)
-    pad = local * n_devices - len(cell_ids)
+    pad = _padding(len(cell_ids), n_devices)
+    local = (len(cell_ids) + pad) // n_devices
     valid = np.concatenate([np.ones(len(cell_ids), bool), np.zeros(pad, bool)])
     take = np.concatenate([np.arange(len(cell_ids)), np.full(pad, len(cell_ids) - 1)])
     return local, {"keys": keys[take], "counts": counts[take], "cell": cell_ids[take],

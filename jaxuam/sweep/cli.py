@@ -122,6 +122,7 @@ class SweepProgress:
         from jaxuam.sweep.batch import slice_flights  # imports jax: not before the input checks
 
         self.bar, self.spec, self.n_devices = bar, spec, n_local
+        self.classes = spec.uav_classes
         self.flights = [f * n_local // n_devices for f in slice_flights(spec, n_devices)]
         self.latest: dict[tuple[int, int], int] = {}
 
@@ -132,7 +133,7 @@ class SweepProgress:
         ended = sum(self._ended(i) for i in range(len(self.flights)))
         flying_now = sum(f for (_, i), f in self.latest.items() if i == k)
         n_ctrl = len(self.spec.controllers)
-        u = self.spec.uav_classes[k // n_ctrl]
+        u = self.classes[k // n_ctrl]
         self.bar.update(ended, sum(self.flights),
                         f"{self.spec.controllers[k % n_ctrl]} (slice {k + 1}/{len(self.flights)}, "
                         f"up to {u} UAVs) step {int(step)}, {flying_now:,d} UAVs flying, "
@@ -167,12 +168,13 @@ def undecidable(rows: list[dict], caps: dict) -> list[str]:
     from jaxuam.stats import wilson_interval
 
     fewest = min(r["uav_flights"] for r in rows)
+    best = wilson_interval(fewest, fewest)[0]  # the lower bound when every flight arrives
     notes = []
     for t in caps:
-        if wilson_interval(fewest, fewest)[0] < t:
+        if best < t:
             need = next(n for n in range(1, 10**6) if wilson_interval(n, n)[0] >= t)
             notes.append(f"note: a cell of {fewest} UAV flights cannot show {t:g} (all arriving "
-                         f"gives a lower bound of {wilson_interval(fewest, fewest)[0]:.3f}); the "
+                         f"gives a lower bound of {best:.3f}); the "
                          f"{t:g} capacity needs >= {need} flights per cell (--episodes)")
     return notes
 
