@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import shutil
 import sys
 import time
 from collections.abc import Callable
@@ -29,6 +30,16 @@ LONG_RUN_S = 6 * 3600.0
 
 INCOMPLETE = "INCOMPLETE"
 """Marker file of an output folder whose run has not finished writing."""
+
+
+def prog_name(script: str) -> str:
+    """The command's name for its usage and messages.
+
+    ``jaxuam-train`` / ``jaxuam-sweep`` when run as the installed command, else ``script``
+    (``train.py``, ``sweep_capacity.py``).
+    """
+    name = Path(sys.argv[0]).name
+    return name if name.startswith("jaxuam-") else script
 
 
 class InputError(Exception):
@@ -86,13 +97,16 @@ class OutputFolder:
     """An output folder that holds the files of exactly one run.
 
     ``claim`` refuses a folder that already holds files unless ``overwrite`` (it is then emptied
-    of the files a run writes, ``names``) or ``resume``; it proves the folder writable and writes
-    the ``INCOMPLETE`` marker. ``finish`` removes the marker once every file is written.
+    of every file a run writes, ``names``, sub-folders included) or ``resume``; it proves the
+    folder writable and writes the ``INCOMPLETE`` marker. ``finish`` removes the marker once every
+    file is written. ``names`` are paths relative to the folder (``last/policy.json``).
     """
 
     def __init__(self, path: Path, names: tuple[str, ...]):
         self.path, self.names = Path(path), names
         self.claimed = False
+        self.created = False  # the claim made the folder
+        self.cleared: list[str] = []  # files of an earlier run that --overwrite removed
 
     def claim(self, overwrite: bool = False, resume: bool = False, hint: str = "") -> None:
         """Check, clear (``overwrite``) and mark the folder; ``InputError`` when it cannot be used.
@@ -107,10 +121,11 @@ class OutputFolder:
             raise InputError(f"{self.path} already holds a run ({shown}); pass --overwrite to "
                              f"replace it{hint}")
         try:
+            self.created = not self.path.exists()
             self.path.mkdir(parents=True, exist_ok=True)
             if overwrite and not resume:
-                for name in held:
-                    (self.path / name).unlink()
+                self._remove(held)
+                self.cleared = [n for n in held if n != INCOMPLETE]
             (self.path / INCOMPLETE).write_text(
                 f"a run started here at {time.strftime('%Y-%m-%d %H:%M:%S')} has not finished "
                 "writing; the files beside this one belong to it\n"
@@ -121,24 +136,59 @@ class OutputFolder:
             raise InputError(f"cannot write to output folder {self.path}: {reason}") from err
 
     def written(self) -> list[str]:
-        """The run files present in the folder now."""
+        """The run files (and the marker) present in the folder now."""
         if not self.path.is_dir():
             return []
-        return sorted(p.name for p in self.path.iterdir()
-                      if p.name in self.names or p.name == INCOMPLETE)
+        return sorted(n for n in (*self.names, INCOMPLETE) if (self.path / n).is_file())
 
     def finish(self) -> None:
         """Every file of the run is written: remove the marker."""
         (self.path / INCOMPLETE).unlink(missing_ok=True)
 
-    def kept(self) -> str:
-        """What an interrupted run left, for its message."""
+    def abandon(self) -> None:
+        """Put the folder back as the claim found it, less what ``overwrite`` removed.
+
+        Removes every run file and the marker, the sub-folders they leave empty, and the folder
+        itself when the claim made it and nothing else is in it.
+        """
         if not self.claimed:
-            return f"nothing was written to {self.path}"
-        files = [n for n in self.written() if n != INCOMPLETE]
+            return
+        self._remove(self.written())
+        if self.created and self.path.is_dir() and not any(self.path.iterdir()):
+            self.path.rmdir()
+        self.claimed = False
+
+    def interrupted(self) -> str:
+        """What an interrupted run left, for its message.
+
+        A run that had written nothing yet is abandoned first, so the folder is as the message says.
+        """
+        if self.claimed and self.written() == [INCOMPLETE]:
+            self.abandon()
+        return self.kept()
+
+    def kept(self) -> str:
+        """What the folder holds of this run, in words."""
+        files = [n for n in self.written() if n != INCOMPLETE] if self.claimed else []
         if not files:
-            return f"nothing was written to {self.path}"
-        return f"{self.path} is marked {INCOMPLETE} and holds {', '.join(files)}"
+            removed = " (--overwrite had removed the run it held)" if self.cleared else ""
+            return f"nothing was written to {self.path}{removed}"
+        return (f"{self.path} is marked {INCOMPLETE} and holds {', '.join(files)}; pass "
+                "--overwrite to replace it")
+
+    def _remove(self, names: list[str]) -> None:
+        """Delete run files ``names`` and the sub-folders of ``names`` they leave empty."""
+        for name in names:
+            (self.path / name).unlink(missing_ok=True)
+        for sub in sorted({Path(n).parent for n in self.names if Path(n).parent != Path(".")},
+                          key=lambda p: -len(p.parts)):
+            folder = self.path / sub
+            if folder.is_dir() and not any(folder.iterdir()):
+                folder.rmdir()
+
+
+ERASE_TO_END = "\033[K"
+"""Terminal control sequence: erase from the cursor to the end of the line."""
 
 
 class Progress:
@@ -165,10 +215,11 @@ class Progress:
         self.last_line = -math.inf
         self.phase_t0 = time.perf_counter()
         if self.enabled:
-            elapsed = format_duration(time.perf_counter() - self.t0)
-            self.stream.write(("\r" if self.tty else "") + f"{name}  {elapsed} elapsed"
-                              + ("" if self.tty else "\n"))
-            self.drawn = self.tty
+            line = f"{name}  {format_duration(time.perf_counter() - self.t0)} elapsed"
+            if self.tty:
+                self._draw(line)
+            else:
+                self.stream.write(line + "\n")
             self.stream.flush()
 
     def update(self, done: float, total: float, text: str = "") -> None:
@@ -181,12 +232,17 @@ class Progress:
                 if 0 < done < total else "")
         line = f"{self.phase_name}: {text}  {format_duration(elapsed)} elapsed{left}"
         if self.tty:
-            self.stream.write("\r" + line[:200].ljust(100))
-            self.drawn = True
+            self._draw(line)
         elif now - self.last_line >= self.every_s:
             self.stream.write(line + "\n")
             self.last_line = now
         self.stream.flush()
+
+    def _draw(self, line: str) -> None:
+        """Redraw the terminal line: ``line`` cut to the terminal's width, the rest erased."""
+        width = shutil.get_terminal_size((100, 24)).columns - 1
+        self.stream.write("\r" + line[:width] + ERASE_TO_END)
+        self.drawn = True
 
     def close(self) -> None:
         """End a redrawn line."""

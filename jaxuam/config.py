@@ -18,7 +18,6 @@ import dataclasses
 import math
 from dataclasses import dataclass
 
-import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
@@ -519,10 +518,12 @@ def _reject_unknown(what: str, fields: dict, cls: type) -> None:
 
 
 def as_float32(params: EnvParams) -> EnvParams:
-    """Params with every leaf a jnp array whose dtype follows its field: int32 or float32.
+    """Params with every leaf a numpy array whose dtype follows its field: int32 or float32.
 
     The dtype comes from the field's declared type, not from the Python value, so ``n_static=2.0``
     becomes int32 and ``ppz_lateral_m=1500`` float32, and all params share one jit signature.
+    Numpy, not jax, arrays: building and checking a configuration starts no JAX backend, so a
+    command checks its input before it joins other processes (``jax.distributed``).
     """
 
     def cast(obj):
@@ -532,8 +533,8 @@ def as_float32(params: EnvParams) -> EnvParams:
             if dataclasses.is_dataclass(value):
                 changes[f.name] = cast(value)
             else:
-                dtype = jnp.int32 if f.type in ("int", int) else jnp.float32
-                changes[f.name] = jnp.asarray(value).astype(dtype)
+                dtype = np.int32 if f.type in ("int", int) else np.float32
+                changes[f.name] = np.asarray(value).astype(dtype)
         return obj.replace(**changes)
 
     return cast(params)

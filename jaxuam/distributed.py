@@ -76,6 +76,10 @@ def cluster_from(args: argparse.Namespace) -> Cluster | None:
             raise ValueError("--num-processes / --process-id need --coordinator HOST:PORT "
                              f"(or ${ENV_COORDINATOR})")
         return None
+    if n is not None and n < 1:
+        raise ValueError(f"--num-processes must be >= 1, got {n}")
+    if n is not None and pid is not None and not 0 <= pid < n:
+        raise ValueError(f"--process-id must be in [0, {n - 1}] for {n} processes, got {pid}")
     if coordinator == AUTO:
         return Cluster(None, n, pid)
     if not re.fullmatch(r"[^:\s]+:\d{1,5}", coordinator):
@@ -83,8 +87,6 @@ def cluster_from(args: argparse.Namespace) -> Cluster | None:
     if n is None or pid is None:
         raise ValueError("--coordinator HOST:PORT needs --num-processes and --process-id "
                          f"(or ${ENV_NUM_PROCESSES} and ${ENV_PROCESS_ID})")
-    if n < 1 or not 0 <= pid < n:
-        raise ValueError(f"--process-id must be in [0, {n - 1}] for {n} processes, got {pid}")
     return Cluster(coordinator, n, pid)
 
 
@@ -105,14 +107,26 @@ def initialize(cluster: Cluster | None) -> None:
 
 
 def join(args: argparse.Namespace) -> None:
-    """``initialize`` the cluster the CLI's ``args`` describe; a bad one is an ``InputError``."""
+    """``initialize`` the cluster the CLI's ``args`` describe.
+
+    A bad description, or a cluster that cannot be joined (``--coordinator auto`` outside Slurm or
+    Open MPI, no answer from the coordinator), is an ``InputError``.
+    """
     from jaxuam.cli import InputError
 
     try:
         cluster = cluster_from(args)
     except ValueError as err:
         raise InputError(str(err)) from err
-    initialize(cluster)
+    try:
+        initialize(cluster)
+    except (ValueError, RuntimeError) as err:
+        where = ("--coordinator auto found no cluster job to join (JAX detects Slurm, Open MPI "
+                 "and mpi4py); give --coordinator HOST:PORT, --num-processes and --process-id"
+                 if cluster.coordinator is None else
+                 f"could not join the run at {cluster.coordinator}")
+        reason = " ".join(str(err).split())[:200]
+        raise InputError(f"{where} ({reason})") from err
 
 
 def is_writer() -> bool:

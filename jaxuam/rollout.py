@@ -34,6 +34,7 @@ from jaxuam.airspace.state import AirspaceState
 from jaxuam.config import EnvLimits, EnvParams
 from jaxuam.control.base import Controller, bind_limits
 from jaxuam.separation import PairLog, empty_pairs, pair_step
+from jaxuam.speed import slowdown
 
 INIT_BATCH = 64
 """Airspaces reset at once (bounds the memory of the reset: placement checks 136 candidates per
@@ -51,9 +52,10 @@ JAX_BASE_BYTES = 1.5 * 2**30
 """Memory of JAX and the compiler beside the arrays, for memory estimates."""
 
 PAIR_CHECKS_PER_S = 2.0e7
-"""UAV-entity checks per second per CPU device, for time estimates: one UAV-step costs about
-``UAVs + static + dynamic + PPZs + 8`` of them. Calibrated on the sweeps of N = 1..20 and 1..64
-with every controller (2-core machine: estimates 169 s and 2081 s against 190 s and 1926 s run)."""
+"""UAV-entity checks per second per CPU device on the reference machine (``jaxuam.speed``), for
+time estimates: one UAV-step costs about ``UAVs + static + dynamic + PPZs + 8`` of them. Calibrated
+on the sweeps of N = 1..20 and 1..64 with every controller (estimates 169 s and 2081 s against
+190 s and 1926 s run)."""
 
 
 def estimate(limits: EnvLimits, n_airspaces: float, at_once: float, work: float | None = None,
@@ -62,13 +64,14 @@ def estimate(limits: EnvLimits, n_airspaces: float, at_once: float, work: float 
 
     Memory: every airspace's state and log, the pairwise temporaries of ``at_once`` airspaces'
     step, and ``JAX_BASE_BYTES`` for JAX and the compiler. ``work``: the UAV-entity checks of one step
-    summed over the airspaces (default: every airspace full, ``max_uavs`` UAVs).
+    summed over the airspaces (default: every airspace full, ``max_uavs`` UAVs). Seconds of flying
+    on this machine as loaded now (``jaxuam.speed.slowdown``), compilation not included.
     """
     u, k = limits.max_uavs, limits.max_uavs + limits.max_static + limits.max_dynamic + limits.max_ppz
     per_airspace = 4 * (24 * u + 8 * k) + 6 * u * u  # the pair log: 2 bools and a float
     need = n_airspaces * per_airspace + at_once * 48 * u * k + JAX_BASE_BYTES
     work = n_airspaces * u * (k + 8) if work is None else work
-    return need, work * STEPS_PER_FLIGHT_ESTIMATE / PAIR_CHECKS_PER_S
+    return need, slowdown() * work * STEPS_PER_FLIGHT_ESTIMATE / PAIR_CHECKS_PER_S
 
 
 @struct.dataclass

@@ -119,21 +119,32 @@ def load_checkpoint(path: Path, template: Any) -> tuple[Any, dict]:
         raise RunError(f"no checkpoint at {path}") from err
     except Exception as err:  # msgpack / structure errors: the file is corrupt or foreign
         raise RunError(
-            f"checkpoint {path} is corrupt or does not match this configuration: {err}"
+            f"checkpoint {path} is corrupt or does not match this configuration: {_one_line(err)}"
         ) from err
     _check_shapes(template, state, path)
     return state, meta
 
 
 def _check_shapes(template: Any, state: Any, path: Path) -> None:
-    t_leaves, _ = jax.tree_util.tree_flatten(template)
-    s_leaves, _ = jax.tree_util.tree_flatten(state)
+    """``RunError`` unless ``state`` has ``template``'s structure, and each array its shape and dtype.
+
+    ``template``'s leaves may be arrays or ``jax.ShapeDtypeStruct``.
+    """
+    t_leaves, t_def = jax.tree_util.tree_flatten(template)
+    s_leaves, s_def = jax.tree_util.tree_flatten(state)
+    if t_def != s_def:
+        raise RunError(f"{path} does not match this configuration (it holds other arrays)")
     for t, s in zip(t_leaves, s_leaves, strict=True):
-        if np.shape(t) != np.shape(s):
+        shape, dtype = tuple(getattr(t, "shape", np.shape(t))), np.dtype(getattr(t, "dtype", None)
+                                                                       or np.asarray(t).dtype)
+        if np.shape(s) != shape:
             raise RunError(
                 f"checkpoint {path} does not match this configuration "
-                f"(array of shape {np.shape(s)} where {np.shape(t)} is expected)"
+                f"(array of shape {np.shape(s)} where {shape} is expected)"
             )
+        if np.asarray(s).dtype != dtype:
+            raise RunError(f"{path} does not match this configuration (an array of "
+                           f"{np.asarray(s).dtype} where {dtype} is expected)")
 
 
 def save_policy(run_dir: Path, actor_params: Any, meta: dict) -> None:
@@ -163,18 +174,30 @@ def load_policy_meta(path: Path) -> dict:
 
 
 def load_policy(path: Path, template: Any) -> tuple[Any, dict]:
-    """Load the actor parameters and metadata of a run folder's policy into ``template``."""
+    """Load the actor parameters and metadata of a run folder's policy into ``template``.
+
+    ``template``'s leaves may be ``jax.ShapeDtypeStruct`` (``PolicyNet.shapes``): the file is then
+    read and checked without starting JAX, and the parameters come back as numpy arrays.
+    """
     path = Path(path)
     run_dir = path if path.is_dir() else path.parent
     meta = load_policy_meta(run_dir)
     try:
-        params = serialization.from_bytes(template, (run_dir / "policy.msgpack").read_bytes())
+        raw = serialization.msgpack_restore((run_dir / "policy.msgpack").read_bytes())
+        params = serialization.from_state_dict(template, raw)
     except FileNotFoundError as err:
         raise RunError(f"no policy.msgpack in {run_dir}") from err
     except Exception as err:
-        raise RunError(f"{run_dir / 'policy.msgpack'} is corrupt or has another shape: {err}") from err
+        raise RunError(f"{run_dir / 'policy.msgpack'} is corrupt or has another shape: "
+                       f"{_one_line(err)}") from err
     _check_shapes(template, params, run_dir / "policy.msgpack")
     return params, meta
+
+
+def _one_line(err: Exception) -> str:
+    """An exception's message on one line (for a refusal), cut to a readable length."""
+    text = " ".join(str(err).split())
+    return text if len(text) <= 200 else text[:197] + "..."
 
 
 @dataclass(frozen=True)
@@ -210,7 +233,7 @@ def load_policy_dir(run_dir: Path, obs_layout: str | None = None) -> Policy:
     Raises ``RunError`` for a missing folder or file, a corrupt file, an unknown layout, or a
     layout (or size) other than ``obs_layout``'s (when given).
     """
-    from jaxuam.agents.networks import PolicyNet
+    from jaxuam.agents.networks import PolicyNet, short_repr
     from jaxuam.airspace.sensing import OBS_LAYOUTS
     from jaxuam.config import ACTION_SIZE
 
@@ -219,21 +242,21 @@ def load_policy_dir(run_dir: Path, obs_layout: str | None = None) -> Policy:
         raise RunError(f"no run folder {run_dir}")
     meta = load_policy_meta(run_dir)
     layout = meta.get("obs_layout")
-    if layout not in OBS_LAYOUTS:
-        raise RunError(f"policy of {run_dir} was trained on observation layout {layout!r}, which "
-                       f"this simulator does not have ({', '.join(OBS_LAYOUTS)})")
+    if not isinstance(layout, str) or layout not in OBS_LAYOUTS:
+        raise RunError(f"policy of {run_dir} was trained on observation layout {short_repr(layout)}, "
+                       f"which this simulator does not have ({', '.join(OBS_LAYOUTS)})")
     size = OBS_LAYOUTS[layout].size
     if meta.get("obs_size") != size or meta.get("action_size") != ACTION_SIZE:
-        raise RunError(f"policy of {run_dir} expects observations of size {meta.get('obs_size')} and "
-                       f"actions of size {meta.get('action_size')}; layout {layout!r} of this "
+        raise RunError(f"policy of {run_dir} expects observations of size "
+                       f"{short_repr(meta.get('obs_size'))} and actions of size "
+                       f"{short_repr(meta.get('action_size'))}; layout {layout!r} of this "
                        f"simulator has {size} and {ACTION_SIZE}")
     if obs_layout is not None and layout != obs_layout:
         raise RunError(f"policy of {run_dir} was trained on observation layout {layout!r}; this "
                        f"environment uses {obs_layout!r}")
     try:
         net = PolicyNet.from_meta(meta)
-    except (KeyError, TypeError, ValueError) as err:
-        raise RunError(f"{run_dir / 'policy.json'} does not describe a network ('hidden', "
-                       f"'encoder_features', 'obs_norm'): {err}") from err
-    params, _ = load_policy(run_dir, net.template())
+    except ValueError as err:
+        raise RunError(f"{run_dir / 'policy.json'} does not describe a network: {err}") from err
+    params, _ = load_policy(run_dir, net.shapes())
     return Policy(params, net, meta, run_dir)

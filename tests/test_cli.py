@@ -90,6 +90,60 @@ def test_progress_on_a_terminal_redraws_one_line():
     assert term.getvalue().count("\n") == 1
 
 
+def _screen(text: str) -> str:
+    """What a terminal shows of ``text``: carriage return, erase to end of line, one line."""
+    line, col = [], 0
+    for part in text.replace(cli.ERASE_TO_END, "\x00").split("\r"):
+        col = 0
+        for i, segment in enumerate(part.split("\x00")):
+            if i > 0:
+                del line[col:]
+            line[col:col + len(segment)] = segment
+            col += len(segment)
+    return "".join(line)
+
+
+def test_a_shorter_progress_line_leaves_no_residue():
+    term = _Terminal()
+    bar = cli.Progress(True, stream=term)
+    bar.phase("sweep")
+    bar.update(1, 1000, "slice 1, " + "x" * 150)
+    bar.update(999, 1000, "done")
+    assert _screen(term.getvalue()).rstrip().endswith("elapsed  0 s left")
+    assert "lefttt" not in _screen(term.getvalue()) and "x" not in _screen(term.getvalue())
+
+
+def test_overwrite_clears_sub_folders_and_an_interrupted_claim_puts_the_folder_back(tmp_path):
+    names = ("a.csv", "last/p.json")
+    out = tmp_path / "out"
+    first = cli.OutputFolder(out, names)
+    first.claim()
+    (out / "a.csv").write_text("1")
+    (out / "last").mkdir()
+    (out / "last" / "p.json").write_text("{}")
+    first.finish()
+    again = cli.OutputFolder(out, names)
+    with pytest.raises(cli.InputError, match=r"already holds a run \(a.csv, last/p.json\)"):
+        again.claim()
+    again.claim(overwrite=True)
+    assert sorted(p.name for p in out.iterdir()) == [cli.INCOMPLETE]  # last/ is gone too
+    # Interrupted before it wrote anything: the marker goes, and the message says so.
+    assert again.interrupted() == (f"nothing was written to {out} (--overwrite had removed the run "
+                                   "it held)")
+    assert out.is_dir() and not any(out.iterdir())
+    # A folder the claim made is removed again; one that holds a file is described.
+    fresh = cli.OutputFolder(tmp_path / "new", names)
+    fresh.claim()
+    assert fresh.interrupted() == f"nothing was written to {tmp_path / 'new'}"
+    assert not (tmp_path / "new").exists()
+    half = cli.OutputFolder(tmp_path / "half", names)
+    half.claim()
+    (tmp_path / "half" / "a.csv").write_text("1")
+    assert half.interrupted() == (f"{tmp_path / 'half'} is marked {cli.INCOMPLETE} and holds a.csv; "
+                                  "pass --overwrite to replace it")
+    assert (tmp_path / "half" / cli.INCOMPLETE).exists()
+
+
 def test_help_shows_each_default_once():
     p = argparse.ArgumentParser(formatter_class=cli.HelpFormatter)
     p.add_argument("--a", default=3, help="a number")

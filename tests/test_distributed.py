@@ -63,6 +63,18 @@ def test_bad_cluster_flags_exit_2_before_compiling(tmp_path):
     assert proc.returncode == 2 and "need --coordinator" in proc.stderr
 
 
+def test_coordinator_auto_outside_a_cluster_job_is_one_line(tmp_path):
+    env = {k: v for k, v in subprocess_env(1).items()
+           if not k.startswith(("SLURM_", "OMPI_", "KUBERNETES_"))}
+    proc = subprocess.run([sys.executable, str(ROOT / "sweep_capacity.py"), *ARGS, "--out",
+                           str(tmp_path / "x"), "--coordinator", "auto"],
+                          env=env, capture_output=True, text=True, timeout=120)
+    lines = proc.stderr.strip().splitlines()
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr, proc.stderr
+    assert lines[-1].startswith("sweep_capacity.py: error: --coordinator auto found no cluster job")
+    assert not (tmp_path / "x").exists()
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("localhost", 0))

@@ -22,7 +22,10 @@ from jaxuam.config import as_float32
 
 T = 48  # steps per rollout (the same T as every other rollout in the suite: one compile)
 SEGMENTS = 6  # the drawn actions are held for T / SEGMENTS steps each (sustained pushes)
-SPECIAL = [np.nan, np.inf, -np.inf, 1e30, -1e30, 5.0, -5.0, 1.0, -1.0, 0.0, 1e-30]
+# The special values as the float32 they are (hypothesis refuses a Python float that float32
+# cannot hold exactly, such as 1e30 or 1e-30).
+SPECIAL = [np.float32(v) for v in (np.nan, np.inf, -np.inf, 1e30, -1e30, 5.0, -5.0, 1.0, -1.0, 0.0,
+                                   1e-30)]
 
 action_values = st.one_of(
     st.floats(-1.0, 1.0, width=32),
@@ -120,8 +123,8 @@ def test_swarm_invariants(n_uavs, seed, max_steps, segs):
 @settings(max_examples=8, deadline=None, derandomize=True)
 @given(
     seed=st.integers(0, 2**31 - 1),
-    push=st.tuples(st.sampled_from([-1.0, 1.0, 1e30, -np.inf]),
-                   st.sampled_from([-1.0, 1.0, 0.5, -0.5])),
+    push=st.tuples(st.sampled_from([np.float32(v) for v in (-1.0, 1.0, 1e30, -np.inf)]),
+                   st.sampled_from([np.float32(v) for v in (-1.0, 1.0, 0.5, -0.5)])),
 )
 def test_sustained_push_hits_the_cap_and_ends_the_flight(seed, push):
     # A push held for 48 s reaches the speed cap (unless the flight ends first) and stays under

@@ -297,6 +297,32 @@ def test_missing_and_mismatched_policy(capsys, tmp_path):
     assert "corrupt" in _bad(capsys, "--policy", str(run), "--out", str(tmp_path))
 
 
+@pytest.mark.parametrize("changes, fragment", [
+    ({"hidden": [-1, 128]}, "'hidden' widths must be integers in [1, 4096], got -1"),
+    ({"hidden": [0]}, "'hidden' widths must be integers in [1, 4096], got 0"),
+    ({"encoder_features": 0}, "'encoder_features' widths must be integers in [1, 4096], got 0"),
+])
+def test_a_policy_whose_network_cannot_be_built_is_refused_in_one_line(capsys, tmp_path, changes,
+                                                                      fragment):
+    run = tmp_path / "run"
+    run.mkdir()
+    meta = json.loads((PRETRAINED_DIR / "policy.json").read_text())
+    (run / "policy.json").write_text(json.dumps({**meta, **changes}))
+    (run / "policy.msgpack").write_bytes((PRETRAINED_DIR / "policy.msgpack").read_bytes())
+    line = _bad(capsys, "--policy", str(run), "--out", str(tmp_path / "out"))
+    assert fragment in line and "policy.json does not describe a network" in line
+    assert not (tmp_path / "out").exists()
+
+
+def test_input_is_checked_before_joining_other_processes(capsys, tmp_path):
+    # Were --n checked after joining, this would wait INIT_TIMEOUT_S for a second process.
+    line = _bad(capsys, "--n", "0", "--coordinator", "localhost:1", "--num-processes", "2",
+                "--process-id", "0", "--out", str(tmp_path / "out"))
+    assert "--n" in line and "below" in line
+    line = _bad(capsys, "--coordinator", "localhost:1", "--num-processes", "0", "--process-id", "0")
+    assert line.endswith("--num-processes must be >= 1, got 0")
+
+
 def test_unwritable_output_folder(capsys, tmp_path):
     blocker = tmp_path / "file"
     blocker.write_text("")
@@ -405,8 +431,13 @@ def test_interrupt_before_anything_is_written_says_so(capsys, tmp_path, monkeypa
 
     out = tmp_path / "sweep"
     _sweep_interrupted_in(monkeypatch, sweep_run, "build_batch", out)
-    assert "interrupted; " in capsys.readouterr().err
-    assert sorted(p.name for p in out.iterdir()) == ["INCOMPLETE"]
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1] == f"sweep_capacity.py: interrupted; nothing was written to {out}"
+    assert not out.exists()  # as the message says: a rerun finds no run there
+    out.mkdir()  # a folder that was there before stays (empty), and says so too
+    _sweep_interrupted_in(monkeypatch, sweep_run, "build_batch", out)
+    assert capsys.readouterr().err.strip().endswith(f"nothing was written to {out}")
+    assert out.is_dir() and not any(out.iterdir())
 
 
 def test_the_sweep_and_evaluate_give_the_same_numbers_for_one_policy():

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -327,7 +328,7 @@ def test_evaluate_the_tiny_run_on_crossing(tiny_run, capsys, tmp_path):
 @pytest.mark.parametrize("error, status, text", [
     (TrainingDivergedError("a loss became NaN or infinite in chunk 2; training stopped"), 3,
      "train.py: a loss became NaN or infinite in chunk 2"),
-    (KeyboardInterrupt(), 130, "train.py: interrupted; continue with --resume"),
+    (KeyboardInterrupt(), 130, "train.py: interrupted; nothing was written"),
 ])
 def test_diverged_or_interrupted_training_exit_status(capsys, tmp_path, monkeypatch, error, status,
                                                       text):
@@ -364,3 +365,149 @@ def test_an_evaluation_too_big_to_fit_is_refused(capsys, tmp_path):
 def test_compare_rewards_lanes_share_the_seeds(capsys):
     args = cli.parser().parse_args(["--compare-rewards", "--seeds", "2", "--seed", str(2**31 - 2)])
     cli.check_args(args)  # seeds 2**31 - 2 and 2**31 - 1, for both rewards: allowed
+
+
+# ------------------------------------------------ interruptions and refusals on disk ---------
+
+def _listing(folder: Path) -> dict:
+    """Every file below ``folder`` with its size and modification time."""
+    return {str(p.relative_to(folder)): (p.stat().st_size, p.stat().st_mtime_ns)
+            for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+def _interrupt(monkeypatch, name: str) -> None:
+    def stopped(*_args, **_kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(driver, name, stopped)
+
+
+def _small_main(capsys, monkeypatch, *argv) -> tuple[int, str, str]:
+    monkeypatch.setitem(presets.PRESETS, "default", small_ddpg())
+    return run_main(capsys, *SMALL_CLI_ARGS, *argv)
+
+
+def test_ctrl_c_before_the_first_checkpoint_says_nothing_can_be_resumed(capsys, monkeypatch,
+                                                                      tmp_path):
+    out = tmp_path / "run"
+    _interrupt(monkeypatch, "run_chunks")
+    rc, _, err = _small_main(capsys, monkeypatch, "--steps", "400", "--out", out)
+    line = err.strip().splitlines()[-1]
+    assert rc == 130 and "Traceback" not in err
+    assert line == ("train.py: interrupted; no checkpoint had been written yet (the first is "
+                    "written after the first chunk), so there is nothing to resume: nothing was "
+                    f"written to {out}")
+    assert not out.exists()  # as the message says: no INCOMPLETE, no config.json
+
+
+def test_ctrl_c_after_a_checkpoint_says_what_resume_does_and_it_does(tiny_run, capsys, monkeypatch,
+                                                                   tmp_path):
+    rc, run = tiny_run
+    assert rc == 0
+    out = tmp_path / "run"
+    _interrupt(monkeypatch, "finish")  # every chunk checkpointed; stopped in the final evaluation
+    rc, _, err = _small_main(capsys, monkeypatch, "--steps", "400", "--out", out)
+    assert rc == 130
+    assert err.strip().splitlines()[-1] == (
+        f"train.py: interrupted; {out} is marked INCOMPLETE and keeps its checkpoint after chunk "
+        f"2/2: --resume {out} runs the final evaluation")
+    monkeypatch.undo()
+    rc, _, err = run_main(capsys, "--resume", out, "--no-progress")
+    assert rc == 0, err
+    assert not (out / "INCOMPLETE").exists()
+    assert json.loads((out / "eval.json").read_text())["lanes"] == json.loads(
+        (run / "eval.json").read_text())["lanes"]
+
+
+def test_overwrite_clears_every_file_of_the_old_run(tiny_run, capsys, monkeypatch, tmp_path):
+    rc, run = tiny_run
+    assert rc == 0
+    out = tmp_path / "run"
+    shutil.copytree(run, out)
+    _interrupt(monkeypatch, "run_chunks")
+    rc, _, err = _small_main(capsys, monkeypatch, "--steps", "400", "--seed", "1", "--overwrite",
+                             "--out", out)
+    assert rc == 130
+    assert err.strip().endswith(f"nothing was written to {out} (--overwrite had removed the run it "
+                                "held)")
+    assert _listing(out) == {}  # last/policy.* of the old run are gone too
+
+
+@pytest.mark.parametrize("damage", ["truncated", "empty", "missing"])
+def test_resume_of_a_finished_run_with_a_damaged_checkpoint_changes_nothing(tiny_run, capsys,
+                                                                           tmp_path, damage):
+    rc, run = tiny_run
+    assert rc == 0
+    out = tmp_path / "run"
+    shutil.copytree(run, out)
+    ckpt = out / "checkpoint.msgpack"
+    if damage == "missing":
+        ckpt.unlink()
+    else:
+        ckpt.write_bytes(ckpt.read_bytes()[: ckpt.stat().st_size // 2] if damage == "truncated"
+                         else b"")
+    before = _listing(out)
+    rc, _, err = run_main(capsys, "--resume", out, "--no-progress")
+    assert_bad_input(rc, err, "checkpoint.msgpack")
+    assert _listing(out) == before  # no INCOMPLETE beside the finished eval.json
+
+
+def test_resume_of_a_finished_run_is_refused(tiny_run, capsys):
+    rc, run = tiny_run
+    assert rc == 0
+    before = _listing(run)
+    rc, _, err = run_main(capsys, "--resume", run, "--no-progress")
+    assert_bad_input(rc, err, "is a finished run", "nothing to resume", f"--init-from {run}")
+    assert _listing(run) == before
+
+
+def test_init_from_a_truncated_checkpoint_leaves_no_new_folder(tiny_run, capsys, monkeypatch,
+                                                               tmp_path):
+    rc, run = tiny_run
+    assert rc == 0
+    src = tmp_path / "src"
+    shutil.copytree(run, src)
+    ckpt = src / "checkpoint.msgpack"
+    ckpt.write_bytes(ckpt.read_bytes()[:1000])
+    out = tmp_path / "next"
+    rc, _, err = _small_main(capsys, monkeypatch, "--init-from", src, "--out", out)
+    assert_bad_input(rc, err, "checkpoint", "corrupt")
+    assert not out.exists()
+
+
+def test_ctrl_c_during_an_evaluation_leaves_no_folder(capsys, monkeypatch, tmp_path):
+    from jaxuam.sweep.cli import PRETRAINED_DIR
+    from jaxuam.training import evaluate
+
+    def stopped(*_args, **_kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(evaluate, "evaluate", stopped)
+    out = tmp_path / "eval"
+    rc, _, err = run_main(capsys, "--evaluate", PRETRAINED_DIR, "--stage", "free", "--out", out)
+    assert rc == 130
+    assert err.strip().splitlines()[-1] == f"train.py: interrupted; nothing was written to {out}"
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("changes", [{"hidden": [-1, 128]}, {"hidden": [0]},
+                                     {"encoder_features": 0}])
+def test_evaluate_a_policy_whose_network_cannot_be_built(capsys, tmp_path, changes):
+    from jaxuam.sweep.cli import PRETRAINED_DIR
+
+    run = tmp_path / "run"
+    shutil.copytree(PRETRAINED_DIR, run)
+    meta = json.loads((run / "policy.json").read_text())
+    (run / "policy.json").write_text(json.dumps({**meta, **changes}))
+    rc, _, err = run_main(capsys, "--evaluate", run, "--stage", "free", "--out", tmp_path / "e")
+    assert_bad_input(rc, err, "policy.json does not describe a network")
+    assert not (tmp_path / "e").exists()
+
+
+def test_installed_commands_use_their_own_names(monkeypatch):
+    from jaxuam import cli as shared
+
+    monkeypatch.setattr(sys, "argv", ["/venv/bin/jaxuam-train"])
+    assert shared.prog_name("train.py") == "jaxuam-train"
+    monkeypatch.setattr(sys, "argv", ["train.py"])
+    assert shared.prog_name("train.py") == "train.py"

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import flax.linen as nn
 import jax
@@ -230,6 +231,14 @@ class PolicyNet:
         """Variables of the right structure and shapes (to load a file into)."""
         return self.module().init(jax.random.PRNGKey(0), jnp.zeros((1, self.spec.size)))
 
+    def shapes(self) -> dict:
+        """``template``'s structure with ``jax.ShapeDtypeStruct`` leaves.
+
+        Nothing is allocated or computed (no JAX backend is started), so a file can be checked
+        before anything runs.
+        """
+        return jax.eval_shape(self.template)
+
     def meta(self) -> dict:
         """The ``policy.json`` fields that describe the network."""
         return {"hidden": list(self.hidden), "obs_layout": self.obs_layout,
@@ -237,9 +246,44 @@ class PolicyNet:
 
     @staticmethod
     def from_meta(meta: dict) -> PolicyNet:
-        """Inverse of ``meta``; ``KeyError`` / ``TypeError`` / ``ValueError`` when malformed."""
+        """Inverse of ``meta``; ``ValueError`` naming the field when it is malformed or missing.
+
+        ``hidden`` must be 1 to ``MAX_POLICY_LAYERS`` widths and ``encoder_features`` one width,
+        each an integer in [1, ``MAX_POLICY_WIDTH``].
+        """
+        if "hidden" not in meta:
+            raise ValueError("'hidden' is missing")
+        hidden = meta["hidden"]
+        if not isinstance(hidden, list) or not 1 <= len(hidden) <= MAX_POLICY_LAYERS:
+            raise ValueError(f"'hidden' must be a list of 1 to {MAX_POLICY_LAYERS} layer widths, "
+                             f"got {short_repr(hidden)}")
+        widths = tuple(_width(w, "'hidden'") for w in hidden)
+        features = _width(meta.get("encoder_features", 64), "'encoder_features'")
         normalize = meta.get("obs_norm", False)
         if not isinstance(normalize, bool):
-            raise ValueError(f"obs_norm must be true or false, got {normalize!r}")
-        return PolicyNet(tuple(int(w) for w in meta["hidden"]), str(meta["obs_layout"]),
-                         int(meta.get("encoder_features", 64)), normalize)
+            raise ValueError(f"'obs_norm' must be true or false, got {short_repr(normalize)}")
+        layout = meta.get("obs_layout")
+        if not isinstance(layout, str):
+            raise ValueError(f"'obs_layout' must be a layout name, got {short_repr(layout)}")
+        return PolicyNet(widths, layout, features, normalize)
+
+
+MAX_POLICY_LAYERS = 8
+"""Most hidden layers a saved policy may describe (the paper's has 2)."""
+
+MAX_POLICY_WIDTH = 4096
+"""Widest layer a saved policy may describe (the paper's widest is 400)."""
+
+
+def _width(value: Any, field: str) -> int:
+    """A layer width from JSON: an integer (not a bool) in [1, ``MAX_POLICY_WIDTH``]."""
+    if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= MAX_POLICY_WIDTH:
+        raise ValueError(f"{field} widths must be integers in [1, {MAX_POLICY_WIDTH}], got "
+                         f"{short_repr(value)}")
+    return value
+
+
+def short_repr(value: Any) -> str:
+    """``repr`` of a (JSON) value, cut to one short line for a message."""
+    text = " ".join(repr(value).split())
+    return text if len(text) <= 60 else text[:57] + "..."

@@ -23,7 +23,7 @@ PRETRAINED_DIR = Path(__file__).resolve().parent.parent / "pretrained"
 TABLES = ("cells.csv", "sweep.json")
 """The tables a sweep writes."""
 
-PROG = "sweep_capacity.py"
+PROG = cli.prog_name("sweep_capacity.py")
 
 
 def parser() -> argparse.ArgumentParser:
@@ -208,9 +208,14 @@ def describe_policy(policy) -> str | None:
     return f"{policy.source} (trained on {policy.meta.get('stage', '?')})"
 
 
-def run(args: argparse.Namespace, folder: cli.OutputFolder) -> int:
-    """Run the sweep ``args`` describe into ``folder``; returns the exit status."""
-    spec = spec_from_args(args)
+def run(args: argparse.Namespace, folder: cli.OutputFolder, spec: SweepSpec | None = None,
+        policies: dict | None = None) -> int:
+    """Run the sweep ``args`` describe into ``folder``; returns the exit status.
+
+    ``spec`` and ``policies``: those of ``args``, when already checked and loaded.
+    """
+    spec = spec if spec is not None else spec_from_args(args)
+    policies = policies if policies is not None else load_policies(spec, args.policy)
     import jax
 
     from jaxuam.runio import write_csv, write_json
@@ -221,7 +226,6 @@ def run(args: argparse.Namespace, folder: cli.OutputFolder) -> int:
     writer = distributed.is_writer()
     need, seconds = sweep_spec.estimate(spec, len(devices))
     cli.check_fits("this sweep", need, seconds, args.accept_long_run)
-    policies = load_policies(spec, args.policy)
     if writer:
         folder.claim(overwrite=args.overwrite)
     n_cells = len(spec.cells())
@@ -316,10 +320,12 @@ def main(argv: list[str] | None = None) -> int:
     folder = cli.OutputFolder(Path(args.out), TABLES + METRIC_FIGURES + SWEEP_FIGURES)
 
     def go() -> int:
+        spec = spec_from_args(args)  # every input check before joining other processes
+        policies = load_policies(spec, args.policy)
         distributed.join(args)
-        return run(args, folder)
+        return run(args, folder, spec, policies)
 
-    return cli.main_wrapper(PROG, go, folder.kept)
+    return cli.main_wrapper(PROG, go, folder.interrupted)
 
 
 if __name__ == "__main__":

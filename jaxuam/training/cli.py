@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from jaxuam import cli, distributed
@@ -15,10 +16,11 @@ from jaxuam.agents.ddpg import DDPGConfig
 from jaxuam.airspace.sensing import OBS_LAYOUTS
 from jaxuam.config import PAPER_REWARDS, REWARD_KINDS, STAGES
 from jaxuam.training.config import TrainConfig
+from jaxuam.training.driver import RunStatus
 from jaxuam.training.mixture import MIXTURES
 from jaxuam.training.presets import PRESET_LAYOUTS, PRESETS, STAGE_STEPS, TRAIN_STAGES
 
-PROG = "train.py"
+PROG = cli.prog_name("train.py")
 
 
 def parser() -> argparse.ArgumentParser:
@@ -180,7 +182,7 @@ def print_summary(summary: dict, log=print) -> None:
             "(std over lanes)")
 
 
-def run_evaluate(args: argparse.Namespace) -> int:
+def run_evaluate(args: argparse.Namespace, session: Session) -> int:
     """``--evaluate RUN``: fly RUN's policy on ``--stage``; write ``eval_<stage>.json`` to ``--out``."""
     from jaxuam.runio import load_policy_dir, write_json
     from jaxuam.training.evaluate import estimate as evaluate_estimate
@@ -198,6 +200,7 @@ def run_evaluate(args: argparse.Namespace) -> int:
     writer = distributed.is_writer()  # every process evaluates; process 0 writes
     if writer:
         folder.claim(overwrite=args.overwrite)
+        session.run.folder = folder
     result = evaluate(policy.params, policy.net, args.stage, args.eval_episodes, seed=args.seed,
                       reward=args.reward)
     if not writer:
@@ -213,7 +216,7 @@ def run_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
-def run_resume(args: argparse.Namespace) -> int:
+def run_resume(args: argparse.Namespace, session: Session) -> int:
     """``--resume RUN``: continue a stopped run from its last checkpoint."""
     from jaxuam.runio import RunError, read_json
     from jaxuam.training.driver import read_config, train
@@ -223,31 +226,45 @@ def run_resume(args: argparse.Namespace) -> int:
         raise RunError(f"no run folder {run}")
     config = read_config(run)
     summary = train(config, run, resume=True, rewards=read_json(run / "config.json").get("rewards"),
-                    progress=not args.no_progress, accept_long_run=args.accept_long_run)
+                    progress=not args.no_progress, accept_long_run=args.accept_long_run,
+                    status=session.run)
     if distributed.is_writer():
         print_summary(summary)
     return 0
 
 
-def run_training(args: argparse.Namespace) -> int:
-    """Train one stage, or a curriculum of stages each from the last."""
-    from jaxuam.training.driver import train
-
+def training_stages(args: argparse.Namespace) -> list[str]:
+    """The stages ``args`` train, one after another; ``InputError`` for one that cannot train."""
     stages = args.curriculum.split(",") if args.curriculum else [args.stage]
     for s in stages:
         if s not in TRAIN_STAGES:
             raise cli.InputError(f"cannot train on stage {s!r}; training stages are "
                                  f"{', '.join(TRAIN_STAGES)}")
+    return stages
+
+
+def run_folders(args: argparse.Namespace) -> list[Path]:
+    """The run folder of every stage ``args`` train (one per stage of a curriculum)."""
+    stages = training_stages(args)
+    reward = "compare" if args.compare_rewards else args.reward
+    root = Path(args.out or f"runs/{'-'.join(stages)}-{reward}-seed{args.seed}")
+    return [root / stage for stage in stages] if len(stages) > 1 else [root]
+
+
+def run_training(args: argparse.Namespace, session: Session) -> int:
+    """Train one stage, or a curriculum of stages each from the last."""
+    from jaxuam.training.driver import train
+
     rewards = list(PAPER_REWARDS) if args.compare_rewards else None
     init_from = Path(args.init_from) if args.init_from else None
-    default_out = f"runs/{'-'.join(stages)}-{'compare' if rewards else args.reward}-seed{args.seed}"
-    root = Path(args.out or default_out)
-    for stage in stages:
-        out = root / stage if len(stages) > 1 else root
+    for stage, out in zip(training_stages(args), run_folders(args), strict=True):
+        session.run = RunStatus()  # a new stage: nothing of it on disk yet
         summary = train(config_from_args(args, stage), out, init_from=init_from, rewards=rewards,
                         overwrite=args.overwrite, progress=not args.no_progress,
                         accept_long_run=args.accept_long_run,
-                        max_train_s=None if args.max_minutes is None else 60 * args.max_minutes)
+                        max_train_s=None if args.max_minutes is None else 60 * args.max_minutes,
+                        status=session.run)
+        session.finished.append(out)
         if distributed.is_writer():
             print(f"{stage}: wrote {out} (train {summary['train_wall_s']:.0f} s)")
             print_summary(summary)
@@ -255,18 +272,47 @@ def run_training(args: argparse.Namespace) -> int:
     return 0
 
 
-def run(args: argparse.Namespace) -> int:
-    """Run what the parsed ``args`` ask for; returns the exit status."""
-    from jaxuam.runio import RunError
-    from jaxuam.training.driver import TrainingDivergedError
+def check_inputs(args: argparse.Namespace) -> None:
+    """Every check of ``args``, and of the files they name, that needs no JAX device.
+
+    Run before joining other processes, so that bad input is refused at once (``InputError``).
+
+    The run's size (memory, time) and its checkpoints are checked later, still before the output
+    folder is touched or anything compiles.
+    """
+    from jaxuam.runio import RunError, load_policy_dir
+    from jaxuam.training.driver import check_transfer_source, read_config
 
     check_args(args)
     try:
         if args.evaluate:
-            return run_evaluate(args)
+            load_policy_dir(Path(args.evaluate))
+        elif args.resume:
+            read_config(Path(args.resume))
+        else:
+            configs = [config_from_args(args, stage) for stage in training_stages(args)]
+            if args.init_from:
+                check_transfer_source(Path(args.init_from), configs[0])
+    except RunError as err:
+        raise cli.InputError(str(err)) from err
+
+
+def run(args: argparse.Namespace, session: Session | None = None) -> int:
+    """Run what the parsed ``args`` ask for; returns the exit status.
+
+    ``session`` is kept up to date with what the run has put on disk.
+    """
+    from jaxuam.runio import RunError
+    from jaxuam.training.driver import TrainingDivergedError
+
+    session = session if session is not None else Session()
+    check_args(args)
+    try:
+        if args.evaluate:
+            return run_evaluate(args, session)
         if args.resume:
-            return run_resume(args)
-        return run_training(args)
+            return run_resume(args, session)
+        return run_training(args, session)
     except (RunError, ValueError) as err:
         raise cli.InputError(str(err)) from err
     except TrainingDivergedError as err:
@@ -280,20 +326,48 @@ def main(argv: list[str] | None = None) -> int:
 
     args = parser().parse_args(argv)
     set_cpu_devices()
+    session = Session()
 
     def go() -> int:
+        check_inputs(args)
         distributed.join(args)
-        return run(args)
+        return run(args, session)
 
-    return cli.main_wrapper(PROG, go, lambda: interrupted(args))
+    return cli.main_wrapper(PROG, go, lambda: interrupted(args, session))
 
 
-def interrupted(args: argparse.Namespace) -> str:
-    """What an interrupted run of ``args`` left, for its message."""
+@dataclass
+class Session:
+    """What this command has put on disk so far: the run it is in, and the stages finished."""
+
+    run: RunStatus = field(default_factory=RunStatus)
+    finished: list[Path] = field(default_factory=list)
+
+
+def interrupted(args: argparse.Namespace, session: Session) -> str:
+    """What an interrupted command of ``args`` left, in words, and what ``--resume`` would do.
+
+    A training run stopped before its first checkpoint holds nothing to resume: its files are
+    removed (the folder is as before, less what ``--overwrite`` removed).
+    """
+    run, done = session.run, session.finished
+    before = f"finished: {', '.join(map(str, done))}; " if done else ""
+    folder = run.folder
+    if folder is None or not folder.claimed:
+        return before + "nothing was written"
     if args.evaluate:
-        return "the evaluation was not written"
-    return ("continue with --resume RUN (the run folder; each chunk is checkpointed, a "
-            "curriculum has one folder per stage)")
+        return folder.interrupted()
+    if run.checkpoint_chunk == 0:
+        folder.abandon()
+        first = (f"after {args.checkpoint_every_s:g} s of training" if args.checkpoint_every_s > 0
+                 else "after the first chunk")
+        return (f"{before}no checkpoint had been written yet (the first is written {first}), so "
+                f"there is nothing to resume: {folder.kept()}")
+    k, n = run.checkpoint_chunk, run.n_chunks
+    then = ("runs the final evaluation" if k == n else
+            f"trains chunks {k + 1}..{n}, then evaluates")
+    return (f"{before}{folder.path} is marked {cli.INCOMPLETE} and keeps its checkpoint after chunk "
+            f"{k}/{n}: --resume {folder.path} {then}")
 
 
 if __name__ == "__main__":

@@ -21,6 +21,7 @@ from jaxuam.agents.ddpg import DDPG, AgentState
 from jaxuam.agents.networks import NetSpec, PolicyNet
 from jaxuam.airspace.sensing import OBS_LAYOUTS
 from jaxuam.cli import (
+    INCOMPLETE,
     MEMORY_SHARE,
     InputError,
     OutputFolder,
@@ -41,6 +42,7 @@ from jaxuam.runio import (
     write_csv,
     write_json,
 )
+from jaxuam.speed import slowdown
 from jaxuam.tally import OUTCOMES
 from jaxuam.training.config import TrainConfig
 from jaxuam.training.evaluate import estimate as evaluate_estimate
@@ -60,14 +62,40 @@ RUN_FILES = ("config.json", "metrics.csv", "checkpoint.msgpack", "policy.msgpack
 
 UAV_STEP_S = 40e-6
 """Seconds per UAV-step of training per entity it checks against (about 1 + others / 10), for
-time estimates; measured on the free stage (``benchmarks/bench_train.py``, 2-core machine)."""
+time estimates; measured on the free stage (``benchmarks/bench_train.py``, reference machine:
+``jaxuam.speed``)."""
 
 UPDATE_FLOP_RATE = 4.7e10
-"""FLOP/s of a scanned DDPG update on this 2-core machine (``benchmarks/bench_train.py``)."""
+"""FLOP/s of a scanned DDPG update on the reference machine (``benchmarks/bench_train.py``)."""
+
+SETUP_S_PER_GROUP = 10.0
+"""Seconds of a training command before its first chunk runs, per group of airspaces
+(``training.mixture``), compilation of the chunk apart: imports, building the groups, compiling
+and running the first state. Reference machine: ``train.py --stage free`` and ``--stage ppz``
+(one group) 10.5 s and 10.8 s, ``--stage generalist`` (two) 22 s."""
+
+CHUNK_COMPILE_S_PER_GROUP = 22.0
+"""Seconds to compile the training chunk, per group of airspaces it steps: its first chunk's
+time less a later one's. Reference machine: free 18 s, ppz 23 s, generalist 53 s (two groups)."""
 
 
 class TrainingDivergedError(RuntimeError):
     """A NaN or infinite loss: training stopped, the last good checkpoint is kept."""
+
+
+@dataclass
+class RunStatus:
+    """How far a run has got on disk, updated as it goes (the CLI words an interruption from it).
+
+    Attributes:
+        folder: the claimed output folder (``None``: nothing claimed yet, or not process 0).
+        checkpoint_chunk: chunks that the folder's checkpoint holds (0: no checkpoint yet).
+        n_chunks: chunks of the whole run.
+    """
+
+    folder: OutputFolder | None = None
+    checkpoint_chunk: int = 0
+    n_chunks: int = 0
 
 
 def buffer_bytes(config: TrainConfig, n_lanes: int, obs_size: int) -> int:
@@ -92,7 +120,11 @@ def update_macs(config: TrainConfig, obs_size: int) -> float:
 
 def estimate(config: TrainConfig, groups: tuple[BuiltGroup, ...],
              n_lanes: int) -> tuple[float, float]:
-    """(bytes of memory, seconds) a run will take, its final evaluation included, from its shapes."""
+    """(bytes of memory, seconds) a run will take, estimated from its shapes.
+
+    Seconds on this machine as loaded now (``jaxuam.speed.slowdown``): set-up, compilation,
+    training and the final evaluation.
+    """
     obs_size = groups[0].limits.obs_size
     env_bytes, step_s = 0.0, 0.0
     for g in groups:
@@ -102,13 +134,14 @@ def estimate(config: TrainConfig, groups: tuple[BuiltGroup, ...],
         step_s += g.n_envs * u * UAV_STEP_S * (1 + k / 10)
     eval_bytes, eval_s = 0.0, 0.0
     for stage in mixture_of(config.stage).eval_stages:
-        b, t = evaluate_estimate(stage, config.eval_episodes)
+        b, t = evaluate_estimate(stage, config.eval_episodes, runs=n_lanes)
         eval_bytes, eval_s = max(eval_bytes, b), eval_s + t
     need = buffer_bytes(config, n_lanes, obs_size) + env_bytes + eval_bytes
     d = config.ddpg
     update_s = 10 * d.batch_size * update_macs(config, obs_size) / UPDATE_FLOP_RATE
     step_s += d.updates_per_step * update_s
-    return need, config.steps * n_lanes * step_s + n_lanes * eval_s
+    before_s = (SETUP_S_PER_GROUP + CHUNK_COMPILE_S_PER_GROUP) * len(groups)
+    return need, slowdown() * (before_s + config.steps * n_lanes * step_s) + eval_s
 
 
 @dataclass
@@ -204,28 +237,61 @@ def chunk_rows(metrics: dict, chunk_index: int, config: TrainConfig, lanes: list
     return rows
 
 
-def start(config: TrainConfig, s: Setup, out_dir: Path, resume: bool, init_from: Path | None,
+def start(config: TrainConfig, s: Setup, out_dir: Path, resumed: tuple | None, source: Any,
           rewards: list[str], log) -> tuple[TrainState, list[dict], int]:
-    """The state to train from: fresh, resumed from the checkpoint, or transferred from a run."""
-    keys = put(jnp.stack([jax.random.PRNGKey(lane["seed"]) for lane in s.lanes]), s.sharding)
-    ts = s.init(keys, s.lane_params)
-    if resume:
-        ts, meta = load_checkpoint(out_dir / "checkpoint.msgpack", gather(ts))
-        log(f"resuming {out_dir} after chunk {meta['chunks_done']}/{s.n_chunks}")
-        return put(ts, s.sharding), meta["history"], meta["chunks_done"]
+    """The state to train from: fresh, ``resumed`` or with the agent of a transfer ``source``.
+
+    ``resumed`` comes from ``read_resume_point``, ``source`` is ``(folder, read_transfer_source)``.
+    """
+    if resumed is not None:
+        ts, history, done = resumed
+        log(f"resuming {out_dir} after chunk {done}/{s.n_chunks}")
+        return put(ts, s.sharding), history, done
+    ts = s.init(lane_keys(s), s.lane_params)
     if is_writer():
         write_json(out_dir / "config.json", {"train": config.to_json(), "rewards": rewards})
-    if init_from is not None:
-        ts = ts.replace(agent=transfer_agent(Path(init_from), ts, config, s.sharding))
-        log(f"transfer learning: starting from the agent of {init_from}")
+    if source is not None:
+        src, agent = source
+        n_src = jax.tree_util.tree_leaves(agent)[0].shape[0]
+        idx = np.arange(len(s.lanes)) % n_src
+        ts = ts.replace(agent=put(jax.tree_util.tree_map(lambda x: np.asarray(x)[idx], agent),
+                                  s.sharding))
+        log(f"transfer learning: starting from the agent of {src}")
     return ts, [], 0
 
 
+def lane_keys(s: Setup) -> jax.Array:
+    """The PRNG key of every lane (from its seed), laid out over the lanes' devices."""
+    return put(jnp.stack([jax.random.PRNGKey(lane["seed"]) for lane in s.lanes]), s.sharding)
+
+
+def read_resume_point(s: Setup, out_dir: Path) -> tuple[Any, list[dict], int]:
+    """(state, metrics history, chunks done) of ``out_dir``'s checkpoint; ``RunError`` if unusable.
+
+    The checkpoint is read and checked against the run's shapes without compiling anything.
+
+    A finished run (no ``INCOMPLETE`` marker) whose checkpoint holds every chunk is refused:
+    nothing is left to resume. One stopped by ``--max-minutes`` continues to its last chunk.
+    """
+    template = jax.eval_shape(s.init, lane_keys(s), s.lane_params)
+    ts, meta = load_checkpoint(out_dir / "checkpoint.msgpack", template)
+    done, history = meta.get("chunks_done"), meta.get("history")
+    if not (isinstance(done, int) and 0 < done <= s.n_chunks and isinstance(history, list)):
+        raise RunError(f"checkpoint {out_dir / 'checkpoint.msgpack'} does not match this run "
+                       f"(chunks done {done!r} of {s.n_chunks})")
+    if done == s.n_chunks and not (out_dir / INCOMPLETE).exists():
+        raise RunError(f"{out_dir} is a finished run (all {done} chunks and its evaluation): "
+                       f"nothing to resume; --init-from {out_dir} starts a new run from it")
+    return ts, history, done
+
+
 def run_chunks(s: Setup, config: TrainConfig, ts: TrainState, history: list[dict], start_chunk: int,
-               out_dir: Path, bar: Progress, should_stop=None) -> TrainState:
+               out_dir: Path, bar: Progress, should_stop=None,
+               status: RunStatus | None = None) -> TrainState:
     """Train from chunk ``start_chunk`` to the end, checkpointing every ``checkpoint_every_s``.
 
     ``should_stop()``, when given, is asked after every chunk; true ends the training there.
+    ``status.checkpoint_chunk`` follows every checkpoint written.
     """
     ckpt = out_dir / "checkpoint.msgpack"
     saved_chunk, saved_at = start_chunk, time.perf_counter()
@@ -253,6 +319,8 @@ def run_chunks(s: Setup, config: TrainConfig, ts: TrainState, history: list[dict
             if is_writer():
                 save_checkpoint(ckpt, state, {"chunks_done": c + 1, "history": history})
             saved_chunk, saved_at = c + 1, time.perf_counter()
+            if status is not None:
+                status.checkpoint_chunk = saved_chunk
         if is_writer():
             write_csv(out_dir / "metrics.csv", history)
         succ = float(np.mean([r["success_rate"] for r in rows]))
@@ -342,22 +410,65 @@ def finish(config: TrainConfig, s: Setup, ts: TrainState, history: list[dict], o
 def train(config: TrainConfig, out_dir: Path, *, init_from: Path | None = None,
           resume: bool = False, overwrite: bool = False, rewards: list[str] | None = None,
           progress: bool = True, accept_long_run: bool = False, max_train_s: float | None = None,
-          log=print) -> dict:
+          log=print, status: RunStatus | None = None) -> dict:
     """Train (or continue) a run in ``out_dir``; returns the final evaluation summary.
 
     ``max_train_s``: stop training after the chunk that passes this many seconds (compilation
     included), then evaluate and save as usual; ``eval.json`` records the steps reached.
+    ``status`` (a ``RunStatus``) is kept up to date with what is on disk.
 
     ``train_wall_s`` counts the chunks (compilation included), not the final evaluation.
+    Every check (sizes, the checkpoint to resume, the transfer source) comes before the output
+    folder is touched and before anything compiles: a refused run changes nothing on disk.
 
     Raises:
         InputError: a run that cannot fit in memory or would run too long, an output folder
             that holds another run (unless ``overwrite``) or cannot be written.
-        RunError: an unusable checkpoint or transfer source.
+        RunError: an unusable checkpoint or transfer source, or a finished run to resume.
         TrainingDivergedError: a NaN or infinite loss.
     """
     out_dir = Path(out_dir)
+    status = status if status is not None else RunStatus()
     rewards = rewards or [config.reward]
+    seconds = check_run_fits(config, rewards, max_train_s, accept_long_run)
+    s = setup(config, rewards)
+    resumed = read_resume_point(s, out_dir) if resume else None
+    source = None
+    if init_from is not None and not resume:
+        source = (Path(init_from), read_transfer_source(Path(init_from), config))
+    folder = OutputFolder(out_dir, RUN_FILES)
+    if is_writer():
+        folder.claim(overwrite=overwrite, resume=resume,
+                     hint=f" or --resume {out_dir} to continue it")
+        status.folder = folder
+    else:
+        log = _quiet
+    status.n_chunks = s.n_chunks
+    status.checkpoint_chunk = resumed[2] if resumed is not None else 0
+    ts, history, done = start(config, s, out_dir, resumed, source, rewards, log)
+    if config.ddpg.tau == 1.0:
+        log("note: tau = 1 (as printed in the paper's Table 1): the target networks are copies of "
+            "the online networks after every update")
+    log(f"training {config.stage} ({', '.join(rewards)} reward) with the {config.preset} preset: "
+        f"{len(s.lanes)} lane(s) x {config.n_envs} airspaces, {config.steps:,} steps in "
+        f"{s.n_chunks} chunks on {s.sharding.mesh.devices.size} device(s); estimated "
+        f"{format_duration(seconds)} with compilation and the final evaluation")
+    t0 = time.perf_counter()
+    stop = None if max_train_s is None else (lambda: time.perf_counter() - t0 > max_train_s)
+    ts = run_chunks(s, config, ts, history, done, out_dir, Progress(progress), should_stop=stop,
+                    status=status)
+    summary = finish(config, s, ts, history, out_dir, time.perf_counter() - t0)
+    if is_writer():
+        folder.finish()
+    return summary
+
+
+def check_run_fits(config: TrainConfig, rewards: list[str], max_train_s: float | None,
+                   accept_long_run: bool) -> float:
+    """Refuse a run whose buffers or state cannot fit, or that would run too long; its seconds.
+
+    Raises ``InputError`` (``jaxuam.cli.check_fits``).
+    """
     groups = build_groups(config)
     n_lanes = config.seeds * len(rewards)
     need, seconds = estimate(config, groups, n_lanes)
@@ -373,29 +484,7 @@ def train(config: TrainConfig, out_dir: Path, *, init_from: Path | None = None,
         )
     check_fits(f"training {n_lanes} lane(s) x {config.n_envs} airspaces for {config.steps:,} steps",
                need, seconds, accept_long_run)
-    if init_from is not None and not resume:
-        check_transfer_source(Path(init_from), config)
-    folder = OutputFolder(out_dir, RUN_FILES)
-    if is_writer():
-        folder.claim(overwrite=overwrite, resume=resume,
-                     hint=f" or --resume {out_dir} to continue it")
-    else:
-        log = _quiet
-    s = setup(config, rewards)
-    ts, history, done = start(config, s, out_dir, resume, init_from, rewards, log)
-    if config.ddpg.tau == 1.0:
-        log("note: tau = 1 (as printed in the paper's Table 1): the target networks are copies of "
-            "the online networks after every update")
-    log(f"training {config.stage} ({', '.join(rewards)} reward) with the {config.preset} preset: "
-        f"{n_lanes} lane(s) x {config.n_envs} airspaces, {config.steps:,} steps in {s.n_chunks} "
-        f"chunks on {s.sharding.mesh.devices.size} device(s); estimated {format_duration(seconds)}")
-    t0 = time.perf_counter()
-    stop = None if max_train_s is None else (lambda: time.perf_counter() - t0 > max_train_s)
-    ts = run_chunks(s, config, ts, history, done, out_dir, Progress(progress), should_stop=stop)
-    summary = finish(config, s, ts, history, out_dir, time.perf_counter() - t0)
-    if is_writer():
-        folder.finish()
-    return summary
+    return seconds
 
 
 def _quiet(*_args) -> None:
@@ -405,7 +494,8 @@ def _quiet(*_args) -> None:
 def check_transfer_source(src: Path, config: TrainConfig) -> tuple[TrainConfig, int]:
     """The config and lane count of transfer source ``src``; ``RunError`` if it cannot be used.
 
-    Run before the output folder is claimed or anything compiles.
+    Reads only ``config.json`` (and sees that a checkpoint is there): the CLI runs it before
+    anything else; ``read_transfer_source`` reads the checkpoint itself.
     """
     if not (src / "checkpoint.msgpack").is_file():
         raise RunError(f"--init-from {src}: no trained run there (checkpoint.msgpack missing)")
@@ -421,19 +511,19 @@ def check_transfer_source(src: Path, config: TrainConfig) -> tuple[TrainConfig, 
     return src_cfg, src_cfg.seeds * len(rewards)
 
 
-def transfer_agent(src: Path, ts: TrainState, config: TrainConfig, sharding) -> AgentState:
-    """The final agent of run ``src`` for every lane of ``ts`` (paper: transfer learning)."""
+def read_transfer_source(src: Path, config: TrainConfig) -> AgentState:
+    """The final agent of every lane of run ``src`` (transfer learning); ``RunError`` if unusable.
+
+    Numpy arrays with the lanes first, read and checked without compiling anything.
+    """
     src_cfg, n_src = check_transfer_source(src, config)
     src_groups = build_groups(src_cfg)
     src_init, _, _ = make_program(src_cfg, src_groups)
     template = jax.eval_shape(jax.vmap(src_init, in_axes=(0, None)),
-                              jnp.zeros((n_src, 2), jnp.uint32),
+                              jax.ShapeDtypeStruct((n_src, 2), jnp.uint32),
                               tuple(g.table for g in src_groups))
-    template = jax.tree_util.tree_map(lambda s: np.zeros(s.shape, s.dtype), template)
     src_ts, _ = load_checkpoint(src / "checkpoint.msgpack", template)
-    idx = np.arange(ts.env_steps.shape[0]) % n_src
-    agent = jax.tree_util.tree_map(lambda x: np.asarray(x)[idx], src_ts.agent)
-    return put(agent, sharding)
+    return src_ts.agent
 
 
 def read_config(run: Path) -> TrainConfig:

@@ -16,6 +16,7 @@ from jaxuam.config import EnvLimits, EnvParams, make_stage
 from jaxuam.control.policy import PolicyController
 from jaxuam.rollout import estimate as rollout_estimate
 from jaxuam.rollout import make_rollout
+from jaxuam.speed import slowdown
 from jaxuam.tally import OUTCOMES, outcome_counts, tally_flown
 
 
@@ -38,10 +39,19 @@ def fly_policy(actor_params: Any, net: PolicyNet, limits: EnvLimits, params: Env
     return tally_flown(rollout(keys, params, actor_params), params)
 
 
-def estimate(stage: str, episodes: int) -> tuple[float, float]:
-    """(bytes, seconds) of an evaluation: ``episodes`` airspaces of ``stage`` flown at once."""
+EVAL_COMPILE_S = 4.0
+"""Seconds to compile the greedy evaluation of one stage on the reference machine
+(``jaxuam.speed``): ``train.py --stage free`` spends 5 s in its final evaluation of 1000 episodes."""
+
+
+def estimate(stage: str, episodes: int, runs: int = 1) -> tuple[float, float]:
+    """(bytes, seconds) of ``runs`` evaluations of one compiled program, compilation included.
+
+    Each flies ``episodes`` airspaces of ``stage`` at once; seconds on this machine as loaded now.
+    """
     limits, _ = make_stage(stage)
-    return rollout_estimate(limits, episodes, episodes)
+    need, fly_s = rollout_estimate(limits, episodes, episodes)
+    return need, slowdown() * EVAL_COMPILE_S + runs * fly_s
 
 
 def evaluate(actor_params: Any, net: PolicyNet, stage: str, episodes: int = 1000,
