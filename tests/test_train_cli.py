@@ -511,3 +511,13 @@ def test_installed_commands_use_their_own_names(monkeypatch):
     assert shared.prog_name("train.py") == "jaxuam-train"
     monkeypatch.setattr(sys, "argv", ["train.py"])
     assert shared.prog_name("train.py") == "train.py"
+
+
+def test_input_is_checked_before_joining_other_processes(capsys):
+    # Were --steps checked after joining, this would wait for a second process that never comes.
+    cluster = ["--coordinator", "localhost:1", "--num-processes", "2", "--process-id", "0"]
+    assert_bad_input(*run_main(capsys, "--steps", "0", *cluster)[::2], "--steps must be >= 1")
+    assert_bad_input(*run_main(capsys, "--stage", "moon", *cluster)[::2], "unknown stage")
+    assert_bad_input(*run_main(capsys, "--num-processes", "0", "--process-id", "0",
+                               "--coordinator", "localhost:1")[::2],
+                     "--num-processes must be >= 1, got 0")
