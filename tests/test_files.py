@@ -113,7 +113,7 @@ def test_any_network_description_is_loaded_or_refused_in_one_line(tmp_path_facto
     ({"hidden": []}, "'hidden' must be a list of 1 to 8"),
     ({"hidden": [128.0, 128]}, "got 128.0"),
     ({"hidden": [True, 128]}, "got True"),
-    ({"encoder_features": 0}, "'encoder_features' widths must be integers"),
+    ({"encoder_features": 0}, "'encoder_features' must be an integer in [1, 4096]"),
     ({"encoder_features": "32"}, "got '32'"),
     ({"obs_norm": "no"}, "'obs_norm' must be true or false"),
     ({"hidden": [64, 64]}, "array of shape"),

@@ -300,7 +300,7 @@ def test_missing_and_mismatched_policy(capsys, tmp_path):
 @pytest.mark.parametrize("changes, fragment", [
     ({"hidden": [-1, 128]}, "'hidden' widths must be integers in [1, 4096], got -1"),
     ({"hidden": [0]}, "'hidden' widths must be integers in [1, 4096], got 0"),
-    ({"encoder_features": 0}, "'encoder_features' widths must be integers in [1, 4096], got 0"),
+    ({"encoder_features": 0}, "'encoder_features' must be an integer in [1, 4096], got 0"),
 ])
 def test_a_policy_whose_network_cannot_be_built_is_refused_in_one_line(capsys, tmp_path, changes,
                                                                       fragment):

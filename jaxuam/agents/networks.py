@@ -257,8 +257,8 @@ class PolicyNet:
         if not isinstance(hidden, list) or not 1 <= len(hidden) <= MAX_POLICY_LAYERS:
             raise ValueError(f"'hidden' must be a list of 1 to {MAX_POLICY_LAYERS} layer widths, "
                              f"got {short_repr(hidden)}")
-        widths = tuple(_width(w, "'hidden'") for w in hidden)
-        features = _width(meta.get("encoder_features", 64), "'encoder_features'")
+        widths = tuple(_width(w, "'hidden' widths must be integers") for w in hidden)
+        features = _width(meta.get("encoder_features", 64), "'encoder_features' must be an integer")
         normalize = meta.get("obs_norm", False)
         if not isinstance(normalize, bool):
             raise ValueError(f"'obs_norm' must be true or false, got {short_repr(normalize)}")
@@ -275,11 +275,13 @@ MAX_POLICY_WIDTH = 4096
 """Widest layer a saved policy may describe (the paper's widest is 400)."""
 
 
-def _width(value: Any, field: str) -> int:
-    """A layer width from JSON: an integer (not a bool) in [1, ``MAX_POLICY_WIDTH``]."""
+def _width(value: Any, rule: str) -> int:
+    """A layer width from JSON: an integer (not a bool) in [1, ``MAX_POLICY_WIDTH``].
+
+    ``rule`` starts the message of a refusal (``"'hidden' widths must be integers"``).
+    """
     if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= MAX_POLICY_WIDTH:
-        raise ValueError(f"{field} widths must be integers in [1, {MAX_POLICY_WIDTH}], got "
-                         f"{short_repr(value)}")
+        raise ValueError(f"{rule} in [1, {MAX_POLICY_WIDTH}], got {short_repr(value)}")
     return value
 
 

@@ -433,6 +433,9 @@ def train(config: TrainConfig, out_dir: Path, *, init_from: Path | None = None,
     seconds = check_run_fits(config, rewards, max_train_s, accept_long_run)
     s = setup(config, rewards)
     resumed = read_resume_point(s, out_dir) if resume else None
+    if resumed is not None:  # announce the chunks left, not the whole run
+        left = max(config.steps - resumed[2] * config.chunk_steps, 1)
+        seconds = estimate(config.replace(steps=left), s.groups, len(s.lanes))[1]
     source = None
     if init_from is not None and not resume:
         source = (Path(init_from), read_transfer_source(Path(init_from), config))
