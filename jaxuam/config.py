@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 from dataclasses import dataclass
 
 import numpy as np
@@ -58,6 +59,11 @@ def _check_shape_int(name: str, value: object, lo: int) -> None:
         raise ValueError(f"{name} must be a Python int >= {lo}, got {value!r}")
     if value < lo:
         raise ValueError(f"{name} must be >= {lo}, got {value!r}")
+
+
+MAX_ORIGIN_GRID_PER_AXIS = 4096
+"""Most origin-grid cells per axis an airspace may have: the grid is held as an array of cell
+centres (``scenario.origin_grid``); 10 km at 900 m spacing has 8, 1000 km has 888."""
 
 
 @dataclass(frozen=True)
@@ -111,6 +117,11 @@ class EnvLimits:
             _check_shape_int(name, getattr(self, name), 1)
         for name in ("max_static", "max_dynamic", "max_ppz"):
             _check_shape_int(name, getattr(self, name), 0)
+        for name in ("area_m", "origin_spacing_m", "edge_margin_m", "origin_cell_factor"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(
+                    value):
+                raise ValueError(f"{name} must be a finite number, got {value!r}")
         for name in ("area_m", "origin_spacing_m"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
@@ -121,6 +132,13 @@ class EnvLimits:
             )
         if not self.origin_cell_factor >= 1.0:
             raise ValueError(f"origin_cell_factor must be >= 1, got {self.origin_cell_factor}")
+        cells = self.usable_m / (self.origin_spacing_m * self.origin_cell_factor)
+        if not cells <= MAX_ORIGIN_GRID_PER_AXIS:
+            raise ValueError(
+                f"the origin grid would have {cells:.3g} cells per axis (usable_m / "
+                f"(origin_spacing_m * origin_cell_factor)), more than {MAX_ORIGIN_GRID_PER_AXIS}; "
+                "use a smaller area_m or a larger origin_spacing_m"
+            )
         from jaxuam.airspace.sensing import OBS_LAYOUTS  # here: sensing's package imports config
 
         if self.obs_layout not in OBS_LAYOUTS:

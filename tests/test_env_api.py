@@ -308,6 +308,12 @@ INVALID = [
     (lambda: make_stage("free", reward="euclid"), r"unknown reward 'euclid'.*dot.*distance"),
     (lambda: make_stage("free", limits_overrides={"max_birds": 3}), r"unknown limits.*max_birds"),
     (lambda: make_stage("free", scenario_overrides={"n_birds": 3}), r"unknown scenario.*n_birds"),
+    # Infinite sizes were accepted, then env.reset raised OverflowError building the origin grid.
+    (lambda: EnvLimits(area_m=float("inf")), r"area_m must be a finite number, got inf"),
+    (lambda: EnvLimits(origin_spacing_m=float("inf")), r"origin_spacing_m must be a finite"),
+    (lambda: EnvLimits(origin_cell_factor=float("inf")), r"origin_cell_factor must be a finite"),
+    (lambda: EnvLimits(edge_margin_m=float("nan")), r"edge_margin_m must be a finite"),
+    (lambda: EnvLimits(origin_spacing_m=1e-300), r"origin grid would have .* more than 4096"),
 ]
 
 
