@@ -45,10 +45,6 @@ PPZ_VALUES = ("rel_x", "rel_y", "closeness", "present")
 OBSTACLE_SLOT_WIDTH = len(OBSTACLE_VALUES)
 PPZ_SLOT_WIDTH = len(PPZ_VALUES)
 
-OWN_WIDTH = 5
-"""Own values: destination distance, velocity (2), nearest border (2)."""
-
-
 def destination_frame(state: AirspaceState) -> tuple[jax.Array, jax.Array]:
     """(U,) cosine and sine of the angle from the world x axis to each UAV's destination."""
     e = unit(state.dest - state.pos)

@@ -3,12 +3,9 @@
 from __future__ import annotations
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
-
-from jaxuam.config import EnvParams
 
 
 def lanes_of(seed: int, seeds: int, rewards: list[str]) -> list[dict]:
@@ -47,8 +44,3 @@ def per_lane(fn, sharding: NamedSharding):
     return jax.shard_map(
         local, mesh=sharding.mesh, in_specs=(spec, spec), out_specs=spec, check_vma=False
     )
-
-
-def stack_params(params_list: list[EnvParams]) -> EnvParams:
-    """Stack params along a new leading (lane) axis."""
-    return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *params_list)
