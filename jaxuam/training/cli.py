@@ -61,6 +61,13 @@ def parser() -> argparse.ArgumentParser:
                    help="parallel steps per jitted chunk (one log row and checkpoint each)")
     p.add_argument("--eval-episodes", type=int, default=d.eval_episodes,
                    help="greedy evaluation episodes")
+    add_run_flags(p, d)
+    distributed.add_flags(p)
+    return p
+
+
+def add_run_flags(p: argparse.ArgumentParser, d: TrainConfig) -> None:
+    """The flags of ``parser`` that say what a run does with its folders, checkpoints and time."""
     p.add_argument("--out", default=None, help="run folder (default: runs/<stage>-<reward>-seed<seed>; "
                    "with --evaluate: runs/eval-<stage>-seed<seed>)")
     p.add_argument("--overwrite", action="store_true", help="replace the run in --out")
@@ -82,8 +89,6 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--accept-long-run", action="store_true",
                    help=f"run even if estimated to take over {cli.format_duration(cli.LONG_RUN_S)}")
     p.add_argument("--no-progress", action="store_true", help="no progress line")
-    distributed.add_flags(p)
-    return p
 
 
 def check_args(args: argparse.Namespace) -> None:
