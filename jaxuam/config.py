@@ -1,5 +1,9 @@
 """Every constant of the airspace model, once, with the paper reference or the reason for its value.
 
+Pure data: this module imports nothing of the simulator (``jaxuam.layouts`` names the observation
+layouts). The stage presets are ``jaxuam.airspace.stages``; the checks that need the simulator's
+placement model, ``jaxuam.airspace.validation``.
+
 Two kinds of configuration (``docs/design.md``, "Two config kinds"):
 
 * ``EnvLimits`` is a hashable frozen dataclass. It fixes array shapes (entity maxima, the
@@ -22,14 +26,13 @@ from dataclasses import dataclass
 import numpy as np
 from flax import struct
 
+from jaxuam.layouts import ObsLayout, get_layout
+
 G_MPS2 = 9.80665
 """Standard gravity, m/s^2 (the paper states acceleration in units of g)."""
 
 ACTION_SIZE = 2
 """Action width: (ax, ay) in [-1, 1], scaled to +-0.3 g. Paper Eq. 4."""
-
-STAGES = ("free", "ppz", "dense", "crossing", "swarm", "traffic")
-"""Stage presets (``docs/design.md``, "Stages")."""
 
 LOS_SEPARATION_M = 150.0
 """Loss of separation: two UAVs closer than this, metres (about 500 ft, the horizontal size of the
@@ -45,12 +48,6 @@ progress term (beyond the paper: distance gained per longest step)."""
 
 PAPER_REWARDS = ("dot", "distance")
 """The two destination terms the paper compares (its Figure 3, ``train.py --compare-rewards``)."""
-
-
-MAX_UNPLACED_SHARE = 0.01
-"""A configuration in which more than this share of any kind of entity would be left out by
-placement (or of destinations drawn without the endpoint spacing) is refused before compiling
-(``jaxuam.airspace.scenario.expected_unplaced``): its entity counts would not hold."""
 
 
 def _check_shape_int(name: str, value: object, lo: int) -> None:
@@ -92,7 +89,7 @@ class EnvLimits:
         uniform_candidates: uniform candidate placements per obstacle or PPZ, the fallback when
             no along-trip one is clear (the only ones with ``uniform_placement``); without a
             clear one the entity is left out (inactive).
-        obs_layout: name of the observation layout (``jaxuam.airspace.sensing.OBS_LAYOUTS``):
+        obs_layout: name of the observation layout (``jaxuam.layouts.OBS_LAYOUTS``):
             ``"paper"``, the paper's 8 values (Eq. 3); ``"radar"``, the K nearest obstacles, UAVs
             and PPZs with relative velocities in the UAV's frame (``jaxuam.airspace.radar``).
     """
@@ -139,19 +136,12 @@ class EnvLimits:
                 f"(origin_spacing_m * origin_cell_factor)), more than {MAX_ORIGIN_GRID_PER_AXIS}; "
                 "use a smaller area_m or a larger origin_spacing_m"
             )
-        from jaxuam.airspace.sensing import OBS_LAYOUTS  # here: sensing's package imports config
-
-        if self.obs_layout not in OBS_LAYOUTS:
-            raise ValueError(
-                f"unknown obs_layout {self.obs_layout!r}; choose one of {', '.join(OBS_LAYOUTS)}"
-            )
+        get_layout(self.obs_layout)  # ValueError for a name no module registered
 
     @property
-    def layout(self):
-        """The ``ObsLayout`` that ``obs_layout`` names."""
-        from jaxuam.airspace.sensing import OBS_LAYOUTS
-
-        return OBS_LAYOUTS[self.obs_layout]
+    def layout(self) -> ObsLayout:
+        """The ``ObsLayout`` that ``obs_layout`` names (``jaxuam.layouts``)."""
+        return get_layout(self.obs_layout)
 
     @property
     def obs_size(self) -> int:
@@ -300,239 +290,6 @@ class EnvParams:
     scenario: Scenario = Scenario()
     sensing: Sensing = Sensing()
     reward: RewardParams = RewardParams()
-
-
-def _check_int(name: str, value: object, lo: int, hi: int | None) -> None:
-    """Raise ``ValueError`` unless ``value`` is an integer in ``[lo, hi]`` (``hi=None``: no cap)."""
-    arr = np.asarray(value)
-    if arr.dtype.kind not in "iu" and not (
-        arr.dtype.kind == "f" and np.all(np.isfinite(arr)) and np.all(arr == np.round(arr))
-    ):
-        raise ValueError(f"{name} must be an integer, got {value!r}")
-    bad = arr < lo if hi is None else (arr < lo) | (arr > hi)
-    if np.any(bad):
-        allowed = f">= {lo}" if hi is None else f"in [{lo}, {hi}]"
-        raise ValueError(f"{name} must be {allowed}, got {value!r}")
-
-
-def _first_bad(value: object, bad: np.ndarray) -> str:
-    """The value to quote in an error: the scalar itself, or the first bad element of a batch."""
-    arr = np.asarray(value)
-    if arr.ndim == 0:
-        return repr(arr.item())
-    index = tuple(int(i) for i in np.argwhere(np.broadcast_to(bad, arr.shape))[0])
-    return f"{arr[index].item()!r} (at index {index} of a batch of shape {arr.shape})"
-
-
-def _float_array(name: str, value: object) -> np.ndarray:
-    try:
-        return np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError) as err:
-        raise ValueError(f"{name} must be a number, got {value!r}") from err
-
-
-def _check_finite(name: str, value: object) -> None:
-    """Raise ``ValueError`` unless every element of ``value`` is finite (not NaN, not +-inf)."""
-    bad = ~np.isfinite(_float_array(name, value))
-    if np.any(bad):
-        raise ValueError(f"{name} must be finite, got {_first_bad(value, bad)}")
-
-
-def _check_positive(name: str, value: object) -> None:
-    arr = _float_array(name, value)
-    bad = ~(np.isfinite(arr) & (arr > 0))
-    if np.any(bad):
-        raise ValueError(f"{name} must be a finite number > 0, got {_first_bad(value, bad)}")
-
-
-def _check_non_negative(name: str, value: object) -> None:
-    arr = _float_array(name, value)
-    bad = ~(np.isfinite(arr) & (arr >= 0))
-    if np.any(bad):
-        raise ValueError(f"{name} must be a finite number >= 0, got {_first_bad(value, bad)}")
-
-
-def _check_fraction_range(name: str, lo: object, hi: object) -> None:
-    lo_a, hi_a = _float_array(f"{name}_t_lo", lo), _float_array(f"{name}_t_hi", hi)
-    # Written as "not (all good)" so that a NaN fails instead of slipping through a comparison.
-    if not np.all((lo_a >= 0) & (hi_a <= 1) & (lo_a <= hi_a)):
-        raise ValueError(f"{name}_t_lo / {name}_t_hi must satisfy 0 <= lo <= hi <= 1, got {lo}, {hi}")
-
-
-_POSITIVE_FIELDS = {
-    "physics": (
-        "dt_s", "max_accel_mps2", "max_speed_mps", "arrival_radius_m", "obstacle_safety_m",
-        "ppz_safety_m", "dyn_speed_min_mps", "dyn_half_path_m",
-    ),
-    "scenario": ("min_trip_m",),
-    "sensing": ("obstacle_range_m", "ppz_range_m", "position_scale_m", "radar_range_m"),
-    "reward": (),
-}
-"""Float fields that must be > 0 (and finite)."""
-
-_NON_NEGATIVE_FIELDS = {
-    "scenario": ("endpoint_clearance_m", "endpoint_spacing_m", "static_lateral_m",
-                 "ppz_lateral_m"),
-}
-"""Float fields that must be >= 0 (and finite): clearances and lateral offsets."""
-
-
-def _float_field_names(obj: object) -> tuple[str, ...]:
-    """The fields of a params dataclass declared ``float`` (ints are checked by ``_check_int``)."""
-    return tuple(f.name for f in dataclasses.fields(obj) if f.type in ("float", float))
-
-
-def _check_float_fields(params: EnvParams) -> None:
-    """Every float field of every params group: finite, and > 0 or >= 0 where that is required."""
-    for group in ("physics", "scenario", "sensing", "reward"):
-        obj = getattr(params, group)
-        positive = _POSITIVE_FIELDS.get(group, ())
-        non_negative = _NON_NEGATIVE_FIELDS.get(group, ())
-        for name in _float_field_names(obj):
-            value = getattr(obj, name)
-            if name in positive:
-                _check_positive(name, value)
-            elif name in non_negative:
-                _check_non_negative(name, value)
-            else:
-                _check_finite(name, value)
-
-
-def validate(limits: EnvLimits, params: EnvParams) -> None:
-    """Check a configuration in Python, before anything compiles.
-
-    Works on concrete (possibly batched) params. Raises ``ValueError`` naming the field and its
-    allowed range: counts over the maxima, non-finite numbers (NaN or infinite, in any float
-    field), non-positive sizes, negative clearances or offsets, impossible placements.
-    """
-    sc, ph = params.scenario, params.physics
-    _check_int("n_uavs", sc.n_uavs, 1, limits.max_uavs)
-    _check_int("n_static", sc.n_static, 0, limits.max_static)
-    _check_int("n_dynamic", sc.n_dynamic, 0, limits.max_dynamic)
-    _check_int("n_ppz", sc.n_ppz, 0, limits.max_ppz)
-    _check_int("uniform_placement", sc.uniform_placement, 0, 1)
-    _check_int("max_steps", ph.max_steps, 1, None)
-    _check_int("reward kind", params.reward.kind, 0, len(REWARD_KINDS) - 1)
-    # From here on every float is finite, so the comparisons below cannot be fooled by a NaN.
-    _check_float_fields(params)
-    if np.any(np.asarray(ph.dyn_speed_max_mps) < np.asarray(ph.dyn_speed_min_mps)):
-        raise ValueError("dyn_speed_max_mps must be >= dyn_speed_min_mps")
-    # A dynamic obstacle turns back at most once per step (dynamics.move_dynamic).
-    min_half_path = np.asarray(ph.dyn_speed_max_mps) * np.asarray(ph.dt_s) / 2.0
-    if np.any(np.asarray(ph.dyn_half_path_m) < min_half_path):
-        raise ValueError(
-            f"dyn_half_path_m must be >= dyn_speed_max_mps * dt_s / 2 = {np.max(min_half_path):g} m "
-            f"(one turn-back per step), got {ph.dyn_half_path_m}"
-        )
-    for name in ("static", "dyn", "ppz"):
-        _check_fraction_range(name, getattr(sc, f"{name}_t_lo"), getattr(sc, f"{name}_t_hi"))
-    n_max = int(np.max(np.asarray(sc.n_uavs)))
-    if n_max > 1 and n_max > limits.origin_slots:
-        raise ValueError(
-            f"n_uavs={n_max} cannot be placed: origins {limits.origin_spacing_m:g} m apart fit "
-            f"{limits.origin_slots} UAVs in a {limits.area_m / 1000:g} x {limits.area_m / 1000:g} km "
-            f"airspace with a {limits.edge_margin_m:g} m edge margin; n_uavs must be in "
-            f"[1, {limits.origin_slots}] here (or enlarge area_m)"
-        )
-    _check_placeable(limits, params)
-    # The farthest corner of the usable square is at least usable * sqrt(2) / 2 from any point in
-    # it: that is the longest trip the destination draw can always honour.
-    longest_sure_trip = limits.usable_m * math.sqrt(2.0) / 2.0
-    if np.any(np.asarray(sc.min_trip_m) > longest_sure_trip):
-        raise ValueError(
-            f"min_trip_m must be in (0, {longest_sure_trip:.0f}] for a {limits.area_m:g} m airspace, "
-            f"got {sc.min_trip_m}"
-        )
-
-
-def _check_placeable(limits: EnvLimits, params: EnvParams) -> None:
-    """Refuse counts that placement could not honour (``MAX_UNPLACED_SHARE``)."""
-    from jaxuam.airspace.scenario import expected_unplaced  # here: scenario imports config
-
-    n = int(np.max(np.asarray(params.scenario.n_uavs)))
-    for kind, share in expected_unplaced(limits, params).items():
-        if share > MAX_UNPLACED_SHARE:
-            raise ValueError(
-                f"{kind} cannot be placed as asked: with {n} UAVs in a {limits.area_m / 1000:g} x "
-                f"{limits.area_m / 1000:g} km airspace about "
-                f"{share:.1%} of them would find no spot clear of every origin and destination "
-                f"(more than {MAX_UNPLACED_SHARE:.0%}); use fewer UAVs or {kind}, or a larger area"
-            )
-
-
-def _stage_defaults(stage: str) -> tuple[dict, dict]:
-    """(limits fields, scenario fields) of a stage preset."""
-    if stage == "free":  # paper, Training: environment without obstacles
-        return {}, {}
-    if stage == "ppz":  # paper, Training: 3 obstacles and 3 PPZs (the transfer source task)
-        return (
-            {"max_static": 3, "max_ppz": 3},
-            {"n_static": 3, "n_ppz": 3},
-        )
-    if stage == "dense":  # paper, Training: 18 static, 2 dynamic obstacles and 3 PPZs
-        return (
-            {"max_static": 18, "max_dynamic": 2, "max_ppz": 3},
-            # 18 obstacles spread wider (+-300 m) so that they form a field, not a single wall.
-            {"n_static": 18, "n_dynamic": 2, "n_ppz": 3, "static_lateral_m": 300.0},
-        )
-    if stage == "crossing":  # paper, Results scenario 1: one PPZ between origin and destination
-        return (
-            {"max_ppz": 1},
-            {"n_ppz": 1, "ppz_t_lo": 0.4, "ppz_t_hi": 0.6, "ppz_lateral_m": 500.0},
-        )
-    if stage == "swarm":  # paper, Results scenario 2: N UAVs, no PPZs, origins 900 m apart
-        return {"max_uavs": 20}, {"n_uavs": 10}
-    if stage == "traffic":  # scenario 2 with obstacles: where the capacity sweep's policy trains
-        return (
-            {"max_uavs": 10, "max_static": 9, "max_dynamic": 1},
-            {"n_uavs": 10, "n_static": 9, "n_dynamic": 1},
-        )
-    raise ValueError(f"unknown stage {stage!r}; choose one of {', '.join(STAGES)}")
-
-
-def make_stage(
-    stage: str,
-    *,
-    reward: str = "dot",
-    limits_overrides: dict | None = None,
-    scenario_overrides: dict | None = None,
-) -> tuple[EnvLimits, EnvParams]:
-    """Build and validate the limits and params of a stage preset.
-
-    Args:
-        stage: one of ``STAGES``.
-        reward: ``"dot"`` (Eq. 7), ``"distance"`` (Eq. 6) or ``"progress"`` for the destination
-            term (``REWARD_KINDS``).
-        limits_overrides: fields of ``EnvLimits`` to change (e.g. ``{"max_uavs": 50}``).
-        scenario_overrides: fields of ``Scenario`` to change (e.g. ``{"n_uavs": 20}``).
-
-    Raises:
-        ValueError: unknown stage or reward, or an invalid or unplaceable configuration.
-    """
-    if reward not in REWARD_KINDS:
-        raise ValueError(f"unknown reward {reward!r}; choose one of {', '.join(REWARD_KINDS)}")
-    limit_fields, scenario_fields = _stage_defaults(stage)
-    limit_fields = {**limit_fields, **(limits_overrides or {})}
-    scenario_fields = {**scenario_fields, **(scenario_overrides or {})}
-    _reject_unknown("limits", limit_fields, EnvLimits)
-    _reject_unknown("scenario", scenario_fields, Scenario)
-    limits = EnvLimits(**limit_fields)
-    params = EnvParams(
-        scenario=Scenario(**scenario_fields),
-        # Positions are observed relative to the airspace's size, so that a policy trained in
-        # 10 km x 10 km sees values in its training range in a larger airspace too.
-        sensing=Sensing(position_scale_m=limits.area_m),
-        reward=RewardParams(kind=REWARD_KINDS[reward]),
-    )
-    validate(limits, params)
-    return limits, as_float32(params)
-
-
-def _reject_unknown(what: str, fields: dict, cls: type) -> None:
-    known = {f.name for f in dataclasses.fields(cls)}
-    unknown = sorted(set(fields) - known)
-    if unknown:
-        raise ValueError(f"unknown {what} field(s) {unknown}; known: {sorted(known)}")
 
 
 def as_float32(params: EnvParams) -> EnvParams:

@@ -14,8 +14,8 @@ import time
 
 import jax
 
+from jaxuam.airspace.stages import STAGES, make_stage
 from jaxuam.cli import HelpFormatter
-from jaxuam.config import STAGES, make_stage
 from jaxuam.control import REGISTRY, controller_names, make_controller
 from jaxuam.rollout import make_rollout
 from jaxuam.tally import tally_flown

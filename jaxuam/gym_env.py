@@ -48,8 +48,9 @@ except ImportError as exc:  # pragma: no cover - exercised only without the extr
 
 from jaxuam.airspace.env import AirspaceEnv
 from jaxuam.airspace.sensing import world_action
+from jaxuam.airspace.stages import make_stage
 from jaxuam.airspace.state import STATUS_NAMES, AirspaceState
-from jaxuam.config import ACTION_SIZE, EnvLimits, EnvParams, make_stage
+from jaxuam.config import ACTION_SIZE, EnvLimits, EnvParams
 
 ENV_ID = "jaxuam/Airspace-v0"
 """The gymnasium id under which ``JaxUamEnv`` is registered."""

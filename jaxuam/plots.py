@@ -13,6 +13,7 @@ import numpy as np  # noqa: E402
 
 from jaxuam.control import REGISTRY  # noqa: E402
 from jaxuam.runio import atomic_write_bytes  # noqa: E402
+from jaxuam.tally import FIGURE_METRICS  # noqa: E402
 
 TRAINING_FIGURES = ("training_curves.png", "reward_comparison.png")
 """The figures a training run writes (``plot_training``)."""
@@ -22,18 +23,9 @@ SWEEP_FIGURES = ("fig08_crossing_distances.png", "fig09_crossing_speed_accel.png
                  "fig13_swarm_time_series.png")
 """The paper's Figures 8-13, written by every sweep."""
 
-DENSITY_METRICS = (
-    ("success", "UAV success rate", "success"),
-    ("collision", "UAV collision rate", "collision"),
-    ("los_per_flight_hour", "losses of separation per flight hour", "los_per_hour"),
-    ("conflicts_per_flight_hour", "conflicts per flight hour", "conflicts_per_hour"),
-    ("ipr", "intrusion prevention rate (conflicts - LoS) / conflicts", "ipr"),
-    ("dep", "domino effect parameter (vs straight flight)", "dep"),
-    ("los_severity_mean", "mean LoS severity (1 - closest / 150 m)", "los_severity"),
-    ("path_efficiency", "path efficiency (arrivals)", "path_efficiency"),
-    ("time_efficiency", "time efficiency (arrivals)", "time_efficiency"),
-)
-"""(cell-row key, axis label, file stem) of every metric drawn against traffic density."""
+DENSITY_METRICS = tuple((m.key, m.label, m.stem) for m in FIGURE_METRICS)
+"""(cell-row key, axis label, file stem) of every metric drawn against traffic density
+(``jaxuam.tally.METRICS``)."""
 
 METRIC_FIGURES = tuple(f"density_{stem}.png" for _, _, stem in DENSITY_METRICS)
 """The air-traffic figures a sweep writes: one metric against density each (``plot_metric``)."""

@@ -52,7 +52,7 @@ Step rules, as implemented below (``U`` UAV slots, ``dt`` the step):
    the move).
 7. *Observation* after the step, in the layout ``limits.obs_layout``: ``OBS_LAYOUTS`` maps each
    layout name to a function that builds one UAV's row from its position, velocity, destination
-   and the sensing of step 5 (the names are those of ``jaxuam.airspace.sensing.OBS_LAYOUTS``; an
+   and the sensing of step 5 (the names are those of ``jaxuam.layouts.OBS_LAYOUTS``; an
    unknown name raises ``ValueError``); the row length is the observation width. ABSENT UAV slots
    read zeros. The paper layout ``"paper"``: ``[(dest - pos) / position_scale,
    e_obstacle * closeness, e_ppz * closeness, vel / max_speed]``. The radar layout ``"radar"``
@@ -642,8 +642,20 @@ def radar_encoder(k_obstacles: int, k_ppz: int) -> Encoder:
     return encode
 
 
-OBS_LAYOUTS: dict[str, Encoder] = {"paper": _encode_paper, "radar": radar_encoder(8, 3)}
-"""Observation encoders by layout name: the same names as ``jaxuam.airspace.sensing.OBS_LAYOUTS``."""
+OBS_LAYOUTS: dict[str, Encoder] = {}
+"""Observation encoders by layout name: the same names as ``jaxuam.layouts.OBS_LAYOUTS``."""
+
+
+def register_encoder(name: str, encode: Encoder) -> Encoder:
+    """Rule 7: the plain encoder of the layout registered as ``name`` in ``jaxuam.layouts``."""
+    if name in OBS_LAYOUTS and OBS_LAYOUTS[name] is not encode:
+        raise ValueError(f"an encoder for layout {name!r} is already registered")
+    OBS_LAYOUTS[name] = encode
+    return encode
+
+
+register_encoder("paper", _encode_paper)
+register_encoder("radar", radar_encoder(8, 3))
 
 
 def _encoder(limits: Any) -> Encoder:

@@ -34,7 +34,6 @@ from jaxuam.airspace.state import AirspaceState
 from jaxuam.config import EnvLimits, EnvParams
 from jaxuam.control.base import Controller, bind_limits
 from jaxuam.separation import PairLog, empty_pairs, pair_step
-from jaxuam.speed import slowdown
 
 INIT_BATCH = 64
 """Airspaces reset at once (bounds the memory of the reset: placement checks 136 candidates per
@@ -44,34 +43,10 @@ route graph about 1 MB per airspace of 50 zones while it is built)."""
 REPORT_EVERY_STEPS = 25
 """A running rollout reports its step to ``report`` this often."""
 
-STEPS_PER_FLIGHT_ESTIMATE = 250
-"""Loop steps a UAV flight takes on average, for time estimates (trips of 4-13 km at up to
-70 m/s, and some hovering until the 800-step time-out)."""
-
-JAX_BASE_BYTES = 1.5 * 2**30
-"""Memory of JAX and the compiler beside the arrays, for memory estimates."""
-
-PAIR_CHECKS_PER_S = 2.0e7
-"""UAV-entity checks per second per CPU device on the reference machine (``jaxuam.speed``), for
-time estimates: one UAV-step costs about ``UAVs + static + dynamic + PPZs + 8`` of them. Calibrated
-on the sweeps of N = 1..20 and 1..64 with every controller (estimates 169 s and 2081 s against
-190 s and 1926 s run)."""
-
-
-def estimate(limits: EnvLimits, n_airspaces: float, at_once: float, work: float | None = None,
-             ) -> tuple[float, float]:
-    """(bytes of memory, seconds) to fly ``n_airspaces`` airspaces, ``at_once`` of them per step.
-
-    Memory: every airspace's state and log, the pairwise temporaries of ``at_once`` airspaces'
-    step, and ``JAX_BASE_BYTES`` for JAX and the compiler. ``work``: the UAV-entity checks of one step
-    summed over the airspaces (default: every airspace full, ``max_uavs`` UAVs). Seconds of flying
-    on this machine as loaded now (``jaxuam.speed.slowdown``), compilation not included.
-    """
-    u, k = limits.max_uavs, limits.max_uavs + limits.max_static + limits.max_dynamic + limits.max_ppz
-    per_airspace = 4 * (24 * u + 8 * k) + 6 * u * u  # the pair log: 2 bools and a float
-    need = n_airspaces * per_airspace + at_once * 48 * u * k + JAX_BASE_BYTES
-    work = n_airspaces * u * (k + 8) if work is None else work
-    return need, slowdown() * work * STEPS_PER_FLIGHT_ESTIMATE / PAIR_CHECKS_PER_S
+COMPACT_FACTORS = (2, 8)
+"""The compaction of the sweep and the in-loop evaluation: a batch shrinks to 1/2, then 1/8 of its
+airspaces once its live ones fit. More stages compile more copies of the step; these two pay for
+themselves."""
 
 
 @struct.dataclass

@@ -234,8 +234,8 @@ def load_policy_dir(run_dir: Path, obs_layout: str | None = None) -> Policy:
     layout (or size) other than ``obs_layout``'s (when given).
     """
     from jaxuam.agents.networks import PolicyNet, short_repr
-    from jaxuam.airspace.sensing import OBS_LAYOUTS
     from jaxuam.config import ACTION_SIZE
+    from jaxuam.layouts import OBS_LAYOUTS
 
     run_dir = Path(run_dir)
     if not run_dir.is_dir():

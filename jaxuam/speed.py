@@ -1,7 +1,7 @@
 """How fast this machine runs JAX now, measured in about a second, for the time estimates.
 
-Every time constant of the estimates (``rollout.PAIR_CHECKS_PER_S``, ``training.driver.UAV_STEP_S``
-and ``UPDATE_FLOP_RATE``, the compile times) was measured on the reference machine: the project's
+Every time constant of the estimates (``jaxuam.sizing``: ``PAIR_CHECKS_PER_S``, ``UAV_STEP_S``,
+``UPDATE_FLOP_RATE``, the compile times) was measured on the reference machine: the project's
 2-core x86_64 machine, quiet. ``slowdown()`` times a short fixed jitted workload of the kinds a
 step runs (small matmuls, elementwise maths, a top-k) on one CPU device and divides the median by
 ``REFERENCE_PROBE_S``, its time there: 2.0 means this machine, as loaded now, runs about half as

@@ -1,10 +1,14 @@
 """The one tally of how flights ended: outcome rates with 95% intervals, safety and efficiency.
 
 Evaluation, the demo and every cell of the capacity sweep count through ``tally``, from the
-per-airspace arrays of ``outcome_arrays`` (numpy, airspaces first).
+per-airspace arrays of ``outcome_arrays`` (numpy, airspaces first). ``METRICS`` is the table of
+every number it gives (what it is over, its interval, its figure); the sweep's statistics, its
+figures, the training metrics and the in-loop evaluation (``ended``, inside ``jit``) read it.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import jax
 import jax.numpy as jnp
@@ -15,8 +19,76 @@ from jaxuam.rollout import Flown
 from jaxuam.separation import total_severity
 from jaxuam.stats import poisson_interval, wilson_interval
 
-OUTCOMES = tuple(STATUS_NAMES[c] for c in (ARRIVED, COLLIDED, ENTERED_PPZ, EXITED, TIMED_OUT))
+
+@dataclass(frozen=True)
+class Metric:
+    """One number of a tally row (and a column of the sweep's ``cells.csv``).
+
+    Attributes:
+        key: its name in the row. A rate is ``{rate, ci95, count}`` (the CSV's ``key``,
+            ``key_lo``, ``key_hi``); a Poisson rate has its interval beside it as ``key_ci95``.
+        of: what it is counted over or averaged over.
+        interval: ``"wilson"`` (a share's 95% interval), ``"poisson"`` (a count per exposure)
+            or ``""`` (none).
+        status: for the share of flights that ended one way, that end status (else ``None``).
+        label: the axis label of its figure against traffic density (``""``: no figure).
+        stem: the file stem of that figure (``density_<stem>.png``).
+    """
+
+    key: str
+    of: str
+    interval: str = ""
+    status: int | None = None
+    label: str = ""
+    stem: str = ""
+
+
+METRICS = (
+    Metric("episodes", "airspaces"),
+    Metric("uav_flights", "UAV flights"),
+    Metric("success", "UAV flights", "wilson", ARRIVED, "UAV success rate", "success"),
+    Metric("collision", "UAV flights", "wilson", COLLIDED, "UAV collision rate", "collision"),
+    Metric("collision_uav", "UAV flights", "wilson"),
+    Metric("collision_obstacle", "UAV flights", "wilson"),
+    Metric("ppz_entry", "UAV flights", "wilson", ENTERED_PPZ),
+    Metric("exit", "UAV flights", "wilson", EXITED),
+    Metric("timeout", "UAV flights", "wilson", TIMED_OUT),
+    Metric("all_arrived", "airspaces", "wilson"),
+    Metric("flight_hours", "UAV flights"),
+    Metric("conflicts", "UAV pairs"),
+    Metric("los_events", "UAV pairs"),
+    Metric("conflicts_per_flight_hour", "flight hours", "poisson", None,
+           "conflicts per flight hour", "conflicts_per_hour"),
+    Metric("los_per_flight_hour", "flight hours", "poisson", None,
+           "losses of separation per flight hour", "los_per_hour"),
+    Metric("ipr", "conflicts", "wilson", None,
+           "intrusion prevention rate (conflicts - LoS) / conflicts", "ipr"),
+    Metric("dep", "the baseline's conflicts (added per sweep cell, ``sweep.stats``)", "", None,
+           "domino effect parameter (vs straight flight)", "dep"),
+    Metric("los_severity_mean", "LoS events", "", None, "mean LoS severity (1 - closest / 150 m)",
+           "los_severity"),
+    Metric("los_severity_max", "LoS events"),
+    Metric("path_efficiency", "arrivals", "", None, "path efficiency (arrivals)", "path_efficiency"),
+    Metric("time_efficiency", "arrivals", "", None, "time efficiency (arrivals)", "time_efficiency"),
+    Metric("mean_flight_time_s", "arrivals"),
+    Metric("mean_return", "UAV flights (when the returns are given)"),
+)
+"""Every number a tally row holds, in its order; the figures against density read it too."""
+
+OUTCOME_METRICS = tuple(m for m in METRICS if m.status is not None)
+"""The share of flights that ended each way: ``success``, ``collision``, ``ppz_entry``, ..."""
+
+OUTCOMES = tuple(STATUS_NAMES[m.status] for m in OUTCOME_METRICS)
 """How a UAV flight can end: ``arrived``, ``collided``, ``entered_ppz``, ``exited``, ``timed_out``."""
+
+FIGURE_METRICS = tuple(m for m in METRICS if m.stem)
+"""The metrics drawn against traffic density, one figure each."""
+
+
+def ended(status: jax.Array, key: str) -> jax.Array:
+    """Where a flight ended as the outcome metric ``key`` counts (numpy or jax, inside ``jit``)."""
+    return status == next(m.status for m in OUTCOME_METRICS if m.key == key)
+
 
 EFFICIENCY_DIGITS = 4
 """Decimals of the reported path efficiency: XLA may compile a program's float arithmetic
@@ -42,6 +114,10 @@ def outcome_arrays(flown: Flown) -> dict[str, jax.Array]:
                los_severity_sum=total_severity(log.pairs), los_severity_max=log.pairs.severity_max)
     return out
 
+
+TALLY_FIELDS = ("status", "collided_uav", "collided_obstacle", "flight_steps", "flown_m", "origin",
+                "dest", "conflicts", "los_events", "los_severity_sum", "los_severity_max")
+"""The ``outcome_arrays`` that ``tally`` reads (``episode_return`` too, when given)."""
 
 PER_UAV_OUTCOMES = ("status", "origin", "dest", "flown_m", "flight_steps", "collided_uav",
                     "collided_obstacle", "episode_return")
@@ -126,7 +202,7 @@ def tally(out: dict[str, np.ndarray], physics) -> dict:
     status = np.asarray(out["status"])
     present = status != ABSENT
     flights = int(present.sum())
-    arrived, collided = status == ARRIVED, status == COLLIDED
+    arrived, collided = ended(status, "success"), ended(status, "collision")
     hit_uav = collided & np.asarray(out["collided_uav"])
     steps = np.asarray(out["flight_steps"])
     flight_h = float(steps[present].sum()) * dt_s / 3600.0
@@ -136,13 +212,9 @@ def tally(out: dict[str, np.ndarray], physics) -> dict:
     ftime = steps[arrived] * dt_s
     row = {
         "episodes": len(status), "uav_flights": flights,
-        "success": rate(arrived.sum(), flights),
-        "collision": rate(collided.sum(), flights),
+        **{m.key: rate(ended(status, m.key).sum(), flights) for m in OUTCOME_METRICS},
         "collision_uav": rate(hit_uav.sum(), flights),
         "collision_obstacle": rate((collided & ~hit_uav).sum(), flights),
-        "ppz_entry": rate((status == ENTERED_PPZ).sum(), flights),
-        "exit": rate((status == EXITED).sum(), flights),
-        "timeout": rate((status == TIMED_OUT).sum(), flights),
         "all_arrived": rate(np.all(arrived | ~present, axis=1).sum(), len(status)),
         "flight_hours": flight_h,
         **_separation(out, flight_h),
@@ -154,7 +226,21 @@ def tally(out: dict[str, np.ndarray], physics) -> dict:
     }
     if "episode_return" in out:
         row["mean_return"] = _mean(np.asarray(out["episode_return"])[present])
-    return row
+    return in_table_order(row)
+
+
+def in_table_order(row: dict) -> dict:
+    """``row`` with its keys in ``METRICS`` order, a Poisson interval after its rate."""
+    out = {}
+    for m in METRICS:
+        if m.key in row:
+            out[m.key] = row[m.key]
+            if m.interval == "poisson":
+                out[f"{m.key}_ci95"] = row[f"{m.key}_ci95"]
+    unknown = set(row) - set(out)
+    if unknown:
+        raise KeyError(f"tally keys not in METRICS: {sorted(unknown)}")
+    return out
 
 
 def tally_flown(flown: Flown, params) -> dict:
@@ -165,5 +251,4 @@ def tally_flown(flown: Flown, params) -> dict:
 
 def outcome_counts(row: dict) -> dict[str, int]:
     """The five outcome counts of a ``tally`` row, by ``OUTCOMES`` name."""
-    keys = ("success", "collision", "ppz_entry", "exit", "timeout")
-    return {name: row[k]["count"] for name, k in zip(OUTCOMES, keys, strict=True)}
+    return {STATUS_NAMES[m.status]: row[m.key]["count"] for m in OUTCOME_METRICS}

@@ -26,7 +26,8 @@ import numpy as np
 import pytest
 
 from jaxuam.airspace import ABSENT, FLYING, AirspaceEnv, AirspaceState
-from jaxuam.config import EnvLimits, EnvParams, as_float32, make_stage
+from jaxuam.airspace.stages import make_stage
+from jaxuam.config import EnvLimits, EnvParams, as_float32
 
 G = 9.80665
 MAX_ACCEL = 0.3 * G

@@ -11,8 +11,9 @@ import pytest
 from conftest import make_state
 
 from jaxuam.airspace.env import AirspaceEnv
+from jaxuam.airspace.stages import make_stage
 from jaxuam.airspace.state import ARRIVED, COLLIDED
-from jaxuam.config import EnvLimits, make_stage
+from jaxuam.config import EnvLimits
 from jaxuam.control import REGISTRY, Stateless, controller_names, make_controller
 from jaxuam.control.base import bind_limits
 from jaxuam.rollout import make_rollout

@@ -27,7 +27,9 @@ from conftest import (
 )
 
 from jaxuam.airspace import ABSENT, ARRIVED, FLYING, TIMED_OUT, AirspaceEnv, AutoResetEnv
-from jaxuam.config import EnvLimits, make_stage, validate
+from jaxuam.airspace.stages import make_stage
+from jaxuam.airspace.validation import validate
+from jaxuam.config import EnvLimits
 
 C = (5000.0, 5000.0)
 

@@ -10,7 +10,8 @@ from jaxuam.agents.networks import Actor, Critic, NetSpec, PolicyNet, standardiz
 from jaxuam.agents.normalizer import init_stats, update_stats
 from jaxuam.agents.nstep import init_window, push
 from jaxuam.agents.replay import Transition
-from jaxuam.airspace.sensing import OBS_LAYOUTS, radar_layout
+from jaxuam.airspace.radar import radar_layout
+from jaxuam.layouts import OBS_LAYOUTS
 
 GAMMA = 0.9
 

@@ -8,27 +8,27 @@ import numpy as np
 import pytest
 from conftest import quiet, read_metrics, small_ddpg
 
+from jaxuam.airspace import stages
 from jaxuam.airspace.env import AirspaceEnv, AutoResetEnv
-from jaxuam.config import make_stage
+from jaxuam.airspace.stages import Cell, CellGroup, Mixture, Stage, make_stage
 from jaxuam.runio import load_policy_dir, read_json
 from jaxuam.training import mixture
 from jaxuam.training.config import TrainConfig
 from jaxuam.training.driver import build_groups, policy_net, train
 from jaxuam.training.inloop_eval import evaluate_greedy, make_eval_set
-from jaxuam.training.mixture import Cell, Group, Mixture
 
-TINY = Mixture(
+TINY = Stage("tiny", "a test mixture", train_steps=300, mixture=Mixture(
     groups=(
-        Group("solo", (Cell("free", 1.0), Cell("ppz", 3.0)), share=0.5),
-        Group("many", (Cell("swarm", 1.0, (("n_uavs", 3),), "swarm_n3"),), share=0.5),
+        CellGroup("solo", (Cell("free", 1.0), Cell("ppz", 3.0)), share=0.5),
+        CellGroup("many", (Cell("swarm", 1.0, (("n_uavs", 3),), "swarm_n3"),), share=0.5),
     ),
     eval_stages=("free", "ppz"),
-)
+))
 
 
 @pytest.fixture
 def tiny(monkeypatch):
-    monkeypatch.setitem(mixture.MIXTURES, "tiny", TINY)
+    monkeypatch.setitem(stages.STAGE_REGISTRY, "tiny", TINY)
     return "tiny"
 
 
@@ -55,8 +55,9 @@ def test_groups_hold_every_cell_and_split_the_airspaces(tiny, monkeypatch):
 
 
 def test_cells_that_differ_in_physics_are_refused(monkeypatch):
-    bad = Mixture((Group("g", (Cell("free"), Cell("ppz"))),), ("free",))
-    monkeypatch.setitem(mixture.MIXTURES, "bad", bad)
+    bad = Stage("bad", "cells that differ", train_steps=300,
+                mixture=Mixture((CellGroup("g", (Cell("free"), Cell("ppz"))),), ("free",)))
+    monkeypatch.setitem(stages.STAGE_REGISTRY, "bad", bad)
     real = mixture.make_stage
 
     def slower(stage, **kw):
@@ -91,7 +92,7 @@ def test_a_reset_draws_the_airspace_from_the_reset_params():
 @pytest.fixture(scope="module")
 def mixture_run(tmp_path_factory):
     mp = pytest.MonkeyPatch()
-    mp.setitem(mixture.MIXTURES, "tiny", TINY)
+    mp.setitem(stages.STAGE_REGISTRY, "tiny", TINY)
     out = tmp_path_factory.mktemp("mix")
     config = _config("tiny")
     summary = train(config, out, progress=False, log=quiet)

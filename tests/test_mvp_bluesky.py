@@ -13,7 +13,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxuam.config import make_stage
+from jaxuam.airspace.stages import make_stage
 from jaxuam.control.guidance import Intruders
 from jaxuam.control.mvp import (
     MVP_HEAD_ON_M,

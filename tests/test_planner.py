@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from jaxuam.airspace.env import AirspaceEnv
+from jaxuam.airspace.stages import make_stage
 from jaxuam.airspace.state import ARRIVED
-from jaxuam.config import make_stage
 from jaxuam.control import make_controller
 from jaxuam.control.planner import OVERSHOOT_M, Planner, corner_speed
 from jaxuam.control.routes import clear, graph, plan

@@ -9,7 +9,8 @@ from conftest import HAND_LIMIT_FIELDS, hand_params, make_state
 
 from jaxuam.airspace import radar
 from jaxuam.airspace.env import AirspaceEnv
-from jaxuam.airspace.sensing import RADAR_LAYOUT, radar_layout, world_action
+from jaxuam.airspace.radar import RADAR_LAYOUT, radar_layout
+from jaxuam.airspace.sensing import world_action
 from jaxuam.config import EnvLimits
 
 LIMITS = EnvLimits(**HAND_LIMIT_FIELDS, obs_layout="radar")

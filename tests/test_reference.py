@@ -40,7 +40,7 @@ from jaxuam import reference as ref
 from jaxuam.airspace import sensing
 from jaxuam.airspace import state as jstate
 from jaxuam.airspace.env import AirspaceEnv
-from jaxuam.config import STAGES, make_stage
+from jaxuam.airspace.stages import STAGES, make_stage
 from jaxuam.control.straight import straight
 
 MAX_STEPS = 800

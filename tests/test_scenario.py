@@ -14,8 +14,9 @@ import pytest
 from conftest import SINGLE_STAGES, compiled, keys, stage, to_np, trees_equal
 
 from jaxuam.airspace import ABSENT, FLYING
-from jaxuam.airspace.scenario import expected_unplaced, origin_grid
-from jaxuam.config import make_stage
+from jaxuam.airspace.scenario import origin_grid
+from jaxuam.airspace.stages import make_stage
+from jaxuam.airspace.validation import expected_unplaced
 
 N = 256
 # config id -> (stage, stage() keywords). "@native": the preset's own limits (other shapes).

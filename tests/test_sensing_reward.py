@@ -395,7 +395,7 @@ def test_two_layouts_live_in_one_process(monkeypatch):
     from jaxuam import reference
     from jaxuam.airspace import sensing
     from jaxuam.airspace.env import AirspaceEnv
-    from jaxuam.config import make_stage
+    from jaxuam.airspace.stages import make_stage
 
     jax_layout, plain = _no_ppz_layout()
     monkeypatch.setitem(sensing.OBS_LAYOUTS, "no_ppz", jax_layout)

@@ -27,6 +27,7 @@ from conftest import (
 
 import jaxuam.training.cli as cli
 import jaxuam.training.driver as driver
+from jaxuam.airspace.stages import get_stage
 from jaxuam.config import ACTION_SIZE
 from jaxuam.runio import POLICY_FORMAT
 from jaxuam.training import presets
@@ -89,7 +90,7 @@ def test_help_lists_every_option():
 def test_config_from_args():
     parse = cli.parser().parse_args
     cfg = cli.config_from_args(parse([]), "free")
-    assert cfg.steps == presets.STAGE_STEPS["free"] and cfg.preset == "default"
+    assert cfg.steps == get_stage("free").train_steps and cfg.preset == "default"
     assert cfg.ddpg == presets.PRESETS["default"] and cfg.ddpg.updates_per_step == 2
     assert cfg.obs_layout == "radar" and cfg.ddpg.twin_critics and cfg.ddpg.n_step == 3
     assert cfg.learning_starts == 2000 and cfg.chunk_steps == 250 and cfg.n_envs == 64
@@ -98,7 +99,7 @@ def test_config_from_args():
     paper = cli.config_from_args(parse(["--preset", "paper", "--steps", "100"]), "dense")
     assert paper.ddpg == presets.PRESETS["paper"] and paper.ddpg.updates_per_step == 1
     assert paper.steps == 100 and paper.chunk_steps == 100  # a chunk is never longer than the run
-    assert cli.config_from_args(parse([]), "dense").steps == presets.STAGE_STEPS["dense"]
+    assert cli.config_from_args(parse([]), "dense").steps == get_stage("dense").train_steps
     custom = cli.config_from_args(parse(["--updates-per-step", "2", "--seeds", "3", "--seed",
                                          "7", "--reward", "distance"]), "ppz")
     assert (custom.ddpg.updates_per_step, custom.seeds, custom.seed, custom.reward) == (
@@ -115,7 +116,7 @@ def test_ddpg_overrides_layout_and_evaluation_flags():
     assert (cfg.obs_layout, cfg.eval_every, cfg.eval_during) == ("radar", 0, 7)
     assert cli.config_from_args(parse(["--preset", "paper"]), "ppz").obs_layout == "paper"
     assert cli.config_from_args(parse(["--stage", "generalist"]), "generalist").steps == (
-        presets.STAGE_STEPS["generalist"])
+        get_stage("generalist").train_steps)
 
 
 @pytest.mark.parametrize(("value", "fragment"), [

@@ -31,9 +31,10 @@ import jaxuam.runio as runio
 import jaxuam.training.driver as driver
 from jaxuam.agents.networks import Actor, PolicyNet
 from jaxuam.agents.replay import init_buffer
+from jaxuam.airspace.stages import make_stage
 from jaxuam.airspace.state import ABSENT, ARRIVED
 from jaxuam.cli import InputError
-from jaxuam.config import ACTION_SIZE, make_stage
+from jaxuam.config import ACTION_SIZE
 from jaxuam.rollout import make_rollout
 from jaxuam.runio import RunError, load_checkpoint, load_policy, save_checkpoint, save_policy
 from jaxuam.tally import OUTCOMES

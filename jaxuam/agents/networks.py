@@ -24,6 +24,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxuam.layouts import get_layout
+
 FINAL_INIT_SCALE = 3e-3
 """The actor's final-layer weights are drawn from U(-3e-3, 3e-3) (DDPG, Lillicrap et al. 2016)."""
 
@@ -218,9 +220,7 @@ class PolicyNet:
     @property
     def spec(self) -> NetSpec:
         """How the network reads its layout."""
-        from jaxuam.airspace.sensing import OBS_LAYOUTS
-
-        return NetSpec.of(OBS_LAYOUTS[self.obs_layout])
+        return NetSpec.of(get_layout(self.obs_layout))
 
     def module(self) -> Actor:
         """The flax actor (its variables come in as the policy's weights)."""

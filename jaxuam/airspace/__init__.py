@@ -1,7 +1,12 @@
-"""The pure-JAX airspace simulator (see ``env.py`` for the API)."""
+"""The pure-JAX airspace simulator (see ``env.py`` for the API).
 
+Importing the package registers every observation layout (``jaxuam.layouts``) and every stage
+(``stages``): ``radar`` and ``sensing`` register theirs when imported.
+"""
+
+from jaxuam.airspace import radar, stages  # noqa: F401  (register the radar layout, the stages)
 from jaxuam.airspace.env import ActionSpace, AirspaceEnv, AutoResetEnv, ObsSpace
-from jaxuam.airspace.sensing import OBS_LAYOUTS, OBS_SLICES, SENTINEL, ObsLayout, observe
+from jaxuam.airspace.sensing import OBS_SLICES, SENTINEL, observe
 from jaxuam.airspace.state import (
     ABSENT,
     ARRIVED,
@@ -16,7 +21,7 @@ from jaxuam.airspace.state import (
 )
 
 __all__ = [
-    "ABSENT", "ARRIVED", "COLLIDED", "END_STATES", "ENTERED_PPZ", "EXITED", "FLYING", "OBS_LAYOUTS",
-    "OBS_SLICES", "SENTINEL", "STATUS_NAMES", "TIMED_OUT", "ActionSpace", "AirspaceEnv",
-    "AirspaceState", "AutoResetEnv", "ObsLayout", "ObsSpace", "observe",
+    "ABSENT", "ARRIVED", "COLLIDED", "END_STATES", "ENTERED_PPZ", "EXITED", "FLYING", "OBS_SLICES",
+    "SENTINEL", "STATUS_NAMES", "TIMED_OUT", "ActionSpace", "AirspaceEnv", "AirspaceState",
+    "AutoResetEnv", "ObsSpace", "observe",
 ]

@@ -2,7 +2,7 @@
 
 The paper's observation shows one obstacle and one PPZ, without velocities; its conclusion names "a
 more powerful radar" as future work. This is that radar, as the values of the ``"radar"`` layout
-(``jaxuam.airspace.sensing.RADAR_LAYOUT`` registers it; ``docs/design.md``, "Observation layouts").
+(``RADAR_LAYOUT`` at the end registers it; ``docs/design.md``, "Observation layouts").
 
 **Frame.** Every vector is turned into the UAV's *destination frame*: x along the unit vector from
 the UAV to its destination, y 90 degrees to its left (a UAV on its destination reads the world
@@ -35,6 +35,7 @@ import jax.numpy as jnp
 
 from jaxuam.airspace.geometry import unit
 from jaxuam.airspace.state import AirspaceState
+from jaxuam.layouts import ObsField, ObsLayout, SlotSet, register_layout
 
 OBSTACLE_VALUES = ("rel_x", "rel_y", "rel_vx", "rel_vy", "closeness", "is_uav", "present")
 """The values of one obstacle slot, in order."""
@@ -159,3 +160,35 @@ def encode_radar(state: AirspaceState, params, area_m: float, k_obstacles: int,
         _obstacle_slots(state, params, k_obstacles, c, s),
         _ppz_slots(state, params, k_ppz, c, s),
     ], axis=-1)
+
+
+def radar_layout(name: str, k_obstacles: int, k_ppz: int) -> ObsLayout:
+    """The radar layout with ``k_obstacles`` obstacle and ``k_ppz`` PPZ slots (this module)."""
+
+    def encode(state: AirspaceState, sensed, params, limits) -> jax.Array:
+        del sensed
+        return encode_radar(state, params, limits.area_m, k_obstacles, k_ppz)
+
+    w_o, w_p = OBSTACLE_SLOT_WIDTH, PPZ_SLOT_WIDTH
+    return ObsLayout(
+        name=name,
+        fields=(
+            ObsField("dest_dist", 1, "dest", "distance to the destination / position_scale_m"),
+            ObsField("vel", 2, 1.0, "own velocity / max_speed_mps, destination frame"),
+            ObsField("edge", 2, 1.0, "unit vector to the nearest border * its closeness"),
+            ObsField("obstacles", k_obstacles * w_o, 1.0,
+                     f"{k_obstacles} nearest obstacles or UAVs x (rel pos, rel vel, closeness, "
+                     "is_uav, present)"),
+            ObsField("ppzs", k_ppz * w_p, 1.0,
+                     f"{k_ppz} nearest PPZs x (rel centre pos, closeness, present)"),
+        ),
+        encode=encode,
+        sets=(SlotSet("obstacles", k_obstacles, OBSTACLE_VALUES),
+              SlotSet("ppzs", k_ppz, PPZ_VALUES)),
+        to_world=action_to_world,
+        action_frame="destination frame (x toward the destination, y to its left)",
+    )
+
+
+RADAR_LAYOUT = register_layout(radar_layout("radar", k_obstacles=8, k_ppz=3))
+"""The radar layout: 8 obstacle slots and 3 PPZ slots (73 values)."""

@@ -32,49 +32,6 @@ from jaxuam.airspace.state import ABSENT, FLYING, AirspaceState
 from jaxuam.config import EnvLimits, EnvParams
 
 
-def expected_unplaced(limits: EnvLimits, params: EnvParams) -> dict[str, float]:
-    """Expected share left out, per kind of entity, and of destinations drawn without spacing.
-
-    A model for the check before compiling, not the draw itself: the ``2 N`` endpoints (N the
-    largest UAV count) are taken as independent and uniform over the usable square of area
-    ``A``; a uniform candidate is clear when it is outside every endpoint's exclusion area
-    ``a`` (a disc of radius safety + clearance; a dynamic obstacle's swept stadium), so
-    ``P(clear) = (1 - a / A)^(2N)`` and an entity is left out when none of its
-    ``uniform_candidates`` is clear (the along-trip candidates, tried first, are ignored: the
-    model errs on the side of refusing). A destination goes unspaced when none of its candidates
-    is both ``min_trip_m`` from its origin (worst case: an origin at the centre) and
-    ``endpoint_spacing_m`` from the other endpoints.
-    """
-    sc, ph = params.scenario, params.physics
-    n = int(np.max(np.asarray(sc.n_uavs)))
-    area = limits.usable_m**2
-
-    def left_out(excluded_m2: float, candidates: int, also: float = 1.0) -> float:
-        p_clear = also * max(1.0 - excluded_m2 / area, 0.0) ** (2 * n)
-        return (1.0 - p_clear) ** candidates
-
-    clear = float(np.max(np.asarray(sc.endpoint_clearance_m)))
-    counts = {"static obstacles": sc.n_static, "dynamic obstacles": sc.n_dynamic, "PPZs": sc.n_ppz}
-    half = float(np.max(np.asarray(ph.dyn_half_path_m)))
-    radius = {"static obstacles": float(np.max(np.asarray(ph.obstacle_safety_m))) + clear,
-              "dynamic obstacles": float(np.max(np.asarray(ph.obstacle_safety_m))) + clear,
-              "PPZs": float(np.max(np.asarray(ph.ppz_safety_m))) + clear}
-    out = {}
-    for kind, count in counts.items():
-        if int(np.max(np.asarray(count))) > 0:
-            r = radius[kind]
-            swept = 4.0 * half * r if kind == "dynamic obstacles" else 0.0
-            out[kind] = left_out(np.pi * r * r + swept, limits.uniform_candidates)
-    if n > 1:
-        trip = float(np.max(np.asarray(sc.min_trip_m)))
-        far = max(1.0 - np.pi * trip * trip / area, 0.0)
-        spacing = float(np.max(np.asarray(sc.endpoint_spacing_m)))
-        out["destinations"] = left_out(np.pi * spacing * spacing,
-                                       limits.destination_candidates + limits.spacing_candidates,
-                                       also=far)
-    return out
-
-
 def origin_grid(limits: EnvLimits) -> tuple[np.ndarray, float]:
     """Cell centres (K, 2) of the origin grid in metres, and the cell side in metres (static)."""
     k = max(limits.origin_grid_per_axis, 1)

@@ -1,8 +1,9 @@
-"""What each UAV senses: the nearest obstacle and PPZ, and the observation layouts built from it.
+"""What each UAV senses: the nearest obstacle and PPZ; the paper's observation layout built from it.
 
-A layout (``ObsLayout``) is chosen by the static ``EnvLimits.obs_layout`` and registered in
-``OBS_LAYOUTS``; it names its fields, their widths and bounds, and encodes the observation. To add
-one, write its ``encode`` here, register it, and add the same layout to ``jaxuam.reference``.
+``sense`` finds every UAV's nearest obstacle and PPZ and encodes the observation in the layout the
+static ``EnvLimits.obs_layout`` names (``jaxuam.layouts``: the layout type and its registry). A
+layout is registered in the file of its encoder: the paper's here, the radar's in
+``jaxuam.airspace.radar``; the plain reference model registers its own encoder for the same name.
 
 The paper's layout ``"paper"`` (the same for every stage, so any policy transfers to any stage;
 paper Eq. 3 and the obstacle environment of Training):
@@ -21,18 +22,13 @@ entity takes as it recedes out of range, so the observation is continuous when o
 
 from __future__ import annotations
 
-import math
-from collections.abc import Callable
-from dataclasses import dataclass
-
 import jax
 import jax.numpy as jnp
-import numpy as np
 from flax import struct
 
-from jaxuam.airspace import radar
 from jaxuam.airspace.geometry import unit
 from jaxuam.airspace.state import AirspaceState
+from jaxuam.layouts import OBS_LAYOUTS, ObsField, ObsLayout, register_layout
 
 SENTINEL = (0.0, 0.0)
 """Value of the obstacle / PPZ slots of the paper layout when nothing is present or in range."""
@@ -126,124 +122,6 @@ def observe(state: AirspaceState, params, limits) -> jax.Array:
     return sense(state, params, limits).obs
 
 
-# ---------------------------------------------------------------------------------------------
-# Observation layouts
-# ---------------------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class ObsField:
-    """One named group of observation values: ``width`` values, each in ``[-bound, bound]``.
-
-    ``bound`` is a number, or ``"dest"``: the destination-vector bound that depends on the
-    airspace size (``ObsLayout.bounds``).
-    """
-
-    name: str
-    width: int
-    bound: float | str
-    meaning: str
-
-
-@dataclass(frozen=True)
-class SlotSet:
-    """A field made of ``slots`` interchangeable slots, each holding the named ``values``.
-
-    The value ``"present"`` is the slot's 1 / 0 presence flag (the mask of empty slots); a
-    permutation-invariant network reads the field as a set (``jaxuam.agents.networks``).
-    """
-
-    field: str
-    slots: int
-    values: tuple[str, ...]
-
-    @property
-    def width(self) -> int:
-        """Values per slot."""
-        return len(self.values)
-
-    @property
-    def present(self) -> int:
-        """Index of the presence flag inside a slot."""
-        return self.values.index("present")
-
-
-@dataclass(frozen=True)
-class ObsLayout:
-    """An observation layout: its fields in order and the function that encodes them.
-
-    ``encode(state, sensed, params, limits) -> (U, size)`` runs inside ``jit``; ``sense`` zeroes
-    absent UAVs' rows afterwards. ``sets`` names the fields that are sets of slots.
-    ``to_world(state, action) -> action`` turns a policy's (U, 2) action from the frame its
-    observation is in (``action_frame``, in words) into the world frame the environment steps in
-    (identity for a world-frame layout): a policy that sees the world turned must steer in the
-    same turned frame.
-    """
-
-    name: str
-    fields: tuple[ObsField, ...]
-    encode: Callable[[AirspaceState, Sensed, object, object], jax.Array]
-    sets: tuple[SlotSet, ...] = ()
-    to_world: Callable[[AirspaceState, jax.Array], jax.Array] = lambda state, action: action
-    action_frame: str = "world frame"
-
-    @property
-    def size(self) -> int:
-        """Values per UAV."""
-        return sum(f.width for f in self.fields)
-
-    @property
-    def slices(self) -> dict[str, slice]:
-        """Where each field sits in the observation vector."""
-        out, start = {}, 0
-        for f in self.fields:
-            out[f.name] = slice(start, start + f.width)
-            start += f.width
-        return out
-
-    @property
-    def names(self) -> tuple[str, ...]:
-        """One name per value: ``dest_x``, ``dest_y``; ``dest_dist``; ``obstacles0_rel_x``, ...
-
-        A field of one value is its name, of two ``_x`` / ``_y``, a set ``<field><slot>_<value>``,
-        anything else ``<field>_<i>``.
-        """
-        sets = {s.field: s for s in self.sets}
-        out: list[str] = []
-        for f in self.fields:
-            if f.name in sets:
-                ss = sets[f.name]
-                out += [f"{f.name}{k}_{v}" for k in range(ss.slots) for v in ss.values]
-            elif f.width == 1:
-                out.append(f.name)
-            else:
-                suffixes = ("x", "y") if f.width == 2 else tuple(str(i) for i in range(f.width))
-                out += [f"{f.name}_{s}" for s in suffixes]
-        return tuple(out)
-
-    def bounds(self, area_m: float, params) -> tuple[np.ndarray, np.ndarray]:
-        """(low, high) float32 bounds of every value, for ``area_m`` and ``params``.
-
-        The destination vector ``(dest - pos) / position_scale_m``: the destination lies inside
-        ``[0, area_m]^2``, a flying UAV too except on the step that ends it by exiting, which moves
-        it at most ``max_speed_mps * dt_s`` past the border (the trapezoidal step moves
-        ``(|v| + |v'|) / 2 * dt``), so ``|d_f| <= sqrt(2) (area_m + v_max dt) / scale``, a bound
-        on the norm and hence on each component.
-        """
-        ph, se = params.physics, params.sensing
-        reach_m = area_m + float(ph.max_speed_mps) * float(ph.dt_s)
-        dest_bound = math.sqrt(2.0) * reach_m / float(se.position_scale_m)
-        high = np.concatenate([
-            np.full(f.width, dest_bound if f.bound == "dest" else f.bound, np.float32)
-            for f in self.fields
-        ])
-        return -high, high
-
-    def describe(self) -> list[str]:
-        """One line per field (``policy.json`` records it)."""
-        return [f"{f.name} ({f.width}): {f.meaning}" for f in self.fields]
-
-
 def _encode_paper(state: AirspaceState, sensed: Sensed, params, limits) -> jax.Array:
     """The paper's 8 values: ``[d_f / scale, e_O c_O, e_PPZ c_PPZ, v / v_max]``."""
     del limits
@@ -259,7 +137,7 @@ def _encode_paper(state: AirspaceState, sensed: Sensed, params, limits) -> jax.A
     )
 
 
-PAPER_LAYOUT = ObsLayout(
+PAPER_LAYOUT = register_layout(ObsLayout(
     name="paper",
     fields=(
         ObsField("dest", 2, "dest", "d_f / position_scale_m, vector to the destination"),
@@ -268,43 +146,8 @@ PAPER_LAYOUT = ObsLayout(
         ObsField("vel", 2, 1.0, "v / max_speed_mps"),
     ),
     encode=_encode_paper,
-)
-
-
-
-def radar_layout(name: str, k_obstacles: int, k_ppz: int) -> ObsLayout:
-    """The radar layout with ``k_obstacles`` obstacle and ``k_ppz`` PPZ slots (``airspace.radar``)."""
-
-    def encode(state: AirspaceState, sensed: Sensed, params, limits) -> jax.Array:
-        del sensed
-        return radar.encode_radar(state, params, limits.area_m, k_obstacles, k_ppz)
-
-    w_o, w_p = radar.OBSTACLE_SLOT_WIDTH, radar.PPZ_SLOT_WIDTH
-    return ObsLayout(
-        name=name,
-        fields=(
-            ObsField("dest_dist", 1, "dest", "distance to the destination / position_scale_m"),
-            ObsField("vel", 2, 1.0, "own velocity / max_speed_mps, destination frame"),
-            ObsField("edge", 2, 1.0, "unit vector to the nearest border * its closeness"),
-            ObsField("obstacles", k_obstacles * w_o, 1.0,
-                     f"{k_obstacles} nearest obstacles or UAVs x (rel pos, rel vel, closeness, "
-                     "is_uav, present)"),
-            ObsField("ppzs", k_ppz * w_p, 1.0,
-                     f"{k_ppz} nearest PPZs x (rel centre pos, closeness, present)"),
-        ),
-        encode=encode,
-        sets=(SlotSet("obstacles", k_obstacles, radar.OBSTACLE_VALUES),
-              SlotSet("ppzs", k_ppz, radar.PPZ_VALUES)),
-        to_world=radar.action_to_world,
-        action_frame="destination frame (x toward the destination, y to its left)",
-    )
-
-
-RADAR_LAYOUT = radar_layout("radar", k_obstacles=8, k_ppz=3)
-"""The radar layout: 8 obstacle slots and 3 PPZ slots (73 values)."""
-
-OBS_LAYOUTS: dict[str, ObsLayout] = {PAPER_LAYOUT.name: PAPER_LAYOUT, RADAR_LAYOUT.name: RADAR_LAYOUT}
-"""Every observation layout by name; ``EnvLimits.obs_layout`` picks one."""
+))
+"""The paper's layout (module docstring)."""
 
 
 def world_action(obs_layout: str, state: AirspaceState, action: jax.Array) -> jax.Array:

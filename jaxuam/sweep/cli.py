@@ -280,7 +280,7 @@ def write_figures(spec: SweepSpec, rows: list[dict], out: Path, policies: dict, 
     import jax
 
     from jaxuam import plots
-    from jaxuam.config import make_stage
+    from jaxuam.airspace.stages import make_stage
     from jaxuam.control import make_controller
     from jaxuam.trajectory import record_episode
 

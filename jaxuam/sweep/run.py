@@ -30,14 +30,10 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from jaxuam.config import EnvParams
 from jaxuam.control import Controller, make_controller
 from jaxuam.distributed import gather, global_array
-from jaxuam.rollout import fly, reset_airspaces
+from jaxuam.rollout import COMPACT_FACTORS, fly, reset_airspaces
 from jaxuam.sweep.batch import Batch, Group, build_batch
 from jaxuam.sweep.spec import SweepSpec, base_params, split_controller
 from jaxuam.tally import outcome_arrays, pad_uavs
-
-COMPACT_FACTORS = (2, 8)
-"""A controller slice shrinks to 1/2, then 1/8 of its airspaces once its live ones fit
-(``jaxuam.rollout``). More stages compile more copies of the step; these two pay for themselves."""
 
 Progress = Callable[[int, int, int, int], None]
 """``progress(device, slice, step, flying)``, called from inside the loops."""

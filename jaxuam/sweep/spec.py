@@ -10,11 +10,12 @@ import math
 import re
 from dataclasses import dataclass
 
+from jaxuam import sizing
+from jaxuam.airspace.stages import make_stage
+from jaxuam.airspace.validation import validate
 from jaxuam.cli import check_seed
-from jaxuam.config import EnvLimits, EnvParams, make_stage, validate
+from jaxuam.config import EnvLimits, EnvParams
 from jaxuam.control import REGISTRY, controller_names
-from jaxuam.rollout import JAX_BASE_BYTES
-from jaxuam.rollout import estimate as rollout_estimate
 
 DEFAULT_NS = "1..20"
 DEFAULT_STATIC = "0,15,30"
@@ -250,26 +251,18 @@ def check_spec(spec: SweepSpec) -> None:
             )
 
 
-HELD_COPIES = 2
-"""Copies of every airspace's state and log a sweep holds at its peak (the shared reset, the
-flying slice's carry and the results). The sweep of N = 1..64 peaked at about 6.8 GB RSS; one
-copy was estimated at 4.7 GiB in all."""
-
-
 def estimate(spec: SweepSpec, n_devices: int) -> tuple[float, float]:
-    """(bytes of memory, seconds) the sweep will take, estimated from its shapes.
+    """(bytes of memory, seconds) the sweep will take (``jaxuam.sizing.sweep``).
 
-    Per UAV class (``jaxuam.rollout.estimate``): a padded UAV slot costs as much as a flying UAV.
-    Every class's airspaces are held at once, ``HELD_COPIES`` times; the slices run one after the
-    other, so the step temporaries are those of the largest slice's share of a device.
+    Per UAV class: a padded UAV slot costs as much as a flying UAV; the class's airspaces are
+    shared among the controllers' slices, which fly one after the other on every device.
     """
-    need, seconds, temporaries = 0.0, 0.0, 0.0
+    classes = []
     for u in spec.uav_classes:
         cells = [(d, n) for _, d, n in spec.cells() if spec.uav_class(n) == u]
         n_airspaces = len(cells) * spec.episodes
         at_once = n_airspaces / max(len(spec.controllers), 1) / n_devices
-        work = sum(spec.episodes * u * (u + d.static + d.dynamic + d.ppz + 8) for d, n in cells)
-        held, s = rollout_estimate(spec.class_limits(u), n_airspaces, 0, work)
-        need, seconds = need + HELD_COPIES * (held - JAX_BASE_BYTES), seconds + s
-        temporaries = max(temporaries, rollout_estimate(spec.class_limits(u), 0, at_once, 0)[0])
-    return need + temporaries, seconds / n_devices
+        work = sum(spec.episodes * sizing.step_checks(u, u + d.static + d.dynamic + d.ppz)
+                   for d, n in cells)
+        classes.append((spec.class_limits(u), n_airspaces, at_once, work))
+    return sizing.sweep(classes, n_devices)

@@ -9,14 +9,11 @@ import numpy as np
 from jaxuam.config import LOS_SEPARATION_M
 from jaxuam.sweep.batch import Batch
 from jaxuam.sweep.spec import SweepSpec, base_params
-from jaxuam.tally import tally
+from jaxuam.tally import TALLY_FIELDS, tally
 
 BASELINE = "straight"
 """The controller whose conflicts are the "without resolution" of the domino effect parameter."""
 
-CELL_FIELDS = ("status", "collided_uav", "collided_obstacle", "flight_steps", "flown_m", "origin",
-               "dest", "conflicts", "los_events", "los_severity_sum", "los_severity_max")
-"""The per-airspace outcomes a cell's tally reads."""
 
 
 def cell_stats(spec: SweepSpec, batch: Batch, out: dict[str, np.ndarray]) -> list[dict]:
@@ -28,7 +25,7 @@ def cell_stats(spec: SweepSpec, batch: Batch, out: dict[str, np.ndarray]) -> lis
         # add in the same order on any number of devices.
         sel = np.flatnonzero((batch.cell == ci) & batch.valid)
         sel = sel[np.argsort(batch.episode[sel], kind="stable")]
-        counted = tally({k: out[k][sel] for k in CELL_FIELDS}, physics)
+        counted = tally({k: out[k][sel] for k in TALLY_FIELDS}, physics)
         placed = out["placed"][sel]
         rows.append({
             "controller": ctrl, "density": dens.label, "n_static": dens.static,

@@ -13,12 +13,12 @@ from pathlib import Path
 
 from jaxuam import cli, distributed
 from jaxuam.agents.ddpg import DDPGConfig
-from jaxuam.airspace.sensing import OBS_LAYOUTS
-from jaxuam.config import PAPER_REWARDS, REWARD_KINDS, STAGES
+from jaxuam.airspace.stages import STAGE_REGISTRY, stage_names
+from jaxuam.config import PAPER_REWARDS, REWARD_KINDS
+from jaxuam.layouts import OBS_LAYOUTS
 from jaxuam.training.config import TrainConfig
 from jaxuam.training.driver import RunStatus
-from jaxuam.training.mixture import MIXTURES
-from jaxuam.training.presets import PRESET_LAYOUTS, PRESETS, STAGE_STEPS, TRAIN_STAGES
+from jaxuam.training.presets import PRESET_LAYOUTS, PRESETS
 
 PROG = cli.prog_name("train.py")
 
@@ -26,13 +26,14 @@ PROG = cli.prog_name("train.py")
 def parser() -> argparse.ArgumentParser:
     """The command-line interface; defaults come from ``TrainConfig`` and the presets."""
     d = TrainConfig()
-    budgets = ", ".join(f"{k} {v:,}" for k, v in STAGE_STEPS.items())
+    budgets = ", ".join(f"{s.name} {s.train_steps:,}" for s in STAGE_REGISTRY.values() if s.trainable)
     p = argparse.ArgumentParser(
         prog=PROG, formatter_class=cli.HelpFormatter,
         description="Train (or evaluate) a DDPG pilot in the jaxuam airspace simulator.",
     )
-    p.add_argument("--stage", default=d.stage, help="stage to train on: " + ", ".join(TRAIN_STAGES)
-                   + "; --evaluate also takes " + ", ".join(s for s in STAGES if s not in TRAIN_STAGES))
+    p.add_argument("--stage", default=d.stage, help="stage to train on: "
+                   + ", ".join(stage_names(trainable=True)) + "; --evaluate also takes "
+                   + ", ".join(stage_names(trainable=False, mixture=False)))
     p.add_argument("--reward", default=d.reward, choices=list(REWARD_KINDS),
                    help="destination term of the reward: dot product (Eq. 7), distance (Eq. 6) or "
                         "progress (distance gained per longest step; beyond the paper)")
@@ -93,12 +94,12 @@ def add_run_flags(p: argparse.ArgumentParser, d: TrainConfig) -> None:
 
 def check_args(args: argparse.Namespace) -> None:
     """Refuse malformed arguments (``InputError``) before anything is built."""
-    known = (*STAGES, *MIXTURES)
-    if args.stage not in known:
-        raise cli.InputError(f"unknown stage {args.stage!r}; choose one of {', '.join(known)}")
-    if args.evaluate and args.stage not in STAGES:
-        raise cli.InputError(f"--evaluate flies one stage ({', '.join(STAGES)}), not the mixture "
-                             f"{args.stage!r}")
+    if args.stage not in STAGE_REGISTRY:
+        raise cli.InputError(f"unknown stage {args.stage!r}; choose one of "
+                             f"{', '.join(STAGE_REGISTRY)}")
+    if args.evaluate and STAGE_REGISTRY[args.stage].mixture is not None:
+        raise cli.InputError(f"--evaluate flies one stage ({', '.join(stage_names(mixture=False))}), "
+                             f"not the mixture {args.stage!r}")
     if args.eval_every < 0:
         raise cli.InputError("--eval-every must be >= 0")
     if args.max_minutes is not None and not args.max_minutes > 0:
@@ -241,10 +242,11 @@ def run_resume(args: argparse.Namespace, session: Session) -> int:
 def training_stages(args: argparse.Namespace) -> list[str]:
     """The stages ``args`` train, one after another; ``InputError`` for one that cannot train."""
     stages = args.curriculum.split(",") if args.curriculum else [args.stage]
+    trainable = stage_names(trainable=True)
     for s in stages:
-        if s not in TRAIN_STAGES:
+        if s not in trainable:
             raise cli.InputError(f"cannot train on stage {s!r}; training stages are "
-                                 f"{', '.join(TRAIN_STAGES)}")
+                                 f"{', '.join(trainable)}")
     return stages
 
 

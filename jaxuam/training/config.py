@@ -6,8 +6,10 @@ import dataclasses
 from dataclasses import dataclass, field
 
 from jaxuam.agents.ddpg import DDPGConfig
+from jaxuam.airspace.stages import get_stage, stage_names
 from jaxuam.config import REWARD_KINDS
-from jaxuam.training.presets import PRESET_LAYOUTS, PRESETS, STAGE_STEPS, TRAIN_STAGES
+from jaxuam.layouts import get_layout
+from jaxuam.training.presets import PRESET_LAYOUTS, PRESETS
 
 
 @dataclass(frozen=True)
@@ -15,7 +17,8 @@ class TrainConfig:
     """One training run (all static). Its defaults are ``train.py``'s.
 
     Attributes:
-        stage: stage preset or mixture to train on (``presets.TRAIN_STAGES``).
+        stage: stage preset or mixture to train on (a trainable stage of
+            ``jaxuam.airspace.stages``).
         reward: destination term, "dot" (Eq. 7), "distance" (Eq. 6) or "progress"
             (``jaxuam.config.REWARD_KINDS``).
         preset: "default" or "paper" (the learner's hyper-parameters, ``PRESETS``).
@@ -25,7 +28,7 @@ class TrainConfig:
         learning_starts: transitions in the buffer before updates begin.
         seeds: seeds trained at once (lanes); ``seed`` is the first.
         eval_episodes: greedy evaluation episodes per seed at the end (per stage of a mixture).
-        obs_layout: observation layout (``jaxuam.airspace.sensing.OBS_LAYOUTS``; from ``preset``
+        obs_layout: observation layout (``jaxuam.layouts.OBS_LAYOUTS``; from ``preset``
             unless given, ``presets.PRESET_LAYOUTS``).
         eval_every: chunks between two evaluations inside the training program (0: none); the
             best-scoring policy is kept beside the last (``training.inloop_eval``).
@@ -40,7 +43,7 @@ class TrainConfig:
     reward: str = "dot"
     preset: str = "default"
     n_envs: int = 64
-    steps: int = STAGE_STEPS["free"]
+    steps: int = get_stage("free").train_steps
     chunk_steps: int = 250
     learning_starts: int = 2_000
     seeds: int = 1
@@ -53,10 +56,8 @@ class TrainConfig:
     ddpg: DDPGConfig = field(default_factory=lambda: PRESETS["default"])
 
     def __post_init__(self) -> None:
-        from jaxuam.training.mixture import MIXTURES
-
-        stages = TRAIN_STAGES + tuple(m for m in MIXTURES if m not in TRAIN_STAGES)
-        choices = {"stage": stages, "reward": tuple(REWARD_KINDS), "preset": tuple(PRESETS)}
+        choices = {"stage": stage_names(trainable=True), "reward": tuple(REWARD_KINDS),
+                   "preset": tuple(PRESETS)}
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:
                 raise ValueError(f"{name} must be one of {', '.join(allowed)}, got "
@@ -68,23 +69,23 @@ class TrainConfig:
         value = self.checkpoint_every_s
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not value >= 0:
             raise ValueError(f"checkpoint_every_s must be a number >= 0, got {value!r}")
-        from jaxuam.airspace.sensing import OBS_LAYOUTS
-
-        if self.obs_layout not in OBS_LAYOUTS:
-            raise ValueError(f"obs_layout must be one of {', '.join(OBS_LAYOUTS)}, got "
-                             f"{self.obs_layout!r}")
+        get_layout(self.obs_layout)
         _check_int("seed", self.seed, 0)
         if not isinstance(self.ddpg, DDPGConfig):
             raise ValueError(f"ddpg must be a DDPGConfig, got {type(self.ddpg).__name__}")
 
     @staticmethod
     def for_stage(stage: str, steps: int | None = None, **fields) -> TrainConfig:
-        """A config for ``stage`` with its default budget (``STAGE_STEPS``) unless ``steps``.
+        """A config for ``stage`` with its default budget (``Stage.train_steps``) unless ``steps``.
 
         ``preset`` picks ``ddpg`` and ``obs_layout`` unless given; a chunk is never longer than
-        the run.
+        the run. ``ValueError`` for a stage that is not trainable.
         """
-        steps = STAGE_STEPS.get(stage, 1) if steps is None else steps
+        preset_stage = get_stage(stage)
+        if not preset_stage.trainable:
+            raise ValueError(f"stage {stage!r} is for evaluation only; training stages are "
+                             f"{', '.join(stage_names(trainable=True))}")
+        steps = preset_stage.train_steps if steps is None else steps
         preset = fields.get("preset", TrainConfig.preset)
         fields.setdefault("ddpg", PRESETS.get(preset, PRESETS["default"]))
         if fields.get("obs_layout") is None:

@@ -17,9 +17,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxuam import sizing
 from jaxuam.agents.ddpg import DDPG, AgentState
 from jaxuam.agents.networks import NetSpec, PolicyNet
-from jaxuam.airspace.sensing import OBS_LAYOUTS
 from jaxuam.cli import (
     INCOMPLETE,
     MEMORY_SHARE,
@@ -42,7 +42,6 @@ from jaxuam.runio import (
     write_csv,
     write_json,
 )
-from jaxuam.speed import slowdown
 from jaxuam.tally import OUTCOMES
 from jaxuam.training.config import TrainConfig
 from jaxuam.training.evaluate import estimate as evaluate_estimate
@@ -59,24 +58,6 @@ RUN_FILES = ("config.json", "metrics.csv", "checkpoint.msgpack", "policy.msgpack
              f"{LAST_POLICY_DIR}/policy.msgpack", f"{LAST_POLICY_DIR}/policy.json",
              "eval.json", *TRAINING_FIGURES)
 """The files a training run writes."""
-
-UAV_STEP_S = 40e-6
-"""Seconds per UAV-step of training per entity it checks against (about 1 + others / 10), for
-time estimates; measured on the free stage (``benchmarks/bench_train.py``, reference machine:
-``jaxuam.speed``)."""
-
-UPDATE_FLOP_RATE = 4.7e10
-"""FLOP/s of a scanned DDPG update on the reference machine (``benchmarks/bench_train.py``)."""
-
-SETUP_S_PER_GROUP = 10.0
-"""Seconds of a training command before its first chunk runs, per group of airspaces
-(``training.mixture``), compilation of the chunk apart: imports, building the groups, compiling
-and running the first state. Reference machine: ``train.py --stage free`` and ``--stage ppz``
-(one group) 10.5 s and 10.8 s, ``--stage generalist`` (two) 22 s."""
-
-CHUNK_COMPILE_S_PER_GROUP = 22.0
-"""Seconds to compile the training chunk, per group of airspaces it steps: its first chunk's
-time less a later one's. Reference machine: free 18 s, ppz 23 s, generalist 53 s (two groups)."""
 
 
 class TrainingDivergedError(RuntimeError):
@@ -98,50 +79,16 @@ class RunStatus:
     n_chunks: int = 0
 
 
-def buffer_bytes(config: TrainConfig, n_lanes: int, obs_size: int) -> int:
-    """Memory of the replay buffers of all lanes (float32 transitions), bytes."""
-    per_transition = 4 * (2 * obs_size + ACTION_SIZE + 2)
-    return config.ddpg.buffer_size * per_transition * n_lanes
-
-
-def update_macs(config: TrainConfig, obs_size: int) -> float:
-    """Multiply-adds of one forward pass of actor and critics for one transition (approximate).
-
-    The set encoder adds its two layers per slot.
-    """
-    d = config.ddpg
-    widths = (obs_size, *d.hidden)
-    layers = sum(a * b for a, b in zip(widths[:-1], widths[1:], strict=True))
-    spec = NetSpec.of(OBS_LAYOUTS[config.obs_layout])
-    f = d.encoder_features
-    encoder = sum(k * (w * f + f * f) for _, k, w, _ in spec.sets)
-    return (1 + d.n_critics) * (layers + encoder) + d.hidden[-1] * (ACTION_SIZE + 1)
-
-
 def estimate(config: TrainConfig, groups: tuple[BuiltGroup, ...],
              n_lanes: int) -> tuple[float, float]:
-    """(bytes of memory, seconds) a run will take, estimated from its shapes.
+    """(bytes of memory, seconds) a run will take, from its shapes (``jaxuam.sizing.training``).
 
-    Seconds on this machine as loaded now (``jaxuam.speed.slowdown``): set-up, compilation,
-    training and the final evaluation.
+    Seconds on this machine as loaded now: set-up, compilation, training and the final evaluation.
     """
-    obs_size = groups[0].limits.obs_size
-    env_bytes, step_s = 0.0, 0.0
-    for g in groups:
-        lim = g.limits
-        u, k = lim.max_uavs, lim.max_uavs + lim.max_static + lim.max_dynamic + lim.max_ppz
-        env_bytes += n_lanes * g.n_envs * u * (k * 48 + 8 * obs_size)
-        step_s += g.n_envs * u * UAV_STEP_S * (1 + k / 10)
-    eval_bytes, eval_s = 0.0, 0.0
-    for stage in mixture_of(config.stage).eval_stages:
-        b, t = evaluate_estimate(stage, config.eval_episodes, runs=n_lanes)
-        eval_bytes, eval_s = max(eval_bytes, b), eval_s + t
-    need = buffer_bytes(config, n_lanes, obs_size) + env_bytes + eval_bytes
-    d = config.ddpg
-    update_s = 10 * d.batch_size * update_macs(config, obs_size) / UPDATE_FLOP_RATE
-    step_s += d.updates_per_step * update_s
-    before_s = (SETUP_S_PER_GROUP + CHUNK_COMPILE_S_PER_GROUP) * len(groups)
-    return need, slowdown() * (before_s + config.steps * n_lanes * step_s) + eval_s
+    evaluations = [evaluate_estimate(stage, config.eval_episodes, runs=n_lanes)
+                   for stage in mixture_of(config.stage).eval_stages]
+    return sizing.training(config.ddpg, policy_net(config).spec, config.steps,
+                           [(g.limits, g.n_envs) for g in groups], n_lanes, evaluations)
 
 
 @dataclass
@@ -478,7 +425,8 @@ def check_run_fits(config: TrainConfig, rewards: list[str], max_train_s: float |
     if max_train_s is not None:
         seconds = min(seconds, max_train_s + estimate(config.replace(steps=1), groups, n_lanes)[1])
     obs_size = groups[0].limits.obs_size
-    buffers, have = buffer_bytes(config, n_lanes, obs_size), available_memory_bytes()
+    buffers = sizing.replay_bytes(config.ddpg.buffer_size, obs_size, n_lanes)
+    have = available_memory_bytes()
     if buffers > MEMORY_SHARE * have:
         raise InputError(
             f"the replay buffers need {buffers / 2**30:.1f} GiB ({n_lanes} x "

@@ -11,12 +11,12 @@ from typing import Any
 
 import jax
 
+from jaxuam import sizing
 from jaxuam.agents.networks import PolicyNet
-from jaxuam.config import EnvLimits, EnvParams, make_stage
+from jaxuam.airspace.stages import make_stage
+from jaxuam.config import EnvLimits, EnvParams
 from jaxuam.control.policy import PolicyController
-from jaxuam.rollout import estimate as rollout_estimate
 from jaxuam.rollout import make_rollout
-from jaxuam.speed import slowdown
 from jaxuam.tally import OUTCOMES, outcome_counts, tally_flown
 
 
@@ -39,19 +39,9 @@ def fly_policy(actor_params: Any, net: PolicyNet, limits: EnvLimits, params: Env
     return tally_flown(rollout(keys, params, actor_params), params)
 
 
-EVAL_COMPILE_S = 4.0
-"""Seconds to compile the greedy evaluation of one stage on the reference machine
-(``jaxuam.speed``): ``train.py --stage free`` spends 5 s in its final evaluation of 1000 episodes."""
-
-
 def estimate(stage: str, episodes: int, runs: int = 1) -> tuple[float, float]:
-    """(bytes, seconds) of ``runs`` evaluations of one compiled program, compilation included.
-
-    Each flies ``episodes`` airspaces of ``stage`` at once; seconds on this machine as loaded now.
-    """
-    limits, _ = make_stage(stage)
-    need, fly_s = rollout_estimate(limits, episodes, episodes)
-    return need, slowdown() * EVAL_COMPILE_S + runs * fly_s
+    """(bytes, seconds) of ``runs`` evaluations of ``episodes`` airspaces of ``stage`` (sizing)."""
+    return sizing.evaluation(make_stage(stage)[0], episodes, runs)
 
 
 def evaluate(actor_params: Any, net: PolicyNet, stage: str, episodes: int = 1000,

@@ -16,17 +16,15 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxuam.agents.networks import PolicyNet
-from jaxuam.airspace.state import ABSENT, ARRIVED, COLLIDED
+from jaxuam.airspace.state import ABSENT
 from jaxuam.config import EnvLimits, EnvParams
 from jaxuam.control.policy import PolicyController
-from jaxuam.rollout import fly
+from jaxuam.rollout import COMPACT_FACTORS, fly
+from jaxuam.tally import ended
 from jaxuam.training.mixture import BuiltGroup
 
 EVAL_SEED_OFFSET = 20_000
 """The in-loop evaluation's episodes are drawn from seed ``config.seed + EVAL_SEED_OFFSET``."""
-
-COMPACT = (2, 8)
-"""Rollout compaction of the in-loop evaluation (``jaxuam.rollout``)."""
 
 
 @dataclass(frozen=True)
@@ -89,16 +87,16 @@ def evaluate_greedy(evals: EvalSet, policy: dict) -> dict:
     controller = PolicyController(evals.net)
     out, group_means, collided, flights = {}, [], 0.0, 0.0
     for g in evals.groups:
-        flown = fly(g.limits, controller, policy, g.keys, g.params, compact=COMPACT)
+        flown = fly(g.limits, controller, policy, g.keys, g.params, compact=COMPACT_FACTORS)
         status = flown.state.status
         active = jnp.sum(status != ABSENT, axis=1).astype(jnp.float32)
-        arrived = jnp.sum(status == ARRIVED, axis=1).astype(jnp.float32)
+        arrived = jnp.sum(ended(status, "success"), axis=1).astype(jnp.float32)
         seg = jnp.asarray(g.cell_of_episode)
         per_cell = (jax.ops.segment_sum(arrived, seg, len(g.cells))
                     / jnp.maximum(jax.ops.segment_sum(active, seg, len(g.cells)), 1.0))
         out.update({f"eval_{c}": per_cell[i] for i, c in enumerate(g.cells)})
         group_means.append(jnp.mean(per_cell))
-        collided += jnp.sum(status == COLLIDED).astype(jnp.float32)
+        collided += jnp.sum(ended(status, "collision")).astype(jnp.float32)
         flights += jnp.sum(active)
     return {"eval_score": jnp.mean(jnp.stack(group_means)),
             "eval_collided": collided / jnp.maximum(flights, 1.0), **out}

@@ -25,12 +25,13 @@ from jaxuam.airspace.env import AirspaceEnv, AutoResetEnv
 from jaxuam.airspace.sensing import world_action
 from jaxuam.airspace.state import AirspaceState
 from jaxuam.config import ACTION_SIZE
+from jaxuam.tally import OUTCOMES
 from jaxuam.training.config import TrainConfig
 from jaxuam.training.inloop_eval import EvalSet, evaluate_greedy
 from jaxuam.training.mixture import BuiltGroup, draw_rows, pick
 
 METRIC_KEYS = (
-    "episodes", "arrived", "collided", "entered_ppz", "exited", "timed_out", "return_sum",
+    "episodes", *OUTCOMES, "return_sum",
     "critic_loss", "actor_loss", "q_mean", "updates", "uav_steps",
 )
 """Per-chunk sums produced inside ``jit`` (losses and Q summed over updates)."""
@@ -83,7 +84,7 @@ def step_metrics(info: dict, ended: jax.Array, ep_return: jax.Array) -> dict:
     return {
         "episodes": f32(ended),
         "uav_steps": f32(info["flying"]),
-        **{k: f32(info[k]) for k in ("arrived", "collided", "entered_ppz", "exited", "timed_out")},
+        **{k: f32(info[k]) for k in OUTCOMES},
         "return_sum": jnp.sum(jnp.where(ended, ep_return, 0.0)),
     }
 

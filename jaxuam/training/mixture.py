@@ -1,88 +1,33 @@
 """What a training run's airspaces are: one stage, or a mixture of stages, UAV counts and densities.
 
-A mixture is a few *groups*; each group is a batch of airspaces with one set of static limits
-(a single-UAV group does not pay for 20 UAV slots) and a table of *cells*. Each cell is one kind
+The mixtures themselves are stages (``jaxuam.airspace.stages``); this module makes them concrete
+and draws their cells inside ``jit``. A mixture is a few *groups*; each group is a batch of
+airspaces with one set of static limits (a single-UAV group does not pay for 20 UAV slots) and a
+table of *cells*. Each cell is one kind
 of airspace (a stage preset with scenario overrides) with a weight; every time an airspace of the
 group resets it draws its next cell by the weights. All groups feed one replay buffer and one
 policy, so the observation layout is the same everywhere. A single stage is a mixture of one
 group of one cell (``mixture_of``).
-
-The ``generalist`` mixture trains the shipped pilot: the single-UAV stages, and self-play traffic
-(every UAV flies the same policy) at 4, 10 and 20 UAVs and four obstacle densities placed
-uniformly, the densest above the capacity sweep's densest (30 static, 4 dynamic).
 """
 
 from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxuam.config import EnvLimits, EnvParams, make_stage
-
-
-@dataclass(frozen=True)
-class Cell:
-    """One kind of airspace of a group: ``stage`` with ``scenario`` overrides, drawn by ``weight``."""
-
-    stage: str
-    weight: float = 1.0
-    scenario: tuple[tuple[str, Any], ...] = ()
-    label: str = ""
-
-    @property
-    def name(self) -> str:
-        """The cell's name in metrics (the label, or the stage)."""
-        return self.label or self.stage
-
-
-@dataclass(frozen=True)
-class Group:
-    """Airspaces that share static limits: ``share`` of the run's ``n_envs``, and their cells."""
-
-    name: str
-    cells: tuple[Cell, ...]
-    share: float = 1.0
-
-
-def _traffic(n: int, static: int, dynamic: int, weight: float) -> Cell:
-    return Cell("swarm", weight, (("n_uavs", n), ("n_static", static), ("n_dynamic", dynamic),
-                                  ("uniform_placement", 1)), f"traffic_n{n}_s{static}_d{dynamic}")
-
-
-@dataclass(frozen=True)
-class Mixture:
-    """A named training mixture: its groups, and the stages its final evaluation flies."""
-
-    groups: tuple[Group, ...]
-    eval_stages: tuple[str, ...]
-
-
-MIXTURES: dict[str, Mixture] = {
-    "generalist": Mixture(
-        groups=(
-            Group("solo", (Cell("free", 0.5), Cell("ppz", 1.5), Cell("dense", 1.5),
-                           Cell("crossing", 0.5)), share=0.75),
-            Group("traffic", tuple(
-                _traffic(n, s, d, 1.0) for n in (4, 10, 20)
-                for s, d in ((0, 0), (15, 2), (30, 4), (45, 6))
-            ) + (Cell("traffic", 1.0),), share=0.25),
-        ),
-        eval_stages=("free", "ppz", "dense", "crossing", "traffic"),
-    ),
-}
-"""Training mixtures by name (``train.py --stage <name>``)."""
+from jaxuam.airspace.stages import Cell, CellGroup, Mixture, get_stage, make_stage
+from jaxuam.config import EnvLimits, EnvParams
 
 
 @dataclass(frozen=True)
 class BuiltGroup:
     """A group made concrete: limits, its cells' params stacked (M rows), weights, env count."""
 
-    group: Group
+    group: CellGroup
     limits: EnvLimits
     table: EnvParams
     weights: tuple[float, ...]
@@ -95,10 +40,8 @@ class BuiltGroup:
 
 
 def mixture_of(stage: str) -> Mixture:
-    """The mixture ``stage`` names, or a mixture of that one stage (one group, one cell)."""
-    if stage in MIXTURES:
-        return MIXTURES[stage]
-    return Mixture((Group(stage, (Cell(stage),)),), (stage,))
+    """The mixture ``stage`` names, or a mixture of that one stage (``Stage.as_mixture``)."""
+    return get_stage(stage).as_mixture()
 
 
 def _union_limits(cells: tuple[Cell, ...], obs_layout: str) -> EnvLimits:
@@ -145,7 +88,7 @@ def build(stage: str, obs_layout: str, n_envs: int, reward: str = "dot") -> tupl
 def single_group(limits: EnvLimits, params: EnvParams, n_envs: int) -> BuiltGroup:
     """One group of one cell with the given limits and params (tests and custom stages)."""
     table = jax.tree_util.tree_map(lambda x: jnp.asarray(x)[None], params)
-    return BuiltGroup(Group("custom", (Cell("custom"),)), limits, table, (1.0,), n_envs)
+    return BuiltGroup(CellGroup("custom", (Cell("custom"),)), limits, table, (1.0,), n_envs)
 
 
 def pick(table: EnvParams, row: jax.Array) -> EnvParams:

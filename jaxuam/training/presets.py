@@ -1,4 +1,7 @@
-"""The learner presets and each stage's default training budget."""
+"""The learner presets: hyper-parameters and observation layout by name (``train.py --preset``).
+
+Each stage's default training budget is its ``Stage.train_steps`` (``jaxuam.airspace.stages``).
+"""
 
 from __future__ import annotations
 
@@ -24,12 +27,3 @@ PRESETS = {
 
 PRESET_LAYOUTS = {"paper": "paper", "default": "radar"}
 """The observation layout each preset trains with unless ``--obs-layout`` says otherwise."""
-
-STAGE_STEPS = {"free": 6_000, "ppz": 40_000, "dense": 60_000, "swarm": 10_000, "traffic": 10_000,
-               "generalist": 60_000}
-"""Default training budget per stage or mixture, parallel steps per seed (``--steps`` overrides)."""
-
-TRAIN_STAGES = tuple(STAGE_STEPS)
-"""Stages and mixtures ``train.py`` trains on. In ``swarm`` and ``traffic`` 10 UAVs share one
-policy; ``generalist`` is the mixture of ``jaxuam.training.mixture`` (the shipped pilot).
-(``crossing`` is for evaluation only, and a cell of the mixture.)"""

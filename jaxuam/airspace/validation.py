@@ -1,0 +1,219 @@
+"""Checks of a configuration in Python, before anything compiles: ``validate``.
+
+Every field's range, and whether the placement of ``jaxuam.airspace.scenario`` can honour the
+entity counts asked for (``expected_unplaced``, a model of that placement). Works on concrete,
+possibly batched, params; raises ``ValueError`` naming the field and its allowed range.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from jaxuam.config import REWARD_KINDS, EnvLimits, EnvParams
+
+MAX_UNPLACED_SHARE = 0.01
+"""A configuration in which more than this share of any kind of entity would be left out by
+placement (or of destinations drawn without the endpoint spacing) is refused before compiling
+(``expected_unplaced``): its entity counts would not hold."""
+
+
+def _check_int(name: str, value: object, lo: int, hi: int | None) -> None:
+    """Raise ``ValueError`` unless ``value`` is an integer in ``[lo, hi]`` (``hi=None``: no cap)."""
+    arr = np.asarray(value)
+    if arr.dtype.kind not in "iu" and not (
+        arr.dtype.kind == "f" and np.all(np.isfinite(arr)) and np.all(arr == np.round(arr))
+    ):
+        raise ValueError(f"{name} must be an integer, got {value!r}")
+    bad = arr < lo if hi is None else (arr < lo) | (arr > hi)
+    if np.any(bad):
+        allowed = f">= {lo}" if hi is None else f"in [{lo}, {hi}]"
+        raise ValueError(f"{name} must be {allowed}, got {value!r}")
+
+
+def _first_bad(value: object, bad: np.ndarray) -> str:
+    """The value to quote in an error: the scalar itself, or the first bad element of a batch."""
+    arr = np.asarray(value)
+    if arr.ndim == 0:
+        return repr(arr.item())
+    index = tuple(int(i) for i in np.argwhere(np.broadcast_to(bad, arr.shape))[0])
+    return f"{arr[index].item()!r} (at index {index} of a batch of shape {arr.shape})"
+
+
+def _float_array(name: str, value: object) -> np.ndarray:
+    try:
+        return np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"{name} must be a number, got {value!r}") from err
+
+
+def _check_finite(name: str, value: object) -> None:
+    """Raise ``ValueError`` unless every element of ``value`` is finite (not NaN, not +-inf)."""
+    bad = ~np.isfinite(_float_array(name, value))
+    if np.any(bad):
+        raise ValueError(f"{name} must be finite, got {_first_bad(value, bad)}")
+
+
+def _check_positive(name: str, value: object) -> None:
+    arr = _float_array(name, value)
+    bad = ~(np.isfinite(arr) & (arr > 0))
+    if np.any(bad):
+        raise ValueError(f"{name} must be a finite number > 0, got {_first_bad(value, bad)}")
+
+
+def _check_non_negative(name: str, value: object) -> None:
+    arr = _float_array(name, value)
+    bad = ~(np.isfinite(arr) & (arr >= 0))
+    if np.any(bad):
+        raise ValueError(f"{name} must be a finite number >= 0, got {_first_bad(value, bad)}")
+
+
+def _check_fraction_range(name: str, lo: object, hi: object) -> None:
+    lo_a, hi_a = _float_array(f"{name}_t_lo", lo), _float_array(f"{name}_t_hi", hi)
+    # Written as "not (all good)" so that a NaN fails instead of slipping through a comparison.
+    if not np.all((lo_a >= 0) & (hi_a <= 1) & (lo_a <= hi_a)):
+        raise ValueError(f"{name}_t_lo / {name}_t_hi must satisfy 0 <= lo <= hi <= 1, got {lo}, {hi}")
+
+
+_POSITIVE_FIELDS = {
+    "physics": (
+        "dt_s", "max_accel_mps2", "max_speed_mps", "arrival_radius_m", "obstacle_safety_m",
+        "ppz_safety_m", "dyn_speed_min_mps", "dyn_half_path_m",
+    ),
+    "scenario": ("min_trip_m",),
+    "sensing": ("obstacle_range_m", "ppz_range_m", "position_scale_m", "radar_range_m"),
+    "reward": (),
+}
+"""Float fields that must be > 0 (and finite)."""
+
+_NON_NEGATIVE_FIELDS = {
+    "scenario": ("endpoint_clearance_m", "endpoint_spacing_m", "static_lateral_m",
+                 "ppz_lateral_m"),
+}
+"""Float fields that must be >= 0 (and finite): clearances and lateral offsets."""
+
+
+def _float_field_names(obj: object) -> tuple[str, ...]:
+    """The fields of a params dataclass declared ``float`` (ints are checked by ``_check_int``)."""
+    return tuple(f.name for f in dataclasses.fields(obj) if f.type in ("float", float))
+
+
+def _check_float_fields(params: EnvParams) -> None:
+    """Every float field of every params group: finite, and > 0 or >= 0 where that is required."""
+    for group in ("physics", "scenario", "sensing", "reward"):
+        obj = getattr(params, group)
+        positive = _POSITIVE_FIELDS.get(group, ())
+        non_negative = _NON_NEGATIVE_FIELDS.get(group, ())
+        for name in _float_field_names(obj):
+            value = getattr(obj, name)
+            if name in positive:
+                _check_positive(name, value)
+            elif name in non_negative:
+                _check_non_negative(name, value)
+            else:
+                _check_finite(name, value)
+
+
+def validate(limits: EnvLimits, params: EnvParams) -> None:
+    """Check a configuration in Python, before anything compiles.
+
+    Works on concrete (possibly batched) params. Raises ``ValueError`` naming the field and its
+    allowed range: counts over the maxima, non-finite numbers (NaN or infinite, in any float
+    field), non-positive sizes, negative clearances or offsets, impossible placements.
+    """
+    sc, ph = params.scenario, params.physics
+    _check_int("n_uavs", sc.n_uavs, 1, limits.max_uavs)
+    _check_int("n_static", sc.n_static, 0, limits.max_static)
+    _check_int("n_dynamic", sc.n_dynamic, 0, limits.max_dynamic)
+    _check_int("n_ppz", sc.n_ppz, 0, limits.max_ppz)
+    _check_int("uniform_placement", sc.uniform_placement, 0, 1)
+    _check_int("max_steps", ph.max_steps, 1, None)
+    _check_int("reward kind", params.reward.kind, 0, len(REWARD_KINDS) - 1)
+    # From here on every float is finite, so the comparisons below cannot be fooled by a NaN.
+    _check_float_fields(params)
+    if np.any(np.asarray(ph.dyn_speed_max_mps) < np.asarray(ph.dyn_speed_min_mps)):
+        raise ValueError("dyn_speed_max_mps must be >= dyn_speed_min_mps")
+    # A dynamic obstacle turns back at most once per step (dynamics.move_dynamic).
+    min_half_path = np.asarray(ph.dyn_speed_max_mps) * np.asarray(ph.dt_s) / 2.0
+    if np.any(np.asarray(ph.dyn_half_path_m) < min_half_path):
+        raise ValueError(
+            f"dyn_half_path_m must be >= dyn_speed_max_mps * dt_s / 2 = {np.max(min_half_path):g} m "
+            f"(one turn-back per step), got {ph.dyn_half_path_m}"
+        )
+    for name in ("static", "dyn", "ppz"):
+        _check_fraction_range(name, getattr(sc, f"{name}_t_lo"), getattr(sc, f"{name}_t_hi"))
+    n_max = int(np.max(np.asarray(sc.n_uavs)))
+    if n_max > 1 and n_max > limits.origin_slots:
+        raise ValueError(
+            f"n_uavs={n_max} cannot be placed: origins {limits.origin_spacing_m:g} m apart fit "
+            f"{limits.origin_slots} UAVs in a {limits.area_m / 1000:g} x {limits.area_m / 1000:g} km "
+            f"airspace with a {limits.edge_margin_m:g} m edge margin; n_uavs must be in "
+            f"[1, {limits.origin_slots}] here (or enlarge area_m)"
+        )
+    _check_placeable(limits, params)
+    # The farthest corner of the usable square is at least usable * sqrt(2) / 2 from any point in
+    # it: that is the longest trip the destination draw can always honour.
+    longest_sure_trip = limits.usable_m * math.sqrt(2.0) / 2.0
+    if np.any(np.asarray(sc.min_trip_m) > longest_sure_trip):
+        raise ValueError(
+            f"min_trip_m must be in (0, {longest_sure_trip:.0f}] for a {limits.area_m:g} m airspace, "
+            f"got {sc.min_trip_m}"
+        )
+
+
+def _check_placeable(limits: EnvLimits, params: EnvParams) -> None:
+    """Refuse counts that placement could not honour (``MAX_UNPLACED_SHARE``)."""
+    n = int(np.max(np.asarray(params.scenario.n_uavs)))
+    for kind, share in expected_unplaced(limits, params).items():
+        if share > MAX_UNPLACED_SHARE:
+            raise ValueError(
+                f"{kind} cannot be placed as asked: with {n} UAVs in a {limits.area_m / 1000:g} x "
+                f"{limits.area_m / 1000:g} km airspace about "
+                f"{share:.1%} of them would find no spot clear of every origin and destination "
+                f"(more than {MAX_UNPLACED_SHARE:.0%}); use fewer UAVs or {kind}, or a larger area"
+            )
+
+
+def expected_unplaced(limits: EnvLimits, params: EnvParams) -> dict[str, float]:
+    """Expected share left out, per kind of entity, and of destinations drawn without spacing.
+
+    A model for the check before compiling, not the draw itself: the ``2 N`` endpoints (N the
+    largest UAV count) are taken as independent and uniform over the usable square of area
+    ``A``; a uniform candidate is clear when it is outside every endpoint's exclusion area
+    ``a`` (a disc of radius safety + clearance; a dynamic obstacle's swept stadium), so
+    ``P(clear) = (1 - a / A)^(2N)`` and an entity is left out when none of its
+    ``uniform_candidates`` is clear (the along-trip candidates, tried first, are ignored: the
+    model errs on the side of refusing). A destination goes unspaced when none of its candidates
+    is both ``min_trip_m`` from its origin (worst case: an origin at the centre) and
+    ``endpoint_spacing_m`` from the other endpoints.
+    """
+    sc, ph = params.scenario, params.physics
+    n = int(np.max(np.asarray(sc.n_uavs)))
+    area = limits.usable_m**2
+
+    def left_out(excluded_m2: float, candidates: int, also: float = 1.0) -> float:
+        p_clear = also * max(1.0 - excluded_m2 / area, 0.0) ** (2 * n)
+        return (1.0 - p_clear) ** candidates
+
+    clear = float(np.max(np.asarray(sc.endpoint_clearance_m)))
+    counts = {"static obstacles": sc.n_static, "dynamic obstacles": sc.n_dynamic, "PPZs": sc.n_ppz}
+    half = float(np.max(np.asarray(ph.dyn_half_path_m)))
+    radius = {"static obstacles": float(np.max(np.asarray(ph.obstacle_safety_m))) + clear,
+              "dynamic obstacles": float(np.max(np.asarray(ph.obstacle_safety_m))) + clear,
+              "PPZs": float(np.max(np.asarray(ph.ppz_safety_m))) + clear}
+    out = {}
+    for kind, count in counts.items():
+        if int(np.max(np.asarray(count))) > 0:
+            r = radius[kind]
+            swept = 4.0 * half * r if kind == "dynamic obstacles" else 0.0
+            out[kind] = left_out(np.pi * r * r + swept, limits.uniform_candidates)
+    if n > 1:
+        trip = float(np.max(np.asarray(sc.min_trip_m)))
+        far = max(1.0 - np.pi * trip * trip / area, 0.0)
+        spacing = float(np.max(np.asarray(sc.endpoint_spacing_m)))
+        out["destinations"] = left_out(np.pi * spacing * spacing,
+                                       limits.destination_candidates + limits.spacing_candidates,
+                                       also=far)
+    return out

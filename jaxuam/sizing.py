@@ -1,0 +1,144 @@
+"""What a command will cost before it runs: memory and seconds estimated from array shapes.
+
+The trainer, the evaluation and the capacity sweep describe their work as shapes (limits,
+airspace counts, network widths) and ask this module; every calibration constant is here, each
+with the measurement it comes from. Seconds are for the reference machine, scaled by how fast this
+one is as loaded now (``jaxuam.speed.slowdown``). ``benchmarks/bench_estimate.py`` compares an
+estimate with the run.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+from jaxuam.agents.ddpg import DDPGConfig
+from jaxuam.agents.networks import NetSpec
+from jaxuam.config import ACTION_SIZE, EnvLimits
+from jaxuam.speed import slowdown
+
+JAX_BASE_BYTES = 1.5 * 2**30
+"""Memory of JAX and the compiler beside the arrays, for memory estimates."""
+
+STEPS_PER_FLIGHT_ESTIMATE = 250
+"""Loop steps a UAV flight takes on average, for time estimates (trips of 4-13 km at up to
+70 m/s, and some hovering until the 800-step time-out)."""
+
+PAIR_CHECKS_PER_S = 2.0e7
+"""UAV-entity checks per second per CPU device on the reference machine, for time estimates of
+flying (``step_checks``). Calibrated on the sweeps of N = 1..20 and 1..64 with every controller
+(estimates 169 s and 2081 s against 190 s and 1926 s run)."""
+
+CHECKS_PER_UAV = 8
+"""UAV-entity checks of one UAV-step beside its entities: own dynamics, sensing and reward."""
+
+HELD_COPIES = 2
+"""Copies of every airspace's state and log a sweep holds at its peak (the shared reset, the
+flying slice's carry and the results). The sweep of N = 1..64 peaked at about 6.8 GB RSS; one
+copy was estimated at 4.7 GiB in all."""
+
+EVAL_COMPILE_S = 4.0
+"""Seconds to compile the greedy evaluation of one stage on the reference machine:
+``train.py --stage free`` spends 5 s in its final evaluation of 1000 episodes."""
+
+UAV_STEP_S = 40e-6
+"""Seconds per UAV-step of training per entity it checks against (about 1 + others / 10);
+measured on the free stage (``benchmarks/bench_train.py``)."""
+
+UPDATE_FLOP_RATE = 4.7e10
+"""FLOP/s of a scanned DDPG update on the reference machine (``benchmarks/bench_train.py``)."""
+
+SETUP_S_PER_GROUP = 10.0
+"""Seconds of a training command before its first chunk runs, per group of airspaces
+(``training.mixture``), compilation of the chunk apart: imports, building the groups, compiling
+and running the first state. Reference machine: ``train.py --stage free`` and ``--stage ppz``
+(one group) 10.5 s and 10.8 s, ``--stage generalist`` (two) 22 s."""
+
+CHUNK_COMPILE_S_PER_GROUP = 22.0
+"""Seconds to compile the training chunk, per group of airspaces it steps: its first chunk's
+time less a later one's. Reference machine: free 18 s, ppz 23 s, generalist 53 s (two groups)."""
+
+
+def entity_slots(limits: EnvLimits) -> int:
+    """Entity slots of one airspace a UAV is checked against: UAVs, obstacles and PPZs."""
+    return limits.max_uavs + limits.max_static + limits.max_dynamic + limits.max_ppz
+
+
+def step_checks(n_uavs: int, n_entities: int) -> int:
+    """UAV-entity checks of one step of an airspace of ``n_uavs`` UAVs among ``n_entities``."""
+    return n_uavs * (n_entities + CHECKS_PER_UAV)
+
+
+def flying(limits: EnvLimits, n_airspaces: float, at_once: float, work: float | None = None,
+           ) -> tuple[float, float]:
+    """(bytes, seconds) to fly ``n_airspaces`` airspaces, ``at_once`` of them per step.
+
+    Memory: every airspace's state and log, the pairwise temporaries of ``at_once`` airspaces'
+    step, and ``JAX_BASE_BYTES``. ``work``: the ``step_checks`` of one step summed over the
+    airspaces (default: every airspace full). Compilation is not included.
+    """
+    u, k = limits.max_uavs, entity_slots(limits)
+    per_airspace = 4 * (24 * u + 8 * k) + 6 * u * u  # the pair log: 2 bools and a float
+    need = n_airspaces * per_airspace + at_once * 48 * u * k + JAX_BASE_BYTES
+    work = n_airspaces * step_checks(u, k) if work is None else work
+    return need, slowdown() * work * STEPS_PER_FLIGHT_ESTIMATE / PAIR_CHECKS_PER_S
+
+
+def evaluation(limits: EnvLimits, episodes: int, runs: int = 1) -> tuple[float, float]:
+    """(bytes, seconds) of ``runs`` greedy evaluations of ``episodes`` airspaces each, compiled once."""
+    need, fly_s = flying(limits, episodes, episodes)
+    return need, slowdown() * EVAL_COMPILE_S + runs * fly_s
+
+
+def sweep(classes: Sequence[tuple[EnvLimits, int, float, float]], n_devices: int,
+          ) -> tuple[float, float]:
+    """(bytes, seconds) of a sweep whose UAV classes fly one after the other.
+
+    ``classes``: per UAV class, (its limits, its airspaces, airspaces per step of one device,
+    the ``step_checks`` of one step over its airspaces). Every class's airspaces are held at
+    once, ``HELD_COPIES`` times; the step temporaries are those of the largest class's step.
+    """
+    need, seconds, temporaries = 0.0, 0.0, 0.0
+    for limits, n_airspaces, at_once, work in classes:
+        held, s = flying(limits, n_airspaces, 0, work)
+        need, seconds = need + HELD_COPIES * (held - JAX_BASE_BYTES), seconds + s
+        temporaries = max(temporaries, flying(limits, 0, at_once, 0)[0])
+    return need + temporaries, seconds / n_devices
+
+
+def replay_bytes(buffer_size: int, obs_size: int, n_lanes: int) -> int:
+    """Memory of ``n_lanes`` replay buffers of float32 transitions, bytes."""
+    per_transition = 4 * (2 * obs_size + ACTION_SIZE + 2)
+    return buffer_size * per_transition * n_lanes
+
+
+def update_macs(ddpg: DDPGConfig, spec: NetSpec) -> float:
+    """Multiply-adds of one forward pass of actor and critics for one transition (approximate).
+
+    The set encoder adds its two layers per slot.
+    """
+    widths = (spec.size, *ddpg.hidden)
+    layers = sum(a * b for a, b in zip(widths[:-1], widths[1:], strict=True))
+    f = ddpg.encoder_features
+    encoder = sum(k * (w * f + f * f) for _, k, w, _ in spec.sets)
+    return (1 + ddpg.n_critics) * (layers + encoder) + ddpg.hidden[-1] * (ACTION_SIZE + 1)
+
+
+def training(ddpg: DDPGConfig, spec: NetSpec, steps: int, groups: Sequence[tuple[EnvLimits, int]],
+             n_lanes: int, evaluations: Sequence[tuple[float, float]]) -> tuple[float, float]:
+    """(bytes, seconds) of a training run: set-up, compilation, ``steps`` chunks' steps, evaluation.
+
+    ``groups``: (limits, airspaces per lane) of each group; ``evaluations``: the ``evaluation``
+    estimate of each stage the run evaluates at its end.
+    """
+    env_bytes, step_s = 0.0, 0.0
+    for limits, n_envs in groups:
+        u, k = limits.max_uavs, entity_slots(limits)
+        env_bytes += n_lanes * n_envs * u * (k * 48 + 8 * spec.size)
+        step_s += n_envs * u * UAV_STEP_S * (1 + k / 10)
+    eval_bytes = max((b for b, _ in evaluations), default=0.0)
+    eval_s = sum(t for _, t in evaluations)
+    need = replay_bytes(ddpg.buffer_size, spec.size, n_lanes) + env_bytes + eval_bytes
+    update_s = 10 * ddpg.batch_size * update_macs(ddpg, spec) / UPDATE_FLOP_RATE
+    step_s += ddpg.updates_per_step * update_s
+    before_s = (SETUP_S_PER_GROUP + CHUNK_COMPILE_S_PER_GROUP) * len(groups)
+    return need, slowdown() * (before_s + steps * n_lanes * step_s) + eval_s
