@@ -46,7 +46,7 @@ from jax.sharding import PartitionSpec as P  # noqa: E402
 
 from jaxuam import reference  # noqa: E402
 from jaxuam.airspace.env import AirspaceEnv  # noqa: E402
-from jaxuam.config import make_stage  # noqa: E402
+from jaxuam.airspace.stages import make_stage  # noqa: E402
 
 CASES = {  # stage -> (scenario overrides, batch sizes)
     "free": ({}, [256, 1024, 4096, 16384]),
