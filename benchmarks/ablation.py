@@ -20,7 +20,7 @@ import sys
 import time
 from pathlib import Path
 
-from jaxuam.cli import Progress
+from jaxuam.runtime.cli import Progress
 from jaxuam.training.config import TrainConfig
 from jaxuam.training.driver import lane_policies, policy_net, run_chunks, setup, start
 from jaxuam.training.evaluate import evaluate
@@ -54,7 +54,7 @@ STAGED = ("ppz", "dense", "traffic")
 def train_for(config: TrainConfig, budget_s: float, out: Path,
               init_from: Path | None = None) -> tuple[dict, float, int]:
     """Train ``config`` for ``budget_s`` seconds; (best policy, seconds used, parallel steps)."""
-    from jaxuam.cli import OutputFolder
+    from jaxuam.runtime.cli import OutputFolder
     from jaxuam.training.driver import RUN_FILES
 
     OutputFolder(out, RUN_FILES).claim(overwrite=True)

@@ -3,7 +3,8 @@
 Runs ``train.py ARGS`` (default: ``--stage free``, the default budget) in a subprocess, reads the
 ``estimated ...`` it announces before training, and measures its wall time from start to exit.
 ``--load K`` first starts K busy processes (one spinning core each) that stand in for a slower
-or shared machine; the estimate is calibrated at start-up (``jaxuam.speed``), so it should follow.
+or shared machine; the estimate is calibrated at start-up (``jaxuam.runtime.speed``), so it should
+follow.
 
     python benchmarks/bench_estimate.py                 # quiet machine
     python benchmarks/bench_estimate.py --load 2        # both cores shared with a busy process

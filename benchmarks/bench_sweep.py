@@ -24,7 +24,7 @@ import statistics
 import sys
 import time
 
-from jaxuam.hostdevices import set_cpu_devices
+from jaxuam.runtime.hostdevices import set_cpu_devices
 
 set_cpu_devices()
 
@@ -35,7 +35,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from bench_train import matmul_peak  # noqa: E402
 
 from jaxuam.control import controller_names  # noqa: E402
-from jaxuam.runio import load_policy_dir  # noqa: E402
+from jaxuam.runtime.runio import load_policy_dir  # noqa: E402
 from jaxuam.sweep import spec as sweep_spec  # noqa: E402
 from jaxuam.sweep.batch import build_batch  # noqa: E402
 from jaxuam.sweep.cli import PRETRAINED_DIR  # noqa: E402

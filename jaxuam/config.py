@@ -39,8 +39,9 @@ LOS_SEPARATION_M = 150.0
 near-mid-air-collision volume of manned aviation; three times the 50 m collision distance)."""
 
 CONFLICT_LOOKAHEAD_S = 30.0
-"""Conflict look-ahead, seconds (``jaxuam.separation``): two UAVs closing head-on at 2 x 70 m/s
-cover 4.2 km in it, five braking distances; BlueSky's 300 s is sized for airliners at 5 NM."""
+"""Conflict look-ahead, seconds (``jaxuam.evaluation.separation``): two UAVs closing head-on at
+2 x 70 m/s cover 4.2 km in it, five braking distances; BlueSky's 300 s is sized for airliners at
+5 NM."""
 
 REWARD_KINDS = {"dot": 0, "distance": 1, "progress": 2}
 """Destination term of the reward: the dot-product term (Eq. 7), the distance term (Eq. 6) or the

@@ -15,10 +15,10 @@ import time
 import jax
 
 from jaxuam.airspace.stages import STAGES, make_stage
-from jaxuam.cli import HelpFormatter
 from jaxuam.control import REGISTRY, controller_names, make_controller
-from jaxuam.rollout import make_rollout
-from jaxuam.tally import tally_flown
+from jaxuam.evaluation.rollout import make_rollout
+from jaxuam.evaluation.tally import tally_flown
+from jaxuam.runtime.cli import HelpFormatter
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -12,8 +12,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from jaxuam.control import REGISTRY  # noqa: E402
-from jaxuam.runio import atomic_write_bytes  # noqa: E402
-from jaxuam.tally import FIGURE_METRICS  # noqa: E402
+from jaxuam.evaluation.tally import FIGURE_METRICS  # noqa: E402
+from jaxuam.runtime.runio import atomic_write_bytes  # noqa: E402
 
 TRAINING_FIGURES = ("training_curves.png", "reward_comparison.png")
 """The figures a training run writes (``plot_training``)."""
@@ -25,7 +25,7 @@ SWEEP_FIGURES = ("fig08_crossing_distances.png", "fig09_crossing_speed_accel.png
 
 DENSITY_METRICS = tuple((m.key, m.label, m.stem) for m in FIGURE_METRICS)
 """(cell-row key, axis label, file stem) of every metric drawn against traffic density
-(``jaxuam.tally.METRICS``)."""
+(``jaxuam.evaluation.tally.METRICS``)."""
 
 METRIC_FIGURES = tuple(f"density_{stem}.png" for _, _, stem in DENSITY_METRICS)
 """The air-traffic figures a sweep writes: one metric against density each (``plot_metric``)."""

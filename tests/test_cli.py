@@ -7,7 +7,7 @@ import io
 
 import pytest
 
-from jaxuam import cli
+from jaxuam.runtime import cli
 
 
 def test_check_fits_refuses_memory_and_time_it_cannot_afford(monkeypatch):

@@ -16,7 +16,7 @@ from jaxuam.airspace.state import ARRIVED, COLLIDED
 from jaxuam.config import EnvLimits
 from jaxuam.control import REGISTRY, Stateless, controller_names, make_controller
 from jaxuam.control.base import bind_limits
-from jaxuam.rollout import make_rollout
+from jaxuam.evaluation.rollout import make_rollout
 
 BASELINES = tuple(n for n in controller_names() if not REGISTRY[n].needs_policy)
 """Every registered controller that needs no trained policy (a new baseline is tested here)."""

@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 from conftest import subprocess_env
 
-from jaxuam import distributed
+from jaxuam.runtime import distributed
 
 ROOT = Path(__file__).resolve().parents[1]
 ARGS = ["--n", "1,4", "--static", "0,3", "--dynamic", "0,1", "--ppz", "0,1", "--episodes", "6",

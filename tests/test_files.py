@@ -12,7 +12,13 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from jaxuam.runio import RunError, atomic_write_bytes, atomic_write_text, load_policy_dir, write_json
+from jaxuam.runtime.runio import (
+    RunError,
+    atomic_write_bytes,
+    atomic_write_text,
+    load_policy_dir,
+    write_json,
+)
 from jaxuam.sweep.cli import PRETRAINED_DIR
 
 

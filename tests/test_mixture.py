@@ -11,7 +11,7 @@ from conftest import quiet, read_metrics, small_ddpg
 from jaxuam.airspace import stages
 from jaxuam.airspace.env import AirspaceEnv, AutoResetEnv
 from jaxuam.airspace.stages import Cell, CellGroup, Mixture, Stage, make_stage
-from jaxuam.runio import load_policy_dir, read_json
+from jaxuam.runtime.runio import load_policy_dir, read_json
 from jaxuam.training import mixture
 from jaxuam.training.config import TrainConfig
 from jaxuam.training.driver import build_groups, policy_net, train

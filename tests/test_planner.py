@@ -15,8 +15,8 @@ from jaxuam.airspace.state import ARRIVED
 from jaxuam.control import make_controller
 from jaxuam.control.planner import OVERSHOOT_M, Planner, corner_speed
 from jaxuam.control.routes import clear, graph, plan
-from jaxuam.rollout import make_rollout
-from jaxuam.tally import tally_flown
+from jaxuam.evaluation.rollout import make_rollout
+from jaxuam.evaluation.tally import tally_flown
 
 AREA_M = 10_000.0
 

@@ -10,7 +10,7 @@ import pytest
 from jaxuam import layouts
 from jaxuam.airspace import stages
 from jaxuam.airspace.stages import Stage, get_stage, make_stage, register_stage, stage_names
-from jaxuam.tally import FIGURE_METRICS, METRICS, OUTCOMES, in_table_order, tally
+from jaxuam.evaluation.tally import FIGURE_METRICS, METRICS, OUTCOMES, in_table_order, tally
 from jaxuam.training.config import TrainConfig
 
 

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from jaxuam.config import CONFLICT_LOOKAHEAD_S, LOS_SEPARATION_M, Physics
-from jaxuam.separation import empty_pairs, pair_step, total_severity
-from jaxuam.tally import min_flight_time_s
+from jaxuam.evaluation.separation import empty_pairs, pair_step, total_severity
+from jaxuam.evaluation.tally import min_flight_time_s
 
 FAR_M = 5000.0
 

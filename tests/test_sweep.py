@@ -18,7 +18,7 @@ from conftest import subprocess_env
 
 from jaxuam.airspace.state import ABSENT, ARRIVED, COLLIDED
 from jaxuam.control import controller_names
-from jaxuam.stats import poisson_interval, wilson_interval
+from jaxuam.evaluation.intervals import poisson_interval, wilson_interval
 from jaxuam.sweep import batch as sweep_batch
 from jaxuam.sweep import spec as sweep_spec
 from jaxuam.sweep import stats
@@ -236,7 +236,7 @@ def test_shipped_policy_loads_and_is_documented():
     from conftest import make_state
 
     from jaxuam.control import make_controller
-    from jaxuam.runio import load_policy_dir
+    from jaxuam.runtime.runio import load_policy_dir
 
     policy = load_policy_dir(PRETRAINED_DIR, "radar")
     assert policy.meta["obs_size"] == 73 and policy.meta["action_size"] == 2
@@ -442,7 +442,7 @@ def test_interrupt_before_anything_is_written_says_so(capsys, tmp_path, monkeypa
 
 def test_the_sweep_and_evaluate_give_the_same_numbers_for_one_policy():
     """The same policy on the same airspaces: the sweep's ddpg slice and ``evaluate``'s rollout."""
-    from jaxuam.runio import load_policy_dir
+    from jaxuam.runtime.runio import load_policy_dir
     from jaxuam.sweep.run import run_batch, with_counts
     from jaxuam.training.evaluate import fly_policy
 
@@ -468,7 +468,7 @@ def test_policies_of_two_layouts_compare_in_one_sweep(capsys, tmp_path, monkeypa
 
     from jaxuam.agents.networks import Actor
     from jaxuam.airspace import sensing
-    from jaxuam.runio import POLICY_FORMAT, save_policy
+    from jaxuam.runtime.runio import POLICY_FORMAT, save_policy
 
     monkeypatch.setitem(sensing.OBS_LAYOUTS, "no_ppz", _no_ppz_layout()[0])
     other = tmp_path / "other"

@@ -29,7 +29,7 @@ import jaxuam.training.cli as cli
 import jaxuam.training.driver as driver
 from jaxuam.airspace.stages import get_stage
 from jaxuam.config import ACTION_SIZE
-from jaxuam.runio import POLICY_FORMAT
+from jaxuam.runtime.runio import POLICY_FORMAT
 from jaxuam.training import presets
 from jaxuam.training.driver import TrainingDivergedError
 
@@ -506,7 +506,7 @@ def test_evaluate_a_policy_whose_network_cannot_be_built(capsys, tmp_path, chang
 
 
 def test_installed_commands_use_their_own_names(monkeypatch):
-    from jaxuam import cli as shared
+    from jaxuam.runtime import cli as shared
 
     monkeypatch.setattr(sys, "argv", ["/venv/bin/jaxuam-train"])
     assert shared.prog_name("train.py") == "jaxuam-train"

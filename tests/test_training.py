@@ -27,17 +27,17 @@ from conftest import (
     trees_equal,
 )
 
-import jaxuam.runio as runio
+import jaxuam.runtime.runio as runio
 import jaxuam.training.driver as driver
 from jaxuam.agents.networks import Actor, PolicyNet
 from jaxuam.agents.replay import init_buffer
 from jaxuam.airspace.stages import make_stage
 from jaxuam.airspace.state import ABSENT, ARRIVED
-from jaxuam.cli import InputError
 from jaxuam.config import ACTION_SIZE
-from jaxuam.rollout import make_rollout
-from jaxuam.runio import RunError, load_checkpoint, load_policy, save_checkpoint, save_policy
-from jaxuam.tally import OUTCOMES
+from jaxuam.evaluation.rollout import make_rollout
+from jaxuam.evaluation.tally import OUTCOMES
+from jaxuam.runtime.cli import InputError
+from jaxuam.runtime.runio import RunError, load_checkpoint, load_policy, save_checkpoint, save_policy
 from jaxuam.training import mixture
 from jaxuam.training.config import TrainConfig
 from jaxuam.training.driver import TrainingDivergedError, buffer_bytes, train

@@ -78,7 +78,7 @@ class Entry:
     Attributes:
         name: its name on the command line and in tables.
         build: ``build(policy) -> (controller, weights)``; ``policy`` is a loaded policy
-            (``jaxuam.runio.Policy``) for controllers that need one, else ``None``.
+            (``jaxuam.runtime.runio.Policy``) for controllers that need one, else ``None``.
         description: one line for ``--help`` and the README.
         colour: its matplotlib colour in every figure.
         rank: position in default lists (the sweep's default controllers, figure legends).

@@ -138,7 +138,8 @@ class Planner:
 
     def _bounds(self) -> tuple[float, float]:
         if self.limits is None:
-            raise ValueError("the planner needs the airspace's limits (jaxuam.rollout binds them)")
+            raise ValueError("the planner needs the airspace's limits "
+                             "(jaxuam.evaluation.rollout binds them)")
         return BORDER_M, self.limits.area_m - BORDER_M
 
     def init(self, state: AirspaceState, params: EnvParams) -> Memory:

@@ -2,7 +2,7 @@
 
 It sees only its observation, in the layout it was trained on (``obs_layout``); the rollout
 engine builds that observation, and a policy whose layout the environment does not have is
-refused when it is loaded (``jaxuam.runio.load_policy_dir``).
+refused when it is loaded (``jaxuam.runtime.runio.load_policy_dir``).
 """
 
 from __future__ import annotations

@@ -12,8 +12,8 @@ import sys
 import time
 from pathlib import Path
 
-from jaxuam import cli, distributed
 from jaxuam.control import REGISTRY, controller_names
+from jaxuam.runtime import cli, distributed
 from jaxuam.sweep import spec as sweep_spec
 from jaxuam.sweep.spec import SweepSpec, split_controller
 
@@ -93,7 +93,7 @@ def load_policies(spec: SweepSpec, policy: str | None) -> dict:
     A bare ``ddpg`` flies ``--policy`` (default: the shipped policy). Policies of any layout this
     simulator has are accepted: the rollout engine builds each controller's own observation.
     """
-    from jaxuam.runio import RunError, load_policy_dir
+    from jaxuam.runtime.runio import RunError, load_policy_dir
 
     labels = [c for c in spec.controllers if REGISTRY[split_controller(c)[0]].needs_policy]
     if policy and not any(split_controller(c)[1] is None for c in labels):
@@ -165,7 +165,7 @@ def format_table(spec: SweepSpec, rows: list[dict], caps: dict[float, dict]) -> 
 
 def undecidable(rows: list[dict], caps: dict) -> list[str]:
     """A note per threshold that some cell has too few flights to reach even when all arrive."""
-    from jaxuam.stats import wilson_interval
+    from jaxuam.evaluation.intervals import wilson_interval
 
     fewest = min(r["uav_flights"] for r in rows)
     best = wilson_interval(fewest, fewest)[0]  # the lower bound when every flight arrives
@@ -218,7 +218,7 @@ def run(args: argparse.Namespace, folder: cli.OutputFolder, spec: SweepSpec | No
     policies = policies if policies is not None else load_policies(spec, args.policy)
     import jax
 
-    from jaxuam.runio import write_csv, write_json
+    from jaxuam.runtime.runio import write_csv, write_json
     from jaxuam.sweep.run import run_batch
     from jaxuam.sweep.stats import capacity, cell_stats, flat_row
 
@@ -282,7 +282,7 @@ def write_figures(spec: SweepSpec, rows: list[dict], out: Path, policies: dict, 
     from jaxuam import plots
     from jaxuam.airspace.stages import make_stage
     from jaxuam.control import make_controller
-    from jaxuam.trajectory import record_episode
+    from jaxuam.evaluation.trajectory import record_episode
 
     paths = plots.plot_density_metrics(rows, out, threshold, capacities)
     paths += [
@@ -311,7 +311,7 @@ def write_figures(spec: SweepSpec, rows: list[dict], out: Path, policies: dict, 
 
 def main(argv: list[str] | None = None) -> int:
     """Parse, run, and turn bad input into one line and exit status 2."""
-    from jaxuam.hostdevices import set_cpu_devices
+    from jaxuam.runtime.hostdevices import set_cpu_devices
 
     set_cpu_devices()
     args = parser().parse_args(argv)

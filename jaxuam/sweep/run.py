@@ -1,11 +1,11 @@
 """The sweep's one jitted call: every controller slice flown by the rollout engine, on every device.
 
-The devices may belong to several processes (``jaxuam.distributed``): every process builds the
+The devices may belong to several processes (``jaxuam.runtime.distributed``): every process builds the
 same host-side batch, puts its share on its devices, and gathers the whole result.
 
 ``shard_map`` runs, on each device, the device's share of every controller slice, one slice after
-the other; each slice is one ``jaxuam.rollout.fly`` (its own ``while_loop``, compacted toward the
-end). The slices come in groups, one per UAV class (``SweepSpec.uav_classes``: each group's
+the other; each slice is one ``jaxuam.evaluation.rollout.fly`` (its own ``while_loop``, compacted
+toward the end). The slices come in groups, one per UAV class (``SweepSpec.uav_classes``: each group's
 airspaces have as many UAV slots as its largest N needs); every controller slice of a group flies
 the same episodes, so they are reset once for all controllers. Counts of UAVs and obstacles are
 per-airspace data; the shapes are the group's UAV class and the sweep's largest obstacle counts.
@@ -29,11 +29,11 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from jaxuam.config import EnvParams
 from jaxuam.control import Controller, make_controller
-from jaxuam.distributed import gather, global_array
-from jaxuam.rollout import COMPACT_FACTORS, fly, reset_airspaces
+from jaxuam.evaluation.rollout import COMPACT_FACTORS, fly, reset_airspaces
+from jaxuam.evaluation.tally import outcome_arrays, pad_uavs
+from jaxuam.runtime.distributed import gather, global_array
 from jaxuam.sweep.batch import Batch, Group, build_batch
 from jaxuam.sweep.spec import SweepSpec, base_params, split_controller
-from jaxuam.tally import outcome_arrays, pad_uavs
 
 Progress = Callable[[int, int, int, int], None]
 """``progress(device, slice, step, flying)``, called from inside the loops."""
@@ -109,7 +109,7 @@ def run_batch(spec: SweepSpec, policies: dict[str, Any], devices: list | None = 
     """Compile and run the sweep; returns the batch layout, per-airspace outcomes and timings (s).
 
     ``policies`` maps the labels of the controllers that fly a trained policy to their loaded
-    ``jaxuam.runio.Policy``;
+    ``jaxuam.runtime.runio.Policy``;
     ``phase(name)`` is told when compiling and when flying start.
     """
     phase = phase or (lambda name: None)

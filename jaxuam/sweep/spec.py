@@ -10,12 +10,12 @@ import math
 import re
 from dataclasses import dataclass
 
-from jaxuam import sizing
 from jaxuam.airspace.stages import make_stage
 from jaxuam.airspace.validation import validate
-from jaxuam.cli import check_seed
 from jaxuam.config import EnvLimits, EnvParams
 from jaxuam.control import REGISTRY, controller_names
+from jaxuam.runtime import sizing
+from jaxuam.runtime.cli import check_seed
 
 DEFAULT_NS = "1..20"
 DEFAULT_STATIC = "0,15,30"
@@ -252,7 +252,7 @@ def check_spec(spec: SweepSpec) -> None:
 
 
 def estimate(spec: SweepSpec, n_devices: int) -> tuple[float, float]:
-    """(bytes of memory, seconds) the sweep will take (``jaxuam.sizing.sweep``).
+    """(bytes of memory, seconds) the sweep will take (``jaxuam.runtime.sizing.sweep``).
 
     Per UAV class: a padded UAV slot costs as much as a flying UAV; the class's airspaces are
     shared among the controllers' slices, which fly one after the other on every device.

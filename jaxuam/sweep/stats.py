@@ -7,9 +7,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from jaxuam.config import LOS_SEPARATION_M
+from jaxuam.evaluation.tally import TALLY_FIELDS, tally
 from jaxuam.sweep.batch import Batch
 from jaxuam.sweep.spec import SweepSpec, base_params
-from jaxuam.tally import TALLY_FIELDS, tally
 
 BASELINE = "straight"
 """The controller whose conflicts are the "without resolution" of the domino effect parameter."""

@@ -11,11 +11,11 @@ import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from jaxuam import cli, distributed
 from jaxuam.agents.ddpg import DDPGConfig
 from jaxuam.airspace.stages import STAGE_REGISTRY, stage_names
 from jaxuam.config import PAPER_REWARDS, REWARD_KINDS
 from jaxuam.layouts import OBS_LAYOUTS
+from jaxuam.runtime import cli, distributed
 from jaxuam.training.config import TrainConfig
 from jaxuam.training.driver import RunStatus
 from jaxuam.training.presets import PRESET_LAYOUTS, PRESETS
@@ -190,7 +190,7 @@ def print_summary(summary: dict, log=print) -> None:
 
 def run_evaluate(args: argparse.Namespace, session: Session) -> int:
     """``--evaluate RUN``: fly RUN's policy on ``--stage``; write ``eval_<stage>.json`` to ``--out``."""
-    from jaxuam.runio import load_policy_dir, write_json
+    from jaxuam.runtime.runio import load_policy_dir, write_json
     from jaxuam.training.evaluate import estimate as evaluate_estimate
     from jaxuam.training.evaluate import evaluate
 
@@ -224,7 +224,7 @@ def run_evaluate(args: argparse.Namespace, session: Session) -> int:
 
 def run_resume(args: argparse.Namespace, session: Session) -> int:
     """``--resume RUN``: continue a stopped run from its last checkpoint."""
-    from jaxuam.runio import RunError, read_json
+    from jaxuam.runtime.runio import RunError, read_json
     from jaxuam.training.driver import read_config, train
 
     run = Path(args.resume)
@@ -287,7 +287,7 @@ def check_inputs(args: argparse.Namespace) -> None:
     The run's size (memory, time) and its checkpoints are checked later, still before the output
     folder is touched or anything compiles.
     """
-    from jaxuam.runio import RunError, load_policy_dir
+    from jaxuam.runtime.runio import RunError, load_policy_dir
     from jaxuam.training.driver import check_transfer_source, read_config
 
     check_args(args)
@@ -309,7 +309,7 @@ def run(args: argparse.Namespace, session: Session | None = None) -> int:
 
     ``session`` is kept up to date with what the run has put on disk.
     """
-    from jaxuam.runio import RunError
+    from jaxuam.runtime.runio import RunError
     from jaxuam.training.driver import TrainingDivergedError
 
     session = session if session is not None else Session()
@@ -329,7 +329,7 @@ def run(args: argparse.Namespace, session: Session | None = None) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """Parse arguments and run; returns the exit status."""
-    from jaxuam.hostdevices import set_cpu_devices
+    from jaxuam.runtime.hostdevices import set_cpu_devices
 
     args = parser().parse_args(argv)
     set_cpu_devices()

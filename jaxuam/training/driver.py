@@ -17,10 +17,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxuam import sizing
 from jaxuam.agents.ddpg import DDPG, AgentState
 from jaxuam.agents.networks import NetSpec, PolicyNet
-from jaxuam.cli import (
+from jaxuam.config import ACTION_SIZE, EnvLimits
+from jaxuam.evaluation.tally import OUTCOMES
+from jaxuam.plots import TRAINING_FIGURES
+from jaxuam.runtime import sizing
+from jaxuam.runtime.cli import (
     INCOMPLETE,
     MEMORY_SHARE,
     InputError,
@@ -30,10 +33,8 @@ from jaxuam.cli import (
     check_fits,
     format_duration,
 )
-from jaxuam.config import ACTION_SIZE, EnvLimits
-from jaxuam.distributed import gather, is_writer, put
-from jaxuam.plots import TRAINING_FIGURES
-from jaxuam.runio import (
+from jaxuam.runtime.distributed import gather, is_writer, put
+from jaxuam.runtime.runio import (
     RunError,
     load_checkpoint,
     read_json,
@@ -42,7 +43,6 @@ from jaxuam.runio import (
     write_csv,
     write_json,
 )
-from jaxuam.tally import OUTCOMES
 from jaxuam.training.config import TrainConfig
 from jaxuam.training.evaluate import estimate as evaluate_estimate
 from jaxuam.training.evaluate import evaluate
@@ -81,7 +81,7 @@ class RunStatus:
 
 def estimate(config: TrainConfig, groups: tuple[BuiltGroup, ...],
              n_lanes: int) -> tuple[float, float]:
-    """(bytes of memory, seconds) a run will take, from its shapes (``jaxuam.sizing.training``).
+    """(bytes of memory, seconds) a run will take, from its shapes (``jaxuam.runtime.sizing.training``).
 
     Seconds on this machine as loaded now: set-up, compilation, training and the final evaluation.
     """
@@ -417,7 +417,7 @@ def check_run_fits(config: TrainConfig, rewards: list[str], max_train_s: float |
                    accept_long_run: bool) -> float:
     """Refuse a run whose buffers or state cannot fit, or that would run too long; its seconds.
 
-    Raises ``InputError`` (``jaxuam.cli.check_fits``).
+    Raises ``InputError`` (``jaxuam.runtime.cli.check_fits``).
     """
     groups = build_groups(config)
     n_lanes = config.seeds * len(rewards)

@@ -11,13 +11,13 @@ from typing import Any
 
 import jax
 
-from jaxuam import sizing
 from jaxuam.agents.networks import PolicyNet
 from jaxuam.airspace.stages import make_stage
 from jaxuam.config import EnvLimits, EnvParams
 from jaxuam.control.policy import PolicyController
-from jaxuam.rollout import make_rollout
-from jaxuam.tally import OUTCOMES, outcome_counts, tally_flown
+from jaxuam.evaluation.rollout import make_rollout
+from jaxuam.evaluation.tally import OUTCOMES, outcome_counts, tally_flown
+from jaxuam.runtime import sizing
 
 
 @functools.cache

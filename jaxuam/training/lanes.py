@@ -16,7 +16,7 @@ def lanes_of(seed: int, seeds: int, rewards: list[str]) -> list[dict]:
 def lane_mesh(n_lanes: int) -> NamedSharding:
     """Sharding of the lane axis over the largest number of devices that divides it.
 
-    With several processes (``jaxuam.distributed``) every process must hold lanes: a lane count
+    With several processes (``jaxuam.runtime.distributed``) every process must hold lanes: a lane count
     that leaves one idle is refused (``ValueError``).
     """
     devices = jax.devices()

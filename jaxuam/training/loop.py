@@ -25,7 +25,7 @@ from jaxuam.airspace.env import AirspaceEnv, AutoResetEnv
 from jaxuam.airspace.sensing import world_action
 from jaxuam.airspace.state import AirspaceState
 from jaxuam.config import ACTION_SIZE
-from jaxuam.tally import OUTCOMES
+from jaxuam.evaluation.tally import OUTCOMES
 from jaxuam.training.config import TrainConfig
 from jaxuam.training.inloop_eval import EvalSet, evaluate_greedy
 from jaxuam.training.mixture import BuiltGroup, draw_rows, pick

@@ -112,7 +112,7 @@ def join(args: argparse.Namespace) -> None:
     A bad description, or a cluster that cannot be joined (``--coordinator auto`` outside Slurm or
     Open MPI, no answer from the coordinator), is an ``InputError``.
     """
-    from jaxuam.cli import InputError
+    from jaxuam.runtime.cli import InputError
 
     try:
         cluster = cluster_from(args)

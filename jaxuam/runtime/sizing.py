@@ -3,7 +3,7 @@
 The trainer, the evaluation and the capacity sweep describe their work as shapes (limits,
 airspace counts, network widths) and ask this module; every calibration constant is here, each
 with the measurement it comes from. Seconds are for the reference machine, scaled by how fast this
-one is as loaded now (``jaxuam.speed.slowdown``). ``benchmarks/bench_estimate.py`` compares an
+one is as loaded now (``jaxuam.runtime.speed.slowdown``). ``benchmarks/bench_estimate.py`` compares an
 estimate with the run.
 """
 
@@ -14,7 +14,7 @@ from collections.abc import Sequence
 from jaxuam.agents.ddpg import DDPGConfig
 from jaxuam.agents.networks import NetSpec
 from jaxuam.config import ACTION_SIZE, EnvLimits
-from jaxuam.speed import slowdown
+from jaxuam.runtime.speed import slowdown
 
 JAX_BASE_BYTES = 1.5 * 2**30
 """Memory of JAX and the compiler beside the arrays, for memory estimates."""

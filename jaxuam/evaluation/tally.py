@@ -15,9 +15,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxuam.airspace.state import ABSENT, ARRIVED, COLLIDED, ENTERED_PPZ, EXITED, STATUS_NAMES, TIMED_OUT
-from jaxuam.rollout import Flown
-from jaxuam.separation import total_severity
-from jaxuam.stats import poisson_interval, wilson_interval
+from jaxuam.evaluation.intervals import poisson_interval, wilson_interval
+from jaxuam.evaluation.rollout import Flown
+from jaxuam.evaluation.separation import total_severity
 
 
 @dataclass(frozen=True)
@@ -100,7 +100,7 @@ def outcome_arrays(flown: Flown) -> dict[str, jax.Array]:
 
     ``status``, the log's per-UAV fields, ``origin`` and ``dest`` (U, 2), ``placed`` (3,): the
     static, dynamic and PPZ entities actually placed, and the pair log's counts: ``conflicts``,
-    ``los_events``, ``los_severity_sum`` and ``los_severity_max`` (``jaxuam.separation``).
+    ``los_events``, ``los_severity_sum`` and ``los_severity_max`` (``jaxuam.evaluation.separation``).
     """
     s, log = flown.state, flown.log
     out = {
@@ -167,7 +167,7 @@ def _mean(x: np.ndarray, digits: int | None = None) -> float:
 
 
 def _separation(out: dict, flight_h: float) -> dict:
-    """Conflicts and losses of separation of a set of airspaces (``jaxuam.separation``)."""
+    """Conflicts and losses of separation of a set of airspaces (``jaxuam.evaluation.separation``)."""
     conflicts = int(np.asarray(out["conflicts"]).sum())
     los = int(np.asarray(out["los_events"]).sum())
     row = {"conflicts": conflicts, "los_events": los}

@@ -2,8 +2,8 @@
 
 Evaluation (``train.py --evaluate``), the recorded trajectories of the figures, the demo and
 the capacity sweep all fly through ``fly``. Per airspace it keeps a ``FlightLog`` (return,
-distance flown, flight time, collision kinds, conflicts and losses of separation); ``jaxuam.tally`` turns
-final statuses and logs into rates.
+distance flown, flight time, collision kinds, conflicts and losses of separation);
+``jaxuam.evaluation.tally`` turns final statuses and logs into rates.
 
 The loop stops once no UAV of any airspace flies (or after ``max_steps``). Options:
 
@@ -33,7 +33,7 @@ from jaxuam.airspace.env import AirspaceEnv
 from jaxuam.airspace.state import AirspaceState
 from jaxuam.config import EnvLimits, EnvParams
 from jaxuam.control.base import Controller, bind_limits
-from jaxuam.separation import PairLog, empty_pairs, pair_step
+from jaxuam.evaluation.separation import PairLog, empty_pairs, pair_step
 
 INIT_BATCH = 64
 """Airspaces reset at once (bounds the memory of the reset: placement checks 136 candidates per
@@ -59,7 +59,7 @@ class FlightLog:
         flight_steps: steps flown.
         collided_uav: its collision involved another UAV.
         collided_obstacle: its collision involved a static or dynamic obstacle.
-        pairs: conflicts and losses of separation between UAVs (``jaxuam.separation``).
+        pairs: conflicts and losses of separation between UAVs (``jaxuam.evaluation.separation``).
     """
 
     episode_return: jax.Array

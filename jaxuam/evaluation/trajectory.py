@@ -13,7 +13,7 @@ import numpy as np
 
 from jaxuam.config import EnvLimits, EnvParams
 from jaxuam.control.base import Controller
-from jaxuam.rollout import make_rollout
+from jaxuam.evaluation.rollout import make_rollout
 
 
 def record_episode(limits: EnvLimits, params: EnvParams, controller: Controller, key: jax.Array,

@@ -1,6 +1,6 @@
 """How fast this machine runs JAX now, measured in about a second, for the time estimates.
 
-Every time constant of the estimates (``jaxuam.sizing``: ``PAIR_CHECKS_PER_S``, ``UAV_STEP_S``,
+Every time constant of the estimates (``jaxuam.runtime.sizing``: ``PAIR_CHECKS_PER_S``, ``UAV_STEP_S``,
 ``UPDATE_FLOP_RATE``, the compile times) was measured on the reference machine: the project's
 2-core x86_64 machine, quiet. ``slowdown()`` times a short fixed jitted workload of the kinds a
 step runs (small matmuls, elementwise maths, a top-k) on one CPU device and divides the median by
@@ -17,7 +17,7 @@ import time
 import numpy as np
 
 REFERENCE_PROBE_S = 0.089
-"""Median seconds of one ``probe`` call on the reference machine (``python -m jaxuam.speed``)."""
+"""Median seconds of one ``probe`` call on the reference machine (``python -m jaxuam.runtime.speed``)."""
 
 PROBE_ROUNDS = 1024
 """Rounds of the probe's loop: about 0.1 s a call on the reference machine, long enough to

@@ -1,0 +1,1 @@
+"""What the commands run on: the CLI's shared parts, run files, processes, devices, cost."""
