@@ -20,9 +20,17 @@ import sys
 import time
 from pathlib import Path
 
-from jaxuam.runtime.cli import Progress
+from jaxuam.runtime.folder import OutputFolder
 from jaxuam.training.config import TrainConfig
-from jaxuam.training.driver import lane_policies, policy_net, run_chunks, setup, start
+from jaxuam.training.driver import (
+    RUN_FILES,
+    SilentProgress,
+    lane_policies,
+    policy_net,
+    run_chunks,
+    setup,
+    start,
+)
 from jaxuam.training.evaluate import evaluate
 from jaxuam.training.mixture import mixture_of
 from jaxuam.training.presets import PRESETS
@@ -54,14 +62,11 @@ STAGED = ("ppz", "dense", "traffic")
 def train_for(config: TrainConfig, budget_s: float, out: Path,
               init_from: Path | None = None) -> tuple[dict, float, int]:
     """Train ``config`` for ``budget_s`` seconds; (best policy, seconds used, parallel steps)."""
-    from jaxuam.runtime.cli import OutputFolder
-    from jaxuam.training.driver import RUN_FILES
-
     OutputFolder(out, RUN_FILES).claim(overwrite=True)
     s = setup(config, [config.reward])
     t0 = time.perf_counter()
     ts, history, done = start(config, s, out, False, init_from, [config.reward], lambda *_: None)
-    ts = run_chunks(s, config, ts, history, done, out, Progress(False),
+    ts = run_chunks(s, config, ts, history, done, out, SilentProgress(),
                     should_stop=lambda: time.perf_counter() - t0 > budget_s)
     return lane_policies(s, ts)[0]["best"], time.perf_counter() - t0, len(history) * config.chunk_steps
 

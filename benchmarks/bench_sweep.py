@@ -35,10 +35,9 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from bench_train import matmul_peak  # noqa: E402
 
 from jaxuam.control import controller_names  # noqa: E402
-from jaxuam.runtime.runio import load_policy_dir  # noqa: E402
+from jaxuam.runtime.runio import PRETRAINED_DIR, load_policy_dir  # noqa: E402
 from jaxuam.sweep import spec as sweep_spec  # noqa: E402
 from jaxuam.sweep.batch import build_batch  # noqa: E402
-from jaxuam.sweep.cli import PRETRAINED_DIR  # noqa: E402
 from jaxuam.sweep.run import build_controllers, make_sweep  # noqa: E402
 
 
@@ -47,7 +46,7 @@ def _timed_sweep(spec: sweep_spec.SweepSpec, policies: dict, repeats: int,
     """(compile s, median run s, outcome) of one sweep call (``max_steps``: cut episodes short)."""
     batch = build_batch(spec, len(jax.devices()))
     built = build_controllers(spec, policies)
-    fn, sharding = make_sweep(spec, [c for c, _ in built], batch.groups, jax.devices(),
+    fn, sharding = make_sweep(spec, [c for c, _ in built], batch.classes, jax.devices(),
                               max_steps=max_steps)
     weights = tuple(w for _, w in built)
     keys = jax.device_put(batch.keys, sharding)

@@ -51,6 +51,18 @@ PAPER_REWARDS = ("dot", "distance")
 """The two destination terms the paper compares (its Figure 3, ``train.py --compare-rewards``)."""
 
 
+MAX_SEED = 2**31 - 1
+"""Largest seed: seeds become 32-bit PRNG keys (lanes add their index to the first seed)."""
+
+
+def check_seed(seed: int, lanes: int = 1) -> None:
+    """``ValueError`` for a seed (and ``lanes - 1`` after it) outside ``[0, MAX_SEED]``."""
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
+        raise ValueError(f"seed must be an integer, got {seed!r}")
+    if not 0 <= seed <= MAX_SEED - (lanes - 1):
+        raise ValueError(f"seed must be in [0, {MAX_SEED - (lanes - 1)}], got {seed}")
+
+
 def _check_shape_int(name: str, value: object, lo: int) -> None:
     """Shape-setting fields must be genuine Python ints (not floats, not bools)."""
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)):

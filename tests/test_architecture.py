@@ -76,3 +76,18 @@ def test_config_and_layouts_import_nothing_of_the_simulator():
     graph = import_graph()
     assert graph["jaxuam.layouts"] == set()
     assert graph["jaxuam.config"] == {"jaxuam.layouts"}
+
+
+MAX_FUNCTION_LINES = 60
+"""The style's limit: a function short enough to read at once."""
+
+
+def test_no_function_is_longer_than_the_limit():
+    long = []
+    for path in ROOT.rglob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                lines = node.end_lineno - node.lineno + 1
+                if lines > MAX_FUNCTION_LINES:
+                    long.append(f"{_module_name(path)}.{node.name}: {lines} lines")
+    assert not long, long

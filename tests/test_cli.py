@@ -1,4 +1,4 @@
-"""The CLI layer shared by train.py and sweep_capacity.py: size checks, folders, progress, help."""
+"""What the commands share: size checks (sizing), output folders (folder), progress, help, statuses."""
 
 from __future__ import annotations
 
@@ -7,50 +7,52 @@ import io
 
 import pytest
 
-from jaxuam.runtime import cli
+from jaxuam.config import MAX_SEED
+from jaxuam.runtime import cli, sizing
+from jaxuam.runtime import folder as runfolder
 
 
 def test_check_fits_refuses_memory_and_time_it_cannot_afford(monkeypatch):
-    monkeypatch.setattr(cli, "available_memory_bytes", lambda: 10 * 2**30)
-    cli.check_fits("a run", 7 * 2**30, 3600.0, accept_long=False)
-    with pytest.raises(cli.InputError, match=r"needs about 9.0 GiB .* 10.0 GiB is available"):
-        cli.check_fits("a run", 9 * 2**30, 1.0, accept_long=False)
-    with pytest.raises(cli.InputError, match=r"about 3.0 days .* --accept-long-run"):
-        cli.check_fits("a run", 1.0, 3 * 86400.0, accept_long=False)
-    cli.check_fits("a run", 1.0, 3 * 86400.0, accept_long=True)  # accepted knowingly
-    with pytest.raises(cli.InputError, match="needs about"):  # memory is never waived
-        cli.check_fits("a run", 20 * 2**30, 1.0, accept_long=True)
+    monkeypatch.setattr(sizing, "available_memory_bytes", lambda: 10 * 2**30)
+    sizing.check_fits("a run", 7 * 2**30, 3600.0, accept_long=False)
+    with pytest.raises(sizing.TooLargeError, match=r"needs about 9.0 GiB .* 10.0 GiB is available"):
+        sizing.check_fits("a run", 9 * 2**30, 1.0, accept_long=False)
+    with pytest.raises(sizing.TooLargeError, match=r"about 3.0 days .* --accept-long-run"):
+        sizing.check_fits("a run", 1.0, 3 * 86400.0, accept_long=False)
+    sizing.check_fits("a run", 1.0, 3 * 86400.0, accept_long=True)  # accepted knowingly
+    with pytest.raises(sizing.TooLargeError, match="needs about"):  # memory is never waived
+        sizing.check_fits("a run", 20 * 2**30, 1.0, accept_long=True)
 
 
 def test_seed_range():
     cli.check_seed(0)
-    cli.check_seed(cli.MAX_SEED)
-    for bad in (-1, cli.MAX_SEED + 1, 2**70):
+    cli.check_seed(MAX_SEED)
+    for bad in (-1, MAX_SEED + 1, 2**70):
         with pytest.raises(cli.InputError, match="--seed must be in"):
             cli.check_seed(bad)
-    with pytest.raises(cli.InputError, match=f"\\[0, {cli.MAX_SEED - 3}\\]"):
-        cli.check_seed(cli.MAX_SEED, lanes=4)
+    with pytest.raises(cli.InputError, match=f"\\[0, {MAX_SEED - 3}\\]"):
+        cli.check_seed(MAX_SEED, lanes=4)
 
 
 def test_output_folder_holds_one_run(tmp_path):
-    folder = cli.OutputFolder(tmp_path / "out", ("a.csv", "b.json"))
+    folder = runfolder.OutputFolder(tmp_path / "out", ("a.csv", "b.json"))
     assert folder.kept() == f"nothing was written to {tmp_path / 'out'}"
     folder.claim()
-    assert (tmp_path / "out" / cli.INCOMPLETE).exists()
+    assert (tmp_path / "out" / runfolder.INCOMPLETE).exists()
     (tmp_path / "out" / "a.csv").write_text("1")
     (tmp_path / "out" / "notes.txt").write_text("the user's own file")
-    assert "a.csv" in folder.kept() and cli.INCOMPLETE in folder.kept()
+    assert "a.csv" in folder.kept() and runfolder.INCOMPLETE in folder.kept()
     folder.finish()
-    assert not (tmp_path / "out" / cli.INCOMPLETE).exists()
-    again = cli.OutputFolder(tmp_path / "out", ("a.csv", "b.json"))
-    with pytest.raises(cli.InputError, match=r"already holds a run \(a.csv\); pass --overwrite"):
+    assert not (tmp_path / "out" / runfolder.INCOMPLETE).exists()
+    again = runfolder.OutputFolder(tmp_path / "out", ("a.csv", "b.json"))
+    with pytest.raises(runfolder.FolderError, match=r"already holds a run \(a.csv\); pass --overwrite"):
         again.claim()
     again.claim(overwrite=True)
-    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == [cli.INCOMPLETE, "notes.txt"]
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == [runfolder.INCOMPLETE, "notes.txt"]
     blocker = tmp_path / "file"
     blocker.write_text("")
-    with pytest.raises(cli.InputError, match="cannot write to output folder"):
-        cli.OutputFolder(blocker / "sub", ()).claim()
+    with pytest.raises(runfolder.FolderError, match="cannot write to output folder"):
+        runfolder.OutputFolder(blocker / "sub", ()).claim()
 
 
 class _Pipe(io.StringIO):
@@ -116,32 +118,32 @@ def test_a_shorter_progress_line_leaves_no_residue():
 def test_overwrite_clears_sub_folders_and_an_interrupted_claim_puts_the_folder_back(tmp_path):
     names = ("a.csv", "last/p.json")
     out = tmp_path / "out"
-    first = cli.OutputFolder(out, names)
+    first = runfolder.OutputFolder(out, names)
     first.claim()
     (out / "a.csv").write_text("1")
     (out / "last").mkdir()
     (out / "last" / "p.json").write_text("{}")
     first.finish()
-    again = cli.OutputFolder(out, names)
-    with pytest.raises(cli.InputError, match=r"already holds a run \(a.csv, last/p.json\)"):
+    again = runfolder.OutputFolder(out, names)
+    with pytest.raises(runfolder.FolderError, match=r"already holds a run \(a.csv, last/p.json\)"):
         again.claim()
     again.claim(overwrite=True)
-    assert sorted(p.name for p in out.iterdir()) == [cli.INCOMPLETE]  # last/ is gone too
+    assert sorted(p.name for p in out.iterdir()) == [runfolder.INCOMPLETE]  # last/ is gone too
     # Interrupted before it wrote anything: the marker goes, and the message says so.
     assert again.interrupted() == (f"nothing was written to {out} (--overwrite had removed the run "
                                    "it held)")
     assert out.is_dir() and not any(out.iterdir())
     # A folder the claim made is removed again; one that holds a file is described.
-    fresh = cli.OutputFolder(tmp_path / "new", names)
+    fresh = runfolder.OutputFolder(tmp_path / "new", names)
     fresh.claim()
     assert fresh.interrupted() == f"nothing was written to {tmp_path / 'new'}"
     assert not (tmp_path / "new").exists()
-    half = cli.OutputFolder(tmp_path / "half", names)
+    half = runfolder.OutputFolder(tmp_path / "half", names)
     half.claim()
     (tmp_path / "half" / "a.csv").write_text("1")
-    assert half.interrupted() == (f"{tmp_path / 'half'} is marked {cli.INCOMPLETE} and holds a.csv; "
-                                  "pass --overwrite to replace it")
-    assert (tmp_path / "half" / cli.INCOMPLETE).exists()
+    assert half.interrupted() == (f"{tmp_path / 'half'} is marked {runfolder.INCOMPLETE} and "
+                                  "holds a.csv; pass --overwrite to replace it")
+    assert (tmp_path / "half" / runfolder.INCOMPLETE).exists()
 
 
 def test_help_shows_each_default_once():
@@ -165,3 +167,20 @@ def test_main_wrapper_turns_input_errors_and_interrupts_into_statuses(capsys):
     assert capsys.readouterr().err.strip() == "tool: error: no such thing"
     assert cli.main_wrapper("tool", stopped, lambda: "kept x") == 130
     assert capsys.readouterr().err.strip() == "tool: interrupted; kept x"
+
+
+@pytest.mark.parametrize("error", [runfolder.FolderError, sizing.TooLargeError])
+def test_main_wrapper_turns_the_librarys_input_errors_into_one_line(capsys, error):
+    def refused():
+        raise error("cannot use this")
+
+    assert cli.main_wrapper("tool", refused) == 2
+    assert capsys.readouterr().err.strip() == "tool: error: cannot use this"
+
+
+def test_a_bug_is_not_dressed_as_bad_input():
+    def bug():
+        raise ValueError("an internal mistake")
+
+    with pytest.raises(ValueError, match="internal mistake"):
+        cli.main_wrapper("tool", bug)

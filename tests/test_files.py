@@ -13,13 +13,13 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from jaxuam.runtime.runio import (
+    PRETRAINED_DIR,
     RunError,
     atomic_write_bytes,
     atomic_write_text,
     load_policy_dir,
     write_json,
 )
-from jaxuam.sweep.cli import PRETRAINED_DIR
 
 
 @pytest.fixture

@@ -95,7 +95,7 @@ def mixture_run(tmp_path_factory):
     mp.setitem(stages.STAGE_REGISTRY, "tiny", TINY)
     out = tmp_path_factory.mktemp("mix")
     config = _config("tiny")
-    summary = train(config, out, progress=False, log=quiet)
+    summary = train(config, out, log=quiet)
     yield config, out, summary
     mp.undo()
 

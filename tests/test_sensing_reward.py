@@ -427,8 +427,7 @@ def test_a_policy_is_refused_where_its_layout_differs(tmp_path, monkeypatch):
     import json
 
     from jaxuam.airspace import sensing
-    from jaxuam.runtime.runio import RunError, load_policy_dir
-    from jaxuam.sweep.cli import PRETRAINED_DIR
+    from jaxuam.runtime.runio import PRETRAINED_DIR, RunError, load_policy_dir
 
     monkeypatch.setitem(sensing.OBS_LAYOUTS, "no_ppz", _no_ppz_layout()[0])
     assert load_policy_dir(PRETRAINED_DIR, "radar").obs_layout == "radar"

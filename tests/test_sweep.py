@@ -19,10 +19,11 @@ from conftest import subprocess_env
 from jaxuam.airspace.state import ABSENT, ARRIVED, COLLIDED
 from jaxuam.control import controller_names
 from jaxuam.evaluation.intervals import poisson_interval, wilson_interval
+from jaxuam.runtime.runio import PRETRAINED_DIR
 from jaxuam.sweep import batch as sweep_batch
 from jaxuam.sweep import spec as sweep_spec
 from jaxuam.sweep import stats
-from jaxuam.sweep.cli import PRETRAINED_DIR, main
+from jaxuam.sweep.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -132,7 +133,7 @@ def test_batch_layout_gives_every_controller_the_same_episodes():
     for n_dev in (1, 2):
         b = sweep_batch.build_batch(spec, n_dev)
         assert b.per_device * n_dev == len(b.cell)
-        assert [g.max_uavs for g in b.groups] == [20, 40]
+        assert [g.max_uavs for g in b.classes] == [20, 40]
         cells = spec.cells()
         keys = {}
         for i in np.flatnonzero(b.valid):
@@ -143,9 +144,9 @@ def test_batch_layout_gives_every_controller_the_same_episodes():
         assert all(len(v) == 2 and v["ddpg"] == v["mvp"] for v in keys.values())
         # Slice g * 2 + c: group g's airspaces of controller c, all with N inside the class; row
         # by row both controllers of a group hold the same episodes (reset once for both).
-        for g, group in enumerate(b.groups):
+        for g, uav_class in enumerate(b.classes):
             rows = [b.slice_rows(g * 2 + c) for c in range(2)]
-            assert all(b.counts[r, 0].max() <= group.max_uavs for r in rows)
+            assert all(b.counts[r, 0].max() <= uav_class.max_uavs for r in rows)
             assert {cells[b.cell[i]][0] for i in rows[1]} == {"mvp"}
             np.testing.assert_array_equal(b.keys[rows[0]], b.keys[rows[1]])
             np.testing.assert_array_equal(b.counts[rows[0]], b.counts[rows[1]])
@@ -172,7 +173,7 @@ def test_a_cell_flies_the_same_in_its_own_uav_class_and_beside_a_larger_one():
     for ns in ((2,), (2, 32)):
         spec = sweep_spec.SweepSpec(ns=ns, densities=dens, controllers=("straight",), episodes=4)
         batch, out, _ = run_batch(spec, {})
-        assert [g.max_uavs for g in batch.groups] == ([2] if ns == (2,) else [16, 32])
+        assert [g.max_uavs for g in batch.classes] == ([2] if ns == (2,) else [16, 32])
         assert out["status"].shape[1] == max(ns)  # padded to the sweep's largest N
         rows = np.flatnonzero(batch.valid & (batch.counts[:, 0] == 2))
         rows = rows[np.argsort(batch.episode[rows])]

@@ -355,7 +355,7 @@ def test_a_transfer_source_that_cannot_be_used_is_refused_before_the_folder(tiny
 
 
 def test_an_evaluation_too_big_to_fit_is_refused(capsys, tmp_path):
-    from jaxuam.sweep.cli import PRETRAINED_DIR
+    from jaxuam.runtime.runio import PRETRAINED_DIR
 
     rc, _, err = run_main(capsys, "--evaluate", PRETRAINED_DIR, "--stage", "swarm",
                           "--eval-episodes", 10**9, "--out", tmp_path / "eval")
@@ -477,7 +477,7 @@ def test_init_from_a_truncated_checkpoint_leaves_no_new_folder(tiny_run, capsys,
 
 
 def test_ctrl_c_during_an_evaluation_leaves_no_folder(capsys, monkeypatch, tmp_path):
-    from jaxuam.sweep.cli import PRETRAINED_DIR
+    from jaxuam.runtime.runio import PRETRAINED_DIR
     from jaxuam.training import evaluate
 
     def stopped(*_args, **_kwargs):
@@ -494,7 +494,7 @@ def test_ctrl_c_during_an_evaluation_leaves_no_folder(capsys, monkeypatch, tmp_p
 @pytest.mark.parametrize("changes", [{"hidden": [-1, 128]}, {"hidden": [0]},
                                      {"encoder_features": 0}])
 def test_evaluate_a_policy_whose_network_cannot_be_built(capsys, tmp_path, changes):
-    from jaxuam.sweep.cli import PRETRAINED_DIR
+    from jaxuam.runtime.runio import PRETRAINED_DIR
 
     run = tmp_path / "run"
     shutil.copytree(PRETRAINED_DIR, run)

@@ -36,8 +36,9 @@ from jaxuam.airspace.state import ABSENT, ARRIVED
 from jaxuam.config import ACTION_SIZE
 from jaxuam.evaluation.rollout import make_rollout
 from jaxuam.evaluation.tally import OUTCOMES
-from jaxuam.runtime.cli import InputError
+from jaxuam.runtime.folder import FolderError
 from jaxuam.runtime.runio import RunError, load_checkpoint, load_policy, save_checkpoint, save_policy
+from jaxuam.runtime.sizing import TooLargeError
 from jaxuam.training import mixture
 from jaxuam.training.config import TrainConfig
 from jaxuam.training.driver import TrainingDivergedError, buffer_bytes, train
@@ -71,7 +72,7 @@ def ts_template():
 
 
 def run(out, **changes) -> dict:
-    return train(small_config(**changes), out, progress=False, log=quiet)
+    return train(small_config(**changes), out, log=quiet)
 
 
 @pytest.fixture(scope="module")
@@ -102,27 +103,27 @@ def test_buffer_that_does_not_fit_is_refused_before_anything_is_written(tmp_path
     out = tmp_path / "run"
     # 2 lanes x 20k transitions x 80 B = 3.2 MB against 3 MB "available".
     monkeypatch.setattr(driver, "available_memory_bytes", lambda: 3_000_000)
-    with pytest.raises(InputError, match="replay buffers need"):
+    with pytest.raises(TooLargeError, match="replay buffers need"):
         run(out)
     assert not out.exists()
     monkeypatch.undo()
     huge = small_config(ddpg=small_config().ddpg.replace(buffer_size=10**12))
-    with pytest.raises(InputError, match="lower the buffer"):
-        train(huge, out, progress=False, log=quiet)
+    with pytest.raises(TooLargeError, match="lower the buffer"):
+        train(huge, out, log=quiet)
     assert not out.exists()
 
 
-def test_unwritable_output_folder_raises_input_error(tmp_path):
+def test_unwritable_output_folder_raises_a_folder_error(tmp_path):
     blocker = tmp_path / "a_file"
     blocker.write_text("x")
-    with pytest.raises(InputError, match="cannot write"):
+    with pytest.raises(FolderError, match="cannot write"):
         run(blocker / "run")
 
 
 def test_a_finished_run_is_never_silently_replaced(run_a, tmp_path):
     out, _ = run_a
     before = read_metrics(out / "metrics.csv")
-    with pytest.raises(InputError, match="already holds a run.*--overwrite.*--resume"):
+    with pytest.raises(FolderError, match="already holds a run.*--overwrite.*--resume"):
         run(out)
     assert read_metrics(out / "metrics.csv") == before and not (out / "INCOMPLETE").exists()
 
@@ -310,7 +311,7 @@ def test_resume_after_a_crash_equals_the_uninterrupted_run(run_a, tmp_path, monk
     assert not (out / "eval.json").exists()
 
     messages = []
-    summary_b = train(small_config(), out, resume=True, progress=False, log=messages.append)
+    summary_b = train(small_config(), out, resume=True, log=messages.append)
     assert any("resuming" in m and "after chunk 2/3" in m for m in messages), messages
     assert read_metrics(out / "metrics.csv") == read_metrics(out_a / "metrics.csv")
     assert [lane["success_rate"] for lane in summary_b["lanes"]] == [
@@ -323,7 +324,7 @@ def test_resume_after_a_crash_equals_the_uninterrupted_run(run_a, tmp_path, monk
 
 def test_resume_without_a_checkpoint_raises_run_error(tmp_path):
     with pytest.raises(RunError, match="no checkpoint"):
-        train(small_config(), tmp_path, resume=True, progress=False, log=quiet)
+        train(small_config(), tmp_path, resume=True, log=quiet)
 
 
 # -------------------------------------------------------------------------- divergence -------
@@ -393,7 +394,7 @@ import jax
 from jaxuam.training.config import TrainConfig
 from jaxuam.training.driver import train
 assert jax.device_count() == int(sys.argv[3]), jax.devices()
-train(TrainConfig.from_json(json.loads(sys.argv[1])), Path(sys.argv[2]), progress=False)
+train(TrainConfig.from_json(json.loads(sys.argv[1])), Path(sys.argv[2]))
 """
 
 
@@ -510,7 +511,7 @@ def test_multi_uav_training_stores_every_flying_uav_and_no_absent_slot():
 
 def test_a_time_budget_stops_after_the_chunk_that_spends_it(run_a, tmp_path):
     out_a, _ = run_a
-    summary = train(small_config(), tmp_path, progress=False, log=quiet, max_train_s=0.0)
+    summary = train(small_config(), tmp_path, log=quiet, max_train_s=0.0)
     rows = read_metrics(tmp_path / "metrics.csv")
     assert [r["chunk"] for r in rows] == ["1", "1"] and summary["parallel_steps"] == 200
     assert rows == read_metrics(out_a / "metrics.csv")[:2]  # the same first chunk as a full run

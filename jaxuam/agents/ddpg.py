@@ -184,7 +184,7 @@ class DDPG:
         """(n_critics, ...) Q of every critic of the stacked ``critic``."""
         return jax.vmap(lambda c: self.critic.apply(self._vars(c, stats), obs, action))(critic)
 
-    def observe(self, state: AgentState, obs: jax.Array, valid: jax.Array) -> AgentState:
+    def update_obs_stats(self, state: AgentState, obs: jax.Array, valid: jax.Array) -> AgentState:
         """Fold new observations (N, size) where ``valid`` into the running statistics."""
         if not self.config.obs_norm:
             return state

@@ -1,12 +1,10 @@
-"""What both command-line tools share: one input error, progress, output folders, size checks.
+"""What both command-line tools share: bad input as one line, progress, help, the exit status.
 
-* ``InputError``: bad input; ``main_wrapper`` prints it as one line and exits with status 2.
-* ``Progress``: a live bar on a terminal; on a pipe or file one plain line every few seconds.
-* ``OutputFolder``: refuses an existing run unless told to overwrite (or resume), clears it, and
-  marks the folder ``INCOMPLETE`` until every file of the run is written, so a folder never mixes
-  two runs' files and an interrupted one says so.
-* ``check_fits``: refuses, before anything compiles, a run whose estimated memory exceeds the
-  machine's or whose estimated time is beyond ``LONG_RUN_S`` (unless accepted knowingly).
+* ``InputError``: bad input in the CLI's own terms (a flag). ``main_wrapper`` prints it, and every
+  error of ``USER_ERRORS`` the library raises for input it cannot use (an output folder, a run
+  folder, a run too large, a cluster that cannot be joined), as one line and exits with status 2.
+* ``Progress``: a live line on a terminal; on a pipe or file one plain line every few seconds.
+  The library takes it as its progress callback (``phase``, ``update``, ``close``).
 """
 
 from __future__ import annotations
@@ -19,17 +17,11 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-MAX_SEED = 2**31 - 1
-"""Largest seed: seeds become 32-bit PRNG keys (lanes add their index to the first seed)."""
-
-MEMORY_SHARE = 0.8
-"""A run may use at most this share of the memory available when it starts."""
-
-LONG_RUN_S = 6 * 3600.0
-"""A run estimated to take longer than this (seconds) is refused unless ``--accept-long-run``."""
-
-INCOMPLETE = "INCOMPLETE"
-"""Marker file of an output folder whose run has not finished writing."""
+from jaxuam import config
+from jaxuam.runtime.distributed import JoinError
+from jaxuam.runtime.folder import FolderError
+from jaxuam.runtime.runio import RunError
+from jaxuam.runtime.sizing import LONG_RUN_S, TooLargeError, format_duration
 
 
 def prog_name(script: str) -> str:
@@ -47,144 +39,18 @@ class InputError(Exception):
 
 
 def check_seed(seed: int, lanes: int = 1) -> None:
-    """Refuse a seed (and ``lanes - 1`` after it) outside ``[0, MAX_SEED]``."""
-    if not 0 <= seed <= MAX_SEED - (lanes - 1):
-        raise InputError(f"--seed must be in [0, {MAX_SEED - (lanes - 1)}], got {seed}")
-
-
-def available_memory_bytes() -> int:
-    """Physical memory available now (Linux ``MemAvailable``), bytes; a large number elsewhere."""
+    """``--seed``: an ``InputError`` for a seed that ``jaxuam.config.check_seed`` refuses."""
     try:
-        with open("/proc/meminfo") as f:
-            for line in f:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
-    except OSError:
-        pass
-    return 1 << 62
+        config.check_seed(seed, lanes)
+    except ValueError as err:
+        raise InputError(f"--{err}") from err
 
 
-def format_duration(seconds: float) -> str:
-    """``42 s``, ``3.5 min``, ``7.2 h`` or ``3.1 days``."""
-    if seconds < 90:
-        return f"{seconds:.0f} s"
-    if seconds < 5400:
-        return f"{seconds / 60:.1f} min"
-    if seconds < 2 * 86400:
-        return f"{seconds / 3600:.1f} h"
-    return f"{seconds / 86400:.1f} days"
+LONG_RUN_HELP = f"run even if estimated to take over {format_duration(LONG_RUN_S)}"
+"""Help of both commands' ``--accept-long-run``."""
 
-
-def check_fits(what: str, need_bytes: float, seconds: float, accept_long: bool) -> None:
-    """Refuse a run that cannot fit in memory, or that would run longer than ``LONG_RUN_S``.
-
-    ``need_bytes`` and ``seconds`` are estimates from the run's shapes; the message gives them.
-    """
-    have = available_memory_bytes()
-    if need_bytes > MEMORY_SHARE * have:
-        raise InputError(
-            f"{what} needs about {need_bytes / 2**30:,.1f} GiB of memory but {have / 2**30:.1f} GiB "
-            "is available; make it smaller"
-        )
-    if not math.isfinite(seconds) or (seconds > LONG_RUN_S and not accept_long):
-        raise InputError(
-            f"{what} would run for about {format_duration(seconds)} on this machine (more than "
-            f"{format_duration(LONG_RUN_S)}); make it smaller, or pass --accept-long-run"
-        )
-
-
-class OutputFolder:
-    """An output folder that holds the files of exactly one run.
-
-    ``claim`` refuses a folder that already holds files unless ``overwrite`` (it is then emptied
-    of every file a run writes, ``names``, sub-folders included) or ``resume``; it proves the
-    folder writable and writes the ``INCOMPLETE`` marker. ``finish`` removes the marker once every
-    file is written. ``names`` are paths relative to the folder (``last/policy.json``).
-    """
-
-    def __init__(self, path: Path, names: tuple[str, ...]):
-        self.path, self.names = Path(path), names
-        self.claimed = False
-        self.created = False  # the claim made the folder
-        self.cleared: list[str] = []  # files of an earlier run that --overwrite removed
-
-    def claim(self, overwrite: bool = False, resume: bool = False, hint: str = "") -> None:
-        """Check, clear (``overwrite``) and mark the folder; ``InputError`` when it cannot be used.
-
-        ``hint`` ends the refusal's message (e.g. how to continue the run instead).
-        """
-        if self.path.exists() and not self.path.is_dir():
-            raise InputError(f"cannot write to output folder {self.path}: it is a file")
-        held = self.written()
-        if held and not (overwrite or resume):
-            shown = ", ".join(held[:3]) + (", ..." if len(held) > 3 else "")
-            raise InputError(f"{self.path} already holds a run ({shown}); pass --overwrite to "
-                             f"replace it{hint}")
-        try:
-            self.created = not self.path.exists()
-            self.path.mkdir(parents=True, exist_ok=True)
-            if overwrite and not resume:
-                self._remove(held)
-                self.cleared = [n for n in held if n != INCOMPLETE]
-            (self.path / INCOMPLETE).write_text(
-                f"a run started here at {time.strftime('%Y-%m-%d %H:%M:%S')} has not finished "
-                "writing; the files beside this one belong to it\n"
-            )
-            self.claimed = True
-        except OSError as err:
-            reason = err.strerror or err
-            raise InputError(f"cannot write to output folder {self.path}: {reason}") from err
-
-    def written(self) -> list[str]:
-        """The run files (and the marker) present in the folder now."""
-        if not self.path.is_dir():
-            return []
-        return sorted(n for n in (*self.names, INCOMPLETE) if (self.path / n).is_file())
-
-    def finish(self) -> None:
-        """Every file of the run is written: remove the marker."""
-        (self.path / INCOMPLETE).unlink(missing_ok=True)
-
-    def abandon(self) -> None:
-        """Put the folder back as the claim found it, less what ``overwrite`` removed.
-
-        Removes every run file and the marker, the sub-folders they leave empty, and the folder
-        itself when the claim made it and nothing else is in it.
-        """
-        if not self.claimed:
-            return
-        self._remove(self.written())
-        if self.created and self.path.is_dir() and not any(self.path.iterdir()):
-            self.path.rmdir()
-        self.claimed = False
-
-    def interrupted(self) -> str:
-        """What an interrupted run left, for its message.
-
-        A run that had written nothing yet is abandoned first, so the folder is as the message says.
-        """
-        if self.claimed and self.written() == [INCOMPLETE]:
-            self.abandon()
-        return self.kept()
-
-    def kept(self) -> str:
-        """What the folder holds of this run, in words."""
-        files = [n for n in self.written() if n != INCOMPLETE] if self.claimed else []
-        if not files:
-            removed = " (--overwrite had removed the run it held)" if self.cleared else ""
-            return f"nothing was written to {self.path}{removed}"
-        return (f"{self.path} is marked {INCOMPLETE} and holds {', '.join(files)}; pass "
-                "--overwrite to replace it")
-
-    def _remove(self, names: list[str]) -> None:
-        """Delete run files ``names`` and the sub-folders of ``names`` they leave empty."""
-        for name in names:
-            (self.path / name).unlink(missing_ok=True)
-        for sub in sorted({Path(n).parent for n in self.names if Path(n).parent != Path(".")},
-                          key=lambda p: -len(p.parts)):
-            folder = self.path / sub
-            if folder.is_dir() and not any(folder.iterdir()):
-                folder.rmdir()
+USER_ERRORS = (InputError, FolderError, RunError, TooLargeError, JoinError)
+"""The errors that are the user's input, not a bug: one line and exit status 2."""
 
 
 ERASE_TO_END = "\033[K"
@@ -268,7 +134,7 @@ def main_wrapper(prog: str, run: Callable[[], int],
     """Run ``run()``; bad input becomes one line and exit status 2, Ctrl-C exit status 130."""
     try:
         return run()
-    except InputError as err:
+    except USER_ERRORS as err:
         print(f"{prog}: error: {err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

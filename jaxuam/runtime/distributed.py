@@ -106,18 +106,20 @@ def initialize(cluster: Cluster | None) -> None:
                                initialization_timeout=INIT_TIMEOUT_S)
 
 
+class JoinError(RuntimeError):
+    """A cluster that is described wrongly or cannot be joined."""
+
+
 def join(args: argparse.Namespace) -> None:
     """``initialize`` the cluster the CLI's ``args`` describe.
 
     A bad description, or a cluster that cannot be joined (``--coordinator auto`` outside Slurm or
-    Open MPI, no answer from the coordinator), is an ``InputError``.
+    Open MPI, no answer from the coordinator), is a ``JoinError``.
     """
-    from jaxuam.runtime.cli import InputError
-
     try:
         cluster = cluster_from(args)
     except ValueError as err:
-        raise InputError(str(err)) from err
+        raise JoinError(str(err)) from err
     try:
         initialize(cluster)
     except (ValueError, RuntimeError) as err:
@@ -126,7 +128,7 @@ def join(args: argparse.Namespace) -> None:
                  if cluster.coordinator is None else
                  f"could not join the run at {cluster.coordinator}")
         reason = " ".join(str(err).split())[:200]
-        raise InputError(f"{where} ({reason})") from err
+        raise JoinError(f"{where} ({reason})") from err
 
 
 def is_writer() -> bool:

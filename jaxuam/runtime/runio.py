@@ -27,6 +27,10 @@ POLICY_FORMATS = ("jaxuam-policy-1", POLICY_FORMAT)
 """Policy formats this version reads, oldest first."""
 
 
+PRETRAINED_DIR = Path(__file__).resolve().parent.parent / "pretrained"
+"""The shipped policy (``policy.msgpack`` + ``policy.json``; how it was made: ``PROVENANCE.md``)."""
+
+
 class RunError(Exception):
     """A run folder, checkpoint or policy that cannot be used (the CLI exits with status 2)."""
 

@@ -9,6 +9,7 @@ estimate with the run.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 from jaxuam.agents.ddpg import DDPGConfig
@@ -142,3 +143,56 @@ def training(ddpg: DDPGConfig, spec: NetSpec, steps: int, groups: Sequence[tuple
     step_s += ddpg.updates_per_step * update_s
     before_s = (SETUP_S_PER_GROUP + CHUNK_COMPILE_S_PER_GROUP) * len(groups)
     return need, slowdown() * (before_s + steps * n_lanes * step_s) + eval_s
+
+
+MEMORY_SHARE = 0.8
+"""A run may use at most this share of the memory available when it starts."""
+
+LONG_RUN_S = 6 * 3600.0
+"""A run estimated to take longer than this (seconds) is refused unless accepted knowingly."""
+
+
+class TooLargeError(ValueError):
+    """A run that would not fit in memory, or would run longer than ``LONG_RUN_S``."""
+
+
+def available_memory_bytes() -> int:
+    """Physical memory available now (Linux ``MemAvailable``), bytes; a large number elsewhere."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return 1 << 62
+
+
+def format_duration(seconds: float) -> str:
+    """``42 s``, ``3.5 min``, ``7.2 h`` or ``3.1 days``."""
+    if seconds < 90:
+        return f"{seconds:.0f} s"
+    if seconds < 5400:
+        return f"{seconds / 60:.1f} min"
+    if seconds < 2 * 86400:
+        return f"{seconds / 3600:.1f} h"
+    return f"{seconds / 86400:.1f} days"
+
+
+def check_fits(what: str, need_bytes: float, seconds: float, accept_long: bool) -> None:
+    """Refuse (``TooLargeError``) a run that cannot fit in memory, or that would run too long.
+
+    ``need_bytes`` and ``seconds`` are estimates from the run's shapes; the message gives them.
+    Memory is never waived; a time over ``LONG_RUN_S`` is when ``accept_long``.
+    """
+    have = available_memory_bytes()
+    if need_bytes > MEMORY_SHARE * have:
+        raise TooLargeError(
+            f"{what} needs about {need_bytes / 2**30:,.1f} GiB of memory but {have / 2**30:.1f} GiB "
+            "is available; make it smaller"
+        )
+    if not math.isfinite(seconds) or (seconds > LONG_RUN_S and not accept_long):
+        raise TooLargeError(
+            f"{what} would run for about {format_duration(seconds)} on this machine (more than "
+            f"{format_duration(LONG_RUN_S)}); make it smaller, or pass --accept-long-run"
+        )

@@ -23,7 +23,7 @@ from jaxuam.sweep.spec import Density, SweepSpec
 
 
 @dataclass(frozen=True)
-class Group:
+class UavClass:
     """One UAV class of the batch: its slot count and each controller slice's airspaces per device."""
 
     max_uavs: int
@@ -34,8 +34,8 @@ class Group:
 class Batch:
     """Host-side description of the global batch (numpy arrays of length ``B``).
 
-    On every device, for each group (UAV class, ascending) and in it for each controller, one
-    slice of ``group.local`` airspaces, one after the other: slice ``g * n_controllers + c``.
+    On every device, for each UAV class (ascending) and in it for each controller, one
+    slice of ``UavClass.local`` airspaces, one after the other: slice ``g * n_controllers + c``.
     """
 
     keys: np.ndarray  # (B, 2) uint32 PRNG keys
@@ -43,18 +43,18 @@ class Batch:
     cell: np.ndarray  # (B,) index into spec.cells()
     episode: np.ndarray  # (B,) episode number within its cell
     valid: np.ndarray  # (B,) False for padding
-    groups: tuple[Group, ...]
+    classes: tuple[UavClass, ...]
     n_controllers: int
     n_devices: int
 
     @property
     def per_device(self) -> int:
         """Airspaces on each device."""
-        return self.n_controllers * sum(g.local for g in self.groups)
+        return self.n_controllers * sum(g.local for g in self.classes)
 
     def slice_rows(self, index: int) -> np.ndarray:
         """Global row indices of slice ``index`` (every device's share)."""
-        sizes = [g.local for g in self.groups for _ in range(self.n_controllers)]
+        sizes = [g.local for g in self.classes for _ in range(self.n_controllers)]
         start = int(np.sum(sizes[:index]))
         return np.concatenate([np.arange(d * self.per_device + start,
                                          d * self.per_device + start + sizes[index])
@@ -119,10 +119,10 @@ def build_batch(spec: SweepSpec, n_devices: int) -> Batch:
             keys_of[(d, n)] = np.stack(
                 [episode_key(spec.seed, n, d, e) for e in range(spec.episodes)]
             )
-    groups, slices = [], []
+    classes, slices = [], []
     for u in spec.uav_classes:
         parts = [_controller_slice(spec, cells, c, u, keys_of, n_devices) for c in spec.controllers]
-        groups.append(Group(u, parts[0][0]))
+        classes.append(UavClass(u, parts[0][0]))
         slices += parts
     rows = {"keys": [], "counts": [], "cell": [], "episode": [], "valid": []}
     for dev in range(n_devices):
@@ -135,7 +135,7 @@ def build_batch(spec: SweepSpec, n_devices: int) -> Batch:
         cell=np.concatenate(rows["cell"]),
         episode=np.concatenate(rows["episode"]),
         valid=np.concatenate(rows["valid"]),
-        groups=tuple(groups),
+        classes=tuple(classes),
         n_controllers=len(spec.controllers),
         n_devices=n_devices,
     )

@@ -13,12 +13,10 @@ import time
 from pathlib import Path
 
 from jaxuam.control import REGISTRY, controller_names
-from jaxuam.runtime import cli, distributed
+from jaxuam.runtime import cli, distributed, sizing
+from jaxuam.runtime.folder import OutputFolder
 from jaxuam.sweep import spec as sweep_spec
 from jaxuam.sweep.spec import SweepSpec, split_controller
-
-PRETRAINED_DIR = Path(__file__).resolve().parent.parent / "pretrained"
-"""The shipped policy (``policy.msgpack`` + ``policy.json``; how it was made: ``PROVENANCE.md``)."""
 
 TABLES = ("cells.csv", "sweep.json")
 """The tables a sweep writes."""
@@ -61,7 +59,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="runs/sweep", help="output folder (CSV, JSON, figures)")
     p.add_argument("--overwrite", action="store_true", help="replace the run in --out")
     p.add_argument("--accept-long-run", action="store_true",
-                   help=f"run even if estimated to take over {cli.format_duration(cli.LONG_RUN_S)}")
+                   help=cli.LONG_RUN_HELP)
     p.add_argument("--no-figures", action="store_true", help="write no figures")
     p.add_argument("--no-progress", action="store_true", help="no progress line")
     distributed.add_flags(p)
@@ -93,7 +91,7 @@ def load_policies(spec: SweepSpec, policy: str | None) -> dict:
     A bare ``ddpg`` flies ``--policy`` (default: the shipped policy). Policies of any layout this
     simulator has are accepted: the rollout engine builds each controller's own observation.
     """
-    from jaxuam.runtime.runio import RunError, load_policy_dir
+    from jaxuam.runtime.runio import PRETRAINED_DIR, RunError, load_policy_dir
 
     labels = [c for c in spec.controllers if REGISTRY[split_controller(c)[0]].needs_policy]
     if policy and not any(split_controller(c)[1] is None for c in labels):
@@ -208,7 +206,7 @@ def describe_policy(policy) -> str | None:
     return f"{policy.source} (trained on {policy.meta.get('stage', '?')})"
 
 
-def run(args: argparse.Namespace, folder: cli.OutputFolder, spec: SweepSpec | None = None,
+def run(args: argparse.Namespace, folder: OutputFolder, spec: SweepSpec | None = None,
         policies: dict | None = None) -> int:
     """Run the sweep ``args`` describe into ``folder``; returns the exit status.
 
@@ -225,7 +223,7 @@ def run(args: argparse.Namespace, folder: cli.OutputFolder, spec: SweepSpec | No
     devices = jax.devices()
     writer = distributed.is_writer()
     need, seconds = sweep_spec.estimate(spec, len(devices))
-    cli.check_fits("this sweep", need, seconds, args.accept_long_run)
+    sizing.check_fits("this sweep", need, seconds, args.accept_long_run)
     if writer:
         folder.claim(overwrite=args.overwrite)
     n_cells = len(spec.cells())
@@ -234,7 +232,7 @@ def run(args: argparse.Namespace, folder: cli.OutputFolder, spec: SweepSpec | No
           f"{n_cells * spec.episodes:,d} airspaces, "
           f"{sum(n * spec.episodes for _, _, n in spec.cells()):,d} UAV flights, one call on "
           f"{len(devices)} device(s) in {jax.process_count()} process(es); estimated "
-          f"{cli.format_duration(seconds)}, {need / 2**30:.1f} GiB", flush=True)
+          f"{sizing.format_duration(seconds)}, {need / 2**30:.1f} GiB", flush=True)
     for label, policy in policies.items():
         print(f"{label} policy: {describe_policy(policy)}", flush=True)
     bar = cli.Progress(writer and not args.no_progress)
@@ -317,7 +315,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     from jaxuam.plots import METRIC_FIGURES, SWEEP_FIGURES
 
-    folder = cli.OutputFolder(Path(args.out), TABLES + METRIC_FIGURES + SWEEP_FIGURES)
+    folder = OutputFolder(Path(args.out), TABLES + METRIC_FIGURES + SWEEP_FIGURES)
 
     def go() -> int:
         spec = spec_from_args(args)  # every input check before joining other processes

@@ -32,7 +32,7 @@ from jaxuam.control import Controller, make_controller
 from jaxuam.evaluation.rollout import COMPACT_FACTORS, fly, reset_airspaces
 from jaxuam.evaluation.tally import outcome_arrays, pad_uavs
 from jaxuam.runtime.distributed import gather, global_array
-from jaxuam.sweep.batch import Batch, Group, build_batch
+from jaxuam.sweep.batch import Batch, UavClass, build_batch
 from jaxuam.sweep.spec import SweepSpec, base_params, split_controller
 
 Progress = Callable[[int, int, int, int], None]
@@ -56,11 +56,11 @@ def build_controllers(spec: SweepSpec, policies: dict[str, Any]) -> list[tuple[C
             for label in spec.controllers]
 
 
-def make_sweep(spec: SweepSpec, controllers: list[Controller], groups: tuple[Group, ...],
+def make_sweep(spec: SweepSpec, controllers: list[Controller], classes: tuple[UavClass, ...],
                devices: list, progress: Progress | None = None, max_steps: int | None = None):
     """Build the jitted ``sweep(keys, counts, weights) -> dict`` over ``devices``.
 
-    ``keys`` (B, 2) and ``counts`` (B, 4) follow ``build_batch``'s layout (its ``groups``);
+    ``keys`` (B, 2) and ``counts`` (B, 4) follow ``build_batch``'s layout (its ``classes``);
     ``weights`` holds one entry per controller (its traced parameters, ``None`` for the
     baselines). The result holds, per airspace, ``tally.outcome_arrays`` (padded to the sweep's
     largest N) and ``steps`` (the loop steps of the device). ``max_steps`` cuts the episodes short
@@ -76,11 +76,11 @@ def make_sweep(spec: SweepSpec, controllers: list[Controller], groups: tuple[Gro
     def local(keys, counts, weights):
         device = jax.lax.axis_index("d")
         outs, t_end, row = [], jnp.zeros((), jnp.int32), 0
-        for g, group in enumerate(groups):
-            limits = spec.class_limits(group.max_uavs)
+        for g, uav_class in enumerate(classes):
+            limits = spec.class_limits(uav_class.max_uavs)
             # Every controller slice of a group holds the same episodes in the same order
             # (``build_batch``): one reset serves them all.
-            first = slice(row, row + group.local)
+            first = slice(row, row + uav_class.local)
             params = with_counts(params0, counts[first])
             start = reset_airspaces(limits, keys[first], params)
             for c, controller in enumerate(controllers):
@@ -89,7 +89,7 @@ def make_sweep(spec: SweepSpec, controllers: list[Controller], groups: tuple[Gro
                             report=slice_report(device, g * len(controllers) + c))
                 outs.append(pad_uavs(outcome_arrays(flown), n_uavs))
                 t_end = jnp.maximum(t_end, flown.steps)
-            row += group.local * len(controllers)
+            row += uav_class.local * len(controllers)
         out = {k: jnp.concatenate([o[k] for o in outs]) for k in outs[0]}
         out["steps"] = jnp.broadcast_to(t_end, out["status"].shape[:1])
         return out
@@ -116,7 +116,7 @@ def run_batch(spec: SweepSpec, policies: dict[str, Any], devices: list | None = 
     devices = list(devices if devices is not None else jax.devices())
     batch = build_batch(spec, len(devices))
     built = build_controllers(spec, policies)
-    fn, sharding = make_sweep(spec, [c for c, _ in built], batch.groups, devices, progress)
+    fn, sharding = make_sweep(spec, [c for c, _ in built], batch.classes, devices, progress)
     # Every process holds the whole host-side batch and policies; each puts its share on its
     # devices (one process: the same as a device_put).
     replicated = NamedSharding(sharding.mesh, PartitionSpec())

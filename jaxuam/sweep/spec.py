@@ -12,10 +12,9 @@ from dataclasses import dataclass
 
 from jaxuam.airspace.stages import make_stage
 from jaxuam.airspace.validation import validate
-from jaxuam.config import EnvLimits, EnvParams
+from jaxuam.config import EnvLimits, EnvParams, check_seed
 from jaxuam.control import REGISTRY, controller_names
 from jaxuam.runtime import sizing
-from jaxuam.runtime.cli import check_seed
 
 DEFAULT_NS = "1..20"
 DEFAULT_STATIC = "0,15,30"

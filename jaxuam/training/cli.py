@@ -15,7 +15,8 @@ from jaxuam.agents.ddpg import DDPGConfig
 from jaxuam.airspace.stages import STAGE_REGISTRY, stage_names
 from jaxuam.config import PAPER_REWARDS, REWARD_KINDS
 from jaxuam.layouts import OBS_LAYOUTS
-from jaxuam.runtime import cli, distributed
+from jaxuam.runtime import cli, distributed, sizing
+from jaxuam.runtime.folder import INCOMPLETE, OutputFolder
 from jaxuam.training.config import TrainConfig
 from jaxuam.training.driver import RunStatus
 from jaxuam.training.presets import PRESET_LAYOUTS, PRESETS
@@ -88,7 +89,7 @@ def add_run_flags(p: argparse.ArgumentParser, d: TrainConfig) -> None:
                    help="stop training after this many minutes (compilation included), then "
                    "evaluate and save as usual; eval.json records the steps reached")
     p.add_argument("--accept-long-run", action="store_true",
-                   help=f"run even if estimated to take over {cli.format_duration(cli.LONG_RUN_S)}")
+                   help=cli.LONG_RUN_HELP)
     p.add_argument("--no-progress", action="store_true", help="no progress line")
 
 
@@ -201,8 +202,8 @@ def run_evaluate(args: argparse.Namespace, session: Session) -> int:
     if out.resolve() == run.resolve():
         raise cli.InputError(f"--out {out} is the policy's own folder; evaluations go elsewhere")
     need, seconds = evaluate_estimate(args.stage, args.eval_episodes)
-    cli.check_fits(f"evaluating {args.eval_episodes:,} episodes", need, seconds, args.accept_long_run)
-    folder = cli.OutputFolder(out, (name,))
+    sizing.check_fits(f"evaluating {args.eval_episodes:,} episodes", need, seconds, args.accept_long_run)
+    folder = OutputFolder(out, (name,))
     writer = distributed.is_writer()  # every process evaluates; process 0 writes
     if writer:
         folder.claim(overwrite=args.overwrite)
@@ -232,7 +233,8 @@ def run_resume(args: argparse.Namespace, session: Session) -> int:
         raise RunError(f"no run folder {run}")
     config = read_config(run)
     summary = train(config, run, resume=True, rewards=read_json(run / "config.json").get("rewards"),
-                    progress=not args.no_progress, accept_long_run=args.accept_long_run,
+                    progress=cli.Progress(not args.no_progress),
+                    accept_long_run=args.accept_long_run,
                     status=session.run)
     if distributed.is_writer():
         print_summary(summary)
@@ -267,7 +269,7 @@ def run_training(args: argparse.Namespace, session: Session) -> int:
     for stage, out in zip(training_stages(args), run_folders(args), strict=True):
         session.run = RunStatus()  # a new stage: nothing of it on disk yet
         summary = train(config_from_args(args, stage), out, init_from=init_from, rewards=rewards,
-                        overwrite=args.overwrite, progress=not args.no_progress,
+                        overwrite=args.overwrite, progress=cli.Progress(not args.no_progress),
                         accept_long_run=args.accept_long_run,
                         max_train_s=None if args.max_minutes is None else 60 * args.max_minutes,
                         status=session.run)
@@ -373,7 +375,7 @@ def interrupted(args: argparse.Namespace, session: Session) -> str:
     k, n = run.checkpoint_chunk, run.n_chunks
     then = ("runs the final evaluation" if k == n else
             f"trains chunks {k + 1}..{n}, then evaluates")
-    return (f"{before}{folder.path} is marked {cli.INCOMPLETE} and keeps its checkpoint after chunk "
+    return (f"{before}{folder.path} is marked {INCOMPLETE} and keeps its checkpoint after chunk "
             f"{k}/{n}: --resume {folder.path} {then}")
 
 

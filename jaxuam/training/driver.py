@@ -11,7 +11,7 @@ import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import jax
 import jax.numpy as jnp
@@ -23,17 +23,8 @@ from jaxuam.config import ACTION_SIZE, EnvLimits
 from jaxuam.evaluation.tally import OUTCOMES
 from jaxuam.plots import TRAINING_FIGURES
 from jaxuam.runtime import sizing
-from jaxuam.runtime.cli import (
-    INCOMPLETE,
-    MEMORY_SHARE,
-    InputError,
-    OutputFolder,
-    Progress,
-    available_memory_bytes,
-    check_fits,
-    format_duration,
-)
 from jaxuam.runtime.distributed import gather, is_writer, put
+from jaxuam.runtime.folder import INCOMPLETE, OutputFolder
 from jaxuam.runtime.runio import (
     RunError,
     load_checkpoint,
@@ -42,6 +33,13 @@ from jaxuam.runtime.runio import (
     save_policy,
     write_csv,
     write_json,
+)
+from jaxuam.runtime.sizing import (
+    MEMORY_SHARE,
+    TooLargeError,
+    available_memory_bytes,
+    check_fits,
+    format_duration,
 )
 from jaxuam.training.config import TrainConfig
 from jaxuam.training.evaluate import estimate as evaluate_estimate
@@ -58,6 +56,32 @@ RUN_FILES = ("config.json", "metrics.csv", "checkpoint.msgpack", "policy.msgpack
              f"{LAST_POLICY_DIR}/policy.msgpack", f"{LAST_POLICY_DIR}/policy.json",
              "eval.json", *TRAINING_FIGURES)
 """The files a training run writes."""
+
+
+class ProgressLine(Protocol):
+    """Where a run reports its progress (the CLI passes ``jaxuam.runtime.cli.Progress``)."""
+
+    def phase(self, name: str) -> None:
+        """A new phase of the run begins."""
+
+    def update(self, done: float, total: float, text: str = "") -> None:
+        """``done`` of ``total`` units of the current phase."""
+
+    def close(self) -> None:
+        """The line is finished."""
+
+
+class SilentProgress:
+    """A ``ProgressLine`` that shows nothing."""
+
+    def phase(self, name: str) -> None:
+        """Nothing."""
+
+    def update(self, done: float, total: float, text: str = "") -> None:
+        """Nothing."""
+
+    def close(self) -> None:
+        """Nothing."""
 
 
 class TrainingDivergedError(RuntimeError):
@@ -233,7 +257,7 @@ def read_resume_point(s: Setup, out_dir: Path) -> tuple[Any, list[dict], int]:
 
 
 def run_chunks(s: Setup, config: TrainConfig, ts: TrainState, history: list[dict], start_chunk: int,
-               out_dir: Path, bar: Progress, should_stop=None,
+               out_dir: Path, bar: ProgressLine, should_stop=None,
                status: RunStatus | None = None) -> TrainState:
     """Train from chunk ``start_chunk`` to the end, checkpointing every ``checkpoint_every_s``.
 
@@ -356,7 +380,8 @@ def finish(config: TrainConfig, s: Setup, ts: TrainState, history: list[dict], o
 
 def train(config: TrainConfig, out_dir: Path, *, init_from: Path | None = None,
           resume: bool = False, overwrite: bool = False, rewards: list[str] | None = None,
-          progress: bool = True, accept_long_run: bool = False, max_train_s: float | None = None,
+          progress: ProgressLine | None = None, accept_long_run: bool = False,
+          max_train_s: float | None = None,
           log=print, status: RunStatus | None = None) -> dict:
     """Train (or continue) a run in ``out_dir``; returns the final evaluation summary.
 
@@ -369,8 +394,9 @@ def train(config: TrainConfig, out_dir: Path, *, init_from: Path | None = None,
     folder is touched and before anything compiles: a refused run changes nothing on disk.
 
     Raises:
-        InputError: a run that cannot fit in memory or would run too long, an output folder
-            that holds another run (unless ``overwrite``) or cannot be written.
+        TooLargeError: a run that cannot fit in memory or would run too long.
+        FolderError: an output folder that holds another run (unless ``overwrite``) or cannot
+            be written.
         RunError: an unusable checkpoint or transfer source, or a finished run to resume.
         TrainingDivergedError: a NaN or infinite loss.
     """
@@ -405,8 +431,8 @@ def train(config: TrainConfig, out_dir: Path, *, init_from: Path | None = None,
         f"{format_duration(seconds)} with compilation and the final evaluation")
     t0 = time.perf_counter()
     stop = None if max_train_s is None else (lambda: time.perf_counter() - t0 > max_train_s)
-    ts = run_chunks(s, config, ts, history, done, out_dir, Progress(progress), should_stop=stop,
-                    status=status)
+    bar = progress if progress is not None else SilentProgress()
+    ts = run_chunks(s, config, ts, history, done, out_dir, bar, should_stop=stop, status=status)
     summary = finish(config, s, ts, history, out_dir, time.perf_counter() - t0)
     if is_writer():
         folder.finish()
@@ -417,7 +443,7 @@ def check_run_fits(config: TrainConfig, rewards: list[str], max_train_s: float |
                    accept_long_run: bool) -> float:
     """Refuse a run whose buffers or state cannot fit, or that would run too long; its seconds.
 
-    Raises ``InputError`` (``jaxuam.runtime.cli.check_fits``).
+    Raises ``TooLargeError`` (``jaxuam.runtime.sizing.check_fits``).
     """
     groups = build_groups(config)
     n_lanes = config.seeds * len(rewards)
@@ -428,7 +454,7 @@ def check_run_fits(config: TrainConfig, rewards: list[str], max_train_s: float |
     buffers = sizing.replay_bytes(config.ddpg.buffer_size, obs_size, n_lanes)
     have = available_memory_bytes()
     if buffers > MEMORY_SHARE * have:
-        raise InputError(
+        raise TooLargeError(
             f"the replay buffers need {buffers / 2**30:.1f} GiB ({n_lanes} x "
             f"{config.ddpg.buffer_size:,} transitions) but only {have / 2**30:.1f} GiB of memory is "
             "available; lower the buffer size or the number of seeds"

@@ -188,7 +188,7 @@ def make_train(config: TrainConfig, groups: tuple[BuiltGroup, ...], evals: EvalS
         window, batch_n, valid_n = ts.window, batch, valid
         if window is not None:
             window, batch_n, valid_n = push(window, batch, valid, ended)
-        agent = learner.observe(ts.agent, batch.obs, valid)
+        agent = learner.update_obs_stats(ts.agent, batch.obs, valid)
         buffer = add(ts.buffer, batch_n, valid_n)
         agent, m = _learn(learner, config, agent, buffer, k_upd)
         new = ts.replace(agent=agent, buffer=buffer, groups=tuple(o[0] for o in out),
