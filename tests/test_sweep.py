@@ -270,6 +270,7 @@ def _bad(capsys, *argv):
     (["--controllers", "ddpg,autopilot"], "unknown controller"),
     (["--n", "100"], "cannot be placed"),
     (["--ppz", "0,40", "--static", "0", "--dynamic", "0"], "density 0s0d40p cannot be placed"),
+    (["--n", "29", "--ppz", "3", "--static", "0", "--dynamic", "0"], "left out over 256 resets"),
     (["--static", "0,9", "--dynamic", "0,1,2"], "equal length"),
     (["--area", "10x20"], "square"),
     (["--threshold", "1.5"], "threshold"),

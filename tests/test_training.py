@@ -38,10 +38,10 @@ from jaxuam.evaluation.rollout import make_rollout
 from jaxuam.evaluation.tally import OUTCOMES
 from jaxuam.runtime.folder import FolderError
 from jaxuam.runtime.runio import RunError, load_checkpoint, load_policy, save_checkpoint, save_policy
-from jaxuam.runtime.sizing import TooLargeError
+from jaxuam.runtime.sizing import TooLargeError, replay_bytes
 from jaxuam.training import mixture
 from jaxuam.training.config import TrainConfig
-from jaxuam.training.driver import TrainingDivergedError, buffer_bytes, train
+from jaxuam.training.driver import TrainingDivergedError, train
 from jaxuam.training.evaluate import evaluate
 from jaxuam.training.loop import make_train
 from jaxuam.training.mixture import single_group
@@ -91,12 +91,12 @@ def test_train_config_json_round_trip():
     assert isinstance(again.ddpg.hidden, tuple)
 
 
-def test_buffer_bytes_is_what_the_buffer_holds():
+def test_replay_bytes_is_what_the_buffer_holds():
     cfg = small_config()
     one = sum(x.nbytes for x in jax.tree_util.tree_leaves(
         init_buffer(cfg.ddpg.buffer_size, OBS_SIZE, ACTION_SIZE).data))
-    assert buffer_bytes(cfg, 1, OBS_SIZE) == one
-    assert buffer_bytes(cfg, 3, OBS_SIZE) == 3 * one
+    assert replay_bytes(cfg.ddpg.buffer_size, OBS_SIZE, 1) == one
+    assert replay_bytes(cfg.ddpg.buffer_size, OBS_SIZE, 3) == 3 * one
 
 
 def test_buffer_that_does_not_fit_is_refused_before_anything_is_written(tmp_path, monkeypatch):

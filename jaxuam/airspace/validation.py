@@ -1,8 +1,10 @@
-"""Checks of a configuration in Python, before anything compiles: ``validate``.
+"""Checks of a configuration before its run compiles: ``validate``.
 
-Every field's range, and whether the placement of ``jaxuam.airspace.scenario`` can honour the
-entity counts asked for (``expected_unplaced``, a model of that placement). Works on concrete,
-possibly batched, params; raises ``ValueError`` naming the field and its allowed range.
+Every field's range, in Python, and whether the placement of ``jaxuam.airspace.scenario`` can
+honour the entity counts asked for: a model of that placement (``expected_unplaced``) where it is
+sure, a measurement on a few hundred resets where it is not (``measured_unplaced``, which compiles
+only the reset). Works on concrete, possibly batched, params; raises ``ValueError`` naming the
+field and its allowed range.
 """
 
 from __future__ import annotations
@@ -10,14 +12,36 @@ from __future__ import annotations
 import dataclasses
 import math
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 
+from jaxuam.airspace.scenario import reset_state
 from jaxuam.config import REWARD_KINDS, EnvLimits, EnvParams
 
 MAX_UNPLACED_SHARE = 0.01
 """A configuration in which more than this share of any kind of entity would be left out by
-placement (or of destinations drawn without the endpoint spacing) is refused before compiling
-(``expected_unplaced``): its entity counts would not hold."""
+placement (or of destinations drawn without the endpoint spacing) is refused before its run
+compiles: its entity counts would not hold."""
+
+ENTITY_KINDS = ("static obstacles", "dynamic obstacles", "PPZs")
+"""The kinds of entity that placement may leave out, in the order of ``AirspaceState``."""
+
+MEASURE_ABOVE = 1e-6
+"""Where the model gives more than this share left out of an entity kind, placement is measured.
+The model is optimistic: it takes the 2 N endpoints as independent and uniform, but the origins
+sit on a grid and the destinations keep 300 m apart, so they cover more of the airspace than
+uniform points would. Measured for 3 PPZs in 10 km x 10 km (1,024 resets against the model):
+20 UAVs 0 against 1.3e-6, 21 UAVs 0.033% against 6.2e-6 (53 times), 23 UAVs 0.29% against
+7.9e-5 (37 times), 25 UAVs 0.85% against 5.9e-4 (14 times), 29 UAVs 4.9% against 0.96%. Below
+one in a million the model is sure by any of these factors."""
+
+PLACEMENT_RESETS = 256
+"""Resets that measure placement (``measured_unplaced``): a 1% share of 3 entities is 7.7 of
+768 (binomial standard deviation 0.36 points)."""
+
+PLACEMENT_SEED = 0
+"""The measuring resets' seed."""
 
 
 def _check_int(name: str, value: object, lo: int, hi: int | None) -> None:
@@ -164,16 +188,51 @@ def validate(limits: EnvLimits, params: EnvParams) -> None:
 
 
 def _check_placeable(limits: EnvLimits, params: EnvParams) -> None:
-    """Refuse counts that placement could not honour (``MAX_UNPLACED_SHARE``)."""
+    """Refuse counts that placement could not honour (``MAX_UNPLACED_SHARE``).
+
+    The model (``expected_unplaced``) decides where it is sure; where it gives more than
+    ``MEASURE_ABOVE`` for an entity kind, the placement itself is measured on
+    ``PLACEMENT_RESETS`` resets (``measured_unplaced``) and decides.
+    """
     n = int(np.max(np.asarray(params.scenario.n_uavs)))
-    for kind, share in expected_unplaced(limits, params).items():
+    expected = expected_unplaced(limits, params)
+    doubtful = [k for k in ENTITY_KINDS if expected.get(k, 0.0) > MEASURE_ABOVE]
+    measured = measured_unplaced(limits, params) if doubtful else {}
+    for kind, share in {**expected, **measured}.items():
         if share > MAX_UNPLACED_SHARE:
+            how = (f"{share:.1%} of them were left out over {PLACEMENT_RESETS} resets"
+                   if kind in measured else f"about {share:.1%} of them would be left out")
             raise ValueError(
                 f"{kind} cannot be placed as asked: with {n} UAVs in a {limits.area_m / 1000:g} x "
-                f"{limits.area_m / 1000:g} km airspace about "
-                f"{share:.1%} of them would find no spot clear of every origin and destination "
-                f"(more than {MAX_UNPLACED_SHARE:.0%}); use fewer UAVs or {kind}, or a larger area"
+                f"{limits.area_m / 1000:g} km airspace {how}, finding no spot clear of every "
+                f"origin and destination (more than {MAX_UNPLACED_SHARE:.0%}); use fewer UAVs or "
+                f"{kind}, or a larger area"
             )
+
+
+def measured_unplaced(limits: EnvLimits, params: EnvParams,
+                      resets: int = PLACEMENT_RESETS) -> dict[str, float]:
+    """Share of each kind of entity asked for that ``resets`` resets left out (compiles ``reset``).
+
+    Batched params are measured row by row and the worst row is returned. The resets are drawn
+    from ``PLACEMENT_SEED``, so the answer is the same on every run.
+    """
+    leaves = jax.tree_util.tree_leaves(params)
+    shape = np.broadcast_shapes(*(np.shape(x) for x in leaves))
+    rows = jax.tree_util.tree_map(lambda x: np.broadcast_to(x, shape).reshape(-1), params)
+    keys = jax.random.split(jax.random.PRNGKey(PLACEMENT_SEED), resets)
+
+    def placed(row: EnvParams) -> jax.Array:
+        state = jax.vmap(lambda k: reset_state(k, limits, row))(keys)
+        return jnp.stack([jnp.sum(state.static_active), jnp.sum(state.dyn_active),
+                          jnp.sum(state.ppz_active)]).astype(jnp.float32)
+
+    got = np.asarray(jax.jit(jax.vmap(placed))(rows))  # (rows, 3)
+    sc = rows.scenario
+    asked = np.stack([sc.n_static, sc.n_dynamic, sc.n_ppz], axis=-1).astype(np.float64) * resets
+    short = np.where(asked > 0, 1.0 - got / np.maximum(asked, 1.0), 0.0).max(axis=0)
+    return {kind: float(s) for kind, s, a in zip(ENTITY_KINDS, short, asked.max(axis=0), strict=True)
+            if a > 0}
 
 
 def expected_unplaced(limits: EnvLimits, params: EnvParams) -> dict[str, float]:

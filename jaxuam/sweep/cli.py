@@ -68,6 +68,7 @@ def parser() -> argparse.ArgumentParser:
 
 def spec_from_args(args: argparse.Namespace) -> SweepSpec:
     """The ``SweepSpec`` the arguments describe; ``InputError`` for anything malformed."""
+    cli.check_seed(args.seed)
     try:
         ns = sweep_spec.parse_int_list(args.n, "--n", lo=1)
         lists = [sweep_spec.parse_int_list(getattr(args, name), f"--{name}", lo=0, keep_order=True)
