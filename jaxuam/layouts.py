@@ -18,6 +18,8 @@ from typing import Any
 
 import numpy as np
 
+from jaxuam import registry
+
 
 @dataclass(frozen=True)
 class ObsField:
@@ -138,14 +140,9 @@ OBS_LAYOUTS: dict[str, ObsLayout] = {}
 
 def register_layout(layout: ObsLayout) -> ObsLayout:
     """Add ``layout`` to ``OBS_LAYOUTS`` under its name; ``ValueError`` if the name is taken."""
-    if layout.name in OBS_LAYOUTS and OBS_LAYOUTS[layout.name] is not layout:
-        raise ValueError(f"an observation layout named {layout.name!r} is already registered")
-    OBS_LAYOUTS[layout.name] = layout
-    return layout
+    return registry.add(OBS_LAYOUTS, layout.name, layout, "observation layout")
 
 
 def get_layout(name: str) -> ObsLayout:
     """The layout registered as ``name``; ``ValueError`` naming the known ones otherwise."""
-    if name not in OBS_LAYOUTS:
-        raise ValueError(f"unknown obs_layout {name!r}; choose one of {', '.join(OBS_LAYOUTS)}")
-    return OBS_LAYOUTS[name]
+    return registry.find(OBS_LAYOUTS, name, "obs_layout", sorted(OBS_LAYOUTS))

@@ -73,6 +73,8 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from jaxuam import registry
+
 # Status codes (the same numbers as ``jaxuam.airspace.state``; a test checks they agree).
 FLYING = 0
 ARRIVED = 1
@@ -648,10 +650,7 @@ OBS_LAYOUTS: dict[str, Encoder] = {}
 
 def register_encoder(name: str, encode: Encoder) -> Encoder:
     """Rule 7: the plain encoder of the layout registered as ``name`` in ``jaxuam.layouts``."""
-    if name in OBS_LAYOUTS and OBS_LAYOUTS[name] is not encode:
-        raise ValueError(f"an encoder for layout {name!r} is already registered")
-    OBS_LAYOUTS[name] = encode
-    return encode
+    return registry.add(OBS_LAYOUTS, name, encode, "layout encoder")
 
 
 register_encoder("paper", _encode_paper)
@@ -660,12 +659,7 @@ register_encoder("radar", radar_encoder(8, 3))
 
 def _encoder(limits: Any) -> Encoder:
     """Rule 7: the encoder of ``limits.obs_layout``; ``ValueError`` for a name not in ``OBS_LAYOUTS``."""
-    name = limits.obs_layout
-    if name not in OBS_LAYOUTS:
-        raise ValueError(
-            f"unknown obs_layout {name!r}; the reference model knows {', '.join(OBS_LAYOUTS)}"
-        )
-    return OBS_LAYOUTS[name]
+    return registry.find(OBS_LAYOUTS, limits.obs_layout, "obs_layout", sorted(OBS_LAYOUTS))
 
 
 def _observation(scene: Scene, sensed: list[Sensed], encode: Encoder, p: PlainParams) -> np.ndarray:

@@ -14,8 +14,11 @@ import atexit
 import csv
 import dataclasses
 import functools
+import json
 import os
 import shutil
+import subprocess
+import sys
 import tempfile
 from pathlib import Path
 from types import SimpleNamespace
@@ -340,3 +343,103 @@ def _session_compilation_cache():
     """One persistent compilation cache for the whole session: tests that compile the same
     program (the same sweep or rollout shapes in several tests) compile it once."""
     compilation_cache_dir()
+
+
+# --------------------------------------------------------------------------------------------
+# End-to-end runs that several test files compare against: one subprocess each per session.
+# --------------------------------------------------------------------------------------------
+ROOT = Path(__file__).resolve().parents[1]
+
+SMALL_SWEEP_ARGS = ["--n", "1,4", "--static", "0,3", "--dynamic", "0,1", "--ppz", "0,1",
+                    "--episodes", "6", "--seed", "3", "--no-progress"]
+"""``sweep_capacity.py`` flags of the small end-to-end sweep (every controller unless given)."""
+
+
+def sweep_script(out: Path, n_devices: int, *extra: str):
+    """``sweep_capacity.py SMALL_SWEEP_ARGS --out out *extra`` in a subprocess; it must succeed."""
+    proc = subprocess.run(
+        [sys.executable, str(ROOT / "sweep_capacity.py"), *SMALL_SWEEP_ARGS, "--out", str(out),
+         *extra], env=subprocess_env(n_devices), capture_output=True, text=True, timeout=600,
+        cwd=ROOT)
+    assert proc.returncode == 0, proc.stderr
+    return proc
+
+
+@pytest.fixture(scope="session")
+def small_sweep_one_device(tmp_path_factory):
+    """The small sweep of every controller on one device, with its figures: (folder, process)."""
+    out = tmp_path_factory.mktemp("small_sweep") / "one"
+    return out, sweep_script(out, 1)
+
+
+def read_cells(out: Path) -> list[dict]:
+    """The rows of a sweep's ``cells.csv`` as dicts of strings."""
+    with open(out / "cells.csv") as f:
+        return list(csv.DictReader(f))
+
+
+SMALL_DDPG_FLAG = ("hidden=16x16,batch_size=64,buffer_size=20000,gamma=0.9,updates_per_step=4,"
+                   "noise_std=0.3,obs_norm=false,critic_layernorm=false,twin_critics=false,"
+                   "target_noise=0.0,policy_delay=1,n_step=1")
+"""``train.py --ddpg`` of ``small_ddpg()``: ``SMALL_CLI_ARGS`` + ``--steps 600`` + this flag is
+``small_config()`` from the command line (tested in ``test_train_cli``)."""
+
+
+_SUBPROCESS_RUN = """
+import json, sys
+from pathlib import Path
+import jax
+from jaxuam.training.config import TrainConfig
+from jaxuam.training.driver import train
+assert jax.device_count() == int(sys.argv[3]), jax.devices()
+train(TrainConfig.from_json(json.loads(sys.argv[1])), Path(sys.argv[2]))
+"""
+
+
+def start_small_run(out, n_devices: int, share_cache: bool) -> subprocess.Popen:
+    return subprocess.Popen(
+        [sys.executable, "-c", _SUBPROCESS_RUN, json.dumps(small_config().to_json()), str(out),
+         str(n_devices)],
+        env=subprocess_env(n_devices, share_cache=share_cache), stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE, text=True,
+    )
+
+
+def finish_small_run(proc: subprocess.Popen, n_devices: int) -> None:
+    stdout, stderr = proc.communicate(timeout=500)
+    assert proc.returncode == 0, stderr[-3000:]
+    assert f"on {n_devices} device(s)" in stdout, stdout
+
+
+@pytest.fixture(scope="session")
+def two_device_run(tmp_path_factory):
+    """``small_config()`` (2 seeds) in a subprocess with 2 host devices: one seed per device.
+
+    ``test_training`` starts it with its first test (``_start_early``) so that it compiles
+    while the other tests run; it has its own compilation cache because it runs concurrently
+    with this process. ``test_training`` compares it with one device, ``test_distributed`` with
+    two processes.
+    """
+    out = tmp_path_factory.mktemp("two_devices")
+    proc = start_small_run(out, 2, share_cache=False)
+    state = {"done": False}
+
+    def result():
+        if not state["done"]:
+            finish_small_run(proc, 2)
+            state["done"] = True
+        return out
+
+    yield result
+    if proc.poll() is None:
+        proc.kill()
+        proc.communicate()
+
+
+def free_port() -> int:
+    """A TCP port on localhost that nothing listens on now (for a coordinator)."""
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("localhost", 0))
+        return s.getsockname()[1]

@@ -74,7 +74,8 @@ def test_the_cycle_finder_finds_one():
 
 def test_config_and_layouts_import_nothing_of_the_simulator():
     graph = import_graph()
-    assert graph["jaxuam.layouts"] == set()
+    assert graph["jaxuam.registry"] == set()
+    assert graph["jaxuam.layouts"] == {"jaxuam.registry"}
     assert graph["jaxuam.config"] == {"jaxuam.layouts"}
 
 

@@ -3,21 +3,17 @@
 from __future__ import annotations
 
 import argparse
-import csv
-import json
-import socket
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
-from conftest import subprocess_env
+from conftest import SMALL_SWEEP_ARGS, subprocess_env
 
 from jaxuam.runtime import distributed
 
 ROOT = Path(__file__).resolve().parents[1]
-ARGS = ["--n", "1,4", "--static", "0,3", "--dynamic", "0,1", "--ppz", "0,1", "--episodes", "6",
-        "--seed", "3", "--controllers", "straight,mvp", "--no-progress", "--no-figures"]
+ARGS = [*SMALL_SWEEP_ARGS, "--controllers", "straight,mvp", "--no-figures"]
 
 
 def _args(**kw) -> argparse.Namespace:
@@ -73,55 +69,3 @@ def test_coordinator_auto_outside_a_cluster_job_is_one_line(tmp_path):
     assert proc.returncode == 2 and "Traceback" not in proc.stderr, proc.stderr
     assert lines[-1].startswith("sweep_capacity.py: error: --coordinator auto found no cluster job")
     assert not (tmp_path / "x").exists()
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("localhost", 0))
-        return s.getsockname()[1]
-
-
-def test_two_processes_write_the_cells_of_one(tmp_path):
-    one = subprocess.run([sys.executable, str(ROOT / "sweep_capacity.py"), *ARGS, "--out",
-                          str(tmp_path / "one")], env=subprocess_env(1), capture_output=True,
-                         text=True, timeout=600)
-    assert one.returncode == 0, one.stderr
-    port = _free_port()
-    procs = [subprocess.Popen(
-        [sys.executable, str(ROOT / "sweep_capacity.py"), *ARGS, "--out", str(tmp_path / "two"),
-         "--coordinator", f"localhost:{port}", "--num-processes", "2", "--process-id", str(i)],
-        env=subprocess_env(1, share_cache=False), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-        text=True) for i in range(2)]
-    outs = [p.communicate(timeout=600) for p in procs]
-    assert [p.returncode for p in procs] == [0, 0], [o[1][-2000:] for o in outs]
-    assert "2 device(s) in 2 process(es)" in outs[0][0]
-    assert (tmp_path / "two" / "cells.csv").read_bytes() == (tmp_path / "one" / "cells.csv").read_bytes()
-
-
-TRAIN = ["--stage", "free", "--steps", "200", "--seeds", "2", "--envs", "4", "--chunk-steps", "100",
-         "--eval-episodes", "4", "--eval-every", "0", "--no-progress"]
-
-
-def _train(out: Path, *extra: str, n_devices: int, share_cache: bool = True) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, str(ROOT / "train.py"), *TRAIN, "--out", str(out),
-                             *extra], env=subprocess_env(n_devices, share_cache=share_cache),
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-
-
-def test_two_process_training_gives_the_metrics_of_one(tmp_path):
-    one = _train(tmp_path / "one", n_devices=2)
-    assert one.wait(timeout=600) == 0, one.stderr.read()[-2000:]
-    port = _free_port()
-    procs = [_train(tmp_path / "two", "--coordinator", f"localhost:{port}", "--num-processes", "2",
-                    "--process-id", str(i), n_devices=1, share_cache=False) for i in range(2)]
-    outs = [p.communicate(timeout=600) for p in procs]
-    assert [p.returncode for p in procs] == [0, 0], [o[1][-2000:] for o in outs]
-    rows = [list(csv.DictReader(open(tmp_path / run / "metrics.csv"))) for run in ("one", "two")]
-    for a, b in zip(*rows, strict=True):
-        a.pop("steps_per_s"), b.pop("steps_per_s")
-        assert a == b
-    evals = [json.loads((tmp_path / run / "eval.json").read_text()) for run in ("one", "two")]
-    assert [e["lanes"] for e in evals[:1]] == [evals[1]["lanes"]]
-    policy = [(tmp_path / run / "policy.msgpack").read_bytes() for run in ("one", "two")]
-    assert policy[0] == policy[1]
-    assert not (tmp_path / "two" / "INCOMPLETE").exists()

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import json
 import math
@@ -14,7 +13,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from conftest import subprocess_env
+from conftest import SMALL_SWEEP_ARGS, free_port, read_cells, subprocess_env, sweep_script
 
 from jaxuam.airspace.state import ABSENT, ARRIVED, COLLIDED
 from jaxuam.control import controller_names
@@ -333,36 +332,18 @@ def test_unwritable_output_folder(capsys, tmp_path):
 
 # ---------------------------------------------------------------------- end to end, sharded ---
 
-SMALL = ["--n", "1,4", "--static", "0,3", "--dynamic", "0,1", "--ppz", "0,1", "--episodes", "6",
-         "--seed", "3", "--no-progress"]
-
-
-def _sweep_script(out: Path, n_devices: int, *extra: str) -> subprocess.CompletedProcess:
-    proc = subprocess.run(
-        [sys.executable, str(ROOT / "sweep_capacity.py"), *SMALL, "--out", str(out), *extra],
-        env=subprocess_env(n_devices), capture_output=True, text=True, timeout=600, cwd=ROOT,
-    )
-    assert proc.returncode == 0, proc.stderr
-    return proc
-
-
-def _cells(out: Path) -> list[dict]:
-    with open(out / "cells.csv") as f:
-        return list(csv.DictReader(f))
-
-
-def test_small_sweep_end_to_end_and_two_devices_equal_one(tmp_path):
-    one = _sweep_script(tmp_path / "one", 1)
+def test_small_sweep_end_to_end_and_two_devices_equal_one(tmp_path, small_sweep_one_device):
+    one_dir, one = small_sweep_one_device
     # Two devices, two of the controllers: a cell's numbers depend neither on the device count
     # nor on the other controllers of the sweep.
-    two = _sweep_script(tmp_path / "two", 2, "--no-figures", "--controllers", "ddpg,planner")
+    two = sweep_script(tmp_path / "two", 2, "--no-figures", "--controllers", "ddpg,planner")
     assert "one call on 1 device(s)" in one.stdout and "one call on 2 device(s)" in two.stdout
     def without_dep(rows):  # the domino effect needs straight flight in the sweep
         return [{k: v for k, v in r.items() if k != "dep"} for r in rows]
 
-    subset = [r for r in _cells(tmp_path / "one") if r["controller"] in ("ddpg", "planner")]
-    assert without_dep(subset) == without_dep(_cells(tmp_path / "two"))
-    rows = _cells(tmp_path / "one")
+    subset = [r for r in read_cells(one_dir) if r["controller"] in ("ddpg", "planner")]
+    assert without_dep(subset) == without_dep(read_cells(tmp_path / "two"))
+    rows = read_cells(one_dir)
     assert len(rows) == 2 * 2 * len(controller_names())
     for r in rows:
         assert int(r["episodes"]) == 6 and int(r["uav_flights"]) == 6 * int(r["n_uavs"])
@@ -370,11 +351,11 @@ def test_small_sweep_end_to_end_and_two_devices_equal_one(tmp_path):
         assert outcomes == pytest.approx(1.0)
         assert float(r["success_lo"]) <= float(r["success"]) <= float(r["success_hi"])
         assert float(r["placed_static"]) == float(r["n_static"])  # 3 obstacles always fit
-    summary = json.loads((tmp_path / "one" / "sweep.json").read_text())
+    summary = json.loads((one_dir / "sweep.json").read_text())
     assert {c["controller"] for c in summary["capacity"]["0.8"]} == set(controller_names())
     for name in ("fig08_crossing_distances", "fig09_crossing_speed_accel", "fig10_success",
                  "fig11_collision", "fig12_swarm_itineraries", "fig13_swarm_time_series"):
-        assert (tmp_path / "one" / f"{name}.png").stat().st_size > 10_000
+        assert (one_dir / f"{name}.png").stat().st_size > 10_000
     assert "capacity" in one.stdout and "mvp" in one.stdout
 
 
@@ -482,7 +463,7 @@ def test_policies_of_two_layouts_compare_in_one_sweep(capsys, tmp_path, monkeypa
     out = tmp_path / "sweep"
     assert main(["--n", "2", "--static", "2", "--dynamic", "1", "--episodes", "4", "--controllers",
                  ",".join(labels), "--no-figures", "--no-progress", "--out", str(out)]) == 0
-    rows = {r["controller"]: r for r in _cells(out)}
+    rows = {r["controller"]: r for r in read_cells(out)}
     assert sorted(rows) == sorted(labels)
     same = {k: v for k, v in rows["ddpg"].items() if k != "controller"}
     assert same == {k: v for k, v in rows[labels[1]].items() if k != "controller"}
@@ -491,3 +472,25 @@ def test_policies_of_two_layouts_compare_in_one_sweep(capsys, tmp_path, monkeypa
     assert set(summary["policies"]) == set(labels)
     line = _bad(capsys, "--controllers", f"mvp={other}", "--out", str(tmp_path / "bad"))
     assert "flies no trained policy" in line
+
+
+# --------------------------------------------------------------------- several processes -----
+
+TWO_PROCESS_ARGS = [*SMALL_SWEEP_ARGS, "--controllers", "straight,mvp", "--no-figures"]
+
+
+def test_two_processes_write_the_cells_of_one(tmp_path, small_sweep_one_device):
+    # The one-process sweep flew every controller; the cells of straight and mvp (and mvp's
+    # domino effect, measured against straight) do not depend on the others (test_sweep).
+    one = [r for r in read_cells(small_sweep_one_device[0]) if r["controller"] in ("straight", "mvp")]
+    port = free_port()
+    procs = [subprocess.Popen(
+        [sys.executable, str(ROOT / "sweep_capacity.py"), *TWO_PROCESS_ARGS, "--out",
+         str(tmp_path / "two"),
+         "--coordinator", f"localhost:{port}", "--num-processes", "2", "--process-id", str(i)],
+        env=subprocess_env(1, share_cache=False), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+        text=True) for i in range(2)]
+    outs = [p.communicate(timeout=600) for p in procs]
+    assert [p.returncode for p in procs] == [0, 0], [o[1][-2000:] for o in outs]
+    assert "2 device(s) in 2 process(es)" in outs[0][0]
+    assert read_cells(tmp_path / "two") == one

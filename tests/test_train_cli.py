@@ -18,6 +18,7 @@ from pathlib import Path
 import pytest
 from conftest import (
     SMALL_CLI_ARGS,
+    SMALL_DDPG_FLAG,
     compilation_cache_dir,
     read_metrics,
     small_config,
@@ -139,6 +140,11 @@ def test_small_cli_args_describe_small_config(monkeypatch):
     monkeypatch.setitem(presets.PRESETS, "default", small_ddpg())
     args = cli.parser().parse_args([*SMALL_CLI_ARGS, "--steps", "400"])
     assert cli.config_from_args(args, "free") == small_config(steps=400)
+
+
+def test_the_small_ddpg_flag_describes_small_config_with_the_real_preset():
+    args = cli.parser().parse_args([*SMALL_CLI_ARGS, "--steps", "600", "--ddpg", SMALL_DDPG_FLAG])
+    assert cli.config_from_args(args, "free") == small_config()
 
 
 # -------------------------------------------------------------------------- bad input --------

@@ -8,21 +8,29 @@ programs compile once for the whole module.
 
 from __future__ import annotations
 
+import csv
 import functools
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 from conftest import (
+    ROOT,
+    SMALL_CLI_ARGS,
+    SMALL_DDPG_FLAG,
     compilation_cache_dir,
+    finish_small_run,
+    free_port,
     patch_stage,
     quiet,
     read_metrics,
     small_config,
+    start_small_run,
     subprocess_env,
     trees_equal,
 )
@@ -387,58 +395,9 @@ def test_short_run_learns_to_reach_the_destination(tmp_path, monkeypatch):
 
 # ---------------------------------------------------------------------------- sharding -------
 
-_SUBPROCESS_RUN = """
-import json, sys
-from pathlib import Path
-import jax
-from jaxuam.training.config import TrainConfig
-from jaxuam.training.driver import train
-assert jax.device_count() == int(sys.argv[3]), jax.devices()
-train(TrainConfig.from_json(json.loads(sys.argv[1])), Path(sys.argv[2]))
-"""
-
-
-def _start_run(out, n_devices: int, share_cache: bool) -> subprocess.Popen:
-    return subprocess.Popen(
-        [sys.executable, "-c", _SUBPROCESS_RUN, json.dumps(small_config().to_json()), str(out),
-         str(n_devices)],
-        env=subprocess_env(n_devices, share_cache=share_cache), stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE, text=True,
-    )
-
-
-def _finish(proc: subprocess.Popen, n_devices: int) -> None:
-    stdout, stderr = proc.communicate(timeout=500)
-    assert proc.returncode == 0, stderr[-3000:]
-    assert f"on {n_devices} device(s)" in stdout, stdout
-
-
-@pytest.fixture(scope="module")
-def two_device_run(tmp_path_factory):
-    """``small_config()`` (2 seeds) in a subprocess with 2 host devices: one seed per device.
-
-    Started when the module starts (see ``_start_early``) so that it compiles while the other
-    tests run; it has its own compilation cache because it runs concurrently with this process.
-    """
-    out = tmp_path_factory.mktemp("two_devices")
-    proc = _start_run(out, 2, share_cache=False)
-    state = {"done": False}
-
-    def result():
-        if not state["done"]:
-            _finish(proc, 2)
-            state["done"] = True
-        return out
-
-    yield result
-    if proc.poll() is None:
-        proc.kill()
-        proc.communicate()
-
-
 @pytest.fixture(scope="module", autouse=True)
 def _start_early(request):
-    """Launch the two-device run before the first test of the module (if a test needs it)."""
+    """Launch the session's two-device run with this module's first test, if a test needs it."""
     if any("two_device_run" in getattr(item, "fixturenames", ()) for item in request.session.items):
         request.getfixturevalue("two_device_run")
 
@@ -450,7 +409,7 @@ def one_device_metrics(run_a, tmp_path_factory):
     if jax.device_count() == 1:
         return read_metrics(run_a[0] / "metrics.csv"), run_a[0]
     out = tmp_path_factory.mktemp("one_device")
-    _finish(_start_run(out, 1, share_cache=True), 1)
+    finish_small_run(start_small_run(out, 1, share_cache=True), 1)
     return read_metrics(out / "metrics.csv"), out
 
 
@@ -517,3 +476,32 @@ def test_a_time_budget_stops_after_the_chunk_that_spends_it(run_a, tmp_path):
     assert rows == read_metrics(out_a / "metrics.csv")[:2]  # the same first chunk as a full run
     assert (tmp_path / "policy.json").is_file() and (tmp_path / "last" / "policy.json").is_file()
     assert not (tmp_path / "INCOMPLETE").exists()
+
+
+TRAIN = [*SMALL_CLI_ARGS, "--steps", "600", "--ddpg", SMALL_DDPG_FLAG]
+"""``small_config()`` from the command line: the session's two-device run is its one process."""
+
+
+def _train(out: Path, *extra: str) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, str(ROOT / "train.py"), *TRAIN, "--out", str(out),
+                             *extra], env=subprocess_env(1, share_cache=False),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def test_two_process_training_gives_the_metrics_of_one(tmp_path, two_device_run):
+    port = free_port()
+    procs = [_train(tmp_path / "two", "--coordinator", f"localhost:{port}", "--num-processes", "2",
+                    "--process-id", str(i)) for i in range(2)]
+    outs = [p.communicate(timeout=600) for p in procs]
+    assert [p.returncode for p in procs] == [0, 0], [o[1][-2000:] for o in outs]
+    assert "on 2 device(s)" in outs[0][0]
+    runs = {"one": two_device_run(), "two": tmp_path / "two"}
+    rows = [list(csv.DictReader(open(runs[run] / "metrics.csv"))) for run in ("one", "two")]
+    for a, b in zip(*rows, strict=True):
+        a.pop("steps_per_s"), b.pop("steps_per_s")
+        assert a == b
+    evals = [json.loads((runs[run] / "eval.json").read_text()) for run in ("one", "two")]
+    assert [e["lanes"] for e in evals[:1]] == [evals[1]["lanes"]]
+    policy = [(runs[run] / "policy.msgpack").read_bytes() for run in ("one", "two")]
+    assert policy[0] == policy[1]
+    assert not (tmp_path / "two" / "INCOMPLETE").exists()

@@ -15,6 +15,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
+from jaxuam import registry
 from jaxuam.airspace.validation import validate
 from jaxuam.config import REWARD_KINDS, EnvLimits, EnvParams, RewardParams, Scenario, Sensing, as_float32
 
@@ -94,20 +95,15 @@ STAGE_REGISTRY: dict[str, Stage] = {}
 
 def register_stage(stage: Stage) -> Stage:
     """Add ``stage`` to ``STAGE_REGISTRY``; ``ValueError`` for a taken name or a bad budget."""
-    if stage.name in STAGE_REGISTRY and STAGE_REGISTRY[stage.name] is not stage:
-        raise ValueError(f"a stage named {stage.name!r} is already registered")
     steps = stage.train_steps
     if steps is not None and (isinstance(steps, bool) or not isinstance(steps, int) or steps < 1):
         raise ValueError(f"stage {stage.name!r}: train_steps must be an int >= 1 or None, got {steps!r}")
-    STAGE_REGISTRY[stage.name] = stage
-    return stage
+    return registry.add(STAGE_REGISTRY, stage.name, stage, "stage")
 
 
 def get_stage(name: str) -> Stage:
     """The stage registered as ``name``; ``ValueError`` naming every stage otherwise."""
-    if name not in STAGE_REGISTRY:
-        raise ValueError(f"unknown stage {name!r}; choose one of {', '.join(STAGE_REGISTRY)}")
-    return STAGE_REGISTRY[name]
+    return registry.find(STAGE_REGISTRY, name, "stage")
 
 
 def stage_names(*, trainable: bool | None = None, mixture: bool | None = None) -> tuple[str, ...]:

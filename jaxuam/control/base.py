@@ -30,6 +30,7 @@ from typing import Any, Protocol
 
 import jax
 
+from jaxuam import registry
 from jaxuam.airspace.state import AirspaceState
 from jaxuam.config import EnvParams
 
@@ -99,10 +100,7 @@ REGISTRY: dict[str, Entry] = {}
 
 def register(entry: Entry) -> Entry:
     """Add ``entry`` to ``REGISTRY``; a second registration under the same name is an error."""
-    if entry.name in REGISTRY and REGISTRY[entry.name] != entry:
-        raise ValueError(f"a controller named {entry.name!r} is already registered")
-    REGISTRY[entry.name] = entry
-    return entry
+    return registry.add(REGISTRY, entry.name, entry, "controller")
 
 
 def register_stateless(fn: Callable, *, name: str, description: str, colour: str,
@@ -131,9 +129,7 @@ def make_controller(name: str, policy: Any = None) -> tuple[Controller, Any]:
     Raises:
         ValueError: an unknown name, or a controller that needs a policy built without one.
     """
-    if name not in REGISTRY:
-        raise ValueError(f"unknown controller {name!r}; choose from {', '.join(controller_names())}")
-    entry = REGISTRY[name]
+    entry = registry.find(REGISTRY, name, "controller", controller_names())
     if entry.needs_policy and policy is None:
         raise ValueError(f"controller {name!r} needs a trained policy")
     return entry.build(policy)
