@@ -17,19 +17,27 @@ from jaxuam.training.config import TrainConfig
 from jaxuam.training.driver import build_groups, policy_net, train
 from jaxuam.training.inloop_eval import evaluate_greedy, make_eval_set
 
+FEW = Stage("few", "swarm with 4 UAV slots (a small test group)", limits=(("max_uavs", 4),),
+            scenario=(("n_uavs", 2),))
 TINY = Stage("tiny", "a test mixture", train_steps=300, mixture=Mixture(
     groups=(
         CellGroup("solo", (Cell("free", 1.0), Cell("ppz", 3.0)), share=0.5),
-        CellGroup("many", (Cell("swarm", 1.0, (("n_uavs", 3),), "swarm_n3"),), share=0.5),
+        CellGroup("many", (Cell("few", 1.0, (("n_uavs", 3),), "swarm_n3"),), share=0.5),
     ),
     eval_stages=("free", "ppz"),
 ))
 
 
+def _register(patch) -> str:
+    """Register the test stages with ``patch`` (a ``MonkeyPatch``); the mixture's name."""
+    patch.setitem(stages.STAGE_REGISTRY, "few", FEW)
+    patch.setitem(stages.STAGE_REGISTRY, "tiny", TINY)
+    return "tiny"
+
+
 @pytest.fixture
 def tiny(monkeypatch):
-    monkeypatch.setitem(stages.STAGE_REGISTRY, "tiny", TINY)
-    return "tiny"
+    return _register(monkeypatch)
 
 
 def _config(stage: str, **changes) -> TrainConfig:
@@ -48,7 +56,8 @@ def test_groups_hold_every_cell_and_split_the_airspaces(tiny, monkeypatch):
     solo, many = groups
     assert (solo.n_envs, many.n_envs) == (4, 4)
     assert (solo.limits.max_uavs, solo.limits.max_static, solo.limits.max_ppz) == (1, 3, 3)
-    assert many.limits.max_uavs == 20 and solo.limits.obs_layout == many.limits.obs_layout == "radar"
+    # The group holds the larger of its stage's slots (4) and its cells' counts (3).
+    assert many.limits.max_uavs == 4 and solo.limits.obs_layout == many.limits.obs_layout == "radar"
     np.testing.assert_array_equal(np.asarray(solo.table.scenario.n_ppz), [0, 3])
     np.testing.assert_array_equal(np.asarray(many.table.scenario.n_uavs), [3])
     assert mixture.cell_names(groups) == ("free", "ppz", "swarm_n3")
@@ -92,7 +101,7 @@ def test_a_reset_draws_the_airspace_from_the_reset_params():
 @pytest.fixture(scope="module")
 def mixture_run(tmp_path_factory):
     mp = pytest.MonkeyPatch()
-    mp.setitem(stages.STAGE_REGISTRY, "tiny", TINY)
+    _register(mp)
     out = tmp_path_factory.mktemp("mix")
     config = _config("tiny")
     summary = train(config, out, log=quiet)

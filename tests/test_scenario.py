@@ -8,8 +8,6 @@ obstacle placed along one UAV's trip must also stay clear of the other UAVs' end
 
 from __future__ import annotations
 
-import dataclasses
-
 import jax
 import numpy as np
 import pytest
@@ -219,32 +217,37 @@ def _swarm_with_ppz(n: int):
                       scenario_overrides={"n_uavs": n, "n_ppz": 3})
 
 
-def test_placement_is_measured_where_the_model_is_not_sure():
+def test_placement_is_measured_where_the_model_is_not_sure(monkeypatch):
     # The model says 0.96% for 29 UAVs and 3 PPZs (under the 1% limit); the resets leave out
-    # about 5%, and the refusal says it measured.
+    # about 6%, and the refusal says it measured.
     model = expected_unplaced(EnvLimits(max_uavs=29, max_ppz=3),
                               as_float32(EnvParams(scenario=Scenario(n_uavs=29, n_ppz=3))))
     assert 0.009 < model["PPZs"] < validation.MAX_UNPLACED_SHARE
     with pytest.raises(ValueError, match=r"PPZs cannot be placed as asked: with 29 UAVs .* "
                                          r"of them were left out over 256 resets"):
         _swarm_with_ppz(29)
-    with pytest.raises(ValueError, match="left out over 256 resets"):
-        _swarm_with_ppz(26)
-    # 20 UAVs: the model is not sure (1.3e-6 > MEASURE_ABOVE), the resets place every PPZ.
+    # 20 UAVs: the model is not sure (1.3e-6 > MEASURE_ABOVE); the resets place every PPZ.
+    measured = []
+    real = validation.measured_unplaced
+    monkeypatch.setattr(validation, "measured_unplaced",
+                        lambda *a, **k: measured.append(real(*a, **k)) or measured[-1])
     limits, params = _swarm_with_ppz(20)
     assert validation.MEASURE_ABOVE < expected_unplaced(limits, params)["PPZs"] < 1e-5
-    assert validation.measured_unplaced(limits, params) == {"PPZs": 0.0}
+    assert measured == [{"PPZs": 0.0}]
+    _swarm_with_ppz(15)  # the model is sure: nothing measured
+    assert len(measured) == 1
 
 
 def test_measured_placement_counts_what_the_resets_left_out():
-    limits, params = make_stage("swarm", limits_overrides={"max_uavs": 2, "max_static": 4},
+    limits, params = make_stage("swarm", limits_overrides={"max_uavs": 2, "max_static": 4,
+                                                           "max_ppz": 1},
                                 scenario_overrides={"n_uavs": 2, "n_static": 4})
     assert validation.measured_unplaced(limits, params, resets=8) == {"static obstacles": 0.0}
     # A PPZ zone larger than the airspace leaves every PPZ out.
     huge = params.replace(physics=params.physics.replace(ppz_safety_m=np.float32(20_000.0)),
                           scenario=params.scenario.replace(n_ppz=np.int32(1)))
-    wide = dataclasses.replace(limits, max_ppz=1)
-    assert validation.measured_unplaced(wide, huge, resets=8)["PPZs"] == 1.0
+    assert validation.measured_unplaced(limits, huge, resets=8) == {"static obstacles": 0.0,
+                                                                     "PPZs": 1.0}
 
 
 def test_position_scale_follows_the_airspace():

@@ -190,13 +190,15 @@ def validate(limits: EnvLimits, params: EnvParams) -> None:
 def _check_placeable(limits: EnvLimits, params: EnvParams) -> None:
     """Refuse counts that placement could not honour (``MAX_UNPLACED_SHARE``).
 
-    The model (``expected_unplaced``) decides where it is sure; where it gives more than
-    ``MEASURE_ABOVE`` for an entity kind, the placement itself is measured on
+    The model (``expected_unplaced``) decides where it is sure: below ``MEASURE_ABOVE``, and over
+    the limit (it errs low). Between the two the placement itself is measured on
     ``PLACEMENT_RESETS`` resets (``measured_unplaced``) and decides.
     """
     n = int(np.max(np.asarray(params.scenario.n_uavs)))
     expected = expected_unplaced(limits, params)
-    doubtful = [k for k in ENTITY_KINDS if expected.get(k, 0.0) > MEASURE_ABOVE]
+    # The model errs low: over the limit it is believed, under it but above MEASURE_ABOVE measured.
+    doubtful = [k for k in ENTITY_KINDS
+                if MEASURE_ABOVE < expected.get(k, 0.0) <= MAX_UNPLACED_SHARE]
     measured = measured_unplaced(limits, params) if doubtful else {}
     for kind, share in {**expected, **measured}.items():
         if share > MAX_UNPLACED_SHARE:
