@@ -6,6 +6,11 @@ session. Counts are data, so the stage presets ``free``, ``ppz``, ``dense`` and 
 on the ``dense`` limits (``SHARED_LIMITS``) with their own params.
 
 The helpers are plain functions; test modules import them with ``from conftest import ...``.
+
+The tests compile with LLVM's optimisation level 0 (``TEST_XLA_FLAGS``, here and in every
+subprocess): XLA's own passes (fusion, simplification) run as always, only the machine code is less
+optimised, and compiling, which dominates the suite, takes about 30% less time. Commands and
+benchmarks keep XLA's defaults.
 """
 
 from __future__ import annotations
@@ -31,6 +36,11 @@ import pytest
 from jaxuam.airspace import ABSENT, FLYING, AirspaceEnv, AirspaceState
 from jaxuam.airspace.stages import make_stage
 from jaxuam.config import EnvLimits, EnvParams, as_float32
+
+TEST_XLA_FLAGS = "--xla_backend_optimization_level=0"
+"""XLA flags of the test session and its subprocesses (set here, before JAX starts a backend)."""
+
+os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {TEST_XLA_FLAGS}".strip()
 
 G = 9.80665
 MAX_ACCEL = 0.3 * G
@@ -252,7 +262,7 @@ def compilation_cache_dir() -> str:
 def subprocess_env(n_devices: int | None = None, share_cache: bool = True) -> dict:
     """Environment for a Python subprocess: CPU backend, the session's compilation cache (unless
     ``share_cache`` is false: for a process that runs while this one compiles, as the cache does
-    not lock its files) and, if given, ``n_devices`` host devices (else no ``XLA_FLAGS``)."""
+    not lock its files), ``TEST_XLA_FLAGS`` and, if given, ``n_devices`` host devices."""
     env = dict(os.environ)
     for name in ("XLA_FLAGS", "JAX_COMPILATION_CACHE_DIR"):
         env.pop(name, None)
@@ -260,8 +270,9 @@ def subprocess_env(n_devices: int | None = None, share_cache: bool = True) -> di
     if share_cache:
         env["JAX_COMPILATION_CACHE_DIR"] = compilation_cache_dir()
         env["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0"
+    env["XLA_FLAGS"] = TEST_XLA_FLAGS
     if n_devices is not None:
-        env["XLA_FLAGS"] = f"--xla_force_host_platform_device_count={n_devices}"
+        env["XLA_FLAGS"] += f" --xla_force_host_platform_device_count={n_devices}"
     return env
 
 
