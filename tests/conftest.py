@@ -259,10 +259,12 @@ def compilation_cache_dir() -> str:
     return _COMPILE_CACHE[0]
 
 
-def subprocess_env(n_devices: int | None = None, share_cache: bool = True) -> dict:
+def subprocess_env(n_devices: int | None = None, share_cache: bool = True,
+                   xla_defaults: bool = False) -> dict:
     """Environment for a Python subprocess: CPU backend, the session's compilation cache (unless
     ``share_cache`` is false: for a process that runs while this one compiles, as the cache does
-    not lock its files), ``TEST_XLA_FLAGS`` and, if given, ``n_devices`` host devices."""
+    not lock its files), ``TEST_XLA_FLAGS`` (unless ``xla_defaults``: a program compiled as the
+    commands compile it) and, if given, ``n_devices`` host devices."""
     env = dict(os.environ)
     for name in ("XLA_FLAGS", "JAX_COMPILATION_CACHE_DIR"):
         env.pop(name, None)
@@ -270,9 +272,10 @@ def subprocess_env(n_devices: int | None = None, share_cache: bool = True) -> di
     if share_cache:
         env["JAX_COMPILATION_CACHE_DIR"] = compilation_cache_dir()
         env["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0"
-    env["XLA_FLAGS"] = TEST_XLA_FLAGS
+    flags = [] if xla_defaults else [TEST_XLA_FLAGS]
     if n_devices is not None:
-        env["XLA_FLAGS"] += f" --xla_force_host_platform_device_count={n_devices}"
+        flags.append(f"--xla_force_host_platform_device_count={n_devices}")
+    env["XLA_FLAGS"] = " ".join(flags)
     return env
 
 
@@ -408,11 +411,16 @@ train(TrainConfig.from_json(json.loads(sys.argv[1])), Path(sys.argv[2]))
 
 
 def start_small_run(out, n_devices: int, share_cache: bool) -> subprocess.Popen:
+    """``small_config()`` in a subprocess with ``n_devices`` devices, compiled with XLA's defaults.
+
+    The sharding tests compare such runs bit for bit: a sharded and an unsharded program agree
+    to the bit as the commands compile them, not at ``TEST_XLA_FLAGS``' optimisation level.
+    """
     return subprocess.Popen(
         [sys.executable, "-c", _SUBPROCESS_RUN, json.dumps(small_config().to_json()), str(out),
          str(n_devices)],
-        env=subprocess_env(n_devices, share_cache=share_cache), stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE, text=True,
+        env=subprocess_env(n_devices, share_cache=share_cache, xla_defaults=True),
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
 
 

@@ -403,11 +403,9 @@ def _start_early(request):
 
 
 @pytest.fixture(scope="module")
-def one_device_metrics(run_a, tmp_path_factory):
-    """metrics.csv rows of ``small_config()`` on one device: the in-process run when this
-    process has a single device, else a subprocess with one."""
-    if jax.device_count() == 1:
-        return read_metrics(run_a[0] / "metrics.csv"), run_a[0]
+def one_device_metrics(tmp_path_factory):
+    """metrics.csv rows of ``small_config()`` on one device, in a subprocess compiled as the
+    two-device run is (``start_small_run``)."""
     out = tmp_path_factory.mktemp("one_device")
     finish_small_run(start_small_run(out, 1, share_cache=True), 1)
     return read_metrics(out / "metrics.csv"), out
@@ -484,7 +482,7 @@ TRAIN = [*SMALL_CLI_ARGS, "--steps", "600", "--ddpg", SMALL_DDPG_FLAG]
 
 def _train(out: Path, *extra: str) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, str(ROOT / "train.py"), *TRAIN, "--out", str(out),
-                             *extra], env=subprocess_env(1, share_cache=False),
+                             *extra], env=subprocess_env(1, share_cache=False, xla_defaults=True),
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
