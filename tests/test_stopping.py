@@ -31,9 +31,9 @@ def test_a_stop_rule_without_target_or_limit_never_stops():
 
 
 def test_the_time_limit_stops_after_it_passed(monkeypatch):
-    clock = iter([100.0, 150.0, 200.0])
+    clock = iter([150.0, 200.0])
     monkeypatch.setattr("jaxuam.training.stopping.time.perf_counter", lambda: next(clock))
-    rule = StopRule(max_train_s=60.0)
+    rule = StopRule(max_train_s=60.0, started=100.0)
     assert rule.check([]) is None  # 50 s in
     assert rule.check([]) == "--max-minutes: 1 min of training had passed"
 
