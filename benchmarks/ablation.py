@@ -34,6 +34,7 @@ from jaxuam.training.driver import (
 from jaxuam.training.evaluate import evaluate
 from jaxuam.training.mixture import mixture_of
 from jaxuam.training.presets import PRESETS
+from jaxuam.training.stopping import StopRule
 
 VANILLA = {"obs_norm": False, "critic_layernorm": False, "twin_critics": False,
            "target_noise": 0.0, "policy_delay": 1, "n_step": 1}
@@ -66,8 +67,8 @@ def train_for(config: TrainConfig, budget_s: float, out: Path,
     s = setup(config, [config.reward])
     t0 = time.perf_counter()
     ts, history, done = start(config, s, out, False, init_from, [config.reward], lambda *_: None)
-    ts = run_chunks(s, config, ts, history, done, out, SilentProgress(),
-                    should_stop=lambda: time.perf_counter() - t0 > budget_s)
+    ts, _ = run_chunks(s, config, ts, history, done, out, SilentProgress(),
+                       stop=StopRule(max_train_s=budget_s, started=t0))
     return lane_policies(s, ts)[0]["best"], time.perf_counter() - t0, len(history) * config.chunk_steps
 
 

@@ -1,7 +1,8 @@
 """How close the trainer's announced time is to its wall time, on this machine and on a slower one.
 
-Runs ``train.py ARGS`` (default: ``--stage free``, the default budget) in a subprocess, reads the
-``estimated ...`` it announces before training, and measures its wall time from start to exit.
+Runs ``train.py ARGS`` (default: ``--stage free --target none``, the whole default budget) in a
+subprocess, reads the ``estimated ...`` it announces before training, and measures its wall time
+from start to exit.
 ``--load K`` first starts K busy processes (one spinning core each) that stand in for a slower
 or shared machine; the estimate is calibrated at start-up (``jaxuam.runtime.speed``), so it should
 follow.
@@ -43,7 +44,8 @@ def announced_seconds(text: str) -> float:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--load", type=int, default=0, help="busy processes running beside the trainer")
-    p.add_argument("train_args", nargs="*", default=["--stage", "free"],
+    # --target none: the estimate is of the whole budget, so the run must take all of it.
+    p.add_argument("train_args", nargs="*", default=["--stage", "free", "--target", "none"],
                    help="arguments of train.py (after --)")
     args = p.parse_args()
     spinners = [mp.Process(target=_spin, daemon=True) for _ in range(args.load)]

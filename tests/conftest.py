@@ -304,7 +304,7 @@ def small_config(**changes):
     base = TrainConfig(
         stage="free", reward="dot", preset="default", n_envs=8, steps=600, chunk_steps=200,
         learning_starts=2000, seeds=2, seed=0, eval_episodes=64, eval_every=0,
-        obs_layout="paper", checkpoint_every_s=0.0, ddpg=small_ddpg(),
+        obs_layout="paper", checkpoint_every_s=0.0, ddpg=small_ddpg(), target=None,
     )
     return dataclasses.replace(base, **changes)
 

@@ -43,6 +43,7 @@ def tiny(monkeypatch):
 def _config(stage: str, **changes) -> TrainConfig:
     base = TrainConfig(stage="free", n_envs=8, steps=300, chunk_steps=100, learning_starts=500,
                        eval_episodes=16, obs_layout="radar", eval_every=1, eval_during=4,
+                       target=None,
                        # every learner switch on: the whole default recipe runs end to end
                        ddpg=small_ddpg().replace(buffer_size=5000, hidden=(16,),
                                                  encoder_features=8, obs_norm=True,
@@ -132,3 +133,20 @@ def test_mixture_run_evaluates_every_cell_and_keeps_the_best(mixture_run):
                           config.seed, 3)
     again = jax.jit(lambda p: evaluate_greedy(evals, p))(best.params)
     np.testing.assert_allclose(float(again["eval_score"]), max(scores), atol=1e-6)
+
+
+def test_a_run_stops_once_its_in_loop_evaluation_holds_the_target(tmp_path, monkeypatch):
+    # The mixture run's own program (the target lives in Python only): with a target of 0 the
+    # two evaluations of chunks 1 and 2 both hold it, and the run stops before chunk 3.
+    _register(monkeypatch)
+    messages = []
+    summary = train(_config("tiny", target=0.0), tmp_path, log=messages.append)
+    rows = read_metrics(tmp_path / "metrics.csv")
+    assert [r["chunk"] for r in rows] == ["1", "2"]
+    stopped = read_json(tmp_path / "eval.json")["stopped_early"]
+    assert stopped == summary["stopped_early"]
+    assert (stopped["after_chunk"], stopped["of_chunks"]) == (2, 3)
+    assert "in 2 evaluations in a row (chunks 1, 2" in stopped["reason"]
+    assert any(m.startswith("stopped after chunk 2 of 3: the in-loop evaluation") for m in messages)
+    assert summary["parallel_steps"] == 200 and load_policy_dir(tmp_path).meta["which"] == "best"
+

@@ -107,6 +107,32 @@ def test_config_from_args():
         2, 3, 7, "distance")
 
 
+def test_a_run_on_its_stage_budget_stops_at_the_stage_target():
+    parse = cli.parser().parse_args
+    assert cli.config_from_args(parse([]), "ppz").target == get_stage("ppz").target_success == 0.97
+    assert cli.config_from_args(parse(["--steps", "500"]), "ppz").target is None  # a budget given
+    assert cli.config_from_args(parse(["--eval-every", "0"]), "ppz").target is None  # nothing to hold
+    assert cli.config_from_args(parse(["--target", "0.9"]), "ppz").target == 0.9
+    assert cli.config_from_args(parse(["--steps", "500", "--target", "1"]), "ppz").target == 1.0
+    assert cli.config_from_args(parse(["--target", "none"]), "ppz").target is None
+    assert cli.config_from_args(parse([]), "generalist").target is None  # no target of its own
+    assert "free 99.5%" in cli.parser().format_help()
+
+
+@pytest.mark.parametrize("argv, fragment", [
+    (["--target", "1.5"], "expected a success rate in [0, 1] or 'none'"),
+    (["--target", "nan"], "expected a success rate"),
+    (["--target", "0.9", "--eval-every", "0"], "--target needs the in-loop evaluation"),
+])
+def test_bad_targets_are_refused(capsys, argv, fragment):
+    if "needs" in fragment:
+        assert_bad_input(*run_main(capsys, *argv)[::2], fragment)
+        return
+    with pytest.raises(SystemExit) as exit_info:  # argparse's own refusal of the value
+        cli.parser().parse_args(argv)
+    assert exit_info.value.code == 2 and fragment in capsys.readouterr().err
+
+
 def test_ddpg_overrides_layout_and_evaluation_flags():
     parse = cli.parser().parse_args
     cfg = cli.config_from_args(parse(["--ddpg", "twin_critics=true,n_step=3,hidden=32x16,tau=0.5",

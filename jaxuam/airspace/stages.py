@@ -68,6 +68,9 @@ class Stage:
             flown by evaluations only.
         mixture: for a mixture stage, its groups of cells (``limits`` and ``scenario`` are then
             unused: every cell names a stage of its own).
+        target_success: the greedy success at which a run on the default budget stops early,
+            once its in-loop evaluation holds it (``jaxuam.training.stopping``); ``None``: the
+            run takes its whole budget.
     """
 
     name: str
@@ -76,6 +79,7 @@ class Stage:
     scenario: Fields = ()
     train_steps: int | None = None
     mixture: Mixture | None = None
+    target_success: float | None = None
 
     @property
     def trainable(self) -> bool:
@@ -95,9 +99,11 @@ STAGE_REGISTRY: dict[str, Stage] = {}
 
 def register_stage(stage: Stage) -> Stage:
     """Add ``stage`` to ``STAGE_REGISTRY``; ``ValueError`` for a taken name or a bad budget."""
-    steps = stage.train_steps
+    steps, target = stage.train_steps, stage.target_success
     if steps is not None and (isinstance(steps, bool) or not isinstance(steps, int) or steps < 1):
         raise ValueError(f"stage {stage.name!r}: train_steps must be an int >= 1 or None, got {steps!r}")
+    if target is not None and not 0.0 <= target <= 1.0:
+        raise ValueError(f"stage {stage.name!r}: target_success must be in [0, 1], got {target!r}")
     return registry.add(STAGE_REGISTRY, stage.name, stage, "stage")
 
 
@@ -167,17 +173,19 @@ def _traffic(n: int, static: int, dynamic: int, weight: float) -> Cell:
                                   ("uniform_placement", 1)), f"traffic_n{n}_s{static}_d{dynamic}")
 
 
-register_stage(Stage("free", "paper, Training: environment without obstacles", train_steps=6_000))
+# The targets are the learned pilot's (issue 19): free 99.5%, ppz 97%, dense 95%, traffic 98%.
+register_stage(Stage("free", "paper, Training: environment without obstacles", train_steps=6_000,
+                     target_success=0.995))
 register_stage(Stage(
     "ppz", "paper, Training: 3 obstacles and 3 PPZs (the transfer source task)",
     limits=(("max_static", 3), ("max_ppz", 3)), scenario=(("n_static", 3), ("n_ppz", 3)),
-    train_steps=40_000))
+    train_steps=40_000, target_success=0.97))
 register_stage(Stage(
     "dense", "paper, Training: 18 static, 2 dynamic obstacles and 3 PPZs; the 18 obstacles spread "
     "wider (+-300 m) so that they form a field, not a single wall",
     limits=(("max_static", 18), ("max_dynamic", 2), ("max_ppz", 3)),
     scenario=(("n_static", 18), ("n_dynamic", 2), ("n_ppz", 3), ("static_lateral_m", 300.0)),
-    train_steps=60_000))
+    train_steps=60_000, target_success=0.95))
 register_stage(Stage(
     "crossing", "paper, Results scenario 1: one PPZ between origin and destination",
     limits=(("max_ppz", 1),),
@@ -188,7 +196,8 @@ register_stage(Stage(
 register_stage(Stage(
     "traffic", "scenario 2 with obstacles: where the capacity sweep's policy trained",
     limits=(("max_uavs", 10), ("max_static", 9), ("max_dynamic", 1)),
-    scenario=(("n_uavs", 10), ("n_static", 9), ("n_dynamic", 1)), train_steps=10_000))
+    scenario=(("n_uavs", 10), ("n_static", 9), ("n_dynamic", 1)), train_steps=10_000,
+    target_success=0.98))
 register_stage(Stage(
     "generalist", "the shipped pilot's mixture: the single-UAV stages, and self-play traffic at "
     "4, 10 and 20 UAVs among four uniform obstacle densities, the densest above the capacity "

@@ -7,6 +7,7 @@ line and exit status 2; a diverged run exit status 3; Ctrl-C exit status 130 wit
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -20,6 +21,7 @@ from jaxuam.runtime.folder import INCOMPLETE, OutputFolder
 from jaxuam.training.config import TrainConfig
 from jaxuam.training.driver import RunStatus
 from jaxuam.training.presets import PRESET_LAYOUTS, PRESETS
+from jaxuam.training.stopping import TARGET_HOLD_EVALS
 
 PROG = cli.prog_name("train.py")
 
@@ -56,6 +58,12 @@ def parser() -> argparse.ArgumentParser:
                    "is kept (policy.*) beside the last (last/policy.*)")
     p.add_argument("--eval-during", type=int, default=d.eval_during,
                    help="episodes per stage (mixture cell) of those evaluations")
+    targets = ", ".join(f"{s.name} {100 * s.target_success:g}%%" for s in STAGE_REGISTRY.values()
+                        if s.target_success is not None)  # %% in argparse help is one %
+    p.add_argument("--target", type=_target, default="stage", metavar="SUCCESS|none",
+                   help="stop once the in-loop evaluation of every seed holds this greedy success "
+                   f"{TARGET_HOLD_EVALS} times in a row; 'none': train every step (default: on "
+                   f"the stage's own budget its target: {targets}; with --steps none)")
     p.add_argument("--updates-per-step", type=int, default=None,
                    help="gradient updates per parallel step (default: the preset's: " + ", ".join(
                        f"{k} {v.updates_per_step}" for k, v in PRESETS.items()) + ")")
@@ -93,6 +101,19 @@ def add_run_flags(p: argparse.ArgumentParser, d: TrainConfig) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress line")
 
 
+def _target(text: str) -> float | str | None:
+    """``--target``: a success rate in [0, 1], ``none``, or ``stage`` (the stage's own, the default)."""
+    if text.strip().lower() in ("none", "stage"):
+        return None if text.strip().lower() == "none" else "stage"
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not 0.0 <= value <= 1.0:
+        raise argparse.ArgumentTypeError(f"expected a success rate in [0, 1] or 'none', got {text!r}")
+    return value
+
+
 def check_args(args: argparse.Namespace) -> None:
     """Refuse malformed arguments (``InputError``) before anything is built."""
     if args.stage not in STAGE_REGISTRY:
@@ -103,6 +124,8 @@ def check_args(args: argparse.Namespace) -> None:
                              f"not the mixture {args.stage!r}")
     if args.eval_every < 0:
         raise cli.InputError("--eval-every must be >= 0")
+    if args.target not in ("stage", None) and args.eval_every == 0:
+        raise cli.InputError("--target needs the in-loop evaluation (--eval-every > 0)")
     if args.max_minutes is not None and not args.max_minutes > 0:
         raise cli.InputError("--max-minutes must be > 0")
     for name in ("envs", "seeds", "chunk_steps", "eval_episodes", "eval_during", "steps",
@@ -162,7 +185,7 @@ def config_from_args(args: argparse.Namespace, stage: str) -> TrainConfig:
             chunk_steps=args.chunk_steps,
             learning_starts=min(TrainConfig.learning_starts, ddpg.buffer_size),
             seeds=args.seeds, seed=args.seed, eval_episodes=args.eval_episodes,
-            obs_layout=args.obs_layout, eval_every=args.eval_every,
+            obs_layout=args.obs_layout, eval_every=args.eval_every, target=args.target,
             eval_during=args.eval_during, checkpoint_every_s=args.checkpoint_every_s, ddpg=ddpg,
         )
     except ValueError as err:

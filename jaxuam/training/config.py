@@ -37,6 +37,9 @@ class TrainConfig:
             chunk is always saved. A checkpoint holds the replay buffer (hundreds of MB), so
             writing one after every chunk can cost more than the chunk.
         ddpg: learner hyper-parameters (from ``preset`` unless given).
+        target: stop once the in-loop evaluation of every lane holds this success
+            (``jaxuam.training.stopping``); ``None``: train every step. ``for_stage`` gives a run
+            on its stage's default budget the stage's ``target_success``.
     """
 
     stage: str = "free"
@@ -54,6 +57,7 @@ class TrainConfig:
     eval_during: int = 32
     checkpoint_every_s: float = 60.0
     ddpg: DDPGConfig = field(default_factory=lambda: PRESETS["default"])
+    target: float | None = get_stage("free").target_success
 
     def __post_init__(self) -> None:
         choices = {"stage": stage_names(trainable=True), "reward": tuple(REWARD_KINDS),
@@ -71,27 +75,37 @@ class TrainConfig:
             raise ValueError(f"checkpoint_every_s must be a number >= 0, got {value!r}")
         get_layout(self.obs_layout)
         _check_int("seed", self.seed, 0)
+        t = self.target
+        if t is not None and (isinstance(t, bool) or not isinstance(t, (int, float))
+                              or not 0.0 <= t <= 1.0):
+            raise ValueError(f"target must be a success rate in [0, 1] or None, got {t!r}")
         if not isinstance(self.ddpg, DDPGConfig):
             raise ValueError(f"ddpg must be a DDPGConfig, got {type(self.ddpg).__name__}")
 
     @staticmethod
-    def for_stage(stage: str, steps: int | None = None, **fields) -> TrainConfig:
+    def for_stage(stage: str, steps: int | None = None, target: float | None | str = "stage",
+                  **fields) -> TrainConfig:
         """A config for ``stage`` with its default budget (``Stage.train_steps``) unless ``steps``.
 
-        ``preset`` picks ``ddpg`` and ``obs_layout`` unless given; a chunk is never longer than
-        the run. ``ValueError`` for a stage that is not trainable.
+        ``target="stage"``: on the default budget, with the in-loop evaluation on, the stage's
+        ``target_success`` (else none); a number or ``None`` is taken as given. ``preset`` picks
+        ``ddpg`` and ``obs_layout`` unless given; a chunk is never longer than the run.
+        ``ValueError`` for a stage that is not trainable.
         """
         preset_stage = get_stage(stage)
         if not preset_stage.trainable:
             raise ValueError(f"stage {stage!r} is for evaluation only; training stages are "
                              f"{', '.join(stage_names(trainable=True))}")
+        if target == "stage":
+            evaluated = fields.get("eval_every", TrainConfig.eval_every) > 0
+            target = preset_stage.target_success if steps is None and evaluated else None
         steps = preset_stage.train_steps if steps is None else steps
         preset = fields.get("preset", TrainConfig.preset)
         fields.setdefault("ddpg", PRESETS.get(preset, PRESETS["default"]))
         if fields.get("obs_layout") is None:
             fields["obs_layout"] = PRESET_LAYOUTS.get(preset, PRESET_LAYOUTS["default"])
         chunk = min(fields.pop("chunk_steps", TrainConfig.chunk_steps), steps)
-        return TrainConfig(stage=stage, steps=steps, chunk_steps=chunk, **fields)
+        return TrainConfig(stage=stage, steps=steps, chunk_steps=chunk, target=target, **fields)
 
     def replace(self, **changes) -> TrainConfig:
         """A copy with some fields changed."""
@@ -109,11 +123,13 @@ class TrainConfig:
 
         Configs written before ``updates_per_step`` moved into the learner's hyper-parameters
         hold it at the top level; it is moved. Configs written before observation layouts and
-        the in-loop evaluation were all trained on the paper's layout without one.
+        the in-loop evaluation were all trained on the paper's layout without one; configs
+        written before early stopping had no target.
         """
         d = dict(d)
         d.setdefault("obs_layout", "paper")
         d.setdefault("eval_every", 0)
+        d.setdefault("target", None)
         ddpg = dict(d.pop("ddpg"))
         if "updates_per_step" in d:
             ddpg.setdefault("updates_per_step", d.pop("updates_per_step"))

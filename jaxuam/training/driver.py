@@ -48,6 +48,7 @@ from jaxuam.training.inloop_eval import EvalSet, make_eval_set
 from jaxuam.training.lanes import lane_mesh, lanes_of, per_lane
 from jaxuam.training.loop import TrainState, make_train
 from jaxuam.training.mixture import BuiltGroup, build, mixture_of
+from jaxuam.training.stopping import StopRule
 
 LAST_POLICY_DIR = "last"
 """Sub-folder of a run with the policy at the end of training (the run folder's own is the best)."""
@@ -257,12 +258,13 @@ def read_resume_point(s: Setup, out_dir: Path) -> tuple[Any, list[dict], int]:
 
 
 def run_chunks(s: Setup, config: TrainConfig, ts: TrainState, history: list[dict], start_chunk: int,
-               out_dir: Path, bar: ProgressLine, should_stop=None,
-               status: RunStatus | None = None) -> TrainState:
+               out_dir: Path, bar: ProgressLine, stop: StopRule | None = None,
+               status: RunStatus | None = None) -> tuple[TrainState, dict | None]:
     """Train from chunk ``start_chunk`` to the end, checkpointing every ``checkpoint_every_s``.
 
-    ``should_stop()``, when given, is asked after every chunk; true ends the training there.
-    ``status.checkpoint_chunk`` follows every checkpoint written.
+    ``stop.check(history)``, when given, is asked after every chunk; a reason ends the training
+    there. Returns the state and, for a run that stopped early, ``{"after_chunk", "of_chunks",
+    "reason"}``. ``status.checkpoint_chunk`` follows every checkpoint written.
     """
     ckpt = out_dir / "checkpoint.msgpack"
     saved_chunk, saved_at = start_chunk, time.perf_counter()
@@ -283,9 +285,9 @@ def run_chunks(s: Setup, config: TrainConfig, ts: TrainState, history: list[dict
         rate = config.chunk_steps * config.n_envs * len(s.lanes) / dt
         rows = chunk_rows(metrics, c + 1, config, s.lanes, rate, history)
         history.extend(rows)
-        stop = should_stop is not None and should_stop()
+        reason = stop.check(history) if stop is not None and c + 1 < s.n_chunks else None
         due = time.perf_counter() - saved_at >= config.checkpoint_every_s
-        if due or stop or c + 1 == s.n_chunks:
+        if due or reason or c + 1 == s.n_chunks:
             state = gather(ts)  # every process takes part; process 0 writes
             if is_writer():
                 save_checkpoint(ckpt, state, {"chunks_done": c + 1, "history": history})
@@ -297,10 +299,11 @@ def run_chunks(s: Setup, config: TrainConfig, ts: TrainState, history: list[dict
         succ = float(np.mean([r["success_rate"] for r in rows]))
         bar.update(c + 1 - start_chunk, s.n_chunks - start_chunk,
                    f"chunk {c + 1}/{s.n_chunks}, success {succ:.1%}, {rate:,.0f} env-steps/s")
-        if stop:
-            break
+        if reason:
+            bar.close()
+            return ts, {"after_chunk": c + 1, "of_chunks": s.n_chunks, "reason": reason}
     bar.close()
-    return ts
+    return ts, None
 
 
 def policy_meta(config: TrainConfig, limits: EnvLimits, lane: int, lanes: list[dict],
@@ -351,8 +354,11 @@ def _evaluate_lane(config: TrainConfig, policy: dict, lane: dict) -> dict:
 
 
 def finish(config: TrainConfig, s: Setup, ts: TrainState, history: list[dict], out_dir: Path,
-           train_wall_s: float) -> dict:
-    """Evaluate every lane's best policy, keep the best lane's (and its last), write eval.json."""
+           train_wall_s: float, stopped: dict | None = None) -> dict:
+    """Evaluate every lane's best policy, keep the best lane's (and its last), write eval.json.
+
+    ``stopped``: why and where the run stopped before its last chunk (``eval.json`` keeps it).
+    """
     from jaxuam.plots import plot_training
 
     t0 = time.perf_counter()
@@ -366,6 +372,7 @@ def finish(config: TrainConfig, s: Setup, ts: TrainState, history: list[dict], o
         "parallel_steps": int(max((r["parallel_steps"] for r in history), default=0)),
         "success_rate_mean": float(rates.mean()), "success_rate_std": float(rates.std()),
         "train_wall_s": train_wall_s, "eval_wall_s": time.perf_counter() - t0,
+        **({"stopped_early": stopped} if stopped is not None else {}),
     }
     if not is_writer():  # every process evaluates (on its own devices); process 0 writes
         return summary
@@ -386,7 +393,9 @@ def train(config: TrainConfig, out_dir: Path, *, init_from: Path | None = None,
     """Train (or continue) a run in ``out_dir``; returns the final evaluation summary.
 
     ``max_train_s``: stop training after the chunk that passes this many seconds (compilation
-    included), then evaluate and save as usual; ``eval.json`` records the steps reached.
+    included), then evaluate and save as usual; ``eval.json`` records the steps reached. A run
+    also stops once its in-loop evaluation holds ``config.target`` (``training.stopping``);
+    ``eval.json``'s ``stopped_early`` says where and why.
     ``status`` (a ``RunStatus``) is kept up to date with what is on disk.
 
     ``train_wall_s`` counts the chunks (compilation included), not the final evaluation.
@@ -428,12 +437,17 @@ def train(config: TrainConfig, out_dir: Path, *, init_from: Path | None = None,
     log(f"training {config.stage} ({', '.join(rewards)} reward) with the {config.preset} preset: "
         f"{len(s.lanes)} lane(s) x {config.n_envs} airspaces, {config.steps:,} steps in "
         f"{s.n_chunks} chunks on {s.sharding.mesh.devices.size} device(s); estimated "
-        f"{format_duration(seconds)} with compilation and the final evaluation")
+        f"{format_duration(seconds)} with compilation and the final evaluation"
+        + ("" if config.target is None else
+           f"; it stops early once its in-loop success holds {config.target:.1%}"))
     t0 = time.perf_counter()
-    stop = None if max_train_s is None else (lambda: time.perf_counter() - t0 > max_train_s)
+    rule = StopRule(config.target, max_train_s, started=t0)
     bar = progress if progress is not None else SilentProgress()
-    ts = run_chunks(s, config, ts, history, done, out_dir, bar, should_stop=stop, status=status)
-    summary = finish(config, s, ts, history, out_dir, time.perf_counter() - t0)
+    ts, stopped = run_chunks(s, config, ts, history, done, out_dir, bar, stop=rule, status=status)
+    if stopped is not None:
+        log(f"stopped after chunk {stopped['after_chunk']} of {stopped['of_chunks']}: "
+            f"{stopped['reason']}")
+    summary = finish(config, s, ts, history, out_dir, time.perf_counter() - t0, stopped)
     if is_writer():
         folder.finish()
     return summary
