@@ -96,8 +96,9 @@ def main() -> int:
         print(f"| {ctrl} | {compile_s:.1f} | {run_s:.2f} | {loop} | {flying_steps / run_s / 1e6:.2f} M "
               f"| {1000 * run_s / loop:.2f} (full slice: {first_step_ms[ctrl]:.2f}) |")
 
-    # The forward pass alone, on one sweep step's observations (every slot of every airspace).
-    rows = args.airspaces * args.n
+    # The forward pass alone, on one device's share of a sweep step's observations (every slot
+    # of its airspaces): the devices run their shares at once, so this is the step's forward time.
+    rows = args.airspaces * args.n // len(jax.devices())
     obs_size = int(policy.meta["obs_size"])
     obs = jax.random.normal(jax.random.PRNGKey(0), (rows, obs_size), jnp.float32)
     apply = jax.jit(policy.net.module().apply)
@@ -114,7 +115,8 @@ def main() -> int:
     share = 1000 * forward_s / first_step_ms["ddpg"]
     print(f"\n| measurement | value |\n|---|---|\n"
           f"| matmul peak ({args.matmul_n}^2 float32 `jnp.dot`) | {peak / 1e9:.1f} GFLOP/s |\n"
-          f"| policy forward pass, {rows} observations | {rate / 1e9:.1f} GFLOP/s = "
+          f"| policy forward pass, {rows} observations (one device's share) | "
+          f"{rate / 1e9:.1f} GFLOP/s = "
           f"{100 * rate / peak:.1f}% of peak, {1000 * forward_s:.2f} ms |\n"
           f"| forward pass share of a full-slice `ddpg` step ({first_step_ms['ddpg']:.2f} ms) | "
           f"{100 * share:.0f}% |")
