@@ -385,6 +385,19 @@ def finish(config: TrainConfig, s: Setup, ts: TrainState, history: list[dict], o
     return summary
 
 
+def announce(config: TrainConfig, s: Setup, rewards: list[str], seconds: float, log) -> None:
+    """Say what the run trains, on what, for how long, and when it would stop early."""
+    if config.ddpg.tau == 1.0:
+        log("note: tau = 1 (as printed in the paper's Table 1): the target networks are copies of "
+            "the online networks after every update")
+    log(f"training {config.stage} ({', '.join(rewards)} reward) with the {config.preset} preset: "
+        f"{len(s.lanes)} lane(s) x {config.n_envs} airspaces, {config.steps:,} steps in "
+        f"{s.n_chunks} chunks on {s.sharding.mesh.devices.size} device(s); estimated "
+        f"{format_duration(seconds)} with compilation and the final evaluation"
+        + ("" if config.target is None else
+           f"; it stops early once its in-loop success holds {config.target:.1%}"))
+
+
 def train(config: TrainConfig, out_dir: Path, *, init_from: Path | None = None,
           resume: bool = False, overwrite: bool = False, rewards: list[str] | None = None,
           progress: ProgressLine | None = None, accept_long_run: bool = False,
@@ -431,15 +444,7 @@ def train(config: TrainConfig, out_dir: Path, *, init_from: Path | None = None,
     status.n_chunks = s.n_chunks
     status.checkpoint_chunk = resumed[2] if resumed is not None else 0
     ts, history, done = start(config, s, out_dir, resumed, source, rewards, log)
-    if config.ddpg.tau == 1.0:
-        log("note: tau = 1 (as printed in the paper's Table 1): the target networks are copies of "
-            "the online networks after every update")
-    log(f"training {config.stage} ({', '.join(rewards)} reward) with the {config.preset} preset: "
-        f"{len(s.lanes)} lane(s) x {config.n_envs} airspaces, {config.steps:,} steps in "
-        f"{s.n_chunks} chunks on {s.sharding.mesh.devices.size} device(s); estimated "
-        f"{format_duration(seconds)} with compilation and the final evaluation"
-        + ("" if config.target is None else
-           f"; it stops early once its in-loop success holds {config.target:.1%}"))
+    announce(config, s, rewards, seconds, log)
     t0 = time.perf_counter()
     rule = StopRule(config.target, max_train_s, started=t0)
     bar = progress if progress is not None else SilentProgress()
