@@ -17,7 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxuam.airspace.scenario import reset_state
-from jaxuam.config import REWARD_KINDS, EnvLimits, EnvParams
+from jaxuam.config import REWARD_KINDS, EnvLimits, EnvParams, as_float32
 
 MAX_UNPLACED_SHARE = 0.01
 """A configuration in which more than this share of any kind of entity would be left out by
@@ -217,8 +217,24 @@ def measured_unplaced(limits: EnvLimits, params: EnvParams,
     """Share of each kind of entity asked for that ``resets`` resets left out (compiles ``reset``).
 
     Batched params are measured row by row and the worst row is returned. The resets are drawn
-    from ``PLACEMENT_SEED``, so the answer is the same on every run.
+    from ``PLACEMENT_SEED``, so the answer is the same on every run, and it is kept: a command
+    that validates the same configuration twice (a stage, then the sweep built on it) measures
+    once.
     """
+    params = as_float32(params)
+    key = (limits, resets, tuple((x.dtype.str, x.shape, x.tobytes())
+                                 for x in jax.tree_util.tree_leaves(params)))
+    if key not in _MEASURED:
+        _MEASURED[key] = _measure(limits, params, resets)
+    return dict(_MEASURED[key])
+
+
+_MEASURED: dict[tuple, dict[str, float]] = {}
+"""``measured_unplaced``'s answers in this process, by limits, resets and params."""
+
+
+def _measure(limits: EnvLimits, params: EnvParams, resets: int) -> dict[str, float]:
+    """``measured_unplaced`` without its memory: compile the reset and draw."""
     leaves = jax.tree_util.tree_leaves(params)
     shape = np.broadcast_shapes(*(np.shape(x) for x in leaves))
     rows = jax.tree_util.tree_map(lambda x: np.broadcast_to(x, shape).reshape(-1), params)
