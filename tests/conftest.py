@@ -436,8 +436,7 @@ def two_device_run(tmp_path_factory):
 
     ``test_training`` starts it with its first test (``_start_early``) so that it compiles
     while the other tests run; it has its own compilation cache because it runs concurrently
-    with this process. ``test_training`` compares it with one device, ``test_distributed`` with
-    two processes.
+    with this process. ``test_training`` compares it with one device and with two processes.
     """
     out = tmp_path_factory.mktemp("two_devices")
     proc = start_small_run(out, 2, share_cache=False)
