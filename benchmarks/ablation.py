@@ -1,14 +1,19 @@
 """Ablation at equal wall-clock: each row trains for the same seconds, then its best policy flies.
 
-    python benchmarks/ablation.py --budget-s 600 --stage generalist --rows all [--out runs/ablation]
+    python benchmarks/ablation.py --budget-s 600 --stage generalist --rows 10-17 --seeds 0,1
 
 Rows (``ROWS``): the paper's observation against the radar; vanilla DDPG against each addition
 alone and all together; the progress reward against Eq. 7; the staged transfer against the
-mixture. Every row trains from seed 0
-with the default preset changed as the row says, for ``--budget-s`` seconds of wall-clock
-(compilation included), keeping the best policy of its in-loop evaluation; then that policy flies
-``--episodes`` greedy airspaces of every evaluation stage (seed 10 000, the same episodes for
-every row). Prints one markdown table; each row's run folder is kept under ``--out``.
+mixture; and (rows 10-17) the shipped recipe against the route reward and the planner as a
+teacher, each way and all together, and all together on the ``pilot`` mixture. Every (row, seed)
+trains in its own process, from its seed, with the default preset changed as the row says, for
+``--budget-s`` seconds of wall-clock (compilation included), keeping the best policy of its
+in-loop evaluation; then that policy flies ``--episodes`` greedy airspaces of every evaluation
+stage (seed 10 000, the same episodes for every row). A finished (row, seed) leaves
+``rowN-seedS.json`` under ``--out`` and is not run again (delete it to redo it). Prints one
+markdown table: per row the parallel steps each seed got, per stage the mean success over the
+seeds with every seed's in brackets, and the time efficiency of the arrivals (mean over stages
+and seeds).
 """
 
 from __future__ import annotations
@@ -16,6 +21,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -40,6 +46,10 @@ VANILLA = {"obs_norm": False, "critic_layernorm": False, "twin_critics": False,
            "target_noise": 0.0, "policy_delay": 1, "n_step": 1}
 """The learner switches off: DDPG as the paper has it (with the default preset's other numbers)."""
 
+TEACHER_ALL = {"bc_weight": 0.5, "critic_warmup_steps": 2_000, "roll_in_steps": 100,
+               "teacher_share": 0.25}
+"""Every way of the planner as teacher at once (``training.teacher``)."""
+
 ROWS = {
     "paper obs, default learner": ({"obs_layout": "paper"}, {}),
     "radar, default learner": ({"obs_layout": "radar"}, {}),
@@ -52,6 +62,17 @@ ROWS = {
     "radar, + 3-step returns": ({"obs_layout": "radar"}, {**VANILLA, "n_step": 3}),
     "radar, default learner, progress reward": ({"obs_layout": "radar", "reward": "progress"}, {}),
     "radar, default learner, staged ppz -> dense -> traffic": ({"obs_layout": "radar"}, {}),
+    "shipped recipe (radar, default learner, Eq. 7)": ({"obs_layout": "radar"}, {}),
+    "+ route reward": ({"obs_layout": "radar", "reward": "route"}, {}),
+    "+ teacher: cloning its labels (DAgger)": ({"obs_layout": "radar"}, {"bc_weight": 0.5}),
+    "+ teacher: roll-in": ({"obs_layout": "radar"}, {"roll_in_steps": 100}),
+    "+ teacher: its airspaces in every batch": ({"obs_layout": "radar"}, {"teacher_share": 0.25}),
+    "+ teacher: cloning, critic warm-up": (
+        {"obs_layout": "radar"}, {"bc_weight": 0.5, "critic_warmup_steps": 2_000}),
+    "all: route reward + every teacher way": (
+        {"obs_layout": "radar", "reward": "route"}, TEACHER_ALL),
+    "all, on the pilot mixture (traffic denser than the sweep)": (
+        {"obs_layout": "radar", "reward": "route", "stage": "pilot"}, TEACHER_ALL),
 }
 """Row name -> (TrainConfig changes, DDPGConfig changes) on top of the default preset. A "staged"
 row trains ``STAGED`` one after the other (each from the last: the paper's transfer learning),
@@ -72,50 +93,98 @@ def train_for(config: TrainConfig, budget_s: float, out: Path,
     return lane_policies(s, ts)[0]["best"], time.perf_counter() - t0, len(history) * config.chunk_steps
 
 
-def main() -> int:
-    """Train every row for the same budget, evaluate, print the table."""
+def _parse() -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--budget-s", type=float, default=600.0)
     p.add_argument("--stage", default="generalist")
-    p.add_argument("--rows", default="all", help="comma-separated row numbers (1-based) or all")
+    p.add_argument("--rows", default="all",
+                   help="row numbers (1-based), comma-separated or a range a-b, or all")
+    p.add_argument("--seeds", default="0", help="comma-separated training seeds")
     p.add_argument("--episodes", type=int, default=500)
     p.add_argument("--envs", type=int, default=TrainConfig.n_envs)
     p.add_argument("--eval-every", type=int, default=8, help="chunks between in-loop evaluations")
     p.add_argument("--eval-during", type=int, default=16, help="episodes per cell in the loop")
     p.add_argument("--out", default="runs/ablation")
-    args = p.parse_args()
-    names = list(ROWS)
-    picked = names if args.rows == "all" else [names[int(i) - 1] for i in args.rows.split(",")]
+    p.add_argument("--one", default=None, metavar="ROW:SEED", help=argparse.SUPPRESS)
+    return p.parse_args()
+
+
+def picked_rows(text: str) -> list[int]:
+    """Row numbers (1-based) from ``all``, ``3,6`` or ``10-16``."""
+    if text == "all":
+        return list(range(1, len(ROWS) + 1))
+    rows: list[int] = []
+    for part in text.split(","):
+        lo, _, hi = part.partition("-")
+        rows += list(range(int(lo), int(hi or lo) + 1))
+    if not all(1 <= r <= len(ROWS) for r in rows):
+        raise SystemExit(f"--rows: rows are 1..{len(ROWS)}")
+    return rows
+
+
+def run_one(args: argparse.Namespace, row: int, seed: int) -> dict:
+    """Train row ``row`` from ``seed`` for the budget and evaluate its best policy."""
+    name = list(ROWS)[row - 1]
+    train_changes, ddpg_changes = ROWS[name]
+    train_changes = {"stage": args.stage, **train_changes}  # a row may train on its own mixture
+    ddpg = PRESETS["default"].replace(**ddpg_changes)
+    config = TrainConfig.for_stage(train_changes.pop("stage"), steps=10**7, n_envs=args.envs, ddpg=ddpg,
+                                   eval_every=args.eval_every, eval_during=args.eval_during,
+                                   checkpoint_every_s=args.budget_s, seed=seed, **train_changes)
+    folder = Path(args.out) / f"row{row}-seed{seed}"
+    if "staged" in name:
+        best, used, steps, source = None, 0.0, 0, None
+        for stage in STAGED:
+            cfg = config.replace(stage=stage)
+            best, t, n = train_for(cfg, args.budget_s / len(STAGED), folder / stage, source)
+            used, steps, source = used + t, steps + n, folder / stage
+    else:
+        best, used, steps = train_for(config, args.budget_s, folder)
+    net = policy_net(config)
+    evals = {st: evaluate(best, net, st, args.episodes, seed=10_000)
+             for st in mixture_of(args.stage).eval_stages}
+    return {"row": row, "name": name, "seed": seed, "train_s": used, "parallel_steps": steps,
+            "success": {st: e["success_rate"] for st, e in evals.items()},
+            "time_efficiency": {st: e["tally"]["time_efficiency"] for st, e in evals.items()}}
+
+
+def _table_row(results: list[dict], stages: tuple[str, ...]) -> str:
+    name = results[0]["name"]
+    steps = " / ".join(f"{r['parallel_steps']:,}" for r in results)
+    cells = []
+    for st in stages:
+        rates = [r["success"][st] for r in results]
+        each = ", ".join(f"{x:.1%}" for x in rates)
+        cells.append(f"{sum(rates) / len(rates):.1%} ({each})")
+    speed = [sum(r["time_efficiency"].values()) / len(stages) for r in results]
+    cells.append(f"{sum(speed) / len(speed):.2f}")
+    return f"| {results[0]['row']}. {name} | {steps} | " + " | ".join(cells) + " |"
+
+
+def main() -> int:
+    """Train every (row, seed) in its own process for the same budget; print the table."""
+    args = _parse()
+    out = Path(args.out)
+    if args.one is not None:
+        row, seed = (int(x) for x in args.one.split(":"))
+        result = run_one(args, row, seed)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / f"row{row}-seed{seed}.json").write_text(json.dumps(result, indent=1))
+        return 0
+    rows, seeds = picked_rows(args.rows), [int(x) for x in args.seeds.split(",")]
     stages = mixture_of(args.stage).eval_stages
-    print(f"ablation on {args.stage}: {args.budget_s:.0f} s of training per row (compile "
-          f"included), {args.episodes} greedy episodes per stage; {sys.platform}, "
-          f"{os.cpu_count()} CPUs\n")
-    print("| row | steps | " + " | ".join(stages) + " |")
-    print("|---|---:|" + "---:|" * len(stages))
-    results = {}
-    for name in picked:
-        train_changes, ddpg_changes = ROWS[name]
-        ddpg = PRESETS["default"].replace(**ddpg_changes)
-        config = TrainConfig.for_stage(args.stage, steps=10**7, n_envs=args.envs, ddpg=ddpg,
-                                       eval_every=args.eval_every, eval_during=args.eval_during,
-                                       checkpoint_every_s=args.budget_s, **train_changes)
-        folder = Path(args.out) / f"row{names.index(name) + 1}"
-        if "staged" in name:
-            best, used, steps, source = None, 0.0, 0, None
-            for stage in STAGED:
-                cfg = config.replace(stage=stage)
-                best, t, n = train_for(cfg, args.budget_s / len(STAGED), folder / stage, source)
-                used, steps, source = used + t, steps + n, folder / stage
-        else:
-            best, used, steps = train_for(config, args.budget_s, folder)
-        net = policy_net(config)
-        rates = {st: evaluate(best, net, st, args.episodes, seed=10_000)["success_rate"]
-                 for st in stages}
-        results[name] = {"train_s": used, "parallel_steps": steps, "success": rates}
-        print(f"| {name} | {steps:,} | " + " | ".join(f"{rates[st]:.1%}" for st in stages) + " |",
-              flush=True)
-    Path(args.out).mkdir(parents=True, exist_ok=True)
-    (Path(args.out) / "ablation.json").write_text(json.dumps(results, indent=1))
+    print(f"ablation on {args.stage}: {args.budget_s:.0f} s of training per row and seed "
+          f"(compile included), seeds {args.seeds}, {args.episodes} greedy episodes per stage; "
+          f"{sys.platform}, {os.cpu_count()} CPUs\n")
+    print("| row | parallel steps per seed | " + " | ".join(stages) + " | time eff. |")
+    print("|---|---:|" + "---:|" * (len(stages) + 1), flush=True)
+    for row in rows:
+        for seed in seeds:
+            if not (out / f"row{row}-seed{seed}.json").exists():
+                subprocess.run([sys.executable, __file__, *sys.argv[1:], "--one", f"{row}:{seed}"],
+                               check=True)
+        results = [json.loads((out / f"row{row}-seed{seed}.json").read_text()) for seed in seeds]
+        print(_table_row(results, stages), flush=True)
     return 0
 
 

@@ -43,9 +43,11 @@ CONFLICT_LOOKAHEAD_S = 30.0
 2 x 70 m/s cover 4.2 km in it, five braking distances; BlueSky's 300 s is sized for airliners at
 5 NM."""
 
-REWARD_KINDS = {"dot": 0, "distance": 1, "progress": 2}
-"""Destination term of the reward: the dot-product term (Eq. 7), the distance term (Eq. 6) or the
-progress term (beyond the paper: distance gained per longest step)."""
+REWARD_KINDS = {"dot": 0, "distance": 1, "progress": 2, "route": 3}
+"""Destination term of the reward: the dot-product term (Eq. 7), the distance term (Eq. 6), the
+progress term (beyond the paper: distance gained per longest step) or the route term (beyond the
+paper: a time cost per step here, and the trainer adds the potential of the planner's route,
+``jaxuam.training.shaping``; R6 / R7 are not paid)."""
 
 PAPER_REWARDS = ("dot", "distance")
 """The two destination terms the paper compares (its Figure 3, ``train.py --compare-rewards``)."""
@@ -286,6 +288,15 @@ class RewardParams:
     # 70 allowed and a detour costs more the slower they fly (``docs/design.md``, "The progress
     # reward is a switch").
     progress_beta: float = 0.1
+    # Route term: the environment charges the time cost per flying step; the trainer adds
+    # ``route_weight * (Phi(s') - Phi(s))`` with ``Phi = -(metres to go along the planner's
+    # route) / (longest step)``, so a step at full speed along the route earns ``route_weight``
+    # and hovering earns nothing (``jaxuam.training.shaping``). ``route_exact`` = 1 adds it as
+    # ``gamma Phi(s') - Phi(s)`` instead (Ng et al.'s policy-invariant form): it leaves arriving
+    # worth only about ``gamma^T R1`` more than hovering, and measured, training fell apart.
+    route_weight: float = 1.0
+    route_time_cost: float = 0.1
+    route_exact: int = 0
     # Eq. 8 R6 / R7: -w * closeness * max(e_toward . e_displacement, 0): penalised for moving
     # toward the nearest obstacle / PPZ, in proportion to how close it is (closeness in [0, 1]).
     # Moving away scores 0, higher than moving toward, as the paper asks ("increases when the UAV

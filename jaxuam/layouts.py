@@ -67,7 +67,8 @@ class ObsLayout:
     ``to_world(state, action) -> action`` turns a policy's (U, 2) action from the frame its
     observation is in (``action_frame``, in words) into the world frame the environment steps in
     (identity for a world-frame layout): a policy that sees the world turned must steer in the
-    same turned frame.
+    same turned frame. ``from_world(state, action)`` is its inverse (a teacher's world-frame
+    action turned into the policy's frame, ``jaxuam.training.teacher``).
     """
 
     name: str
@@ -75,6 +76,7 @@ class ObsLayout:
     encode: Callable[[Any, Any, Any, Any], Any]
     sets: tuple[SlotSet, ...] = ()
     to_world: Callable[[Any, Any], Any] = lambda state, action: action
+    from_world: Callable[[Any, Any], Any] = lambda state, action: action
     action_frame: str = "world frame"
 
     @property

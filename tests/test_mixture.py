@@ -64,6 +64,17 @@ def test_groups_hold_every_cell_and_split_the_airspaces(tiny, monkeypatch):
     assert mixture.cell_names(groups) == ("free", "ppz", "swarm_n3")
 
 
+def test_the_pilot_mixture_trains_denser_than_the_sweep_and_in_a_larger_airspace():
+    groups = {g.group.name: g for g in mixture.build("pilot", "radar", 64)}
+    assert sum(g.n_envs for g in groups.values()) == 64
+    assert groups["dense_traffic"].limits.max_uavs == 64
+    city = groups["city"]
+    assert (city.limits.max_uavs, city.limits.area_m) == (100, 15_000.0)
+    # Positions are observed relative to the group's own airspace.
+    np.testing.assert_array_equal(np.asarray(city.table.sensing.position_scale_m), 15_000.0)
+    assert groups["solo"].limits.area_m == 10_000.0
+
+
 def test_cells_that_differ_in_physics_are_refused(monkeypatch):
     bad = Stage("bad", "cells that differ", train_steps=300,
                 mixture=Mixture((CellGroup("g", (Cell("free"), Cell("ppz"))),), ("free",)))

@@ -105,6 +105,9 @@ def test_replay_bytes_is_what_the_buffer_holds():
         init_buffer(cfg.ddpg.buffer_size, OBS_SIZE, ACTION_SIZE).data))
     assert replay_bytes(cfg.ddpg.buffer_size, OBS_SIZE, 1) == one
     assert replay_bytes(cfg.ddpg.buffer_size, OBS_SIZE, 3) == 3 * one
+    labelled = sum(x.nbytes for x in jax.tree_util.tree_leaves(
+        init_buffer(cfg.ddpg.buffer_size, OBS_SIZE, ACTION_SIZE, labels=True).data))
+    assert replay_bytes(cfg.ddpg.buffer_size, OBS_SIZE, 1, labels=True) == labelled > one
 
 
 def test_buffer_that_does_not_fit_is_refused_before_anything_is_written(tmp_path, monkeypatch):

@@ -53,6 +53,17 @@ class DDPGConfig:
         target_noise_clip: the smoothing noise is clipped to +-this.
         policy_delay: critic updates per actor and target update (1: every update).
         n_step: rewards summed before bootstrapping (1: one-step TD).
+        bc_weight: the planner as teacher (``jaxuam.training.teacher``): weight of the behaviour-
+            cloning term ``mean |mu(s) - teacher(s)|^2`` beside ``-Q / mean|Q|`` in the actor
+            loss (TD3+BC's form) at the start, shrinking linearly to 0 over
+            ``teacher_decay_steps`` (0: no cloning).
+        roll_in_steps: the teacher flies the first this many steps of every episode at the start,
+            shrinking linearly to 0 over ``teacher_decay_steps`` (0: no roll-in).
+        teacher_share: share of the airspaces the teacher flies throughout, so that about this
+            share of every batch is the teacher's transitions (0: none).
+        critic_warmup_steps: environment steps in which the actor learns by cloning alone while
+            the critic learns the teacher's returns (needs ``bc_weight > 0``).
+        teacher_decay_steps: environment steps over which cloning and roll-in shrink to 0.
     """
 
     hidden: tuple[int, ...] = (300, 400)
@@ -77,18 +88,24 @@ class DDPGConfig:
     target_noise_clip: float = 0.5
     policy_delay: int = 1
     n_step: int = 1
+    bc_weight: float = 0.0
+    roll_in_steps: int = 0
+    teacher_share: float = 0.0
+    critic_warmup_steps: int = 0
+    teacher_decay_steps: int = 20_000
 
     def __post_init__(self) -> None:
         for name in ("obs_norm", "critic_layernorm", "twin_critics"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name} must be true or false, got {getattr(self, name)!r}")
         for name in ("batch_size", "buffer_size", "eps_decay_steps", "updates_per_step",
-                     "encoder_features", "policy_delay", "n_step"):
+                     "encoder_features", "policy_delay", "n_step", "teacher_decay_steps"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
         for name in ("gamma", "tau", "lr_actor", "lr_critic", "max_grad_norm", "noise_std",
-                     "eps_start", "eps_end", "target_noise", "target_noise_clip"):
+                     "eps_start", "eps_end", "target_noise", "target_noise_clip", "bc_weight",
+                     "teacher_share"):
             value = getattr(self, name)
             number = isinstance(value, (int, float)) and not isinstance(value, bool)
             if not number or not math.isfinite(value):
@@ -103,6 +120,30 @@ class DDPGConfig:
             raise ValueError(f"gamma must be in [0, 1), got {self.gamma}")
         if self.target_noise < 0 or self.target_noise_clip < 0:
             raise ValueError("target_noise and target_noise_clip must be >= 0")
+        self._check_teacher()
+
+    def _check_teacher(self) -> None:
+        for name in ("roll_in_steps", "critic_warmup_steps"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+                raise ValueError(f"{name} must be an integer >= 0, got {value!r}")
+        if self.bc_weight < 0:
+            raise ValueError(f"bc_weight must be >= 0, got {self.bc_weight}")
+        if not 0.0 <= self.teacher_share < 1.0:
+            raise ValueError(f"teacher_share must be in [0, 1), got {self.teacher_share}")
+        if self.critic_warmup_steps and not self.bc_weight:
+            raise ValueError("critic_warmup_steps needs bc_weight > 0: in the warm-up the actor "
+                             "learns by cloning alone")
+
+    @property
+    def clones(self) -> bool:
+        """Whether the actor loss has the behaviour-cloning term (replay holds teacher labels)."""
+        return self.bc_weight > 0
+
+    @property
+    def teaches(self) -> bool:
+        """Whether the training loop runs the teacher (labels, roll-in or teacher airspaces)."""
+        return self.clones or self.roll_in_steps > 0 or self.teacher_share > 0
 
     @property
     def n_critics(self) -> int:
@@ -227,30 +268,38 @@ class DDPG:
         upd, opt = self.critic_tx.update(grad, state.critic_opt, state.critic)
         return optax.apply_updates(state.critic, upd), opt, c_loss, jnp.mean(q[0])
 
-    def _actor_step(self, state: AgentState, critic: dict, batch: Transition):
+    def _actor_step(self, state: AgentState, critic: dict, batch: Transition, bc: jax.Array,
+                    q_weight: jax.Array):
         first = jax.tree_util.tree_map(lambda x: x[0], critic)
 
         def loss(actor):
             a = self.actor.apply(self._vars(actor, state.obs_stats), batch.obs)
-            return -jnp.mean(self.critic.apply(self._vars(first, state.obs_stats), batch.obs, a))
+            q = self.critic.apply(self._vars(first, state.obs_stats), batch.obs, a)
+            if not self.config.clones:
+                return -jnp.mean(q)
+            return q_weight * -jnp.mean(q) / jax.lax.stop_gradient(
+                jnp.mean(jnp.abs(q)) + 1e-6) + bc * cloning_loss(a, batch)
 
         a_loss, grad = jax.value_and_grad(loss)(state.actor)
         upd, opt = self.actor_tx.update(grad, state.actor_opt, state.actor)
         return optax.apply_updates(state.actor, upd), opt, a_loss
 
-    def update(self, state: AgentState, batch: Transition,
-               key: jax.Array | None = None) -> tuple[AgentState, dict]:
+    def update(self, state: AgentState, batch: Transition, key: jax.Array | None = None,
+               bc: jax.Array | float = 0.0,
+               q_weight: jax.Array | float = 1.0) -> tuple[AgentState, dict]:
         """One critic step; every ``policy_delay``-th call also an actor step and the targets.
 
-        ``key`` draws the target-smoothing noise (needed when ``target_noise > 0``). Returns (new
-        state, metrics: critic_loss, actor_loss, q_mean).
+        ``key`` draws the target-smoothing noise (needed when ``target_noise > 0``). With
+        cloning (``config.clones``) the actor loss is ``q_weight * -Q / mean|Q| + bc * cloning``
+        (``training.teacher.schedule`` gives both). Returns (new state, metrics: critic_loss,
+        actor_loss, q_mean).
         """
         cfg = self.config
         key = jax.random.PRNGKey(0) if key is None else key
         critic, critic_opt, c_loss, q_mean = self._critic_step(state, batch, key)
 
         def move_actor(_):
-            actor, actor_opt, a_loss = self._actor_step(state, critic, batch)
+            actor, actor_opt, a_loss = self._actor_step(state, critic, batch, bc, q_weight)
             targets = (soft_update(state.target_actor, actor, cfg.tau),
                        soft_update(state.target_critic, critic, cfg.tau))
             return actor, actor_opt, targets, a_loss
@@ -270,6 +319,12 @@ class DDPG:
             actor_opt=actor_opt, critic_opt=critic_opt, updates=state.updates + 1,
         )
         return new, {"critic_loss": c_loss, "actor_loss": a_loss, "q_mean": q_mean}
+
+
+def cloning_loss(action: jax.Array, batch: Transition) -> jax.Array:
+    """Mean squared distance of ``action`` (N, 2) to the teacher's labels where known."""
+    sq = jnp.sum((action - batch.label) ** 2, axis=-1)
+    return jnp.sum(batch.labelled * sq) / jnp.maximum(jnp.sum(batch.labelled), 1.0)
 
 
 def make_actor(config: DDPGConfig, spec: NetSpec) -> Actor:

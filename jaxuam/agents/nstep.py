@@ -18,7 +18,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from jaxuam.agents.replay import Transition
+from jaxuam.agents.replay import Transition, empty
 
 
 @struct.dataclass
@@ -30,14 +30,10 @@ class Window:
     ended: jax.Array
 
 
-def init_window(n: int, batch: int, obs_size: int, action_size: int) -> Window:
-    """An empty window (nothing valid) of ``n`` steps for ``batch`` slots."""
-    f32 = jnp.float32
-    steps = Transition(
-        obs=jnp.zeros((n, batch, obs_size), f32), action=jnp.zeros((n, batch, action_size), f32),
-        reward=jnp.zeros((n, batch), f32), next_obs=jnp.zeros((n, batch, obs_size), f32),
-        discount=jnp.zeros((n, batch), f32),
-    )
+def init_window(n: int, batch: int, obs_size: int, action_size: int,
+                labels: bool = False) -> Window:
+    """An empty window (nothing valid) of ``n`` steps for ``batch`` slots (teacher ``labels``)."""
+    steps = empty((n, batch), obs_size, action_size, labels)
     return Window(steps, jnp.zeros((n, batch), bool), jnp.zeros((n, batch), bool))
 
 
@@ -71,5 +67,6 @@ def _oldest_return(window: Window) -> Transition:
     zero = jnp.zeros_like(s.reward[0])
     start = (zero, jnp.ones_like(zero), jnp.ones_like(zero, dtype=bool), zero, s.next_obs[0])
     (ret, _, _, boot, next_obs), _ = jax.lax.scan(add_step, start, jnp.arange(n))
+    first = lambda x: None if x is None else x[0]  # noqa: E731
     return Transition(obs=s.obs[0], action=s.action[0], reward=ret, next_obs=next_obs,
-                      discount=boot)
+                      discount=boot, label=first(s.label), labelled=first(s.labelled))

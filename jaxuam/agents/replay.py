@@ -17,7 +17,9 @@ class Transition:
     """A batch of transitions (leading axis N).
 
     ``discount`` is ``gamma`` where the critic bootstraps (flying on, or truncated by the time-out)
-    and 0 where an event terminated the UAV.
+    and 0 where an event terminated the UAV. With a teacher (``jaxuam.training.teacher``),
+    ``label`` (N, action size) is the teacher's action on ``obs`` in the policy's frame and
+    ``labelled`` (N,) 1.0 where it is known (else 0.0); without, both are ``None``.
     """
 
     obs: jax.Array
@@ -25,6 +27,8 @@ class Transition:
     reward: jax.Array
     next_obs: jax.Array
     discount: jax.Array
+    label: jax.Array | None = None
+    labelled: jax.Array | None = None
 
 
 @struct.dataclass
@@ -41,16 +45,25 @@ class ReplayBuffer:
         return self.data.reward.shape[0]
 
 
-def init_buffer(capacity: int, obs_size: int, action_size: int) -> ReplayBuffer:
-    """An empty buffer of ``capacity`` slots (float32)."""
+def empty(shape: tuple[int, ...], obs_size: int, action_size: int,
+          labels: bool = False) -> Transition:
+    """Zero transitions of leading shape ``shape`` (float32), with label fields if ``labels``."""
     f32 = jnp.float32
-    data = Transition(
-        obs=jnp.zeros((capacity, obs_size), f32),
-        action=jnp.zeros((capacity, action_size), f32),
-        reward=jnp.zeros((capacity,), f32),
-        next_obs=jnp.zeros((capacity, obs_size), f32),
-        discount=jnp.zeros((capacity,), f32),
+    return Transition(
+        obs=jnp.zeros((*shape, obs_size), f32),
+        action=jnp.zeros((*shape, action_size), f32),
+        reward=jnp.zeros(shape, f32),
+        next_obs=jnp.zeros((*shape, obs_size), f32),
+        discount=jnp.zeros(shape, f32),
+        label=jnp.zeros((*shape, action_size), f32) if labels else None,
+        labelled=jnp.zeros(shape, f32) if labels else None,
     )
+
+
+def init_buffer(capacity: int, obs_size: int, action_size: int,
+                labels: bool = False) -> ReplayBuffer:
+    """An empty buffer of ``capacity`` slots (float32), holding teacher labels if ``labels``."""
+    data = empty((capacity,), obs_size, action_size, labels)
     return ReplayBuffer(data=data, ptr=jnp.zeros((), jnp.int32), size=jnp.zeros((), jnp.int32))
 
 

@@ -140,7 +140,8 @@ class AutoResetEnv:
 
     ``step`` returns the reward, ``terminated``, ``truncated`` and ``info`` of the step that ended
     the episode, but the observation and state of the new episode; the last observation of the
-    old episode is in ``info["final_obs"]`` (needed to bootstrap time-outs).
+    old episode is in ``info["final_obs"]`` (needed to bootstrap time-outs) and its UAVs'
+    positions after the step in ``info["final_pos"]`` (metres).
     """
 
     env: AirspaceEnv
@@ -180,5 +181,5 @@ class AutoResetEnv:
             lambda r, s: jnp.where(done, r, s), reset_state_, new_state
         )
         obs_out = jnp.where(done, reset_obs, obs)
-        info = {**info, "final_obs": obs}
+        info = {**info, "final_obs": obs, "final_pos": new_state.pos}
         return obs_out, state_out, reward, terminated, truncated, info

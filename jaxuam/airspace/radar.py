@@ -69,6 +69,16 @@ def action_to_world(state: AirspaceState, action: jax.Array) -> jax.Array:
     return jnp.stack(_turn(action[:, 0], action[:, 1], c, -s), axis=-1)  # turn back by the angle
 
 
+def action_from_world(state: AirspaceState, action: jax.Array) -> jax.Array:
+    """(U, 2) world-frame actions turned into each UAV's destination frame.
+
+    ``action_to_world``'s inverse; not clipped: a turned corner of the [-1, 1] box may lie
+    outside it.
+    """
+    c, s = destination_frame(state)
+    return jnp.stack(_turn(action[:, 0], action[:, 1], c, s), axis=-1)
+
+
 def _own(state: AirspaceState, params, area_m: float, c: jax.Array, s: jax.Array) -> jax.Array:
     """(U, 5) own values: destination distance, velocity, nearest border."""
     ph, se = params.physics, params.sensing
@@ -186,6 +196,7 @@ def radar_layout(name: str, k_obstacles: int, k_ppz: int) -> ObsLayout:
         sets=(SlotSet("obstacles", k_obstacles, OBSTACLE_VALUES),
               SlotSet("ppzs", k_ppz, PPZ_VALUES)),
         to_world=action_to_world,
+        from_world=action_from_world,
         action_frame="destination frame (x toward the destination, y to its left)",
     )
 

@@ -2,11 +2,12 @@
 
 The destination term is the distance term (Eq. 6), the dot-product term (Eq. 7) or, beyond the
 paper, the progress term (the distance gained toward the destination, in units of the longest
-possible step), chosen by ``RewardParams.kind``. Eq. 8 adds the collision and PPZ-entry penalties
-(R3, R4) and the dot-product terms that penalise moving toward the nearest obstacle (R6) and PPZ
-(R7). Without obstacles and PPZs, R3, R4, R6 and R7 are zero and Eq. 8 equals Eq. 5, so the
-environment always uses Eq. 8. Constants and the reasoning for their values are in
-``config.RewardParams``.
+possible step) or the route term (a time cost per step; the trainer adds the potential of the
+planner's route, ``jaxuam.training.shaping``), chosen by ``RewardParams.kind``. Eq. 8 adds the
+collision and PPZ-entry penalties (R3, R4) and the dot-product terms that penalise moving toward
+the nearest obstacle (R6) and PPZ (R7). Without obstacles and PPZs, R3, R4, R6 and R7 are zero
+and Eq. 8 equals Eq. 5, so the environment always uses Eq. 8. Constants and the reasoning for
+their values are in ``config.RewardParams``.
 """
 
 from __future__ import annotations
@@ -59,8 +60,9 @@ def destination_term(pos0: jax.Array, pos1: jax.Array, e_move: jax.Array, dest: 
     dot = dot_term(unit(dest - pos0), e_move, rp)
     dist = distance_term(dist1, rp)
     progress = progress_term(dist0, dist1, max_step_m, rp)
-    return jnp.select([rp.kind == REWARD_KINDS["dot"], rp.kind == REWARD_KINDS["distance"]],
-                      [dot, dist], progress)
+    route = jnp.full_like(dot, -rp.route_time_cost)
+    return jnp.select([rp.kind == REWARD_KINDS["dot"], rp.kind == REWARD_KINDS["distance"],
+                       rp.kind == REWARD_KINDS["route"]], [dot, dist, route], progress)
 
 
 def reward_eq5(events: Events, dest_term: jax.Array, rp: RewardParams) -> jax.Array:
@@ -70,14 +72,15 @@ def reward_eq5(events: Events, dest_term: jax.Array, rp: RewardParams) -> jax.Ar
 
 def reward_eq8(events: Events, dest_term: jax.Array, sensed: Sensed, e_move: jax.Array,
                rp: RewardParams) -> jax.Array:
-    """Eq. 8: Eq. 5 plus ``T_collision R3 + T_PPZ R4 + R6 + R7``.
+    """Eq. 8: Eq. 5 plus ``T_collision R3 + T_PPZ R4 + R6 + R7`` (R6, R7: not for the route term).
 
     R6 / R7 = ``-w closeness max(e_toward . e_d, 0)``: negative when moving toward the nearest
     obstacle / PPZ, zero when moving away, scaled by how close it is (``sensed`` after the move).
     """
     toward_obstacle = jnp.maximum(vdot(sensed.toward_obstacle, e_move), 0.0)
-    r6 = -rp.w_obstacle * sensed.obstacle_closeness * toward_obstacle
-    r7 = -rp.w_ppz * sensed.ppz_closeness * jnp.maximum(vdot(sensed.toward_ppz, e_move), 0.0)
+    paid = jnp.where(rp.kind == REWARD_KINDS["route"], 0.0, 1.0)  # route: its potential instead
+    r6 = -paid * rp.w_obstacle * sensed.obstacle_closeness * toward_obstacle
+    r7 = -paid * rp.w_ppz * sensed.ppz_closeness * jnp.maximum(vdot(sensed.toward_ppz, e_move), 0.0)
     return (
         reward_eq5(events, dest_term, rp)
         + events.collided * rp.r_collide

@@ -40,11 +40,15 @@ class Cell:
 
 @dataclass(frozen=True)
 class CellGroup:
-    """Airspaces that share static limits: ``share`` of a run's airspaces, and their cells."""
+    """Airspaces that share static limits: ``share`` of a run's airspaces, and their cells.
+
+    ``area_m`` is the side of the group's square airspace, metres (``EnvLimits.area_m``).
+    """
 
     name: str
     cells: tuple[Cell, ...]
     share: float = 1.0
+    area_m: float = EnvLimits.area_m
 
 
 @dataclass(frozen=True)
@@ -211,6 +215,29 @@ register_stage(Stage(
                 _traffic(n, s, d, 1.0) for n in (4, 10, 20)
                 for s, d in ((0, 0), (15, 2), (30, 4), (45, 6))
             ) + (Cell("traffic", 1.0),), share=0.25),
+        ),
+        eval_stages=("free", "ppz", "dense", "crossing", "traffic"),
+    )))
+
+register_stage(Stage(
+    "pilot", "the generalist's mixture with traffic denser than the capacity sweep's (self-play up "
+    "to 64 UAVs in 10 km x 10 km and 100 in 15 km x 15 km, training denser than testing: Groot, "
+    "Ellerbroek and Hoekstra 2024)",
+    train_steps=60_000,
+    mixture=Mixture(
+        groups=(
+            CellGroup("solo", (Cell("free", 0.5), Cell("ppz", 1.5), Cell("dense", 1.5),
+                               Cell("crossing", 0.5)), share=0.625),
+            CellGroup("traffic", tuple(
+                _traffic(n, s, d, 1.0) for n in (4, 10, 20)
+                for s, d in ((0, 0), (15, 2), (30, 4), (45, 6))
+            ) + (Cell("traffic", 1.0),), share=0.25),
+            CellGroup("dense_traffic", tuple(
+                _traffic(n, s, d, 1.0) for n in (40, 64) for s, d in ((15, 2), (30, 4), (45, 6))
+            ), share=0.09375),
+            CellGroup("city", tuple(
+                _traffic(100, s, d, 1.0) for s, d in ((34, 4), (68, 9))
+            ), share=0.03125, area_m=15_000.0),
         ),
         eval_stages=("free", "ppz", "dense", "crossing", "traffic"),
     )))

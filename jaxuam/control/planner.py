@@ -128,6 +128,33 @@ def pursuit_point(pos: jax.Array, start: jax.Array, end: jax.Array) -> jax.Array
     return start + (reach / length)[:, None] * leg
 
 
+def advance(waypoints: jax.Array, nxt: jax.Array, pos: jax.Array) -> jax.Array:
+    """(U,) the next waypoint of each UAV at ``pos`` (U, 2) on its route ``waypoints`` (U, W, 2).
+
+    A waypoint is passed once the UAV is beyond the line through it square to the next leg; two
+    short legs may be passed in one step.
+    """
+    last = waypoints.shape[1] - 1
+    for _ in range(2):
+        here = jnp.take_along_axis(waypoints, nxt[:, None, None], axis=1)[:, 0]
+        after = jnp.take_along_axis(waypoints, jnp.minimum(nxt + 1, last)[:, None, None],
+                                    axis=1)[:, 0]
+        passed = jnp.sum((pos - here) * (after - here), axis=-1) > 0.0
+        nxt = jnp.where(passed & (nxt < last), nxt + 1, nxt)
+    return nxt
+
+
+def route_to_go_m(waypoints: jax.Array, nxt: jax.Array, pos: jax.Array) -> jax.Array:
+    """(U,) metres still to fly along each route: to the next waypoint, then leg by leg.
+
+    ``waypoints`` (U, W, 2) end with the goal repeated, so the legs beyond it have length 0.
+    """
+    legs = norm(waypoints[:, 1:] - waypoints[:, :-1])  # (U, W - 1): leg j runs from waypoint j to j + 1
+    beyond = jnp.arange(legs.shape[1])[None, :] >= nxt[:, None]
+    here = jnp.take_along_axis(waypoints, nxt[:, None, None], axis=1)[:, 0]
+    return norm(here - pos) + jnp.sum(jnp.where(beyond, legs, 0.0), axis=1)
+
+
 @dataclass(frozen=True)
 class Planner:
     """The route planner; ``limits`` (the airspace's size) is bound by the rollout engine."""
@@ -160,12 +187,7 @@ class Planner:
         waypoints, nxt = memory
         ph = params.physics
         last = waypoints.shape[1] - 1
-        for _ in range(2):  # two short legs may be passed in one step
-            here = jnp.take_along_axis(waypoints, nxt[:, None, None], axis=1)[:, 0]
-            after = jnp.take_along_axis(waypoints, jnp.minimum(nxt + 1, last)[:, None, None],
-                                        axis=1)[:, 0]
-            passed = jnp.sum((state.pos - here) * (after - here), axis=-1) > 0.0
-            nxt = jnp.where(passed & (nxt < last), nxt + 1, nxt)
+        nxt = advance(waypoints, nxt, state.pos)
         # The waypoints still to fly, the next one first (the goal repeats at the end).
         order = jnp.minimum(nxt[:, None] + jnp.arange(last + 1)[None, :], last)  # (U, W)
         ahead = jnp.take_along_axis(waypoints, order[..., None], axis=1)

@@ -45,6 +45,11 @@ UAV_STEP_S = 40e-6
 """Seconds per UAV-step of training per entity it checks against (about 1 + others / 10);
 measured on the free stage (``benchmarks/bench_train.py``)."""
 
+TEACHER_STEP_FACTOR = 0.6
+"""A training step with the planner as teacher (``jaxuam.training.teacher``) costs this much more
+per UAV-step: its action took 0.068 ms against the step's 0.106 ms for one ``dense`` airspace
+(8 airspaces in one jitted call, median of 5). A route, planned once per episode, is left out."""
+
 UPDATE_FLOP_RATE = 4.7e10
 """FLOP/s of a scanned DDPG update on the reference machine (``benchmarks/bench_train.py``)."""
 
@@ -106,9 +111,9 @@ def sweep(classes: Sequence[tuple[EnvLimits, int, float, float]], n_devices: int
     return need + temporaries, seconds / n_devices
 
 
-def replay_bytes(buffer_size: int, obs_size: int, n_lanes: int) -> int:
-    """Memory of ``n_lanes`` replay buffers of float32 transitions, bytes."""
-    per_transition = 4 * (2 * obs_size + ACTION_SIZE + 2)
+def replay_bytes(buffer_size: int, obs_size: int, n_lanes: int, labels: bool = False) -> int:
+    """Memory of ``n_lanes`` replay buffers of float32 transitions (with teacher ``labels``), bytes."""
+    per_transition = 4 * (2 * obs_size + ACTION_SIZE + 2 + (ACTION_SIZE + 1 if labels else 0))
     return buffer_size * per_transition * n_lanes
 
 
@@ -125,20 +130,24 @@ def update_macs(ddpg: DDPGConfig, spec: NetSpec) -> float:
 
 
 def training(ddpg: DDPGConfig, spec: NetSpec, steps: int, groups: Sequence[tuple[EnvLimits, int]],
-             n_lanes: int, evaluations: Sequence[tuple[float, float]]) -> tuple[float, float]:
+             n_lanes: int, evaluations: Sequence[tuple[float, float]],
+             teacher: bool = False) -> tuple[float, float]:
     """(bytes, seconds) of a training run: set-up, compilation, ``steps`` chunks' steps, evaluation.
 
     ``groups``: (limits, airspaces per lane) of each group; ``evaluations``: the ``evaluation``
-    estimate of each stage the run evaluates at its end.
+    estimate of each stage the run evaluates at its end; ``teacher``: the run carries the
+    planner (``TEACHER_STEP_FACTOR``).
     """
     env_bytes, step_s = 0.0, 0.0
+    env_factor = 1.0 + (TEACHER_STEP_FACTOR if teacher else 0.0)
     for limits, n_envs in groups:
         u, k = limits.max_uavs, entity_slots(limits)
         env_bytes += n_lanes * n_envs * u * (k * 48 + 8 * spec.size)
-        step_s += n_envs * u * UAV_STEP_S * (1 + k / 10)
+        step_s += n_envs * u * UAV_STEP_S * (1 + k / 10) * env_factor
     eval_bytes = max((b for b, _ in evaluations), default=0.0)
     eval_s = sum(t for _, t in evaluations)
-    need = replay_bytes(ddpg.buffer_size, spec.size, n_lanes) + env_bytes + eval_bytes
+    need = (replay_bytes(ddpg.buffer_size, spec.size, n_lanes, ddpg.clones) + env_bytes
+            + eval_bytes)
     update_s = 10 * ddpg.batch_size * update_macs(ddpg, spec) / UPDATE_FLOP_RATE
     step_s += ddpg.updates_per_step * update_s
     before_s = (SETUP_S_PER_GROUP + CHUNK_COMPILE_S_PER_GROUP) * len(groups)

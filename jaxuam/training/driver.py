@@ -46,7 +46,7 @@ from jaxuam.training.evaluate import estimate as evaluate_estimate
 from jaxuam.training.evaluate import evaluate
 from jaxuam.training.inloop_eval import EvalSet, make_eval_set
 from jaxuam.training.lanes import lane_mesh, lanes_of, per_lane
-from jaxuam.training.loop import TrainState, make_train
+from jaxuam.training.loop import TrainState, make_train, uses_teacher
 from jaxuam.training.mixture import BuiltGroup, build, mixture_of
 from jaxuam.training.stopping import StopRule
 
@@ -113,7 +113,8 @@ def estimate(config: TrainConfig, groups: tuple[BuiltGroup, ...],
     evaluations = [evaluate_estimate(stage, config.eval_episodes, runs=n_lanes)
                    for stage in mixture_of(config.stage).eval_stages]
     return sizing.training(config.ddpg, policy_net(config).spec, config.steps,
-                           [(g.limits, g.n_envs) for g in groups], n_lanes, evaluations)
+                           [(g.limits, g.n_envs) for g in groups], n_lanes, evaluations,
+                           teacher=uses_teacher(config))
 
 
 @dataclass
@@ -470,7 +471,7 @@ def check_run_fits(config: TrainConfig, rewards: list[str], max_train_s: float |
     if max_train_s is not None:
         seconds = min(seconds, max_train_s + estimate(config.replace(steps=1), groups, n_lanes)[1])
     obs_size = groups[0].limits.obs_size
-    buffers = sizing.replay_bytes(config.ddpg.buffer_size, obs_size, n_lanes)
+    buffers = sizing.replay_bytes(config.ddpg.buffer_size, obs_size, n_lanes, config.ddpg.clones)
     have = available_memory_bytes()
     if buffers > MEMORY_SHARE * have:
         raise TooLargeError(

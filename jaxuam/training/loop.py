@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from jaxuam.agents.ddpg import DDPG, AgentState
+from jaxuam.agents.ddpg import DDPG, AgentState, DDPGConfig
 from jaxuam.agents.networks import NetSpec
 from jaxuam.agents.nstep import Window, init_window, push
 from jaxuam.agents.replay import ReplayBuffer, Transition, add, init_buffer, sample
@@ -26,9 +26,12 @@ from jaxuam.airspace.sensing import world_action
 from jaxuam.airspace.state import AirspaceState
 from jaxuam.config import ACTION_SIZE
 from jaxuam.evaluation.tally import OUTCOMES
+from jaxuam.training import teacher
 from jaxuam.training.config import TrainConfig
 from jaxuam.training.inloop_eval import EvalSet, evaluate_greedy
 from jaxuam.training.mixture import BuiltGroup, draw_rows, pick
+from jaxuam.training.shaping import shaping
+from jaxuam.training.teacher import TeacherState, init_teacher, make_teacher
 
 METRIC_KEYS = (
     "episodes", *OUTCOMES, "return_sum",
@@ -39,11 +42,15 @@ METRIC_KEYS = (
 
 @struct.dataclass
 class GroupState:
-    """One group's airspaces: their states, observations and running returns."""
+    """One group's airspaces: their states, observations, running returns and teacher.
+
+    ``teacher`` (``training.teacher``) is ``None`` unless the run teaches or shapes by the route.
+    """
 
     env_state: AirspaceState
     obs: jax.Array
     ep_return: jax.Array
+    teacher: TeacherState | None = None
 
 
 @struct.dataclass
@@ -66,15 +73,22 @@ class TrainState:
 
 
 def transitions(obs: jax.Array, action: jax.Array, reward: jax.Array, info: dict,
-                term: jax.Array, gamma: float) -> Transition:
-    """One step of every UAV slot of every airspace as a flat batch of transitions."""
+                term: jax.Array, gamma: float, label: jax.Array | None = None,
+                labelled: jax.Array | None = None) -> Transition:
+    """One step of every UAV slot of every airspace as a flat batch of transitions.
+
+    ``label`` (E, U, 2) and ``labelled`` (E, U) are the teacher's, when the learner clones.
+    """
     size = obs.shape[-1]
+    flat = lambda x, *tail: None if x is None else x.reshape(-1, *tail)  # noqa: E731
     return Transition(
         obs=obs.reshape(-1, size),
         action=action.reshape(-1, ACTION_SIZE),
         reward=reward.reshape(-1),
         next_obs=info["final_obs"].reshape(-1, size),
         discount=(gamma * (1.0 - term.astype(jnp.float32))).reshape(-1),
+        label=flat(label, ACTION_SIZE),
+        labelled=flat(None if labelled is None else labelled.astype(jnp.float32)),
     )
 
 
@@ -93,44 +107,82 @@ def _sum_dicts(dicts: list[dict]) -> dict:
     return jax.tree_util.tree_map(lambda *xs: sum(xs), *dicts)
 
 
-def _reset_group(g: BuiltGroup, env: AutoResetEnv, table, key: jax.Array) -> GroupState:
+def uses_teacher(config: TrainConfig) -> bool:
+    """Whether the run carries the planner's routes: it teaches, or shapes by the route."""
+    return config.ddpg.teaches or config.reward == "route"
+
+
+def _reset_group(g: BuiltGroup, env: AutoResetEnv, table, key: jax.Array,
+                 teaches: bool) -> GroupState:
     """Fresh airspaces of one group, each drawn from its own cell of the group's table."""
     k_env, k_row = jax.random.split(key)
     rows = draw_rows(k_row, g.weights, g.n_envs)
     obs, env_state = jax.vmap(lambda kk, r: env.reset(kk, pick(table, r)))(
         jax.random.split(k_env, g.n_envs), rows)
-    return GroupState(env_state, obs, jnp.zeros((g.n_envs, g.limits.max_uavs)))
+    teacher = (init_teacher(make_teacher(g.limits), env_state, g.base_of(table))
+               if teaches else None)
+    return GroupState(env_state, obs, jnp.zeros((g.n_envs, g.limits.max_uavs)), teacher)
 
 
-def _step_group(learner: DDPG, gamma: float, g: BuiltGroup, env: AutoResetEnv, table,
+def _teach(cfg: DDPGConfig, g: BuiltGroup, base, gs: GroupState, action: jax.Array,
+           env_steps: jax.Array, key: jax.Array):
+    """The teacher's step: (its state, its labels or ``None``, the action to fly)."""
+    planner = make_teacher(g.limits)
+    t = teacher.refresh(planner, gs.teacher, gs.env_state, base)
+    if not cfg.teaches:  # the route's potential only
+        return teacher.follow(t, gs.env_state), None, action
+    label, t = teacher.act(planner, g.limits.obs_layout, t, gs.env_state, base)
+    roll_in = teacher.schedule(cfg, env_steps)[2]
+    flies = teacher.teacher_flies(cfg, t, gs.env_state, roll_in)
+    noisy = jnp.clip(label + cfg.noise_std * jax.random.normal(key, label.shape), -1.0, 1.0)
+    return t, label, jnp.where(flies[:, None, None], noisy, action)
+
+
+def _step_group(learner: DDPG, config: TrainConfig, g: BuiltGroup, env: AutoResetEnv, table,
                 gs: GroupState, agent: AgentState, key: jax.Array, env_steps: jax.Array):
     """One exploratory step of a group: (new group state, transitions, valid, ended, metrics)."""
-    k_act, k_env, k_row = jax.random.split(key, 3)
+    k_act, k_env, k_row, k_teach = jax.random.split(key, 4)
+    gamma = config.ddpg.gamma
     action = learner.explore(k_act, agent, gs.obs, env_steps)  # in the layout's frame: stored
-    rows = draw_rows(k_row, g.weights, g.n_envs)
     base = g.base_of(table)
+    t, label = gs.teacher, None
+    if t is not None:
+        t, label, action = _teach(config.ddpg, g, base, gs, action, env_steps, k_teach)
+    rows = draw_rows(k_row, g.weights, g.n_envs)
     layout = g.limits.obs_layout
     obs, env_state, reward, term, trunc, info = jax.vmap(
         lambda kk, s, a, r: env.step(kk, s, world_action(layout, s, a), base,
                                      reset_params=pick(table, r))
     )(jax.random.split(k_env, g.n_envs), gs.env_state, action, rows)
     valid = info["flying"]
+    if config.reward == "route":
+        pushed = shaping(t, gs.env_state.pos, info["final_pos"], gamma, base)
+        reward = reward + jnp.where(valid, pushed, 0.0)
     ended = valid & (term | trunc)
     ep_return = gs.ep_return + jnp.where(valid, reward, 0.0)
-    batch = transitions(gs.obs, action, reward, info, term, gamma)
-    new = GroupState(env_state, obs, jnp.where(ended, 0.0, ep_return))
+    if not config.ddpg.clones:  # the buffer keeps labels only for the cloning term
+        label = None
+    labelled = None if label is None else jnp.broadcast_to(~t.pending[:, None], valid.shape)
+    batch = transitions(gs.obs, action, reward, info, term, gamma, label, labelled)
+    t = None if t is None else teacher.mark_resets(t, env_state)
+    new = GroupState(env_state, obs, jnp.where(ended, 0.0, ep_return), t)
     return new, batch, valid.reshape(-1), ended.reshape(-1), step_metrics(info, ended, ep_return)
 
 
 def _learn(learner: DDPG, config: TrainConfig, agent: AgentState, buffer: ReplayBuffer,
-           key: jax.Array) -> tuple[AgentState, dict]:
-    """``updates_per_step`` sampled updates once the buffer holds ``learning_starts``."""
+           key: jax.Array, env_steps: jax.Array) -> tuple[AgentState, dict]:
+    """``updates_per_step`` sampled updates once the buffer holds ``learning_starts``.
+
+    The cloning weight and the critic's warm-up follow ``teacher.schedule`` at ``env_steps``.
+    """
     n_updates = config.ddpg.updates_per_step
+    bc, q_weight, _ = teacher.schedule(config.ddpg, env_steps)
 
     def updates(agent):
         def one(agent, k):
             k_batch, k_noise = jax.random.split(k)
-            return learner.update(agent, sample(buffer, k_batch, config.ddpg.batch_size), k_noise)
+            batch = sample(buffer, k_batch, config.ddpg.batch_size)
+            return learner.update(agent, batch, k_noise, bc, q_weight)
 
         agent, m = jax.lax.scan(one, agent, jax.random.split(key, n_updates))
         return agent, jax.tree_util.tree_map(jnp.sum, m)
@@ -167,12 +219,15 @@ def make_train(config: TrainConfig, groups: tuple[BuiltGroup, ...], evals: EvalS
 
     def init(key: jax.Array, tables: tuple) -> TrainState:
         k_agent, k_run, *k_groups = jax.random.split(key, 2 + len(groups))
-        states = tuple(_reset_group(g, env, t, k)
+        states = tuple(_reset_group(g, env, t, k, uses_teacher(config))
                        for g, env, t, k in zip(groups, envs, tables, k_groups, strict=True))
         agent = learner.init(k_agent)
-        window = init_window(n_step, slots, layout.size, ACTION_SIZE) if n_step > 1 else None
+        labels = config.ddpg.clones
+        window = (init_window(n_step, slots, layout.size, ACTION_SIZE, labels)
+                  if n_step > 1 else None)
+        buffer = init_buffer(config.ddpg.buffer_size, layout.size, ACTION_SIZE, labels)
         return TrainState(
-            agent=agent, buffer=init_buffer(config.ddpg.buffer_size, layout.size, ACTION_SIZE),
+            agent=agent, buffer=buffer,
             groups=states, window=window, env_steps=jnp.zeros((), jnp.int32), key=k_run,
             best=learner.policy_variables(agent), best_score=jnp.full((), -1.0),
             chunks=jnp.zeros((), jnp.int32),
@@ -180,7 +235,7 @@ def make_train(config: TrainConfig, groups: tuple[BuiltGroup, ...], evals: EvalS
 
     def iteration(ts: TrainState, tables: tuple) -> tuple[TrainState, dict]:
         key, k_upd, *k_groups = jax.random.split(ts.key, 2 + len(groups))
-        out = [_step_group(learner, config.ddpg.gamma, g, env, t, gs, ts.agent, k, ts.env_steps)
+        out = [_step_group(learner, config, g, env, t, gs, ts.agent, k, ts.env_steps)
                for g, env, t, gs, k in zip(groups, envs, tables, ts.groups, k_groups, strict=True)]
         batch = jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs), *[o[1] for o in out])
         valid = jnp.concatenate([o[2] for o in out])
@@ -190,7 +245,7 @@ def make_train(config: TrainConfig, groups: tuple[BuiltGroup, ...], evals: EvalS
             window, batch_n, valid_n = push(window, batch, valid, ended)
         agent = learner.update_obs_stats(ts.agent, batch.obs, valid)
         buffer = add(ts.buffer, batch_n, valid_n)
-        agent, m = _learn(learner, config, agent, buffer, k_upd)
+        agent, m = _learn(learner, config, agent, buffer, k_upd, ts.env_steps)
         new = ts.replace(agent=agent, buffer=buffer, groups=tuple(o[0] for o in out),
                          window=window, env_steps=ts.env_steps + 1, key=key)
         return new, {**_sum_dicts([o[4] for o in out]), **m}

@@ -44,17 +44,17 @@ def mixture_of(stage: str) -> Mixture:
     return get_stage(stage).as_mixture()
 
 
-def _union_limits(cells: tuple[Cell, ...], obs_layout: str) -> EnvLimits:
-    """Limits that hold every cell: the largest of each entity maximum."""
+def _union_limits(group: CellGroup, obs_layout: str) -> EnvLimits:
+    """Limits that hold every cell of ``group``: the largest of each entity maximum."""
     fields = {"max_uavs": 1, "max_static": 0, "max_dynamic": 0, "max_ppz": 0}
-    for cell in cells:
+    for cell in group.cells:
         limits, params = make_stage(cell.stage)
         given = dict(cell.scenario)
         for name in fields:
             count = "n_" + name[len("max_"):]
             wanted = int(given.get(count, getattr(params.scenario, count)))
             fields[name] = max(fields[name], getattr(limits, name), wanted)
-    return EnvLimits(**fields, obs_layout=obs_layout)
+    return EnvLimits(**fields, area_m=group.area_m, obs_layout=obs_layout)
 
 
 def build(stage: str, obs_layout: str, n_envs: int, reward: str = "dot") -> tuple[BuiltGroup, ...]:
@@ -71,7 +71,7 @@ def build(stage: str, obs_layout: str, n_envs: int, reward: str = "dot") -> tupl
         raise ValueError(f"{n_envs} airspaces cannot hold the {len(groups)} groups of {stage!r}")
     built = []
     for group, n in zip(groups, counts, strict=True):
-        limits = _union_limits(group.cells, obs_layout)
+        limits = _union_limits(group, obs_layout)
         rows = [make_stage(c.stage, reward=reward, limits_overrides=dataclasses.asdict(limits),
                            scenario_overrides=dict(c.scenario))[1] for c in group.cells]
         for row in rows[1:]:
