@@ -13,7 +13,7 @@ stage (seed 10 000, the same episodes for every row). A finished (row, seed) lea
 ``rowN-seedS.json`` under ``--out`` and is not run again (delete it to redo it). Prints one
 markdown table: per row the parallel steps each seed got, per stage the mean success over the
 seeds with every seed's in brackets, and the time efficiency of the arrivals (mean over stages
-and seeds).
+and seeds; a stage without arrivals has none).
 """
 
 from __future__ import annotations
@@ -33,6 +33,7 @@ from jaxuam.training.driver import (
     SilentProgress,
     lane_policies,
     policy_net,
+    read_transfer_source,
     run_chunks,
     setup,
     start,
@@ -87,7 +88,8 @@ def train_for(config: TrainConfig, budget_s: float, out: Path,
     OutputFolder(out, RUN_FILES).claim(overwrite=True)
     s = setup(config, [config.reward])
     t0 = time.perf_counter()
-    ts, history, done = start(config, s, out, False, init_from, [config.reward], lambda *_: None)
+    source = None if init_from is None else (init_from, read_transfer_source(init_from, config))
+    ts, history, done = start(config, s, out, None, source, [config.reward], lambda *_: None)
     ts, _ = run_chunks(s, config, ts, history, done, out, SilentProgress(),
                        stop=StopRule(max_train_s=budget_s, started=t0))
     return lane_policies(s, ts)[0]["best"], time.perf_counter() - t0, len(history) * config.chunk_steps
@@ -156,8 +158,8 @@ def _table_row(results: list[dict], stages: tuple[str, ...]) -> str:
         rates = [r["success"][st] for r in results]
         each = ", ".join(f"{x:.1%}" for x in rates)
         cells.append(f"{sum(rates) / len(rates):.1%} ({each})")
-    speed = [sum(r["time_efficiency"].values()) / len(stages) for r in results]
-    cells.append(f"{sum(speed) / len(speed):.2f}")
+    speed = [x for r in results for x in r["time_efficiency"].values() if x == x]  # no NaN
+    cells.append(f"{sum(speed) / len(speed):.2f}" if speed else "-")
     return f"| {results[0]['row']}. {name} | {steps} | " + " | ".join(cells) + " |"
 
 
