@@ -90,6 +90,12 @@ def _compiled(limits: EnvLimits) -> tuple[Callable, Callable]:
 def _single_uav_stage(stage: str, reward: str, limits_overrides: dict | None,
                       scenario_overrides: dict | None) -> tuple[EnvLimits, EnvParams]:
     """``make_stage``'s limits and params, refused unless they fly exactly one UAV."""
+    if reward == "route":
+        raise ValueError(
+            "reward 'route' is the trainer's: its progress along the planner's route is added by "
+            "jaxuam.training (the environment alone pays only the time cost); use 'dot', "
+            "'distance' or 'progress'"
+        )
     if stage == "swarm":
         raise ValueError(
             "JaxUamEnv is single-agent: stage 'swarm' flies several UAVs per airspace; use "
@@ -141,14 +147,15 @@ class JaxUamEnv(gym.Env):
         Args:
             stage: ``"free"``, ``"ppz"``, ``"dense"`` or ``"crossing"`` (``"swarm"`` is multi-UAV
                 and refused).
-            reward: ``"dot"`` (Eq. 7), ``"distance"`` (Eq. 6) or ``"progress"`` destination term.
+            reward: ``"dot"`` (Eq. 7), ``"distance"`` (Eq. 6) or ``"progress"`` destination term
+                (``"route"`` is refused: its potential term needs the trainer).
             render_mode: must be ``None``; this adapter does not render.
             limits_overrides: ``EnvLimits`` fields to change (``max_uavs`` must stay 1).
             scenario_overrides: ``Scenario`` fields to change (``n_uavs`` must stay 1).
 
         Raises:
-            ValueError: a multi-UAV stage or configuration, an unknown stage, reward or field, or
-                a render mode other than ``None``.
+            ValueError: a multi-UAV stage or configuration, an unknown stage, reward or field, the
+                route reward, or a render mode other than ``None``.
         """
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode {render_mode!r} is not supported; JaxUamEnv does not render")

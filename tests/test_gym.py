@@ -175,6 +175,11 @@ def test_swarm_message_is_clear():
         JaxUamEnv("swarm")
 
 
+def test_the_route_reward_is_refused_as_the_trainers():
+    with pytest.raises(ValueError, match="reward 'route' is the trainer's"):
+        JaxUamEnv("ppz", reward="route")
+
+
 def test_import_without_gymnasium_names_the_extra(monkeypatch):
     import importlib
     import sys

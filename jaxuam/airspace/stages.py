@@ -134,7 +134,8 @@ def make_stage(
 
     Args:
         stage: a registered stage (``stage_names(mixture=False)``).
-        reward: ``"dot"`` (Eq. 7), ``"distance"`` (Eq. 6) or ``"progress"`` for the destination
+        reward: ``"dot"`` (Eq. 7), ``"distance"`` (Eq. 6), ``"progress"`` or ``"route"`` (the
+            environment's part: a time cost; ``jaxuam.training.shaping``) for the destination
             term (``REWARD_KINDS``).
         limits_overrides: fields of ``EnvLimits`` to change (e.g. ``{"max_uavs": 50}``).
         scenario_overrides: fields of ``Scenario`` to change (e.g. ``{"n_uavs": 20}``).

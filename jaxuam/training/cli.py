@@ -38,8 +38,9 @@ def parser() -> argparse.ArgumentParser:
                    + ", ".join(stage_names(trainable=True)) + "; --evaluate also takes "
                    + ", ".join(stage_names(trainable=False, mixture=False)))
     p.add_argument("--reward", default=d.reward, choices=list(REWARD_KINDS),
-                   help="destination term of the reward: dot product (Eq. 7), distance (Eq. 6) or "
-                        "progress (distance gained per longest step; beyond the paper)")
+                   help="destination term of the reward: dot product (Eq. 7), distance (Eq. 6), "
+                        "progress (distance gained per longest step; beyond the paper) or route "
+                        "(progress along the planner's route, less 0.1 per step; beyond the paper)")
     p.add_argument("--preset", default=d.preset, choices=sorted(PRESETS),
                    help="learner hyper-parameters: ours (fast on CPU) or the paper's Table 1")
     p.add_argument("--steps", type=int, default=None,

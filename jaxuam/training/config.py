@@ -19,8 +19,9 @@ class TrainConfig:
     Attributes:
         stage: stage preset or mixture to train on (a trainable stage of
             ``jaxuam.airspace.stages``).
-        reward: destination term, "dot" (Eq. 7), "distance" (Eq. 6) or "progress"
-            (``jaxuam.config.REWARD_KINDS``).
+        reward: destination term, "dot" (Eq. 7), "distance" (Eq. 6), "progress" or "route"
+            (progress along the planner's route, ``training.shaping``;
+            ``jaxuam.config.REWARD_KINDS``).
         preset: "default" or "paper" (the learner's hyper-parameters, ``PRESETS``).
         n_envs: airspaces stepped in parallel per seed.
         steps: parallel environment steps per seed (each steps all ``n_envs`` airspaces).
