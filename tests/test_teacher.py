@@ -217,3 +217,13 @@ def test_planner_memory_in_the_loop_is_the_planner_controller(taught_chunk):
     # The teacher of a group is the registered planner controller, bound to the group's limits.
     limits, _ = make_stage("ppz")
     assert teacher.make_teacher(limits) == Planner(limits=limits)
+
+
+def test_a_route_lane_without_the_routes_is_refused(tmp_path):
+    from conftest import small_config
+
+    from jaxuam.training.driver import train
+
+    with pytest.raises(ValueError, match="needs config.reward 'route'"):
+        train(small_config(), tmp_path / "run", rewards=["dot", "route"])
+    assert not (tmp_path / "run").exists()

@@ -426,6 +426,9 @@ def train(config: TrainConfig, out_dir: Path, *, init_from: Path | None = None,
     out_dir = Path(out_dir)
     status = status if status is not None else RunStatus()
     rewards = rewards or [config.reward]
+    if "route" in rewards and config.reward != "route":
+        raise ValueError("a lane with the route reward needs config.reward 'route': the route's "
+                         "progress term is added only where the routes are carried")
     seconds = check_run_fits(config, rewards, max_train_s, accept_long_run)
     s = setup(config, rewards)
     resumed = read_resume_point(s, out_dir) if resume else None

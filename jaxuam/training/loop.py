@@ -24,7 +24,7 @@ from jaxuam.agents.replay import ReplayBuffer, Transition, add, init_buffer, sam
 from jaxuam.airspace.env import AirspaceEnv, AutoResetEnv
 from jaxuam.airspace.sensing import world_action
 from jaxuam.airspace.state import AirspaceState
-from jaxuam.config import ACTION_SIZE
+from jaxuam.config import ACTION_SIZE, REWARD_KINDS
 from jaxuam.evaluation.tally import OUTCOMES
 from jaxuam.training import teacher
 from jaxuam.training.config import TrainConfig
@@ -155,9 +155,10 @@ def _step_group(learner: DDPG, config: TrainConfig, g: BuiltGroup, env: AutoRese
                                      reset_params=pick(table, r))
     )(jax.random.split(k_env, g.n_envs), gs.env_state, action, rows)
     valid = info["flying"]
-    if config.reward == "route":
+    if config.reward == "route":  # the routes are carried; each lane's own kind says if it pays
         pushed = shaping(t, gs.env_state.pos, info["final_pos"], gamma, base)
-        reward = reward + jnp.where(valid, pushed, 0.0)
+        paid = valid & (base.reward.kind == REWARD_KINDS["route"])
+        reward = reward + jnp.where(paid, pushed, 0.0)
     ended = valid & (term | trunc)
     ep_return = gs.ep_return + jnp.where(valid, reward, 0.0)
     if not config.ddpg.clones:  # the buffer keeps labels only for the cloning term
