@@ -148,6 +148,31 @@ def test_cloning_loss_counts_only_labelled_transitions():
     assert float(cloning_loss(action, batch)) == pytest.approx(1.0)
 
 
+def test_the_q_filter_keeps_only_labels_the_critic_rates_higher():
+    batch = Transition(obs=None, action=None, reward=None, next_obs=None, discount=None,
+                       label=jnp.array([[1.0, 0.0], [0.0, 1.0]]), labelled=jnp.array([1.0, 1.0]))
+    action = jnp.zeros((2, 2))
+    assert float(cloning_loss(action, batch, jnp.array([1.0, 0.0]))) == pytest.approx(0.5)
+    with pytest.raises(ValueError, match="bc_q_filter needs bc_weight"):
+        DDPGConfig(bc_q_filter=True)
+    # In an update, a critic that rates the label lower than the actor's action stops the clone.
+    cfg = small_ddpg().replace(bc_weight=1.0, bc_q_filter=True, lr_actor=1e-2)
+    learner = DDPG(cfg, NetSpec.flat(6))
+    agent = learner.init(jax.random.PRNGKey(0))
+    obs = jax.random.normal(jax.random.PRNGKey(1), (64, 6))
+    own = learner.act(learner.policy_variables(agent), obs)
+    q_own = learner.q_values(agent.critic, agent.obs_stats, obs, own)[0]
+    far = jnp.clip(own + 1.0, -1.0, 1.0)
+    q_far = learner.q_values(agent.critic, agent.obs_stats, obs, far)[0]
+    assert bool(jnp.any(q_far > q_own)) and bool(jnp.any(q_far < q_own))  # a critic of both views
+    batch = Transition(obs=obs, action=own, reward=jnp.zeros(64), next_obs=obs,
+                       discount=jnp.zeros(64), label=far, labelled=jnp.ones(64))
+    _, m = learner.update(agent, batch, None, 1.0, 0.0)
+    sq = jnp.sum((own - far) ** 2, axis=-1)
+    expect = float(jnp.sum(jnp.where(q_far > q_own, sq, 0.0)) / 64)
+    assert float(m["actor_loss"]) == pytest.approx(expect, rel=1e-4)
+
+
 def test_warm_up_clones_the_teacher_without_the_critic():
     cfg = small_ddpg().replace(bc_weight=1.0, critic_warmup_steps=1, lr_actor=1e-2)
     learner = DDPG(cfg, NetSpec.flat(6))

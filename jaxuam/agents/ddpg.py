@@ -63,6 +63,9 @@ class DDPGConfig:
             share of every batch is the teacher's transitions (0: none).
         critic_warmup_steps: environment steps in which the actor learns by cloning alone while
             the critic learns the teacher's returns (needs ``bc_weight > 0``).
+        bc_q_filter: clone a label only where the first critic rates it above the actor's own
+            action (the Q-filter of Nair et al. 2018), so that what the student cannot imitate
+            from what it sees is not averaged in (needs ``bc_weight > 0``).
         teacher_decay_steps: environment steps over which cloning and roll-in shrink to 0.
     """
 
@@ -93,9 +96,10 @@ class DDPGConfig:
     teacher_share: float = 0.0
     critic_warmup_steps: int = 0
     teacher_decay_steps: int = 20_000
+    bc_q_filter: bool = False
 
     def __post_init__(self) -> None:
-        for name in ("obs_norm", "critic_layernorm", "twin_critics"):
+        for name in ("obs_norm", "critic_layernorm", "twin_critics", "bc_q_filter"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name} must be true or false, got {getattr(self, name)!r}")
         for name in ("batch_size", "buffer_size", "eps_decay_steps", "updates_per_step",
@@ -134,6 +138,8 @@ class DDPGConfig:
         if self.critic_warmup_steps and not self.bc_weight:
             raise ValueError("critic_warmup_steps needs bc_weight > 0: in the warm-up the actor "
                              "learns by cloning alone")
+        if self.bc_q_filter and not self.bc_weight:
+            raise ValueError("bc_q_filter needs bc_weight > 0: it filters the cloning term")
 
     @property
     def clones(self) -> bool:
@@ -277,8 +283,13 @@ class DDPG:
             q = self.critic.apply(self._vars(first, state.obs_stats), batch.obs, a)
             if not self.config.clones:
                 return -jnp.mean(q)
+            keep = None
+            if self.config.bc_q_filter:
+                q_label = self.critic.apply(self._vars(first, state.obs_stats), batch.obs,
+                                            batch.label)
+                keep = jax.lax.stop_gradient((q_label > q).astype(jnp.float32))
             return q_weight * -jnp.mean(q) / jax.lax.stop_gradient(
-                jnp.mean(jnp.abs(q)) + 1e-6) + bc * cloning_loss(a, batch)
+                jnp.mean(jnp.abs(q)) + 1e-6) + bc * cloning_loss(a, batch, keep)
 
         a_loss, grad = jax.value_and_grad(loss)(state.actor)
         upd, opt = self.actor_tx.update(grad, state.actor_opt, state.actor)
@@ -321,10 +332,15 @@ class DDPG:
         return new, {"critic_loss": c_loss, "actor_loss": a_loss, "q_mean": q_mean}
 
 
-def cloning_loss(action: jax.Array, batch: Transition) -> jax.Array:
-    """Mean squared distance of ``action`` (N, 2) to the teacher's labels where known."""
+def cloning_loss(action: jax.Array, batch: Transition, keep: jax.Array | None = None) -> jax.Array:
+    """Mean squared distance of ``action`` (N, 2) to the teacher's labels where known.
+
+    ``keep`` (N,), when given, weights each transition further (the Q-filter's 0 or 1); the mean
+    stays over the labelled transitions, so a filtered-out label pulls nothing.
+    """
     sq = jnp.sum((action - batch.label) ** 2, axis=-1)
-    return jnp.sum(batch.labelled * sq) / jnp.maximum(jnp.sum(batch.labelled), 1.0)
+    weight = batch.labelled if keep is None else batch.labelled * keep
+    return jnp.sum(weight * sq) / jnp.maximum(jnp.sum(batch.labelled), 1.0)
 
 
 def make_actor(config: DDPGConfig, spec: NetSpec) -> Actor:
