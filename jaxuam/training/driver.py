@@ -425,10 +425,7 @@ def train(config: TrainConfig, out_dir: Path, *, init_from: Path | None = None,
     """
     out_dir = Path(out_dir)
     status = status if status is not None else RunStatus()
-    rewards = rewards or [config.reward]
-    if "route" in rewards and config.reward != "route":
-        raise ValueError("a lane with the route reward needs config.reward 'route': the route's "
-                         "progress term is added only where the routes are carried")
+    rewards = lane_rewards(config, rewards)
     seconds = check_run_fits(config, rewards, max_train_s, accept_long_run)
     s = setup(config, rewards)
     resumed = read_resume_point(s, out_dir) if resume else None
@@ -460,6 +457,19 @@ def train(config: TrainConfig, out_dir: Path, *, init_from: Path | None = None,
     if is_writer():
         folder.finish()
     return summary
+
+
+def lane_rewards(config: TrainConfig, rewards: list[str] | None) -> list[str]:
+    """The reward kind of every lane (``[config.reward]`` unless given), checked.
+
+    ``ValueError`` for a lane with the route reward in a run whose ``config.reward`` is not
+    ``route``: the route's progress term is added only where the routes are carried.
+    """
+    rewards = rewards or [config.reward]
+    if "route" in rewards and config.reward != "route":
+        raise ValueError("a lane with the route reward needs config.reward 'route': the route's "
+                         "progress term is added only where the routes are carried")
+    return rewards
 
 
 def check_run_fits(config: TrainConfig, rewards: list[str], max_train_s: float | None,
