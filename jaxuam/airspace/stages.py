@@ -203,21 +203,27 @@ register_stage(Stage(
     limits=(("max_uavs", 10), ("max_static", 9), ("max_dynamic", 1)),
     scenario=(("n_uavs", 10), ("n_static", 9), ("n_dynamic", 1)), train_steps=10_000,
     target_success=0.98))
+SOLO_CELLS = (Cell("free", 0.5), Cell("ppz", 1.5), Cell("dense", 1.5), Cell("crossing", 0.5))
+"""The single-UAV cells of both mixtures."""
+
+TRAFFIC_CELLS = tuple(
+    _traffic(n, s, d, 1.0) for n in (4, 10, 20) for s, d in ((0, 0), (15, 2), (30, 4), (45, 6))
+) + (Cell("traffic", 1.0),)
+"""The self-play traffic cells of both mixtures: 4, 10 and 20 UAVs at four uniform densities, the
+densest above the capacity sweep's densest (30 static, 4 dynamic), and the ``traffic`` stage."""
+
+EVAL_STAGES = ("free", "ppz", "dense", "crossing", "traffic")
+"""What both mixtures evaluate."""
+
 register_stage(Stage(
     "generalist", "the shipped pilot's mixture: the single-UAV stages, and self-play traffic at "
     "4, 10 and 20 UAVs among four uniform obstacle densities, the densest above the capacity "
     "sweep's densest (30 static, 4 dynamic)",
     train_steps=60_000,
     mixture=Mixture(
-        groups=(
-            CellGroup("solo", (Cell("free", 0.5), Cell("ppz", 1.5), Cell("dense", 1.5),
-                               Cell("crossing", 0.5)), share=0.75),
-            CellGroup("traffic", tuple(
-                _traffic(n, s, d, 1.0) for n in (4, 10, 20)
-                for s, d in ((0, 0), (15, 2), (30, 4), (45, 6))
-            ) + (Cell("traffic", 1.0),), share=0.25),
-        ),
-        eval_stages=("free", "ppz", "dense", "crossing", "traffic"),
+        groups=(CellGroup("solo", SOLO_CELLS, share=0.75),
+                CellGroup("traffic", TRAFFIC_CELLS, share=0.25)),
+        eval_stages=EVAL_STAGES,
     )))
 
 register_stage(Stage(
@@ -227,12 +233,8 @@ register_stage(Stage(
     train_steps=60_000,
     mixture=Mixture(
         groups=(
-            CellGroup("solo", (Cell("free", 0.5), Cell("ppz", 1.5), Cell("dense", 1.5),
-                               Cell("crossing", 0.5)), share=0.625),
-            CellGroup("traffic", tuple(
-                _traffic(n, s, d, 1.0) for n in (4, 10, 20)
-                for s, d in ((0, 0), (15, 2), (30, 4), (45, 6))
-            ) + (Cell("traffic", 1.0),), share=0.25),
+            CellGroup("solo", SOLO_CELLS, share=0.625),
+            CellGroup("traffic", TRAFFIC_CELLS, share=0.25),
             CellGroup("dense_traffic", tuple(
                 _traffic(n, s, d, 1.0) for n in (40, 64) for s, d in ((15, 2), (30, 4), (45, 6))
             ), share=0.09375),
@@ -240,7 +242,7 @@ register_stage(Stage(
                 _traffic(100, s, d, 1.0) for s, d in ((34, 4), (68, 9))
             ), share=0.03125, area_m=15_000.0),
         ),
-        eval_stages=("free", "ppz", "dense", "crossing", "traffic"),
+        eval_stages=EVAL_STAGES,
     )))
 
 STAGES = stage_names(mixture=False)
