@@ -102,11 +102,8 @@ class DDPGConfig:
         for name in ("obs_norm", "critic_layernorm", "twin_critics", "bc_q_filter"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name} must be true or false, got {getattr(self, name)!r}")
-        for name in ("batch_size", "buffer_size", "eps_decay_steps", "updates_per_step",
-                     "encoder_features", "policy_delay", "n_step", "teacher_decay_steps"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+        self._check_ints(("batch_size", "buffer_size", "eps_decay_steps", "updates_per_step",
+                          "encoder_features", "policy_delay", "n_step", "teacher_decay_steps"), 1)
         for name in ("gamma", "tau", "lr_actor", "lr_critic", "max_grad_norm", "noise_std",
                      "eps_start", "eps_end", "target_noise", "target_noise_clip", "bc_weight",
                      "teacher_share"):
@@ -126,11 +123,14 @@ class DDPGConfig:
             raise ValueError("target_noise and target_noise_clip must be >= 0")
         self._check_teacher()
 
-    def _check_teacher(self) -> None:
-        for name in ("roll_in_steps", "critic_warmup_steps"):
+    def _check_ints(self, names: tuple[str, ...], minimum: int) -> None:
+        for name in names:
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
-                raise ValueError(f"{name} must be an integer >= 0, got {value!r}")
+            if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+                raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
+
+    def _check_teacher(self) -> None:
+        self._check_ints(("roll_in_steps", "critic_warmup_steps"), 0)
         if self.bc_weight < 0:
             raise ValueError(f"bc_weight must be >= 0, got {self.bc_weight}")
         if not 0.0 <= self.teacher_share < 1.0:
