@@ -6,7 +6,7 @@ Rows (``ROWS``): the paper's observation against the radar; vanilla DDPG against
 alone and all together; the progress reward against Eq. 7; the staged transfer against the
 mixture; and (rows 10-19) the shipped recipe against the route reward and the planner as a
 teacher, each way and all together, all together on the ``pilot`` mixture, and the
-route reward with cloning, Q-filtered or not. Every (row, seed)
+route reward with cloning, Q-filtered or not, and on the ``pilot`` mixture. Every (row, seed)
 trains in its own process, from its seed, with the default preset changed as the row says, for
 ``--budget-s`` seconds of wall-clock (compilation included), keeping the best policy of its
 in-loop evaluation; then that policy flies ``--episodes`` greedy airspaces of every evaluation
@@ -79,6 +79,8 @@ ROWS = {
         {"obs_layout": "radar", "reward": "route"}, {"bc_weight": 0.5, "bc_q_filter": True}),
     "+ route reward, + teacher: cloning": (
         {"obs_layout": "radar", "reward": "route"}, {"bc_weight": 0.5}),
+    "+ route reward, + teacher: cloning, on the pilot mixture": (
+        {"obs_layout": "radar", "reward": "route", "stage": "pilot"}, {"bc_weight": 0.5}),
 }
 """Row name -> (TrainConfig changes, DDPGConfig changes) on top of the default preset. A "staged"
 row trains ``STAGED`` one after the other (each from the last: the paper's transfer learning),
