@@ -1,6 +1,6 @@
 """Ablation at equal wall-clock: each row trains for the same seconds, then its best policy flies.
 
-    python benchmarks/ablation.py --budget-s 600 --stage generalist --rows 10-19 --seeds 0,1
+    python benchmarks/ablation.py --budget-s 600 --stage generalist --rows 10-20 --seeds 0,1
 
 Rows (``ROWS``): the paper's observation against the radar; vanilla DDPG against each addition
 alone and all together; the progress reward against Eq. 7; the staged transfer against the

@@ -309,7 +309,7 @@ def small_config(**changes):
     return dataclasses.replace(base, **changes)
 
 
-SMALL_CLI_ARGS = ["--stage", "free", "--envs", "8", "--chunk-steps", "200", "--seeds", "2",
+SMALL_CLI_ARGS = ["--stage", "free", "--reward", "dot", "--envs", "8", "--chunk-steps", "200", "--seeds", "2",
                   "--eval-episodes", "64", "--eval-every", "0", "--obs-layout", "paper",
                   "--checkpoint-every-s", "0", "--no-progress"]
 """``train.py`` flags of ``small_config()`` (add ``--steps``; patch the default preset)."""

@@ -107,6 +107,24 @@ def test_config_from_args():
         2, 3, 7, "distance")
 
 
+def test_each_preset_trains_with_its_own_reward_unless_told():
+    parse = cli.parser().parse_args
+    assert cli.config_from_args(parse([]), "free").reward == presets.PRESET_REWARDS["default"]
+    assert presets.PRESET_REWARDS == {"paper": "dot", "default": "route"}
+    assert cli.config_from_args(parse(["--preset", "paper"]), "free").reward == "dot"
+    assert cli.config_from_args(parse(["--reward", "dot"]), "free").reward == "dot"
+    assert cli.TrainConfig.for_stage("ppz", preset="paper").reward == "dot"
+    # --compare-rewards trains the paper's two rewards: no routes carried for a lane of neither.
+    compare = parse(["--compare-rewards"])
+    assert cli.chosen_reward(compare) == "dot" == cli.config_from_args(compare, "free").reward
+    assert cli.run_folders(compare)[0].name == "free-compare-seed0"
+
+
+def test_compare_rewards_with_a_reward_is_refused(capsys):
+    assert_bad_input(*run_main(capsys, "--compare-rewards", "--reward", "route")[::2],
+                     "--reward has no effect with it")
+
+
 def test_a_run_on_its_stage_budget_stops_at_the_stage_target():
     parse = cli.parser().parse_args
     assert cli.config_from_args(parse([]), "ppz").target == get_stage("ppz").target_success == 0.97

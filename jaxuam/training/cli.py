@@ -20,7 +20,7 @@ from jaxuam.runtime import cli, distributed, sizing
 from jaxuam.runtime.folder import INCOMPLETE, OutputFolder
 from jaxuam.training.config import TrainConfig
 from jaxuam.training.driver import RunStatus
-from jaxuam.training.presets import PRESET_LAYOUTS, PRESETS
+from jaxuam.training.presets import PRESET_LAYOUTS, PRESET_REWARDS, PRESETS
 from jaxuam.training.stopping import TARGET_HOLD_EVALS
 
 PROG = cli.prog_name("train.py")
@@ -37,10 +37,12 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--stage", default=d.stage, help="stage to train on: "
                    + ", ".join(stage_names(trainable=True)) + "; --evaluate also takes "
                    + ", ".join(stage_names(trainable=False, mixture=False)))
-    p.add_argument("--reward", default=d.reward, choices=list(REWARD_KINDS),
+    p.add_argument("--reward", default=None, choices=list(REWARD_KINDS),
                    help="destination term of the reward: dot product (Eq. 7), distance (Eq. 6), "
                         "progress (distance gained per longest step; beyond the paper) or route "
-                        "(progress along the planner's route, less 0.1 per step; beyond the paper)")
+                        "(progress along the planner's route, less 0.1 per step; beyond the paper); "
+                        "default: the preset's (" + ", ".join(
+                            f"{k} {v}" for k, v in PRESET_REWARDS.items()) + ")")
     p.add_argument("--preset", default=d.preset, choices=sorted(PRESETS),
                    help="learner hyper-parameters: ours (fast on CPU) or the paper's Table 1")
     p.add_argument("--steps", type=int, default=None,
@@ -140,6 +142,9 @@ def check_args(args: argparse.Namespace) -> None:
     if args.compare_rewards and args.curriculum:
         raise cli.InputError("--compare-rewards trains one stage; it cannot be combined with "
                              "--curriculum")
+    if args.compare_rewards and args.reward is not None:
+        raise cli.InputError("--compare-rewards trains the paper's two rewards ("
+                             f"{', '.join(PAPER_REWARDS)}); --reward has no effect with it")
     mode = "--evaluate" if args.evaluate else "--resume" if args.resume else None
     for name in ("init_from", "compare_rewards"):
         if mode and getattr(args, name):
@@ -174,6 +179,14 @@ def ddpg_overrides(text: str | None) -> dict:
     return out
 
 
+def chosen_reward(args: argparse.Namespace) -> str:
+    """The reward a run trains with: ``--reward``, else the first of the paper's two with
+    ``--compare-rewards`` (its lanes), else the preset's (``PRESET_REWARDS``)."""
+    if args.reward is not None:
+        return args.reward
+    return PAPER_REWARDS[0] if args.compare_rewards else PRESET_REWARDS[args.preset]
+
+
 def config_from_args(args: argparse.Namespace, stage: str) -> TrainConfig:
     """The ``TrainConfig`` that ``train.py``'s arguments describe for ``stage``."""
     ddpg = PRESETS[args.preset]
@@ -182,7 +195,7 @@ def config_from_args(args: argparse.Namespace, stage: str) -> TrainConfig:
     try:
         ddpg = ddpg.replace(**ddpg_overrides(args.ddpg))
         return TrainConfig.for_stage(
-            stage, steps=args.steps, reward=args.reward, preset=args.preset, n_envs=args.envs,
+            stage, steps=args.steps, reward=chosen_reward(args), preset=args.preset, n_envs=args.envs,
             chunk_steps=args.chunk_steps,
             learning_starts=min(TrainConfig.learning_starts, ddpg.buffer_size),
             seeds=args.seeds, seed=args.seed, eval_episodes=args.eval_episodes,
@@ -233,7 +246,7 @@ def run_evaluate(args: argparse.Namespace, session: Session) -> int:
         folder.claim(overwrite=args.overwrite)
         session.run.folder = folder
     result = evaluate(policy.params, policy.net, args.stage, args.eval_episodes, seed=args.seed,
-                      reward=args.reward)
+                      reward=chosen_reward(args))
     if not writer:
         return 0
     result["policy"] = str(run)
@@ -279,7 +292,7 @@ def training_stages(args: argparse.Namespace) -> list[str]:
 def run_folders(args: argparse.Namespace) -> list[Path]:
     """The run folder of every stage ``args`` train (one per stage of a curriculum)."""
     stages = training_stages(args)
-    reward = "compare" if args.compare_rewards else args.reward
+    reward = "compare" if args.compare_rewards else chosen_reward(args)
     root = Path(args.out or f"runs/{'-'.join(stages)}-{reward}-seed{args.seed}")
     return [root / stage for stage in stages] if len(stages) > 1 else [root]
 

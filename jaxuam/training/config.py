@@ -9,7 +9,7 @@ from jaxuam.agents.ddpg import DDPGConfig
 from jaxuam.airspace.stages import get_stage, stage_names
 from jaxuam.config import REWARD_KINDS
 from jaxuam.layouts import get_layout
-from jaxuam.training.presets import PRESET_LAYOUTS, PRESETS
+from jaxuam.training.presets import PRESET_LAYOUTS, PRESET_REWARDS, PRESETS
 
 
 @dataclass(frozen=True)
@@ -21,7 +21,8 @@ class TrainConfig:
             ``jaxuam.airspace.stages``).
         reward: destination term, "dot" (Eq. 7), "distance" (Eq. 6), "progress" or "route"
             (progress along the planner's route, ``training.shaping``;
-            ``jaxuam.config.REWARD_KINDS``).
+            ``jaxuam.config.REWARD_KINDS``; from ``preset`` unless given,
+            ``presets.PRESET_REWARDS``).
         preset: "default" or "paper" (the learner's hyper-parameters, ``PRESETS``).
         n_envs: airspaces stepped in parallel per seed.
         steps: parallel environment steps per seed (each steps all ``n_envs`` airspaces).
@@ -44,7 +45,7 @@ class TrainConfig:
     """
 
     stage: str = "free"
-    reward: str = "dot"
+    reward: str = PRESET_REWARDS["default"]
     preset: str = "default"
     n_envs: int = 64
     steps: int = get_stage("free").train_steps
@@ -90,7 +91,7 @@ class TrainConfig:
 
         ``target="stage"``: on the default budget, with the in-loop evaluation on, the stage's
         ``target_success`` (else none); a number or ``None`` is taken as given. ``preset`` picks
-        ``ddpg`` and ``obs_layout`` unless given; a chunk is never longer than the run.
+        ``ddpg``, ``obs_layout`` and ``reward`` unless given; a chunk is never longer than the run.
         ``ValueError`` for a stage that is not trainable.
         """
         preset_stage = get_stage(stage)
@@ -105,6 +106,8 @@ class TrainConfig:
         fields.setdefault("ddpg", PRESETS.get(preset, PRESETS["default"]))
         if fields.get("obs_layout") is None:
             fields["obs_layout"] = PRESET_LAYOUTS.get(preset, PRESET_LAYOUTS["default"])
+        if fields.get("reward") is None:
+            fields["reward"] = PRESET_REWARDS.get(preset, PRESET_REWARDS["default"])
         chunk = min(fields.pop("chunk_steps", TrainConfig.chunk_steps), steps)
         return TrainConfig(stage=stage, steps=steps, chunk_steps=chunk, target=target, **fields)
 

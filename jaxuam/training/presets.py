@@ -27,3 +27,7 @@ PRESETS = {
 
 PRESET_LAYOUTS = {"paper": "paper", "default": "radar"}
 """The observation layout each preset trains with unless ``--obs-layout`` says otherwise."""
+
+PRESET_REWARDS = {"paper": "dot", "default": "route"}
+"""The reward each preset trains with unless ``--reward`` says otherwise: the paper's Eq. 7, and
+ours, progress along the planner's route with a time cost (README, "The planner as a teacher")."""
