@@ -2,7 +2,7 @@
 
 Examples::
 
-    python train.py --stage free                         # dot-product reward, default preset
+    python train.py --stage free                         # default preset (route reward, taught)
     python train.py --stage free --compare-rewards       # both rewards in one call (paper Fig. 3)
     python train.py --stage ppz --out runs/ppz
     python train.py --stage dense --init-from runs/ppz   # transfer learning (paper, Training)

@@ -4,9 +4,9 @@
 
 Rows (``ROWS``): the paper's observation against the radar; vanilla DDPG against each addition
 alone and all together; the progress reward against Eq. 7; the staged transfer against the
-mixture; and (rows 10-19) the shipped recipe against the route reward and the planner as a
-teacher, each way and all together, all together on the ``pilot`` mixture, and the
-route reward with cloning, Q-filtered or not, and on the ``pilot`` mixture. Every (row, seed)
+mixture; and (rows 10-20) the recipe shipped before them (Eq. 7) against the route reward and
+the planner as a teacher, each way and all together, all together on the ``pilot`` mixture, and
+the route reward with cloning, Q-filtered or not, and on the ``pilot`` mixture. Every (row, seed)
 trains in its own process, from its seed, with the default preset changed as the row says, for
 ``--budget-s`` seconds of wall-clock (compilation included), keeping the best policy of its
 in-loop evaluation; then that policy flies ``--episodes`` greedy airspaces of every evaluation
@@ -43,6 +43,10 @@ from jaxuam.training.evaluate import evaluate
 from jaxuam.training.mixture import mixture_of
 from jaxuam.training.presets import PRESETS
 from jaxuam.training.stopping import StopRule
+
+BASE_DDPG = {"bc_weight": 0.0}
+"""The rows' learner is the default preset without the planner as teacher (as the rows were
+measured before the preset cloned the planner's labels); a row turns the teacher on itself."""
 
 VANILLA = {"obs_norm": False, "critic_layernorm": False, "twin_critics": False,
            "target_noise": 0.0, "policy_delay": 1, "n_step": 1}
@@ -82,7 +86,8 @@ ROWS = {
     "+ route reward, + teacher: cloning, on the pilot mixture": (
         {"obs_layout": "radar", "reward": "route", "stage": "pilot"}, {"bc_weight": 0.5}),
 }
-"""Row name -> (TrainConfig changes, DDPGConfig changes) on top of the default preset. A "staged"
+"""Row name -> (TrainConfig changes, DDPGConfig changes) on top of the default preset with Eq. 7
+and ``BASE_DDPG`` (rows name the route reward and the teacher where they use them). A "staged"
 row trains ``STAGED`` one after the other (each from the last: the paper's transfer learning),
 a third of the budget each, instead of ``--stage``."""
 
@@ -135,8 +140,10 @@ def run_one(args: argparse.Namespace, row: int, seed: int) -> dict:
     """Train row ``row`` from ``seed`` for the budget and evaluate its best policy."""
     name = list(ROWS)[row - 1]
     train_changes, ddpg_changes = ROWS[name]
-    train_changes = {"stage": args.stage, **train_changes}  # a row may train on its own mixture
-    ddpg = PRESETS["default"].replace(**ddpg_changes)
+    # The rows' base is the recipe they were measured against: Eq. 7, no teacher; a row may train
+    # on its own mixture.
+    train_changes = {"stage": args.stage, "reward": "dot", **train_changes}
+    ddpg = PRESETS["default"].replace(**{**BASE_DDPG, **ddpg_changes})
     config = TrainConfig.for_stage(train_changes.pop("stage"), steps=10**7, n_envs=args.envs, ddpg=ddpg,
                                    eval_every=args.eval_every, eval_during=args.eval_during,
                                    checkpoint_every_s=args.budget_s, seed=seed, **train_changes)

@@ -281,13 +281,13 @@ def subprocess_env(n_devices: int | None = None, share_cache: bool = True,
 
 def small_ddpg():
     """Learner of the training tests: (16, 16) networks, batch 64, 20k-transition buffer, plain
-    DDPG (the default preset's switches off: one-step returns, one critic)."""
+    DDPG (the default preset's switches off: one-step returns, one critic, no teacher)."""
     from jaxuam.training.presets import PRESETS
 
     return PRESETS["default"].replace(
         hidden=(16, 16), batch_size=64, buffer_size=20_000, gamma=0.9, updates_per_step=4,
         noise_std=0.3, obs_norm=False, critic_layernorm=False, twin_critics=False,
-        target_noise=0.0, policy_delay=1, n_step=1,
+        target_noise=0.0, policy_delay=1, n_step=1, bc_weight=0.0,
     )
 
 
@@ -309,8 +309,8 @@ def small_config(**changes):
     return dataclasses.replace(base, **changes)
 
 
-SMALL_CLI_ARGS = ["--stage", "free", "--reward", "dot", "--envs", "8", "--chunk-steps", "200", "--seeds", "2",
-                  "--eval-episodes", "64", "--eval-every", "0", "--obs-layout", "paper",
+SMALL_CLI_ARGS = ["--stage", "free", "--reward", "dot", "--envs", "8", "--chunk-steps", "200",
+                  "--seeds", "2", "--eval-episodes", "64", "--eval-every", "0", "--obs-layout", "paper",
                   "--checkpoint-every-s", "0", "--no-progress"]
 """``train.py`` flags of ``small_config()`` (add ``--steps``; patch the default preset)."""
 

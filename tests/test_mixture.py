@@ -41,9 +41,9 @@ def tiny(monkeypatch):
 
 
 def _config(stage: str, **changes) -> TrainConfig:
-    base = TrainConfig(stage="free", n_envs=8, steps=300, chunk_steps=100, learning_starts=500,
-                       eval_episodes=16, obs_layout="radar", eval_every=1, eval_during=4,
-                       target=None,
+    base = TrainConfig(stage="free", reward="dot", n_envs=8, steps=300, chunk_steps=100,
+                       learning_starts=500, eval_episodes=16, obs_layout="radar", eval_every=1,
+                       eval_during=4, target=None,
                        # every learner switch on: the whole default recipe runs end to end
                        ddpg=small_ddpg().replace(buffer_size=5000, hidden=(16,),
                                                  encoder_features=8, obs_norm=True,

@@ -180,8 +180,11 @@ def ddpg_overrides(text: str | None) -> dict:
 
 
 def chosen_reward(args: argparse.Namespace) -> str:
-    """The reward a run trains with: ``--reward``, else the first of the paper's two with
-    ``--compare-rewards`` (its lanes), else the preset's (``PRESET_REWARDS``)."""
+    """The reward a run trains with.
+
+    ``--reward``, else the first of the paper's two with ``--compare-rewards`` (its lanes), else
+    the preset's (``PRESET_REWARDS``).
+    """
     if args.reward is not None:
         return args.reward
     return PAPER_REWARDS[0] if args.compare_rewards else PRESET_REWARDS[args.preset]

@@ -14,13 +14,15 @@ PRESETS = {
         buffer_size=10_000_000, exploration="epsilon", eps_start=1.0, eps_end=0.05,
         eps_decay_steps=200_000, updates_per_step=1,
     ),
-    # Ours: TD3's three fixes, 3-step returns and a LayerNorm critic on the radar layout (README,
-    # "The learned pilot": each switch's measured effect at equal wall-clock).
+    # Ours: TD3's three fixes, 3-step returns and a LayerNorm critic on the radar layout, and the
+    # planner's labels cloned while the cloning weight shrinks over the first
+    # ``teacher_decay_steps`` (README, "The learned pilot" and the ablation: each switch's
+    # measured effect at equal wall-clock; the shipped pilot's recipe).
     "default": DDPGConfig(
         hidden=(128, 128), gamma=0.97, tau=0.01, lr_actor=1e-3, lr_critic=1e-3, batch_size=256,
         buffer_size=500_000, exploration="gaussian", noise_std=0.2, max_grad_norm=10.0,
         updates_per_step=2, encoder_features=32, critic_layernorm=True, twin_critics=True,
-        target_noise=0.2, target_noise_clip=0.5, policy_delay=2, n_step=3,
+        target_noise=0.2, target_noise_clip=0.5, policy_delay=2, n_step=3, bc_weight=0.5,
     ),
 }
 """Learner hyper-parameters by name (``train.py --preset``)."""
