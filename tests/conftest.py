@@ -394,7 +394,7 @@ def read_cells(out: Path) -> list[dict]:
 
 SMALL_DDPG_FLAG = ("hidden=16x16,batch_size=64,buffer_size=20000,gamma=0.9,updates_per_step=4,"
                    "noise_std=0.3,obs_norm=false,critic_layernorm=false,twin_critics=false,"
-                   "target_noise=0.0,policy_delay=1,n_step=1")
+                   "target_noise=0.0,policy_delay=1,n_step=1,bc_weight=0")
 """``train.py --ddpg`` of ``small_ddpg()``: ``SMALL_CLI_ARGS`` + ``--steps 600`` + this flag is
 ``small_config()`` from the command line (tested in ``test_train_cli``)."""
 
