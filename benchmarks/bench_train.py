@@ -142,6 +142,7 @@ def main() -> int:
     p.add_argument("--preset", default="default", choices=sorted(PRESETS))
     p.add_argument("--stage", default="generalist")
     p.add_argument("--obs-layout", default=None)
+    p.add_argument("--reward", default=None, help="reward kind (default: the preset's)")
     p.add_argument("--ddpg", default=None, help="learner changes, as train.py --ddpg")
     p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--envs", type=int, default=TrainConfig.n_envs)
@@ -153,10 +154,11 @@ def main() -> int:
     ddpg = ddpg.replace(buffer_size=min(ddpg.buffer_size, 200_000))  # the rate does not depend on it
     cfg = TrainConfig.for_stage(args.stage, steps=100, n_envs=args.envs, learning_starts=1,
                                 preset=args.preset, obs_layout=args.obs_layout, eval_every=0,
-                                ddpg=ddpg)
+                                ddpg=ddpg, reward=args.reward)
     batches = [int(b) for b in (args.batch_sizes or str(ddpg.batch_size)).split(",")]
     print(f"jax {jax.__version__} on {os.cpu_count()} cores, {len(jax.devices())} device(s); "
-          f"{args.stage}, preset {args.preset}, layout {cfg.obs_layout}: hidden {ddpg.hidden}, "
+          f"{args.stage}, preset {args.preset}, layout {cfg.obs_layout}, reward {cfg.reward}, "
+          f"cloning {ddpg.bc_weight}: hidden {ddpg.hidden}, "
           f"batch {ddpg.batch_size}, {cfg.n_envs} airspaces, {ddpg.updates_per_step} updates "
           f"per step; median of {args.repeats}\n")
     compile_s, env_rate, upd_rate, buf = chunk_throughput(cfg, args.repeats)

@@ -34,7 +34,7 @@ def _route() -> jax.Array:
 
 def test_action_from_world_inverts_action_to_world():
     limits, params = make_stage("ppz", limits_overrides={"obs_layout": "radar"})
-    _, state = AirspaceEnv(limits).reset(jax.random.PRNGKey(3), params)
+    _, state = jax.jit(AirspaceEnv(limits).reset)(jax.random.PRNGKey(3), params)
     action = jax.random.uniform(jax.random.PRNGKey(4), (limits.max_uavs, 2), minval=-1, maxval=1)
     back = action_to_world(state, action_from_world(state, action))
     np.testing.assert_allclose(np.asarray(back), np.asarray(action), atol=1e-6)
@@ -80,12 +80,13 @@ def test_the_route_reward_kind_pays_the_time_cost_and_not_r6_r7():
     for kind in ("route", "dot"):
         limits, params = make_stage("dense", reward=kind)
         env = AirspaceEnv(limits)
-        _, state = env.reset(jax.random.PRNGKey(0), params)
+        _, state = jax.jit(env.reset)(jax.random.PRNGKey(0), params)
+        step = jax.jit(env.step)
         rewards = []
         for k in range(40):  # fly straight at the destination, through whatever is there
             to_dest = state.dest - state.pos
             action = to_dest / jnp.linalg.norm(to_dest, axis=-1, keepdims=True)
-            _, state, r, term, _, info = env.step(jax.random.PRNGKey(k), state, action, params)
+            _, state, r, term, _, info = step(jax.random.PRNGKey(k), state, action, params)
             if bool(info["flying"][0]) and not bool(term[0]):
                 rewards.append(float(r[0]))
         if kind == "route":
@@ -98,18 +99,19 @@ def test_refresh_plans_the_first_pending_airspace_only():
     limits, params = make_stage("ppz")
     env = AirspaceEnv(limits)
     keys = jax.random.split(jax.random.PRNGKey(1), 3)
-    _, states = jax.vmap(env.reset, in_axes=(0, None))(keys, params)
+    _, states = jax.jit(jax.vmap(env.reset, in_axes=(0, None)))(keys, params)
     planner = teacher.make_teacher(limits)
-    fresh = teacher.init_teacher(planner, states, params)
+    fresh = jax.jit(lambda s: teacher.init_teacher(planner, s, params))(states)
     stale = fresh.replace(memory=jax.tree_util.tree_map(jnp.zeros_like, fresh.memory),
                           pending=jnp.array([False, True, True]))
-    once = teacher.refresh(planner, stale, states, params)
+    refresh = jax.jit(lambda t: teacher.refresh(planner, t, states, params))
+    once = refresh(stale)
     np.testing.assert_array_equal(np.asarray(once.pending), [False, False, True])
     np.testing.assert_allclose(np.asarray(once.memory[0][1]), np.asarray(fresh.memory[0][1]))
     assert not np.any(np.asarray(once.memory[0][2]))  # the third waits for the next step
     assert not np.any(np.asarray(once.memory[0][0]))  # a settled airspace is left alone
     none_pending = stale.replace(pending=jnp.zeros(3, bool))
-    same = teacher.refresh(planner, none_pending, states, params)
+    same = refresh(none_pending)
     assert not np.any(np.asarray(same.memory[0]))
 
 
@@ -167,7 +169,7 @@ def test_the_q_filter_keeps_only_labels_the_critic_rates_higher():
     assert bool(jnp.any(q_far > q_own)) and bool(jnp.any(q_far < q_own))  # a critic of both views
     batch = Transition(obs=obs, action=own, reward=jnp.zeros(64), next_obs=obs,
                        discount=jnp.zeros(64), label=far, labelled=jnp.ones(64))
-    _, m = learner.update(agent, batch, None, 1.0, 0.0)
+    _, m = jax.jit(lambda a: learner.update(a, batch, None, 1.0, 0.0))(agent)
     sq = jnp.sum((own - far) ** 2, axis=-1)
     expect = float(jnp.sum(jnp.where(q_far > q_own, sq, 0.0)) / 64)
     assert float(m["actor_loss"]) == pytest.approx(expect, rel=1e-4)
