@@ -106,6 +106,12 @@ def _single_uav_stage(stage: str, reward: str, limits_overrides: dict | None,
         stage, reward=reward, limits_overrides=limits_overrides,
         scenario_overrides=scenario_overrides,
     )
+    if limits.layout.needs_plan:
+        raise ValueError(
+            f"layout {limits.obs_layout!r} shows a flight plan, which the environment does not "
+            "file (the ddpg controller and the trainer do: jaxuam.airspace.plan); use 'radar' "
+            "or 'paper'"
+        )
     n_uavs = int(np.asarray(params.scenario.n_uavs))
     if limits.max_uavs != 1 or n_uavs != 1:
         raise ValueError(

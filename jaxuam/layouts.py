@@ -3,7 +3,8 @@
 A layout (``ObsLayout``) names its fields, their widths and bounds, and holds the function that
 encodes them inside ``jit``. ``EnvLimits.obs_layout`` picks one by name from ``OBS_LAYOUTS``. A
 layout is registered by the module that holds its encoder (``register_layout``): the paper's in
-``jaxuam.airspace.sensing``, the radar's in ``jaxuam.airspace.radar``; the plain reference model
+``jaxuam.airspace.sensing``, the radar's in ``jaxuam.airspace.radar``, the route's (radar plus the
+flight plan) in ``jaxuam.airspace.plan``; the plain reference model
 (``jaxuam.reference``) registers an encoder under the same name, and a test checks that both know
 the same names. This module imports nothing of the simulator, so the configuration can name
 layouts without importing the simulator.
@@ -69,6 +70,10 @@ class ObsLayout:
     (identity for a world-frame layout): a policy that sees the world turned must steer in the
     same turned frame. ``from_world(state, action)`` is its inverse (a teacher's world-frame
     action turned into the policy's frame, ``jaxuam.training.teacher``).
+
+    ``plan_fields`` names the fields, one per waypoint, that a UAV's filed flight plan fills
+    (``jaxuam.airspace.plan``): ``encode`` alone reads the direct route (the destination), and
+    whoever holds the plan (the policy controller, the trainer) writes its waypoints over them.
     """
 
     name: str
@@ -78,11 +83,17 @@ class ObsLayout:
     to_world: Callable[[Any, Any], Any] = lambda state, action: action
     from_world: Callable[[Any, Any], Any] = lambda state, action: action
     action_frame: str = "world frame"
+    plan_fields: tuple[str, ...] = ()
 
     @property
     def size(self) -> int:
         """Values per UAV."""
         return sum(f.width for f in self.fields)
+
+    @property
+    def needs_plan(self) -> bool:
+        """Whether some of its values come from a flight plan (``plan_fields``)."""
+        return bool(self.plan_fields)
 
     @property
     def slices(self) -> dict[str, slice]:

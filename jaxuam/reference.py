@@ -57,9 +57,10 @@ Step rules, as implemented below (``U`` UAV slots, ``dt`` the step):
    read zeros. The paper layout ``"paper"``: ``[(dest - pos) / position_scale,
    e_obstacle * closeness, e_ppz * closeness, vel / max_speed]``. The radar layout ``"radar"``
    (the rules in ``jaxuam.airspace.radar``'s docstring): own values, then the 8 nearest obstacles
-   or UAVs and the 3 nearest PPZs in range, each relative to the UAV in its destination frame. A
-   new layout is one encoder function and its ``OBS_LAYOUTS`` entry here, next to its counterpart
-   in ``sensing``.
+   or UAVs and the 3 nearest PPZs in range, each relative to the UAV in its destination frame. The
+   route layout ``"route"``: the radar's values, then the direct route's two waypoints (both the
+   destination; a flight plan is written over them by whoever holds one). A new layout is one
+   encoder function and its ``OBS_LAYOUTS`` entry here, next to its counterpart in ``sensing``.
 
 Each rule is one function below (``step`` calls them in this order).
 """
@@ -644,6 +645,24 @@ def radar_encoder(k_obstacles: int, k_ppz: int) -> Encoder:
     return encode
 
 
+def route_encoder(k_obstacles: int, k_ppz: int) -> Encoder:
+    """Rule 7, the route layout (``jaxuam.airspace.plan``).
+
+    The radar's values, then the direct route's two waypoints, both the destination, relative,
+    in UAV i's frame, / position scale.
+    """
+    radar = radar_encoder(k_obstacles, k_ppz)
+
+    def encode(i: int, scene: Scene, s: Sensed, p: PlainParams) -> list:
+        (x, y), dest = scene.pos[i], scene.dest[i]
+        c, sn = _frame(x, y, dest)
+        dx, dy = dest[0] - x, dest[1] - y
+        wp = [(c * dx + sn * dy) / p.position_scale, (-sn * dx + c * dy) / p.position_scale]
+        return radar(i, scene, s, p) + wp + wp
+
+    return encode
+
+
 OBS_LAYOUTS: dict[str, Encoder] = {}
 """Observation encoders by layout name: the same names as ``jaxuam.layouts.OBS_LAYOUTS``."""
 
@@ -655,6 +674,7 @@ def register_encoder(name: str, encode: Encoder) -> Encoder:
 
 register_encoder("paper", _encode_paper)
 register_encoder("radar", radar_encoder(8, 3))
+register_encoder("route", route_encoder(8, 3))
 
 
 def _encoder(limits: Any) -> Encoder:

@@ -293,3 +293,8 @@ def test_plain_gymnasium_makes_the_env_through_its_module_and_reimport_does_not_
                          env=subprocess_env(), timeout=120)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "ok free (8,)"
+
+
+def test_a_layout_that_shows_a_flight_plan_is_refused():
+    with pytest.raises(ValueError, match="shows a flight plan"):
+        JaxUamEnv("ppz", limits_overrides={"obs_layout": "route"})

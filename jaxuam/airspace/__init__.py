@@ -1,10 +1,10 @@
 """The pure-JAX airspace simulator (see ``env.py`` for the API).
 
 Importing the package registers every observation layout (``jaxuam.layouts``) and every stage
-(``stages``): ``radar`` and ``sensing`` register theirs when imported.
+(``stages``): ``radar``, ``plan`` and ``sensing`` register theirs when imported.
 """
 
-from jaxuam.airspace import radar, stages  # noqa: F401  (register the radar layout, the stages)
+from jaxuam.airspace import plan, radar, stages  # noqa: F401  (register layouts, the stages)
 from jaxuam.airspace.env import ActionSpace, AirspaceEnv, AutoResetEnv, ObsSpace
 from jaxuam.airspace.sensing import OBS_SLICES, SENTINEL, observe
 from jaxuam.airspace.state import (

@@ -46,14 +46,19 @@ PPZ_VALUES = ("rel_x", "rel_y", "closeness", "present")
 OBSTACLE_SLOT_WIDTH = len(OBSTACLE_VALUES)
 PPZ_SLOT_WIDTH = len(PPZ_VALUES)
 
-def destination_frame(state: AirspaceState) -> tuple[jax.Array, jax.Array]:
-    """(U,) cosine and sine of the angle from the world x axis to each UAV's destination."""
-    e = unit(state.dest - state.pos)
+def frame_of(pos: jax.Array, dest: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """(U,) cosine and sine of the angle from the world x axis to ``dest`` from ``pos`` (U, 2)."""
+    e = unit(dest - pos)
     on_dest = (e[:, 0] == 0.0) & (e[:, 1] == 0.0)
     return jnp.where(on_dest, 1.0, e[:, 0]), e[:, 1]
 
 
-def _turn(x: jax.Array, y: jax.Array, c: jax.Array, s: jax.Array) -> tuple[jax.Array, jax.Array]:
+def destination_frame(state: AirspaceState) -> tuple[jax.Array, jax.Array]:
+    """(U,) cosine and sine of the angle from the world x axis to each UAV's destination."""
+    return frame_of(state.pos, state.dest)
+
+
+def turn(x: jax.Array, y: jax.Array, c: jax.Array, s: jax.Array) -> tuple[jax.Array, jax.Array]:
     """World-frame components (U, ...) in the destination frame of each UAV (c, s: (U,))."""
     c, s = c.reshape(c.shape + (1,) * (x.ndim - 1)), s.reshape(s.shape + (1,) * (x.ndim - 1))
     return c * x + s * y, -s * x + c * y
@@ -66,7 +71,7 @@ def action_to_world(state: AirspaceState, action: jax.Array) -> jax.Array:
     to [-1, 1] (+-0.3 g), as for any controller.
     """
     c, s = destination_frame(state)
-    return jnp.stack(_turn(action[:, 0], action[:, 1], c, -s), axis=-1)  # turn back by the angle
+    return jnp.stack(turn(action[:, 0], action[:, 1], c, -s), axis=-1)  # turn back by the angle
 
 
 def action_from_world(state: AirspaceState, action: jax.Array) -> jax.Array:
@@ -76,7 +81,7 @@ def action_from_world(state: AirspaceState, action: jax.Array) -> jax.Array:
     outside it.
     """
     c, s = destination_frame(state)
-    return jnp.stack(_turn(action[:, 0], action[:, 1], c, s), axis=-1)
+    return jnp.stack(turn(action[:, 0], action[:, 1], c, s), axis=-1)
 
 
 def _own(state: AirspaceState, params, area_m: float, c: jax.Array, s: jax.Array) -> jax.Array:
@@ -84,7 +89,7 @@ def _own(state: AirspaceState, params, area_m: float, c: jax.Array, s: jax.Array
     ph, se = params.physics, params.sensing
     d = state.dest - state.pos
     dest_dist = jnp.sqrt(d[:, 0] ** 2 + d[:, 1] ** 2) / se.position_scale_m
-    vx, vy = _turn(state.vel[:, 0] / ph.max_speed_mps, state.vel[:, 1] / ph.max_speed_mps, c, s)
+    vx, vy = turn(state.vel[:, 0] / ph.max_speed_mps, state.vel[:, 1] / ph.max_speed_mps, c, s)
     # Gaps to the west, east, south and north borders and the unit vector toward each.
     x, y = state.pos[:, 0], state.pos[:, 1]
     gaps = jnp.stack([x, area_m - x, y, area_m - y], axis=-1)
@@ -92,7 +97,7 @@ def _own(state: AirspaceState, params, area_m: float, c: jax.Array, s: jax.Array
     nearest = jnp.argmin(gaps, axis=-1)
     gap = jnp.min(gaps, axis=-1)
     closeness = jnp.clip(1.0 - gap / se.obstacle_range_m, 0.0, 1.0)
-    ex, ey = _turn(toward[nearest, 0], toward[nearest, 1], c, s)
+    ex, ey = turn(toward[nearest, 0], toward[nearest, 1], c, s)
     return jnp.stack([dest_dist, vx, vy, ex * closeness, ey * closeness], axis=-1)
 
 
@@ -117,8 +122,8 @@ def _slots(rx, ry, wx, wy, is_uav, seen, c, s, pos_scale, vel_scale, safety, ran
     d2 = jnp.where(seen, rx * rx + ry * ry, jnp.inf)
     idx, real = _k_nearest(d2, k)
     gx, gy, gwx, gwy = (_gather(v, idx) for v in (rx, ry, wx, wy))
-    px, py = _turn(gx, gy, c, s)
-    vx, vy = _turn(gwx, gwy, c, s)
+    px, py = turn(gx, gy, c, s)
+    vx, vy = turn(gwx, gwy, c, s)
     gap = jnp.sqrt(gx * gx + gy * gy) - safety
     closeness = jnp.clip(1.0 - gap / range_m, 0.0, 1.0)
     uav = _gather(jnp.broadcast_to(is_uav, rx.shape).astype(rx.dtype), idx)
@@ -201,5 +206,8 @@ def radar_layout(name: str, k_obstacles: int, k_ppz: int) -> ObsLayout:
     )
 
 
-RADAR_LAYOUT = register_layout(radar_layout("radar", k_obstacles=8, k_ppz=3))
+RADAR_SLOTS = {"k_obstacles": 8, "k_ppz": 3}
+"""The slots of the registered radar layout (and of the route layout built on it)."""
+
+RADAR_LAYOUT = register_layout(radar_layout("radar", **RADAR_SLOTS))
 """The radar layout: 8 obstacle slots and 3 PPZ slots (73 values)."""

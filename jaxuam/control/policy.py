@@ -3,6 +3,12 @@
 It sees only its observation, in the layout it was trained on (``obs_layout``); the rollout
 engine builds that observation, and a policy whose layout the environment does not have is
 refused when it is loaded (``jaxuam.runtime.runio.load_policy_dir``).
+
+A layout that shows a flight plan (``ObsLayout.needs_plan``: ``"route"``) gets one: when an
+episode starts the controller files every UAV's plan, the ``planner``'s shortest route around
+every zone (``Planner.init``), keeps it as its memory, and writes its next waypoints into the
+observation before the network reads it (``jaxuam.airspace.plan``). It flies by the network
+alone; the plan is information, not control.
 """
 
 from __future__ import annotations
@@ -13,18 +19,25 @@ from typing import Any
 import jax
 
 from jaxuam.agents.networks import Actor, PolicyNet
+from jaxuam.airspace.plan import with_plan
 from jaxuam.airspace.sensing import world_action
 from jaxuam.airspace.state import AirspaceState
-from jaxuam.config import EnvParams
+from jaxuam.config import EnvLimits, EnvParams
 from jaxuam.control.base import Entry, Memory, register
+from jaxuam.control.planner import Planner, advance
+from jaxuam.layouts import get_layout
 
 
 @dataclass(frozen=True)
 class PolicyController:
-    """A deterministic actor network ``obs -> action``; its variables are the weights."""
+    """A deterministic actor network ``obs -> action``; its variables are the weights.
+
+    ``limits`` (bound by the rollout engine) is needed only by a layout that shows a plan.
+    """
 
     net: PolicyNet
     name: str = "ddpg"
+    limits: EnvLimits | None = None
 
     @property
     def obs_layout(self) -> str:
@@ -37,14 +50,31 @@ class PolicyController:
         return self.net.module()
 
     def init(self, state: AirspaceState, params: EnvParams) -> Memory:
-        """No memory."""
-        del state, params
-        return ()
+        """Every UAV's filed plan if the layout shows one (the planner's routes), else none."""
+        if not get_layout(self.obs_layout).needs_plan:
+            return ()
+        return Planner(limits=self.limits).init(state, params)
+
+    def observe(self, memory: Memory, state: AirspaceState, obs: jax.Array,
+                params: EnvParams) -> tuple[jax.Array, Memory]:
+        """(what the network reads, the memory moved on).
+
+        ``obs`` with the plan's next waypoints (moved on to the UAVs' positions) in its plan
+        fields; ``obs`` itself if the layout shows no plan.
+        """
+        layout = get_layout(self.obs_layout)
+        if not layout.needs_plan:
+            return obs, memory
+        waypoints, nxt = memory
+        nxt = advance(waypoints, nxt, state.pos)
+        obs = with_plan(layout, obs, state.pos, state.dest, waypoints, nxt,
+                        params.sensing.position_scale_m, state.active)
+        return obs, (waypoints, nxt)
 
     def act(self, weights: Any, memory: Memory, state: AirspaceState, obs: jax.Array,
             params: EnvParams) -> tuple[jax.Array, Memory]:
-        """The greedy action of the actor for every UAV's observation, in the world frame."""
-        del params
+        """The greedy action of the actor for every UAV's observation (``observe``), world frame."""
+        obs, memory = self.observe(memory, state, obs, params)
         return world_action(self.obs_layout, state, self.actor.apply(weights, obs)), memory
 
 

@@ -22,10 +22,13 @@ from jaxuam.agents.networks import NetSpec
 from jaxuam.agents.nstep import Window, init_window, push
 from jaxuam.agents.replay import ReplayBuffer, Transition, add, init_buffer, sample
 from jaxuam.airspace.env import AirspaceEnv, AutoResetEnv
+from jaxuam.airspace.plan import with_plan
 from jaxuam.airspace.sensing import world_action
 from jaxuam.airspace.state import AirspaceState
 from jaxuam.config import ACTION_SIZE, REWARD_KINDS
+from jaxuam.control.planner import advance
 from jaxuam.evaluation.tally import OUTCOMES
+from jaxuam.layouts import get_layout
 from jaxuam.training import teacher
 from jaxuam.training.config import TrainConfig
 from jaxuam.training.inloop_eval import EvalSet, evaluate_greedy
@@ -44,7 +47,9 @@ METRIC_KEYS = (
 class GroupState:
     """One group's airspaces: their states, observations, running returns and teacher.
 
-    ``teacher`` (``training.teacher``) is ``None`` unless the run teaches or shapes by the route.
+    ``teacher`` (``training.teacher``) is ``None`` unless the run teaches, shapes by the route or
+    its layout shows the flight plan; ``obs`` is the environment's (a plan's values are written
+    into it at the start of each step, from the teacher's routes).
     """
 
     env_state: AirspaceState
@@ -108,8 +113,13 @@ def _sum_dicts(dicts: list[dict]) -> dict:
 
 
 def uses_teacher(config: TrainConfig) -> bool:
-    """Whether the run carries the planner's routes: it teaches, or shapes by the route."""
-    return config.ddpg.teaches or config.reward == "route"
+    """Whether the run carries the planner's routes.
+
+    It does if it teaches, shapes by the route, or its layout shows the flight plan
+    (``ObsLayout.needs_plan``).
+    """
+    return (config.ddpg.teaches or config.reward == "route"
+            or get_layout(config.obs_layout).needs_plan)
 
 
 def _reset_group(g: BuiltGroup, env: AutoResetEnv, table, key: jax.Array,
@@ -124,18 +134,37 @@ def _reset_group(g: BuiltGroup, env: AutoResetEnv, table, key: jax.Array,
     return GroupState(env_state, obs, jnp.zeros((g.n_envs, g.limits.max_uavs)), teacher)
 
 
-def _teach(cfg: DDPGConfig, g: BuiltGroup, base, gs: GroupState, action: jax.Array,
-           env_steps: jax.Array, key: jax.Array):
-    """The teacher's step: (its state, its labels or ``None``, the action to fly)."""
-    planner = make_teacher(g.limits)
-    t = teacher.refresh(planner, gs.teacher, gs.env_state, base)
-    if not cfg.teaches:  # the route's potential only
-        return teacher.follow(t, gs.env_state), None, action
-    label, t = teacher.act(planner, g.limits.obs_layout, t, gs.env_state, base)
+def _teach(cfg: DDPGConfig, g: BuiltGroup, base, t: TeacherState, state: AirspaceState,
+           action: jax.Array, env_steps: jax.Array, key: jax.Array):
+    """The teacher's step on ``state``: (its state, its labels or ``None``, the action to fly).
+
+    Its routes are refreshed before (``teacher.refresh``).
+    """
+    if not cfg.teaches:  # the route's potential or the plan only
+        return teacher.follow(t, state), None, action
+    label, t = teacher.act(make_teacher(g.limits), g.limits.obs_layout, t, state, base)
     roll_in = teacher.schedule(cfg, env_steps)[2]
-    flies = teacher.teacher_flies(cfg, t, gs.env_state, roll_in)
+    flies = teacher.teacher_flies(cfg, t, state, roll_in)
     noisy = jnp.clip(label + cfg.noise_std * jax.random.normal(key, label.shape), -1.0, 1.0)
     return t, label, jnp.where(flies[:, None, None], noisy, action)
+
+
+def _planned(g: BuiltGroup, base, t: TeacherState, obs: jax.Array, pos: jax.Array,
+             state: AirspaceState) -> jax.Array:
+    """``obs`` (E, U, size) of UAVs at ``pos`` with the teacher's routes as their flight plans.
+
+    Only for a layout that shows a plan (``jaxuam.airspace.plan``); an airspace whose route is
+    pending keeps the direct route. ``state`` gives the destinations and which UAVs are present.
+    """
+    layout = g.limits.layout
+    if not layout.needs_plan:
+        return obs
+    waypoints, nxt = t.memory
+    nxt = jax.vmap(advance)(waypoints, nxt, pos)
+    known = state.active & ~t.pending[:, None]
+    scale = base.sensing.position_scale_m
+    return jax.vmap(lambda o, p, d, w, n, k: with_plan(layout, o, p, d, w, n, scale, k))(
+        obs, pos, state.dest, waypoints, nxt, known)
 
 
 def _step_group(learner: DDPG, config: TrainConfig, g: BuiltGroup, env: AutoResetEnv, table,
@@ -143,11 +172,15 @@ def _step_group(learner: DDPG, config: TrainConfig, g: BuiltGroup, env: AutoRese
     """One exploratory step of a group: (new group state, transitions, valid, ended, metrics)."""
     k_act, k_env, k_row, k_teach = jax.random.split(key, 4)
     gamma = config.ddpg.gamma
-    action = learner.explore(k_act, agent, gs.obs, env_steps)  # in the layout's frame: stored
     base = g.base_of(table)
-    t, label = gs.teacher, None
+    t, label, seen = gs.teacher, None, gs.obs  # seen: what the policy reads (with the plan)
     if t is not None:
-        t, label, action = _teach(config.ddpg, g, base, gs, action, env_steps, k_teach)
+        t = teacher.refresh(make_teacher(g.limits), t, gs.env_state, base)
+        seen = _planned(g, base, t, seen, gs.env_state.pos, gs.env_state)
+    action = learner.explore(k_act, agent, seen, env_steps)  # in the layout's frame: stored
+    if t is not None:
+        t, label, action = _teach(config.ddpg, g, base, t, gs.env_state, action, env_steps,
+                                  k_teach)
     rows = draw_rows(k_row, g.weights, g.n_envs)
     layout = g.limits.obs_layout
     obs, env_state, reward, term, trunc, info = jax.vmap(
@@ -164,7 +197,10 @@ def _step_group(learner: DDPG, config: TrainConfig, g: BuiltGroup, env: AutoRese
     if not config.ddpg.clones:  # the buffer keeps labels only for the cloning term
         label = None
     labelled = None if label is None else jnp.broadcast_to(~t.pending[:, None], valid.shape)
-    batch = transitions(gs.obs, action, reward, info, term, gamma, label, labelled)
+    if t is not None:  # the next observation under the same plan (before a reset replans it)
+        info = {**info, "final_obs": _planned(g, base, t, info["final_obs"], info["final_pos"],
+                                              gs.env_state)}
+    batch = transitions(seen, action, reward, info, term, gamma, label, labelled)
     t = None if t is None else teacher.mark_resets(t, env_state)
     new = GroupState(env_state, obs, jnp.where(ended, 0.0, ep_return), t)
     return new, batch, valid.reshape(-1), ended.reshape(-1), step_metrics(info, ended, ep_return)

@@ -16,8 +16,9 @@ steps) more than hovering until the time-out; on ``ppz`` its training success fe
 16-24% within 4 minutes. Without the ``gamma`` the sum is the discounted progress along the
 route: arriving soon is what pays.
 
-The route is the teacher's (``jaxuam.training.teacher``): a training signal only, never an
-observation; the controllers of the sweep see nothing of it.
+The route is the teacher's (``jaxuam.training.teacher``): for a radar pilot a training signal
+only, never an observation (the shipped ``ddpg`` sees nothing of it). Only a policy of the
+``"route"`` layout reads a plan, its next two waypoints (``jaxuam.airspace.plan``).
 """
 
 from __future__ import annotations
