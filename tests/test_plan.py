@@ -39,7 +39,7 @@ def test_the_environment_reads_the_direct_route():
     limits, params = make_stage("ppz", limits_overrides={"obs_layout": "route"})
     obs, state = jax.jit(AirspaceEnv(limits).reset)(jax.random.PRNGKey(0), params)
     radar_limits = dataclasses.replace(limits, obs_layout="radar")
-    radar_obs = AirspaceEnv(radar_limits).observe(state, params)
+    radar_obs = jax.jit(AirspaceEnv(radar_limits).observe)(state, params)
     obs, radar_obs = np.asarray(obs), np.asarray(radar_obs)
     np.testing.assert_array_equal(obs[:, :PLAN], radar_obs)
     dist = obs[:, 0]  # destination distance / scale: the direct route's waypoint dead ahead

@@ -72,7 +72,7 @@ def test_corner_speed_limits_the_outward_drift():
 
 def test_planner_needs_the_limits():
     limits, params = make_stage("crossing")
-    _, state = AirspaceEnv(limits).reset(jax.random.PRNGKey(0), params)
+    _, state = jax.jit(AirspaceEnv(limits).reset)(jax.random.PRNGKey(0), params)
     with pytest.raises(ValueError, match="limits"):
         Planner().init(state, params)
 
