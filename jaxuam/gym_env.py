@@ -21,6 +21,13 @@ keyword arguments of ``gym.make`` / ``gym.make_vec`` go to ``JaxUamEnv``::
 
 With only gymnasium imported, ``gym.make("jaxuam.gym_env:jaxuam/Airspace-v0", ...)`` imports this
 module first (gymnasium 1.x has no plugin entry points: a registered id needs its module imported).
+``vectorization_mode="async"`` needs workers that start a fresh interpreter: pass
+``vector_kwargs={"context": "spawn"}`` (or ``"forkserver"``). A worker *forked* from a process that
+imported JAX (gymnasium's default context on Linux) would hang on its first JAX call, since the
+JAX threads' locks are copied held; ``JaxUamEnv`` refuses to start in such a worker with one line
+that says so, and gymnasium raises it in the parent. For many airspaces at once the native path
+is ``jaxuam.AirspaceEnv`` under ``jax.vmap`` (README, "Benchmark").
+
 The id has no ``max_episode_steps``, so ``gym.make`` adds no ``TimeLimit``: the environment
 truncates by itself at ``max_steps`` (800), and an event on the last step stays a termination.
 
@@ -32,6 +39,7 @@ every instance (params are traced arguments, so both reward kinds share one prog
 from __future__ import annotations
 
 import functools
+import os
 from collections.abc import Callable
 from typing import Any
 
@@ -54,6 +62,16 @@ from jaxuam.config import ACTION_SIZE, EnvLimits, EnvParams
 
 ENV_ID = "jaxuam/Airspace-v0"
 """The gymnasium id under which ``JaxUamEnv`` is registered."""
+
+IMPORT_PID = os.getpid()
+"""The process that imported this module (and JAX); a different one is a forked child."""
+
+FORKED_WORKER = (
+    "JaxUamEnv cannot run in a forked process (JAX is multithreaded and would hang there): use "
+    "gym.make_vec(..., vectorization_mode='async', vector_kwargs={'context': 'spawn'}), or "
+    "vectorization_mode='sync', or jaxuam.AirspaceEnv under jax.vmap for many airspaces at once"
+)
+"""The one line a forked worker raises."""
 
 EVENT_KEYS = (
     "arrived", "collided", "collided_static", "collided_dynamic", "collided_uav", "entered_ppz",
@@ -163,6 +181,8 @@ class JaxUamEnv(gym.Env):
             ValueError: a multi-UAV stage or configuration, an unknown stage, reward or field, the
                 route reward, or a render mode other than ``None``.
         """
+        if os.getpid() != IMPORT_PID:
+            raise RuntimeError(FORKED_WORKER)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode {render_mode!r} is not supported; JaxUamEnv does not render")
         limits, params = _single_uav_stage(stage, reward, limits_overrides, scenario_overrides)

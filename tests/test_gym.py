@@ -298,3 +298,34 @@ def test_plain_gymnasium_makes_the_env_through_its_module_and_reimport_does_not_
 def test_a_layout_that_shows_a_flight_plan_is_refused():
     with pytest.raises(ValueError, match="shows a flight plan"):
         JaxUamEnv("ppz", limits_overrides={"obs_layout": "route"})
+
+
+_VEC_SCRIPT = """
+import sys
+import gymnasium as gym
+import jaxuam.gym_env  # noqa: F401
+envs = gym.make_vec("jaxuam/Airspace-v0", num_envs=2, vectorization_mode="async",
+                    vector_kwargs={"context": sys.argv[1]})
+obs, _ = envs.reset(seed=0)
+obs, reward, terminated, truncated, _ = envs.step(envs.action_space.sample())
+print("stepped", obs.shape, reward.shape)
+envs.close()
+"""
+
+
+@pytest.mark.parametrize("context", ["fork", "spawn"])
+def test_async_vectorisation_works_with_spawn_and_is_refused_forked_never_hangs(context):
+    import subprocess
+    import sys
+
+    if context == "fork" and "fork" not in __import__("multiprocessing").get_all_start_methods():
+        pytest.skip("no fork on this platform")
+    done = subprocess.run([sys.executable, "-c", _VEC_SCRIPT, context],
+                          capture_output=True, text=True, timeout=240,
+                          env={**__import__("os").environ, "JAX_PLATFORMS": "cpu"})
+    if context == "spawn":
+        assert done.returncode == 0, done.stderr[-2000:]
+        assert "stepped (2, 8) (2,)" in done.stdout
+    else:
+        assert done.returncode != 0
+        assert "cannot run in a forked process" in done.stderr
