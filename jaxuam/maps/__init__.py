@@ -1,0 +1,5 @@
+"""A user's own airspace: map files (GeoJSON) read, projected to metres and validated."""
+
+from jaxuam.maps.geojson import AirspaceMap, MapError, read_map
+
+__all__ = ["AirspaceMap", "MapError", "read_map"]
