@@ -25,7 +25,22 @@ from jaxuam.airspace.state import AirspaceState
 from jaxuam.config import EnvLimits, EnvParams
 from jaxuam.control.base import Entry, Memory, register
 from jaxuam.control.planner import Planner, advance
-from jaxuam.layouts import get_layout
+from jaxuam.layouts import ObsLayout, get_layout
+
+
+def read_plan(layout: ObsLayout, obs: jax.Array, plan: Memory, pos: jax.Array,
+              dest: jax.Array, params: EnvParams, where: jax.Array) -> tuple[jax.Array, Memory]:
+    """(``obs`` with ``plan``'s next waypoints in its plan fields, the plan moved on).
+
+    ``plan`` is a planner's memory, ``(waypoints (U, W, 2), next (U,))``; its next waypoints move
+    on to ``pos`` (U, 2) first. Only the rows ``where`` (U,) is true change. One airspace; the
+    trainer vmaps it over its airspaces.
+    """
+    waypoints, nxt = plan
+    nxt = advance(waypoints, nxt, pos)
+    obs = with_plan(layout, obs, pos, dest, waypoints, nxt, params.sensing.position_scale_m,
+                    where)
+    return obs, (waypoints, nxt)
 
 
 @dataclass(frozen=True)
@@ -65,11 +80,7 @@ class PolicyController:
         layout = get_layout(self.obs_layout)
         if not layout.needs_plan:
             return obs, memory
-        waypoints, nxt = memory
-        nxt = advance(waypoints, nxt, state.pos)
-        obs = with_plan(layout, obs, state.pos, state.dest, waypoints, nxt,
-                        params.sensing.position_scale_m, state.active)
-        return obs, (waypoints, nxt)
+        return read_plan(layout, obs, memory, state.pos, state.dest, params, state.active)
 
     def act(self, weights: Any, memory: Memory, state: AirspaceState, obs: jax.Array,
             params: EnvParams) -> tuple[jax.Array, Memory]:

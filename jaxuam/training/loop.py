@@ -22,11 +22,10 @@ from jaxuam.agents.networks import NetSpec
 from jaxuam.agents.nstep import Window, init_window, push
 from jaxuam.agents.replay import ReplayBuffer, Transition, add, init_buffer, sample
 from jaxuam.airspace.env import AirspaceEnv, AutoResetEnv
-from jaxuam.airspace.plan import with_plan
 from jaxuam.airspace.sensing import world_action
 from jaxuam.airspace.state import AirspaceState
 from jaxuam.config import ACTION_SIZE, REWARD_KINDS
-from jaxuam.control.planner import advance
+from jaxuam.control.policy import read_plan
 from jaxuam.evaluation.tally import OUTCOMES
 from jaxuam.layouts import get_layout
 from jaxuam.training import teacher
@@ -159,12 +158,9 @@ def _planned(g: BuiltGroup, base, t: TeacherState, obs: jax.Array, pos: jax.Arra
     layout = g.limits.layout
     if not layout.needs_plan:
         return obs
-    waypoints, nxt = t.memory
-    nxt = jax.vmap(advance)(waypoints, nxt, pos)
     known = state.active & ~t.pending[:, None]
-    scale = base.sensing.position_scale_m
-    return jax.vmap(lambda o, p, d, w, n, k: with_plan(layout, o, p, d, w, n, scale, k))(
-        obs, pos, state.dest, waypoints, nxt, known)
+    return jax.vmap(lambda o, m, p, d, k: read_plan(layout, o, m, p, d, base, k)[0])(
+        obs, t.memory, pos, state.dest, known)
 
 
 def _step_group(learner: DDPG, config: TrainConfig, g: BuiltGroup, env: AutoResetEnv, table,
