@@ -222,7 +222,7 @@ def read_map(path: str | Path) -> AirspaceMap:
     if problems:
         raise MapError(str(path), problems)
     m = _to_metres(found, proj)
-    problems += check_map(m, found, bounds, proj)
+    problems += check_map(m, found, bounds)
     if problems:
         raise MapError(str(path), problems)
     return m
@@ -265,8 +265,7 @@ def _to_metres(found: dict, proj: Projection) -> AirspaceMap:
     )
 
 
-def check_map(m: AirspaceMap, found: dict, bounds: tuple[float, ...],
-              proj: Projection) -> list[str]:
+def check_map(m: AirspaceMap, found: dict, bounds: tuple[float, ...]) -> list[str]:
     """Problems of a projected map: its size, positions outside it, vertiports inside PPZs."""
     out = []
     if not (0 < m.width_m <= MAX_SIDE_M and 0 < m.height_m <= MAX_SIDE_M):
