@@ -79,6 +79,42 @@ centres (``scenario.origin_grid``); 10 km at 900 m spacing has 8, 1000 km has 88
 
 
 @dataclass(frozen=True)
+class FixedScene:
+    """The fixed entities of a map's airspace, metres in its frame (``jaxuam.maps`` builds one).
+
+    Tuples, so that the scene is hashable and can be part of the static ``EnvLimits``: the same
+    map compiles one program. Every airspace drawn on it holds these entities in its first slots
+    (``jaxuam.airspace.mapped``); its UAVs fly between the vertiports.
+
+    Attributes:
+        name: the map's name (for figures and logs).
+        vertiports: (x, y) of each vertiport, metres; ``weights`` the demand's share of each
+            (summing to 1).
+        ppz, ppz_radius_m: PPZ centres (metres) and their safety radii (metres).
+        static, static_radius_m: static obstacles (metres) and their safety radii (metres).
+        dyn_a, dyn_b, dyn_speed_mps: the ends of each dynamic obstacle's path (metres) and its
+            speed along it (m/s).
+    """
+
+    name: str
+    vertiports: tuple[tuple[float, float], ...]
+    weights: tuple[float, ...]
+    ppz: tuple[tuple[float, float], ...] = ()
+    ppz_radius_m: tuple[float, ...] = ()
+    static: tuple[tuple[float, float], ...] = ()
+    static_radius_m: tuple[float, ...] = ()
+    dyn_a: tuple[tuple[float, float], ...] = ()
+    dyn_b: tuple[tuple[float, float], ...] = ()
+    dyn_speed_mps: tuple[float, ...] = ()
+
+    @property
+    def longest_trip_m(self) -> float:
+        """The longest distance between two vertiports, metres."""
+        v = np.asarray(self.vertiports, np.float64)
+        return float(np.max(np.linalg.norm(v[:, None] - v[None], axis=-1)))
+
+
+@dataclass(frozen=True)
 class EnvLimits:
     """Static limits: everything that fixes array shapes and so selects the compiled program.
 
@@ -87,7 +123,9 @@ class EnvLimits:
         max_static: static-obstacle slots per airspace.
         max_dynamic: dynamic-obstacle slots per airspace.
         max_ppz: prior-permission-zone slots per airspace.
-        area_m: side of the square airspace, metres (paper, Results scenario 2: 10 km x 10 km).
+        area_m: side of the square airspace, metres (paper, Results scenario 2: 10 km x 10 km);
+            a map's airspace: its extent east.
+        height_m: a map's airspace: its extent north, metres (``None``: square, ``area_m``).
         origin_spacing_m: minimum distance between two UAV origins, metres (paper: 900 m).
         edge_margin_m: origins and destinations are at least this far inside the border, metres;
             chosen so that a UAV does not leave the airspace on its first steps.
@@ -107,6 +145,9 @@ class EnvLimits:
         obs_layout: name of the observation layout (``jaxuam.layouts.OBS_LAYOUTS``):
             ``"paper"``, the paper's 8 values (Eq. 3); ``"radar"``, the K nearest obstacles, UAVs
             and PPZs with relative velocities in the UAV's frame (``jaxuam.airspace.radar``).
+        scene: a map's fixed entities (``FixedScene``), or ``None`` for an airspace drawn at
+            random; its entities take the first slots of ``max_static``, ``max_dynamic`` and
+            ``max_ppz`` (the rest are drawn as ``Scenario`` asks).
     """
 
     max_uavs: int = 1
@@ -122,6 +163,8 @@ class EnvLimits:
     placement_candidates: int = 8
     uniform_candidates: int = 128
     obs_layout: str = "paper"
+    height_m: float | None = None
+    scene: FixedScene | None = None
 
     def __post_init__(self) -> None:
         for name in ("max_uavs", "destination_candidates", "spacing_candidates",
@@ -152,6 +195,29 @@ class EnvLimits:
                 "use a smaller area_m or a larger origin_spacing_m"
             )
         get_layout(self.obs_layout)  # ValueError for a name no module registered
+        self._check_scene()
+
+    def _check_scene(self) -> None:
+        """``ValueError`` for a rectangle without a map, or a map that does not fit the slots."""
+        if self.height_m is not None and self.scene is None:
+            raise ValueError("a rectangular airspace (height_m) is a map's: give its scene")
+        if self.height_m is not None and not (isinstance(self.height_m, numbers.Real)
+                                              and math.isfinite(self.height_m)
+                                              and self.height_m > 2 * self.edge_margin_m):
+            raise ValueError(f"height_m must be a finite number > 2 edge_margin_m, got "
+                             f"{self.height_m!r}")
+        if self.scene is None:
+            return
+        for name, have in (("max_static", len(self.scene.static)),
+                           ("max_dynamic", len(self.scene.dyn_a)), ("max_ppz", len(self.scene.ppz))):
+            if getattr(self, name) < have:
+                raise ValueError(f"{name} = {getattr(self, name)} holds fewer slots than the "
+                                 f"map's {have}")
+
+    @property
+    def extent_m(self) -> tuple[float, float]:
+        """(east, north) extent of the airspace, metres."""
+        return self.area_m, self.area_m if self.height_m is None else self.height_m
 
     @property
     def layout(self) -> ObsLayout:
@@ -180,6 +246,11 @@ class EnvLimits:
         A single UAV needs no spacing and always fits.
         """
         return max(self.origin_grid_per_axis**2, 1)
+
+
+def limits_fields(limits: EnvLimits) -> dict:
+    """``limits``' fields by name, shallow (``dataclasses.asdict`` would turn a scene into a dict)."""
+    return {f.name: getattr(limits, f.name) for f in dataclasses.fields(limits)}
 
 
 @struct.dataclass

@@ -73,6 +73,12 @@ FORKED_WORKER = (
 )
 """The one line a forked worker raises."""
 
+RENDER_WIDTH_PX = 400
+"""Width of a rendered frame, pixels (the height follows the airspace's aspect)."""
+
+RENDER_FPS = 10
+"""Frames per second of ``"human"`` mode and of recorded videos (one step is 1 s of flight)."""
+
 EVENT_KEYS = (
     "arrived", "collided", "collided_static", "collided_dynamic", "collided_uav", "entered_ppz",
     "exited", "timed_out", "bad_action",
@@ -155,7 +161,7 @@ class JaxUamEnv(gym.Env):
         params: the ``EnvParams`` of the stage (float32 leaves).
     """
 
-    metadata: dict[str, Any] = {"render_modes": [], "render_fps": 1}
+    metadata: dict[str, Any] = {"render_modes": ["rgb_array", "human"], "render_fps": RENDER_FPS}
 
     def __init__(
         self,
@@ -173,18 +179,21 @@ class JaxUamEnv(gym.Env):
                 and refused).
             reward: ``"dot"`` (Eq. 7), ``"distance"`` (Eq. 6) or ``"progress"`` destination term
                 (``"route"`` is refused: its potential term needs the trainer).
-            render_mode: must be ``None``; this adapter does not render.
+            render_mode: ``None``, ``"rgb_array"`` (``render()`` returns the frame, (H, W, 3)
+                uint8, ``RENDER_WIDTH_PX`` wide: ``jaxuam.render``) or ``"human"`` (the frame
+                shown in a matplotlib window after every ``reset`` and ``step``).
             limits_overrides: ``EnvLimits`` fields to change (``max_uavs`` must stay 1).
             scenario_overrides: ``Scenario`` fields to change (``n_uavs`` must stay 1).
 
         Raises:
             ValueError: a multi-UAV stage or configuration, an unknown stage, reward or field, the
-                route reward, or a render mode other than ``None``.
+                route reward, or an unknown render mode.
         """
         if os.getpid() != IMPORT_PID:
             raise RuntimeError(FORKED_WORKER)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode {render_mode!r} is not supported; JaxUamEnv does not render")
+            raise ValueError(f"render_mode {render_mode!r} is not supported; choose one of "
+                             f"{', '.join(self.metadata['render_modes'])} or None")
         limits, params = _single_uav_stage(stage, reward, limits_overrides, scenario_overrides)
         self.stage = stage
         self.render_mode = render_mode
@@ -194,6 +203,7 @@ class JaxUamEnv(gym.Env):
         self._key: jax.Array | None = None
         self._state: AirspaceState | None = None
         self._done = True
+        self._window = None
         # Raw key words of the default PRNG implementation (2 uint32 for threefry).
         self._key_shape = jax.random.key_data(jax.random.key(0)).shape
 
@@ -239,6 +249,8 @@ class JaxUamEnv(gym.Env):
         key = jax.random.wrap_key_data(words)
         self._key, obs, self._state = self._reset_fn(key, self.params)
         self._done = False
+        if self.render_mode == "human":
+            self._show()
         return self._to_numpy_obs(jax.device_get(obs)), {"time": 0, "status": STATUS_NAMES[0]}
 
     def step(
@@ -275,7 +287,47 @@ class JaxUamEnv(gym.Env):
         info_out["nearest_obstacle_m"] = float(info["nearest_obstacle_m"][0])
         info_out["time"] = int(time)
         info_out["status"] = STATUS_NAMES[int(status[0])]
+        if self.render_mode == "human":
+            self._show()
         return self._to_numpy_obs(obs), float(reward[0]), terminated, truncated, info_out
+
+    def render(self) -> np.ndarray | None:
+        """The current frame: (H, W, 3) uint8 in ``"rgb_array"`` mode; ``None`` otherwise.
+
+        ``jaxuam.render`` draws it: zones, obstacles, the UAV and its protected circle, a clock.
+        In ``"human"`` mode the frame is shown after every ``reset`` and ``step``.
+        """
+        if self.render_mode != "rgb_array":
+            return None
+        return self._frame()
+
+    def _frame(self) -> np.ndarray:
+        from jaxuam.render import frame_of_state, render_rgb
+
+        state = jax.device_get(self.state)
+        return render_rgb(frame_of_state(state, self.limits, float(self.params.physics.dt_s)),
+                          RENDER_WIDTH_PX)
+
+    def _show(self) -> None:
+        import matplotlib.pyplot as plt
+
+        frame = self._frame()
+        if self._window is None:
+            plt.ion()
+            fig, ax = plt.subplots()
+            ax.set_axis_off()
+            self._window = (fig, ax.imshow(frame))
+        else:
+            self._window[1].set_data(frame)
+        plt.pause(1.0 / RENDER_FPS)
+
+    def close(self) -> None:
+        """Close the window of ``"human"`` mode, if one is open."""
+        if self._window is not None:
+            import matplotlib.pyplot as plt
+
+            plt.close(self._window[0])
+            self._window = None
 
 
 def register_envs() -> None:

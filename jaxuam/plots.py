@@ -391,3 +391,33 @@ def plot_swarm(traj: dict, out_dir: Path, title: str, n_show: int = 5) -> list[P
     axes[2].set(xlabel="time (s)", ylabel="speed (m/s)", title="(c) Fig. 13c")
     axes[0].legend(fontsize=8)
     return [p12, _finish(fig, axes, title, out_dir / SWEEP_FIGURES[5])]
+
+
+MAP_FIGURE = "map_tracks.png"
+"""The figure a sweep on a map writes: the map with one episode's flown tracks."""
+
+
+def plot_map_tracks(trajs: dict[str, dict], path: Path, title: str) -> Path:
+    """A map (zones, obstacles, vertiports) with every flown track, one panel per controller.
+
+    ``trajs``: recorded episodes (``evaluation.trajectory``) by controller label. A track is
+    drawn from departure to where the flight ended (a cross for a collision, PPZ or exit).
+    """
+    from jaxuam.render import ENDED_BADLY, draw_scene, frame_of_trajectory
+
+    first = next(iter(trajs.values()))
+    east, north = first["extent_m"]
+    fig, axes = plt.subplots(1, len(trajs), figsize=(6.5 * len(trajs), 6.5 * north / east + 0.8),
+                             squeeze=False)
+    for ax, (label, traj) in zip(axes[0], trajs.items(), strict=True):
+        draw_scene(ax, frame_of_trajectory(traj, 0))
+        flying = traj["status"] == 0
+        live = flying | np.concatenate([flying[:1], flying[:-1]], axis=0)  # and the end step
+        for i in np.flatnonzero(live.any(axis=0)):
+            p = traj["pos"][live[:, i], i]
+            ax.plot(p[:, 0], p[:, 1], lw=0.6, alpha=0.8)
+            if traj["status"][-1, i] in ENDED_BADLY:
+                ax.plot(*p[-1], "kx", ms=6, mew=1.5)
+        ax.set_aspect("equal")
+        ax.set(xlabel="east (m)", ylabel="north (m)", title=label)
+    return _finish(fig, axes[0], title, Path(path))

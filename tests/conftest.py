@@ -35,7 +35,7 @@ import pytest
 
 from jaxuam.airspace import ABSENT, FLYING, AirspaceEnv, AirspaceState
 from jaxuam.airspace.stages import make_stage
-from jaxuam.config import EnvLimits, EnvParams, as_float32
+from jaxuam.config import EnvLimits, EnvParams, Physics, as_float32
 
 TEST_XLA_FLAGS = "--xla_backend_optimization_level=0"
 """XLA flags of the test session and its subprocesses (set here, before JAX starts a backend)."""
@@ -134,9 +134,11 @@ def make_state(
         time=jnp.asarray(time, jnp.int32),
         pos=j(pos), vel=j(vel), origin=j(pos), dest=j(dest), status=j(status),
         static_pos=j(static_pos), static_active=j(static_active),
+        static_radius_m=jnp.full((S,), Physics().obstacle_safety_m, jnp.float32),
         dyn_center=j(dyn_center), dyn_axis=j(dyn_axis), dyn_half_path=j(dyn_half),
         dyn_speed=j(dyn_speed), dyn_offset=j(dyn_offset), dyn_dir=j(dyn_dir),
         dyn_active=j(dyn_active), ppz_pos=j(ppz_pos), ppz_active=j(ppz_active),
+        ppz_radius_m=jnp.full((P,), Physics().ppz_safety_m, jnp.float32),
     )
 
 

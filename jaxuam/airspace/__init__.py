@@ -17,11 +17,12 @@ from jaxuam.airspace.state import (
     FLYING,
     STATUS_NAMES,
     TIMED_OUT,
+    WAITING,
     AirspaceState,
 )
 
 __all__ = [
     "ABSENT", "ARRIVED", "COLLIDED", "END_STATES", "ENTERED_PPZ", "EXITED", "FLYING", "OBS_SLICES",
-    "SENTINEL", "STATUS_NAMES", "TIMED_OUT", "ActionSpace", "AirspaceEnv", "AirspaceState",
-    "AutoResetEnv", "ObsSpace", "observe",
+    "SENTINEL", "STATUS_NAMES", "TIMED_OUT", "WAITING", "ActionSpace", "AirspaceEnv",
+    "AirspaceState", "AutoResetEnv", "ObsSpace", "observe",
 ]

@@ -21,11 +21,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxuam.airspace.departures import release
 from jaxuam.airspace.dynamics import integrate_uavs, move_dynamic, sanitize_action
 from jaxuam.airspace.events import detect
 from jaxuam.airspace.geometry import unit
+from jaxuam.airspace.mapped import draw_airspace
 from jaxuam.airspace.reward import destination_term, reward_eq8
-from jaxuam.airspace.scenario import reset_state
 from jaxuam.airspace.sensing import sense
 from jaxuam.airspace.state import FLYING, AirspaceState
 from jaxuam.config import ACTION_SIZE, EnvLimits, EnvParams
@@ -63,7 +64,7 @@ class AirspaceEnv:
     def observation_space(self, params: EnvParams) -> ObsSpace:
         """The observation of one UAV in this environment's layout (bounds hold for ``params``)."""
         layout = self.limits.layout
-        low, high = layout.bounds(self.limits.area_m, params)
+        low, high = layout.bounds(max(self.limits.extent_m), params)
         return ObsSpace(layout.name, layout.size, layout.names, layout.slices, low, high)
 
     def action_space(self) -> ActionSpace:
@@ -72,7 +73,7 @@ class AirspaceEnv:
 
     def reset(self, key: jax.Array, params: EnvParams) -> tuple[jax.Array, AirspaceState]:
         """Draw a fresh airspace. Returns (obs (U, size), state)."""
-        state = reset_state(key, self.limits, params)
+        state = draw_airspace(key, self.limits, params)
         return self.observe(state, params), state
 
     def observe(self, state: AirspaceState, params: EnvParams) -> jax.Array:
@@ -103,11 +104,13 @@ class AirspaceEnv:
         moved = state.replace(pos=pos1, vel=vel1, dyn_offset=offset1, dyn_dir=dir1, time=time1)
         ev = detect(
             state.status, state.pos, pos1, state.dest, state.static_pos, state.static_active,
-            state.dyn_pos, turn_pos, turn_frac, moved.dyn_pos, state.dyn_active, state.ppz_pos,
-            state.ppz_active,
-            time1, self.limits.area_m, params,
+            state.static_radius_m, state.dyn_pos, turn_pos, turn_frac, moved.dyn_pos,
+            state.dyn_active, state.ppz_pos, state.ppz_active, state.ppz_radius_m,
+            time1, self.limits.extent_m, params,
         )
         new_state = moved.replace(status=ev.status)
+        if self.limits.scene is not None:  # a map's UAVs wait at their vertiports
+            new_state = release(new_state)
         sensed = sense(new_state, params, self.limits)
         # The step's direction from the integrated displacement, not pos1 - pos0: positions near
         # 10 km hold ~1e-3 m in float32, too coarse for the direction of a slow UAV.

@@ -4,12 +4,14 @@ All distance checks are swept: each body moves in a straight line during the ste
 uses the separation at closest approach (``geometry.closest_approach``), so a UAV at 70 m/s cannot
 tunnel through a 50 m safety zone or skip over its 100 m arrival circle between samples.
 
-* collision: closest approach < ``obstacle_safety_m`` to an active static or dynamic obstacle, or
-  to another UAV flying at the start of the step (both UAVs of such a pair collide);
-* PPZ entry: closest approach < ``ppz_safety_m`` to an active PPZ centre;
-* exit: the end-of-step position is outside ``[0, area_m]^2``;
+* collision: closest approach < a static obstacle's radius (``static_radius_m``) or
+  ``obstacle_safety_m`` to an active dynamic obstacle, or to another UAV flying at the start of
+  the step (both UAVs of such a pair collide);
+* PPZ entry: closest approach < its radius (``ppz_radius_m``) to an active PPZ centre;
+* exit: the end-of-step position is outside ``[0, width] x [0, height]`` (``extent_m``);
 * arrival: closest approach < ``arrival_radius_m`` to the destination;
-* time-out: the step count reaches ``max_steps`` (a truncation, not a termination).
+* time-out: the step count reaches ``max_steps`` (a truncation, not a termination); a UAV still
+  waiting to depart (``WAITING``, on a map) then ends ``TIMED_OUT`` too, with no event.
 
 A dynamic obstacle that turns back during the step is checked on both legs: start -> path end and
 path end -> end position, each against the matching part of the UAV's step.
@@ -26,7 +28,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from jaxuam.airspace.geometry import closest_approach, closest_approach_sq
-from jaxuam.airspace.state import ARRIVED, COLLIDED, ENTERED_PPZ, EXITED, FLYING, TIMED_OUT
+from jaxuam.airspace.state import ARRIVED, COLLIDED, ENTERED_PPZ, EXITED, FLYING, TIMED_OUT, WAITING
 from jaxuam.config import EnvParams
 
 
@@ -62,6 +64,7 @@ def detect(
     dest: jax.Array,
     static_pos: jax.Array,
     static_active: jax.Array,
+    static_radius_m: jax.Array,
     dyn_pos0: jax.Array,
     dyn_turn_pos: jax.Array,
     dyn_turn_frac: jax.Array,
@@ -69,8 +72,9 @@ def detect(
     dyn_active: jax.Array,
     ppz_pos: jax.Array,
     ppz_active: jax.Array,
+    ppz_radius_m: jax.Array,
     time1: jax.Array,
-    area_m: float,
+    extent_m: tuple[float, float],
     params: EnvParams,
 ) -> Events:
     """Detect this step's events and the resulting status.
@@ -79,13 +83,14 @@ def detect(
         status: (U,) status at the start of the step.
         pos0, pos1: (U, 2) UAV positions at the start and the end of the step (m).
         dest: (U, 2) destinations (m).
-        static_pos, static_active: static obstacles (S, 2) and mask (S,).
+        static_pos, static_active, static_radius_m: static obstacles (S, 2), mask (S,) and
+            safety radii (S,) m.
         dyn_pos0, dyn_pos1, dyn_active: dynamic obstacles at the start / end (D, 2), mask (D,).
         dyn_turn_pos, dyn_turn_frac: where (D, 2) and at what fraction of the step (D,) each
             dynamic obstacle turned back (``dyn_pos1`` and 1 when it did not).
-        ppz_pos, ppz_active: PPZ centres (P, 2) and mask (P,).
+        ppz_pos, ppz_active, ppz_radius_m: PPZ centres (P, 2), mask (P,) and safety radii (P,) m.
         time1: step count after this step.
-        area_m: side of the airspace (m).
+        extent_m: (east, north) extent of the airspace (m).
         params: the model's numbers.
     """
     ph = params.physics
@@ -94,7 +99,7 @@ def detect(
     safety = ph.obstacle_safety_m
     hit_static = _any_within(
         static_pos[None] - pos0[:, None], static_pos[None] - pos1[:, None],
-        static_active[None], safety,
+        static_active[None], static_radius_m[None],
     )
     hit_dyn = _dynamic_hits(pos0, pos1, dyn_pos0, dyn_turn_pos, dyn_turn_frac, dyn_pos1,
                             dyn_active, safety)
@@ -102,10 +107,10 @@ def detect(
     hit_uav = min_sep < safety
     ppz = _any_within(
         ppz_pos[None] - pos0[:, None], ppz_pos[None] - pos1[:, None], ppz_active[None],
-        ph.ppz_safety_m,
+        ppz_radius_m[None],
     )
     x1, y1 = pos1[..., 0], pos1[..., 1]
-    out = (x1 < 0.0) | (x1 > area_m) | (y1 < 0.0) | (y1 > area_m)
+    out = (x1 < 0.0) | (x1 > extent_m[0]) | (y1 < 0.0) | (y1 > extent_m[1])
     arrived = closest_approach(dest - pos0, dest - pos1) < ph.arrival_radius_m
     timed_out = jnp.broadcast_to(time1 >= ph.max_steps, (n,))
     return _first_event(status, flying, hit_static, hit_dyn, hit_uav, ppz, out, arrived, timed_out,
@@ -133,16 +138,17 @@ def _min_uav_separation(pos0: jax.Array, pos1: jax.Array, flying: jax.Array) -> 
     return jnp.sqrt(jnp.min(jnp.where(pair_on, pair_sq, jnp.inf), axis=-1, initial=jnp.inf))
 
 
-def _first_event(status, flying, hit_static, hit_dyn, hit_uav, ppz, out, arrived, timed_out,
+def _first_event(status, flying, hit_static, hit_dyn, hit_uav, ppz, out, arrived, timed_out_at,
                  min_sep) -> Events:
     """The first event of each flying UAV decides (collision > PPZ > exit > arrival > time-out)."""
     collided = flying & (hit_static | hit_dyn | hit_uav)
     ppz = flying & ~collided & ppz
     out = flying & ~collided & ~ppz & out
     arrived = flying & ~collided & ~ppz & ~out & arrived
-    timed_out = flying & ~collided & ~ppz & ~out & ~arrived & timed_out
+    timed_out = flying & ~collided & ~ppz & ~out & ~arrived & timed_out_at
+    never_left = (status == WAITING) & timed_out_at
     new_status = jnp.select(
-        [collided, ppz, out, arrived, timed_out],
+        [collided, ppz, out, arrived, timed_out | never_left],
         [COLLIDED, ENTERED_PPZ, EXITED, ARRIVED, TIMED_OUT],
         default=status,
     ).astype(jnp.int32)

@@ -55,3 +55,16 @@ def closest_approach(rel0: jax.Array, rel1: jax.Array) -> jax.Array:
 def point_segment_distance(p: jax.Array, a: jax.Array, b: jax.Array) -> jax.Array:
     """Distance from point ``p`` to the segment ``a``-``b`` (broadcasting over leading axes)."""
     return closest_approach(a - p, b - p)
+
+
+def as_model_zone(rx: jax.Array, ry: jax.Array, grow_m: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """A zone's relative centre (rx, ry) moved ``grow_m`` nearer along the line of sight, metres.
+
+    A map's zone of radius ``R`` is sensed as a zone of the model's radius ``R0`` whose boundary
+    is as near along the line of sight: its centre ``grow_m = R - R0`` nearer. So a pilot that
+    learnt zones of one radius reads the nearest edge of a larger one where it is. The centre
+    stays at least a millimetre away (inside the zone an event has ended the flight).
+    """
+    d = jnp.sqrt(rx * rx + ry * ry)
+    k = jnp.maximum(d - grow_m, 1e-3) / jnp.maximum(d, 1e-3)
+    return rx * k, ry * k

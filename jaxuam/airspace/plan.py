@@ -74,7 +74,7 @@ def _encode_route(state: AirspaceState, sensed, params, limits) -> jax.Array:
     """The radar's values, then the direct route's plan values (module docstring)."""
     del sensed
     se = params.sensing
-    radar = encode_radar(state, params, limits.area_m, **RADAR_SLOTS)
+    radar = encode_radar(state, params, limits, **RADAR_SLOTS)
     plan = plan_values(state.pos, state.dest, *direct_plan(state.dest), se.position_scale_m)
     return jnp.concatenate([radar, plan], axis=-1)
 

@@ -25,7 +25,9 @@ with ``gap = distance - obstacle_safety_m``, ``is_uav`` (1 for another UAV, else
 ``ppz_range_m``: ``[rel_x, rel_y] / (ppz_range_m + ppz_safety_m)`` of the centre, closeness by the
 boundary gap over ``ppz_range_m``, ``present``. **Empty slots** (fewer entities in range than
 slots) read all zeros, ``present`` included. Ties in distance go to the lower entity index
-(static, then dynamic, then UAVs, each in slot order).
+(static, then dynamic, then UAVs, each in slot order). On a map, an obstacle or PPZ of another
+radius than the model's is sensed as one of the model's radius with the same nearest edge
+(``geometry.as_model_zone``).
 """
 
 from __future__ import annotations
@@ -33,7 +35,8 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from jaxuam.airspace.geometry import unit
+from jaxuam.airspace.geometry import as_model_zone, unit
+from jaxuam.airspace.sensing import zone_growth
 from jaxuam.airspace.state import AirspaceState
 from jaxuam.layouts import ObsField, ObsLayout, SlotSet, register_layout
 
@@ -84,7 +87,8 @@ def action_from_world(state: AirspaceState, action: jax.Array) -> jax.Array:
     return jnp.stack(turn(action[:, 0], action[:, 1], c, s), axis=-1)
 
 
-def _own(state: AirspaceState, params, area_m: float, c: jax.Array, s: jax.Array) -> jax.Array:
+def _own(state: AirspaceState, params, extent_m: tuple[float, float], c: jax.Array,
+         s: jax.Array) -> jax.Array:
     """(U, 5) own values: destination distance, velocity, nearest border."""
     ph, se = params.physics, params.sensing
     d = state.dest - state.pos
@@ -92,7 +96,7 @@ def _own(state: AirspaceState, params, area_m: float, c: jax.Array, s: jax.Array
     vx, vy = turn(state.vel[:, 0] / ph.max_speed_mps, state.vel[:, 1] / ph.max_speed_mps, c, s)
     # Gaps to the west, east, south and north borders and the unit vector toward each.
     x, y = state.pos[:, 0], state.pos[:, 1]
-    gaps = jnp.stack([x, area_m - x, y, area_m - y], axis=-1)
+    gaps = jnp.stack([x, extent_m[0] - x, y, extent_m[1] - y], axis=-1)
     toward = jnp.array([[-1.0, 0.0], [1.0, 0.0], [0.0, -1.0], [0.0, 1.0]])
     nearest = jnp.argmin(gaps, axis=-1)
     gap = jnp.min(gaps, axis=-1)
@@ -132,7 +136,7 @@ def _slots(rx, ry, wx, wy, is_uav, seen, c, s, pos_scale, vel_scale, safety, ran
     return jnp.where(real[..., None], slot, 0.0)
 
 
-def _obstacle_slots(state: AirspaceState, params, k: int, c, s) -> jax.Array:
+def _obstacle_slots(state: AirspaceState, params, k: int, c, s, grow_m) -> jax.Array:
     """(U, k * 7) values of the obstacle slots."""
     ph, se = params.physics, params.sensing
     n_uav = state.pos.shape[0]
@@ -143,6 +147,8 @@ def _obstacle_slots(state: AirspaceState, params, k: int, c, s) -> jax.Array:
     not_self = ~jnp.eye(n_uav, pos.shape[0], k=pos.shape[0] - n_uav, dtype=bool)
     rx, ry = pos[None, :, 0] - state.pos[:, 0:1], pos[None, :, 1] - state.pos[:, 1:2]
     wx, wy = vel[None, :, 0] - state.vel[:, 0:1], vel[None, :, 1] - state.vel[:, 1:2]
+    if grow_m is not None:
+        rx, ry = as_model_zone(rx, ry, grow_m[None, :])
     in_range = rx * rx + ry * ry <= (se.radar_range_m + ph.obstacle_safety_m) ** 2
     seen = present[None, :] & not_self & in_range
     slots = _slots(rx, ry, wx, wy, is_uav[None, :], seen, c, s,
@@ -151,12 +157,14 @@ def _obstacle_slots(state: AirspaceState, params, k: int, c, s) -> jax.Array:
     return slots.reshape(n_uav, -1)
 
 
-def _ppz_slots(state: AirspaceState, params, k: int, c, s) -> jax.Array:
+def _ppz_slots(state: AirspaceState, params, k: int, c, s, grow_m) -> jax.Array:
     """(U, k * 4) values of the PPZ slots."""
     ph, se = params.physics, params.sensing
     n_uav = state.pos.shape[0]
     rx = state.ppz_pos[None, :, 0] - state.pos[:, 0:1]
     ry = state.ppz_pos[None, :, 1] - state.pos[:, 1:2]
+    if grow_m is not None:
+        rx, ry = as_model_zone(rx, ry, grow_m[None, :])
     reach = se.ppz_range_m + ph.ppz_safety_m
     seen = state.ppz_active[None, :] & (rx * rx + ry * ry <= reach**2)
     zero = jnp.zeros_like(rx)
@@ -166,14 +174,19 @@ def _ppz_slots(state: AirspaceState, params, k: int, c, s) -> jax.Array:
     return slots[..., jnp.array([0, 1, 4, 6])].reshape(n_uav, -1)
 
 
-def encode_radar(state: AirspaceState, params, area_m: float, k_obstacles: int,
+def encode_radar(state: AirspaceState, params, limits, k_obstacles: int,
                  k_ppz: int) -> jax.Array:
-    """(U, 5 + 7 k_obstacles + 4 k_ppz) radar observation of every UAV (module docstring)."""
+    """(U, 5 + 7 k_obstacles + 4 k_ppz) radar observation of every UAV (module docstring).
+
+    ``limits``: the ``EnvLimits`` (the airspace's extent; a map's zones are sensed as zones of
+    the model's radius with the same nearest edge, ``sensing.zone_growth``).
+    """
     c, s = destination_frame(state)
+    grow_obs, grow_ppz = zone_growth(state, params, limits)
     return jnp.concatenate([
-        _own(state, params, area_m, c, s),
-        _obstacle_slots(state, params, k_obstacles, c, s),
-        _ppz_slots(state, params, k_ppz, c, s),
+        _own(state, params, limits.extent_m, c, s),
+        _obstacle_slots(state, params, k_obstacles, c, s, grow_obs),
+        _ppz_slots(state, params, k_ppz, c, s, grow_ppz),
     ], axis=-1)
 
 
@@ -182,7 +195,7 @@ def radar_layout(name: str, k_obstacles: int, k_ppz: int) -> ObsLayout:
 
     def encode(state: AirspaceState, sensed, params, limits) -> jax.Array:
         del sensed
-        return encode_radar(state, params, limits.area_m, k_obstacles, k_ppz)
+        return encode_radar(state, params, limits, k_obstacles, k_ppz)
 
     w_o, w_p = OBSTACLE_SLOT_WIDTH, PPZ_SLOT_WIDTH
     return ObsLayout(

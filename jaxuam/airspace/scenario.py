@@ -26,6 +26,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 import numpy as np
+from flax import struct
 
 from jaxuam.airspace.geometry import norm, perpendicular, point_segment_distance, unit
 from jaxuam.airspace.state import ABSENT, FLYING, AirspaceState
@@ -106,7 +107,7 @@ def _place_along_trips(
     n_candidates: int,
     n_uniform: int,
     uniform: jax.Array,
-    square_m: tuple[float, float],
+    square_m: tuple[float, np.ndarray],
 ) -> tuple[jax.Array, jax.Array, jax.Array]:
     """Place ``n_slots`` entities along their owners' trips (else uniformly), or uniformly.
 
@@ -114,7 +115,7 @@ def _place_along_trips(
     clear eligible draw is taken (with ``uniform`` only the uniform ones are eligible). Returns
     (centre (n, 2) m, path axis (n, 2) unit, active (n,) bool). With ``half_path_m > 0`` the entity
     sweeps ``centre +- half_path_m * axis`` and the whole path must be clear. Uniform candidates
-    are drawn in ``square_m`` = (lo, hi) per axis from a key of their own, so the along-trip
+    are drawn in ``square_m`` = (lo, hi (2,)), per axis, from a key of their own, so the along-trip
     draws are the same with or without them.
     """
     owner = jnp.arange(n_slots) % jnp.maximum(n_uavs, 1)
@@ -143,6 +144,69 @@ def _place_along_trips(
     return centre, axis, active
 
 
+def usable_box(limits: EnvLimits) -> tuple[float, np.ndarray]:
+    """(low, high (2,)) corners of the box where endpoints and entities are drawn, metres."""
+    return limits.edge_margin_m, np.asarray(limits.extent_m, np.float32) - limits.edge_margin_m
+
+
+@struct.dataclass
+class Placed:
+    """Drawn static obstacles, dynamic obstacles and PPZs (``place_entities``), metres and m/s."""
+
+    static_pos: jax.Array
+    static_active: jax.Array
+    dyn_center: jax.Array
+    dyn_axis: jax.Array
+    dyn_active: jax.Array
+    dyn_speed: jax.Array
+    dyn_offset: jax.Array
+    dyn_dir: jax.Array
+    ppz_pos: jax.Array
+    ppz_active: jax.Array
+
+
+def place_entities(keys: jax.Array, limits: EnvLimits, params: EnvParams, origins: jax.Array,
+                   dests: jax.Array, uav_active: jax.Array,
+                   slots: tuple[int, int, int]) -> Placed:
+    """Draw ``params.scenario``'s obstacles and PPZs into (static, dynamic, PPZ) ``slots``.
+
+    Along the UAVs' trips or uniformly (module docstring), clear of every endpoint; ``keys`` is
+    (6, 2), one key per draw.
+    """
+    sc, ph = params.scenario, params.physics
+    box = usable_box(limits)
+
+    def place(k, n_slots, count, t_lo, t_hi, lateral, safety, half_path=0.0):
+        return _place_along_trips(
+            k, n_slots, count, origins, dests, uav_active, sc.n_uavs, t_lo, t_hi, lateral,
+            safety + sc.endpoint_clearance_m, half_path, limits.placement_candidates,
+            limits.uniform_candidates, sc.uniform_placement, box,
+        )
+
+    n_static, n_dyn, n_ppz = slots
+    static_pos, _, static_active = place(
+        keys[0], n_static, sc.n_static, sc.static_t_lo, sc.static_t_hi,
+        sc.static_lateral_m, ph.obstacle_safety_m,
+    )
+    # Dynamic obstacles sit on the line (no lateral offset) and sweep across it.
+    dyn_center, dyn_axis, dyn_active = place(
+        keys[1], n_dyn, sc.n_dynamic, sc.dyn_t_lo, sc.dyn_t_hi, 0.0,
+        ph.obstacle_safety_m, ph.dyn_half_path_m,
+    )
+    ppz_pos, _, ppz_active = place(
+        keys[2], n_ppz, sc.n_ppz, sc.ppz_t_lo, sc.ppz_t_hi, sc.ppz_lateral_m, ph.ppz_safety_m,
+    )
+    dyn_speed = jax.random.uniform(
+        keys[3], (n_dyn,), minval=ph.dyn_speed_min_mps, maxval=ph.dyn_speed_max_mps
+    )
+    dyn_offset = jax.random.uniform(
+        keys[4], (n_dyn,), minval=-ph.dyn_half_path_m, maxval=ph.dyn_half_path_m
+    )
+    dyn_dir = jnp.where(jax.random.bernoulli(keys[5], 0.5, (n_dyn,)), 1.0, -1.0)
+    return Placed(static_pos, static_active, dyn_center, dyn_axis, dyn_active, dyn_speed,
+                  dyn_offset, dyn_dir, ppz_pos, ppz_active)
+
+
 def reset_state(key: jax.Array, limits: EnvLimits, params: EnvParams) -> AirspaceState:
     """Draw a fresh airspace. Pure and jittable; ``params`` may be traced (counts included)."""
     sc, ph = params.scenario, params.physics
@@ -150,36 +214,8 @@ def reset_state(key: jax.Array, limits: EnvLimits, params: EnvParams) -> Airspac
     uav_active = jnp.arange(limits.max_uavs) < sc.n_uavs
     origins = sample_origins(keys[0], limits, params)
     dests = sample_destinations(keys[1], origins, limits, params)
-
-    def place(k, n_slots, count, t_lo, t_hi, lateral, safety, half_path=0.0):
-        return _place_along_trips(
-            k, n_slots, count, origins, dests, uav_active, sc.n_uavs, t_lo, t_hi, lateral,
-            safety + sc.endpoint_clearance_m, half_path, limits.placement_candidates,
-            limits.uniform_candidates, sc.uniform_placement,
-            (limits.edge_margin_m, limits.area_m - limits.edge_margin_m),
-        )
-
-    static_pos, _, static_active = place(
-        keys[2], limits.max_static, sc.n_static, sc.static_t_lo, sc.static_t_hi,
-        sc.static_lateral_m, ph.obstacle_safety_m,
-    )
-    # Dynamic obstacles sit on the line (no lateral offset) and sweep across it.
-    dyn_center, dyn_axis, dyn_active = place(
-        keys[3], limits.max_dynamic, sc.n_dynamic, sc.dyn_t_lo, sc.dyn_t_hi, 0.0,
-        ph.obstacle_safety_m, ph.dyn_half_path_m,
-    )
-    ppz_pos, _, ppz_active = place(
-        keys[4], limits.max_ppz, sc.n_ppz, sc.ppz_t_lo, sc.ppz_t_hi, sc.ppz_lateral_m,
-        ph.ppz_safety_m,
-    )
-    n_dyn = limits.max_dynamic
-    dyn_speed = jax.random.uniform(
-        keys[5], (n_dyn,), minval=ph.dyn_speed_min_mps, maxval=ph.dyn_speed_max_mps
-    )
-    dyn_offset = jax.random.uniform(
-        keys[6], (n_dyn,), minval=-ph.dyn_half_path_m, maxval=ph.dyn_half_path_m
-    )
-    dyn_dir = jnp.where(jax.random.bernoulli(keys[7], 0.5, (n_dyn,)), 1.0, -1.0)
+    p = place_entities(keys[2:], limits, params, origins, dests, uav_active,
+                       (limits.max_static, limits.max_dynamic, limits.max_ppz))
     f32 = jnp.float32
     return AirspaceState(
         time=jnp.zeros((), jnp.int32),
@@ -188,15 +224,17 @@ def reset_state(key: jax.Array, limits: EnvLimits, params: EnvParams) -> Airspac
         origin=origins.astype(f32),
         dest=dests.astype(f32),
         status=jnp.where(uav_active, FLYING, ABSENT).astype(jnp.int32),
-        static_pos=static_pos.astype(f32),
-        static_active=static_active,
-        dyn_center=dyn_center.astype(f32),
-        dyn_axis=dyn_axis.astype(f32),
-        dyn_half_path=jnp.full((n_dyn,), ph.dyn_half_path_m, f32),
-        dyn_speed=dyn_speed.astype(f32),
-        dyn_offset=dyn_offset.astype(f32),
-        dyn_dir=dyn_dir.astype(f32),
-        dyn_active=dyn_active,
-        ppz_pos=ppz_pos.astype(f32),
-        ppz_active=ppz_active,
+        static_pos=p.static_pos.astype(f32),
+        static_active=p.static_active,
+        static_radius_m=jnp.full((limits.max_static,), ph.obstacle_safety_m, f32),
+        dyn_center=p.dyn_center.astype(f32),
+        dyn_axis=p.dyn_axis.astype(f32),
+        dyn_half_path=jnp.full((limits.max_dynamic,), ph.dyn_half_path_m, f32),
+        dyn_speed=p.dyn_speed.astype(f32),
+        dyn_offset=p.dyn_offset.astype(f32),
+        dyn_dir=p.dyn_dir.astype(f32),
+        dyn_active=p.dyn_active,
+        ppz_pos=p.ppz_pos.astype(f32),
+        ppz_active=p.ppz_active,
+        ppz_radius_m=jnp.full((limits.max_ppz,), ph.ppz_safety_m, f32),
     )

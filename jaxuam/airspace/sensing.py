@@ -26,7 +26,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from jaxuam.airspace.geometry import unit
+from jaxuam.airspace.geometry import as_model_zone, unit
 from jaxuam.airspace.state import AirspaceState
 from jaxuam.layouts import OBS_LAYOUTS, ObsField, ObsLayout, register_layout
 
@@ -55,8 +55,12 @@ class Sensed:
     nearest_obstacle_m: jax.Array
 
 
-def _nearest(ent_pos: jax.Array, uav_pos: jax.Array, mask: jax.Array) -> tuple[jax.Array, jax.Array]:
+def _nearest(ent_pos: jax.Array, uav_pos: jax.Array, mask: jax.Array,
+             grow_m: jax.Array | None = None) -> tuple[jax.Array, jax.Array]:
     """Nearest masked entity per UAV: ``ent_pos`` (K, 2), ``uav_pos`` (U, 2), ``mask`` (U, K).
+
+    ``grow_m`` (K,): each entity's radius less the model's, metres; it is then sensed as a zone
+    of the model's radius with the same nearest edge (``geometry.as_model_zone``; a map's).
 
     Returns (vector from the UAV to it (U, 2), distance (U,), inf where the mask is empty). Ties
     may go to either entity. One variadic min-reduction carries the vector along with the
@@ -68,6 +72,8 @@ def _nearest(ent_pos: jax.Array, uav_pos: jax.Array, mask: jax.Array) -> tuple[j
     # (K, U) layout: reducing over the major axis vectorises over the UAVs on XLA's CPU backend.
     rx = ent_pos[:, None, 0] - uav_pos[None, :, 0]
     ry = ent_pos[:, None, 1] - uav_pos[None, :, 1]
+    if grow_m is not None:
+        rx, ry = as_model_zone(rx, ry, grow_m[:, None])
     d2 = jnp.where(mask.T, rx * rx + ry * ry, jnp.inf)
 
     def keep_nearer(a, b):
@@ -93,6 +99,21 @@ def obstacle_positions(state: AirspaceState) -> tuple[jax.Array, jax.Array]:
     return pos, mask
 
 
+def zone_growth(state: AirspaceState, params,
+                limits) -> tuple[jax.Array | None, jax.Array | None]:
+    """How much larger than the model's each zone is, metres: (obstacles (S + D + U,), PPZs (P,)).
+
+    ``None`` for an airspace drawn at random (every zone of the model's radius); on a map
+    (``limits.scene``) the static obstacles' and PPZs' radii less the model's, 0 for the rest.
+    """
+    if limits.scene is None:
+        return None, None
+    ph = params.physics
+    rest = jnp.zeros((state.dyn_pos.shape[0] + state.pos.shape[0],), jnp.float32)
+    return (jnp.concatenate([state.static_radius_m - ph.obstacle_safety_m, rest]),
+            state.ppz_radius_m - ph.ppz_safety_m)
+
+
 def sense(state: AirspaceState, params, limits) -> Sensed:
     """Sense every UAV's surroundings and encode its observation in ``limits.obs_layout``.
 
@@ -105,9 +126,10 @@ def sense(state: AirspaceState, params, limits) -> Sensed:
     is_self = jnp.concatenate(
         [jnp.zeros((n_uav, n_other), bool), jnp.eye(n_uav, dtype=bool)], axis=1
     )
-    obs_vec, obs_dist = _nearest(ent_pos, state.pos, ent_mask[None, :] & ~is_self)
+    grow_obs, grow_ppz = zone_growth(state, params, limits)
+    obs_vec, obs_dist = _nearest(ent_pos, state.pos, ent_mask[None, :] & ~is_self, grow_obs)
     ppz_mask = jnp.broadcast_to(state.ppz_active, (n_uav, state.ppz_pos.shape[0]))
-    ppz_vec, ppz_dist = _nearest(state.ppz_pos, state.pos, ppz_mask)
+    ppz_vec, ppz_dist = _nearest(state.ppz_pos, state.pos, ppz_mask, grow_ppz)
     c_obs = _closeness(obs_dist, ph.obstacle_safety_m, se.obstacle_range_m)
     c_ppz = _closeness(ppz_dist, ph.ppz_safety_m, se.ppz_range_m)
     e_obs, e_ppz = unit(obs_vec), unit(ppz_vec)

@@ -16,8 +16,18 @@ from dataclasses import dataclass
 from typing import Any
 
 from jaxuam import registry
+from jaxuam.airspace.mapped import map_max_steps
 from jaxuam.airspace.validation import validate
-from jaxuam.config import REWARD_KINDS, EnvLimits, EnvParams, RewardParams, Scenario, Sensing, as_float32
+from jaxuam.config import (
+    REWARD_KINDS,
+    EnvLimits,
+    EnvParams,
+    Physics,
+    RewardParams,
+    Scenario,
+    Sensing,
+    as_float32,
+)
 
 Fields = tuple[tuple[str, Any], ...]
 """Field overrides as ``(name, value)`` pairs (hashable, unlike a dict)."""
@@ -94,7 +104,8 @@ class Stage:
         """Its mixture; a single stage is a mixture of one group of one cell."""
         if self.mixture is not None:
             return self.mixture
-        return Mixture((CellGroup(self.name, (Cell(self.name),)),), (self.name,))
+        area_m = dict(self.limits).get("area_m", EnvLimits.area_m)
+        return Mixture((CellGroup(self.name, (Cell(self.name),), area_m=area_m),), (self.name,))
 
 
 STAGE_REGISTRY: dict[str, Stage] = {}
@@ -154,11 +165,15 @@ def make_stage(
     _reject_unknown("limits", limit_fields, EnvLimits)
     _reject_unknown("scenario", scenario_fields, Scenario)
     limits = EnvLimits(**limit_fields)
+    physics = Physics()
+    if limits.scene is not None:  # a map's episodes last as its trips need
+        physics = physics.replace(max_steps=map_max_steps(limits.scene, physics))
     params = EnvParams(
+        physics=physics,
         scenario=Scenario(**scenario_fields),
         # Positions are observed relative to the airspace's size, so that a policy trained in
         # 10 km x 10 km sees values in its training range in a larger airspace too.
-        sensing=Sensing(position_scale_m=limits.area_m),
+        sensing=Sensing(position_scale_m=max(limits.extent_m)),
         reward=RewardParams(kind=REWARD_KINDS[reward]),
     )
     validate(limits, params)

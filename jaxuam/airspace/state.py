@@ -6,8 +6,9 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-# Per-UAV status (docs/design.md, "Per-UAV status"). A UAV starts FLYING; its first event moves it to
-# one end state for good. Slots beyond the airspace's UAV count are ABSENT.
+# Per-UAV status (docs/design.md, "Per-UAV status"). A UAV starts FLYING (on a map, WAITING at its
+# vertiport until it may depart: ``airspace.departures``); its first event moves it to one end state
+# for good. Slots beyond the airspace's UAV count are ABSENT.
 FLYING = 0
 ARRIVED = 1
 COLLIDED = 2
@@ -15,7 +16,9 @@ ENTERED_PPZ = 3
 EXITED = 4
 TIMED_OUT = 5
 ABSENT = 6
-STATUS_NAMES = ("flying", "arrived", "collided", "entered_ppz", "exited", "timed_out", "absent")
+WAITING = 7
+STATUS_NAMES = ("flying", "arrived", "collided", "entered_ppz", "exited", "timed_out", "absent",
+                "waiting")
 END_STATES = (ARRIVED, COLLIDED, ENTERED_PPZ, EXITED, TIMED_OUT)
 
 
@@ -23,14 +26,17 @@ END_STATES = (ARRIVED, COLLIDED, ENTERED_PPZ, EXITED, TIMED_OUT)
 class AirspaceState:
     """One airspace. Shapes use the static maxima: U UAVs, S static, D dynamic obstacles, P PPZs.
 
-    Positions are metres in the airspace frame ([0, area_m]^2), velocities m/s.
+    Positions are metres in the airspace frame ([0, width] x [0, height], ``EnvLimits.extent_m``),
+    velocities m/s.
 
     Attributes:
         time: steps taken since reset (int32 scalar).
         pos, vel: (U, 2) UAV positions (m) and velocities (m/s).
         origin, dest: (U, 2) UAV origins and destinations (m).
         status: (U,) int32 status code (``FLYING`` ... ``ABSENT``).
-        static_pos: (S, 2) static-obstacle positions (m); ``static_active`` (S,) bool.
+        static_pos: (S, 2) static-obstacle positions (m); ``static_active`` (S,) bool;
+            ``static_radius_m`` (S,) their safety radii (m; ``Physics.obstacle_safety_m`` unless
+            a map says otherwise).
         dyn_center: (D, 2) midpoint of each dynamic obstacle's path (m).
         dyn_axis: (D, 2) unit vector of the path (perpendicular to the owner UAV's trip).
         dyn_half_path: (D,) half-length of the path (m).
@@ -38,7 +44,8 @@ class AirspaceState:
         dyn_offset: (D,) signed position along the axis from the centre (m).
         dyn_dir: (D,) +1 or -1, the current direction of travel along the axis.
         dyn_active: (D,) bool.
-        ppz_pos: (P, 2) PPZ centres (m); ``ppz_active`` (P,) bool.
+        ppz_pos: (P, 2) PPZ centres (m); ``ppz_active`` (P,) bool; ``ppz_radius_m`` (P,) their
+            safety radii (m; ``Physics.ppz_safety_m`` unless a map says otherwise).
     """
 
     time: jax.Array
@@ -49,6 +56,7 @@ class AirspaceState:
     status: jax.Array
     static_pos: jax.Array
     static_active: jax.Array
+    static_radius_m: jax.Array
     dyn_center: jax.Array
     dyn_axis: jax.Array
     dyn_half_path: jax.Array
@@ -58,6 +66,7 @@ class AirspaceState:
     dyn_active: jax.Array
     ppz_pos: jax.Array
     ppz_active: jax.Array
+    ppz_radius_m: jax.Array
 
     @property
     def dyn_pos(self) -> jax.Array:
@@ -80,6 +89,11 @@ class AirspaceState:
         return self.status != ABSENT
 
     @property
+    def in_play(self) -> jax.Array:
+        """(U,) bool: UAVs flying or waiting to depart (the episode is not over for them)."""
+        return (self.status == FLYING) | (self.status == WAITING)
+
+    @property
     def done(self) -> jax.Array:
-        """Scalar bool: no UAV of this airspace is flying any more."""
-        return ~jnp.any(self.flying, axis=-1)
+        """Scalar bool: no UAV of this airspace is flying or waiting any more."""
+        return ~jnp.any(self.in_play, axis=-1)

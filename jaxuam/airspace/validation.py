@@ -16,7 +16,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxuam.airspace.scenario import reset_state
+from jaxuam.airspace.mapped import draw_airspace
 from jaxuam.config import REWARD_KINDS, EnvLimits, EnvParams, as_float32
 
 MAX_UNPLACED_SHARE = 0.01
@@ -169,7 +169,7 @@ def validate(limits: EnvLimits, params: EnvParams) -> None:
     for name in ("static", "dyn", "ppz"):
         _check_fraction_range(name, getattr(sc, f"{name}_t_lo"), getattr(sc, f"{name}_t_hi"))
     n_max = int(np.max(np.asarray(sc.n_uavs)))
-    if n_max > 1 and n_max > limits.origin_slots:
+    if limits.scene is None and n_max > 1 and n_max > limits.origin_slots:
         raise ValueError(
             f"n_uavs={n_max} cannot be placed: origins {limits.origin_spacing_m:g} m apart fit "
             f"{limits.origin_slots} UAVs in a {limits.area_m / 1000:g} x {limits.area_m / 1000:g} km "
@@ -180,7 +180,7 @@ def validate(limits: EnvLimits, params: EnvParams) -> None:
     # The farthest corner of the usable square is at least usable * sqrt(2) / 2 from any point in
     # it: that is the longest trip the destination draw can always honour.
     longest_sure_trip = limits.usable_m * math.sqrt(2.0) / 2.0
-    if np.any(np.asarray(sc.min_trip_m) > longest_sure_trip):
+    if limits.scene is None and np.any(np.asarray(sc.min_trip_m) > longest_sure_trip):
         raise ValueError(
             f"min_trip_m must be in (0, {longest_sure_trip:.0f}] for a {limits.area_m:g} m airspace, "
             f"got {sc.min_trip_m}"
@@ -195,10 +195,16 @@ def _check_placeable(limits: EnvLimits, params: EnvParams) -> None:
     ``PLACEMENT_RESETS`` resets (``measured_unplaced``) and decides.
     """
     n = int(np.max(np.asarray(params.scenario.n_uavs)))
-    expected = expected_unplaced(limits, params)
-    # The model errs low: over the limit it is believed, under it but above MEASURE_ABOVE measured.
-    doubtful = [k for k in ENTITY_KINDS
-                if MEASURE_ABOVE < expected.get(k, 0.0) <= MAX_UNPLACED_SHARE]
+    if limits.scene is not None:  # a map's UAVs share its vertiports: the model does not apply
+        sc = params.scenario
+        asked = [np.max(np.asarray(c)) for c in (sc.n_static, sc.n_dynamic, sc.n_ppz)]
+        expected, doubtful = {}, [k for k, a in zip(ENTITY_KINDS, asked, strict=True) if a > 0]
+    else:
+        expected = expected_unplaced(limits, params)
+        # The model errs low: over the limit it is believed, under it but above MEASURE_ABOVE
+        # measured.
+        doubtful = [k for k in ENTITY_KINDS
+                    if MEASURE_ABOVE < expected.get(k, 0.0) <= MAX_UNPLACED_SHARE]
     measured = measured_unplaced(limits, params) if doubtful else {}
     for kind, share in {**expected, **measured}.items():
         if share > MAX_UNPLACED_SHARE:
@@ -240,10 +246,14 @@ def _measure(limits: EnvLimits, params: EnvParams, resets: int) -> dict[str, flo
     rows = jax.tree_util.tree_map(lambda x: np.broadcast_to(x, shape).reshape(-1), params)
     keys = jax.random.split(jax.random.PRNGKey(PLACEMENT_SEED), resets)
 
-    def placed(row: EnvParams) -> jax.Array:
-        state = jax.vmap(lambda k: reset_state(k, limits, row))(keys)
-        return jnp.stack([jnp.sum(state.static_active), jnp.sum(state.dyn_active),
-                          jnp.sum(state.ppz_active)]).astype(jnp.float32)
+    scene = limits.scene
+    fixed = (0, 0, 0) if scene is None else (len(scene.static), len(scene.dyn_a), len(scene.ppz))
+
+    def placed(row: EnvParams) -> jax.Array:  # the drawn ones only (a map's are always there)
+        state = jax.vmap(lambda k: draw_airspace(k, limits, row))(keys)
+        return jnp.stack([jnp.sum(state.static_active) - fixed[0] * resets,
+                          jnp.sum(state.dyn_active) - fixed[1] * resets,
+                          jnp.sum(state.ppz_active) - fixed[2] * resets]).astype(jnp.float32)
 
     got = np.asarray(jax.jit(jax.vmap(placed))(rows))  # (rows, 3)
     sc = rows.scenario

@@ -77,7 +77,8 @@ def intruders(state: AirspaceState, params: EnvParams) -> Intruders:
     index = jnp.arange(pos.shape[0])
     is_ppz = index >= n_uav + n_s + n_d
     fixed = is_ppz | ((index >= n_uav) & (index < n_uav + n_s))
-    radius = jnp.where(is_ppz, ph.ppz_safety_m, ph.obstacle_safety_m)
+    radius = jnp.concatenate([jnp.full((n_uav,), ph.obstacle_safety_m), state.static_radius_m,
+                              jnp.full((n_d,), ph.obstacle_safety_m), state.ppz_radius_m])
     not_self = ~jnp.eye(n_uav, pos.shape[0], dtype=bool)
     return Intruders(
         rx=pos[None, :, 0] - state.pos[:, 0:1],

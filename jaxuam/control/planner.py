@@ -21,6 +21,7 @@ from dataclasses import dataclass
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from jaxuam.airspace.geometry import norm
 from jaxuam.airspace.state import AirspaceState
@@ -88,8 +89,8 @@ def _zones(state: AirspaceState, params: EnvParams) -> tuple[jax.Array, jax.Arra
     sweep_r = jnp.sqrt((ph.obstacle_safety_m + ROUTE_MARGIN_OBSTACLE_M) ** 2 + (spacing / 2) ** 2)
     centres = jnp.concatenate([state.ppz_pos, state.static_pos, sweep.reshape(-1, 2)])
     radii = jnp.concatenate([
-        jnp.full(state.ppz_pos.shape[:1], ph.ppz_safety_m + ROUTE_MARGIN_PPZ_M),
-        jnp.full(state.static_pos.shape[:1], ph.obstacle_safety_m + ROUTE_MARGIN_OBSTACLE_M),
+        state.ppz_radius_m + ROUTE_MARGIN_PPZ_M,
+        state.static_radius_m + ROUTE_MARGIN_OBSTACLE_M,
         jnp.repeat(sweep_r, SWEEP_CIRCLES)])
     active = jnp.concatenate([state.ppz_active, state.static_active,
                               jnp.repeat(state.dyn_active, SWEEP_CIRCLES)])
@@ -163,11 +164,11 @@ class Planner:
     obs_layout: str | None = None
     limits: EnvLimits | None = None
 
-    def _bounds(self) -> tuple[float, float]:
+    def _bounds(self) -> tuple[float, np.ndarray]:
         if self.limits is None:
             raise ValueError("the planner needs the airspace's limits "
                              "(jaxuam.evaluation.rollout binds them)")
-        return BORDER_M, self.limits.area_m - BORDER_M
+        return BORDER_M, np.asarray(self.limits.extent_m, np.float32) - BORDER_M
 
     def init(self, state: AirspaceState, params: EnvParams) -> Memory:
         """Plan every UAV's route: ``(waypoints (U, W, 2), next waypoint (U,))``."""

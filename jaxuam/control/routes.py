@@ -74,8 +74,8 @@ def clear(a: jax.Array, b: jax.Array, centres: jax.Array, radii: jax.Array,
 
 
 def _valid_nodes(nodes: jax.Array, owner: np.ndarray, centres: jax.Array, radii: jax.Array,
-                 active: jax.Array, lo_m: float, hi_m: float) -> jax.Array:
-    """(V,) nodes of active circles, inside ``[lo_m, hi_m]^2`` and outside every circle."""
+                 active: jax.Array, lo_m: float, hi_m) -> jax.Array:
+    """(V,) nodes of active circles, inside ``[lo_m, hi_m]`` per axis and outside every circle."""
     owner_on = active[owner]
     inside = jnp.all((nodes >= lo_m) & (nodes <= hi_m), axis=-1)
     gap = norm(nodes[:, None, :] - centres[None, :, :])  # (V, C)
@@ -132,7 +132,7 @@ class Graph(NamedTuple):
 
 
 def graph(centres: jax.Array, radii: jax.Array, active: jax.Array, ring_sizes: tuple[int, ...],
-          lo_m: float, hi_m: float) -> Graph:
+          lo_m: float, hi_m) -> Graph:
     """The visibility graph around the active circles.
 
     ``ring_sizes`` (static) gives each circle's vertex count; nodes must lie in

@@ -209,7 +209,7 @@ def batched_map(fn: Callable, xs: Any, batch: int) -> Any:
 
 def _live(c: _Carry) -> jax.Array:
     """(B,) airspaces with a UAV still flying."""
-    return jnp.any(c.state.flying, axis=-1)
+    return ~c.state.done
 
 
 def _gather(c: _Carry, idx: jax.Array) -> _Carry:

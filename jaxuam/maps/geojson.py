@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from jaxuam.config import Physics
+from jaxuam.config import FixedScene, Physics
 from jaxuam.maps.projection import Projection, local_projection
 
 KINDS = ("vertiport", "ppz", "obstacle", "dynamic", "boundary")
@@ -86,6 +86,21 @@ class AirspaceMap:
     dyn_b: np.ndarray
     dyn_speed_mps: np.ndarray
     projection_error_m: float
+    name: str = "map"
+
+    def scene(self) -> FixedScene:
+        """The map's fixed entities as the simulator holds them (``EnvLimits.scene``)."""
+        def pts(a: np.ndarray) -> tuple[tuple[float, float], ...]:
+            return tuple((float(x), float(y)) for x, y in a)
+
+        def vals(a: np.ndarray) -> tuple[float, ...]:
+            return tuple(float(v) for v in a)
+
+        return FixedScene(
+            name=self.name, vertiports=pts(self.vertiports), weights=vals(self.weights),
+            ppz=pts(self.ppz), ppz_radius_m=vals(self.ppz_radius_m), static=pts(self.static),
+            static_radius_m=vals(self.static_radius_m), dyn_a=pts(self.dyn_a),
+            dyn_b=pts(self.dyn_b), dyn_speed_mps=vals(self.dyn_speed_mps))
 
 
 def _number(value, name: str, where: str, problems: list[str], positive: bool = True):
@@ -221,7 +236,8 @@ def read_map(path: str | Path) -> AirspaceMap:
     problems += _check_counts(found)
     if problems:
         raise MapError(str(path), problems)
-    m = _to_metres(found, proj)
+    name = data.get("name") if isinstance(data.get("name"), str) else path.stem
+    m = _to_metres(found, proj, name)
     problems += check_map(m, found, bounds)
     if problems:
         raise MapError(str(path), problems)
@@ -241,7 +257,7 @@ def _check_counts(found: dict) -> list[str]:
     return out
 
 
-def _to_metres(found: dict, proj: Projection) -> AirspaceMap:
+def _to_metres(found: dict, proj: Projection, name: str) -> AirspaceMap:
     """The collected features in the metric frame (unchecked)."""
     def pts(items):
         return np.array([proj.to_metres(*p) for p, *_ in items], np.float64).reshape(-1, 2)
@@ -261,7 +277,7 @@ def _to_metres(found: dict, proj: Projection) -> AirspaceMap:
         dyn_a=np.array([proj.to_metres(*e[0]) for e, *_ in dyn], np.float64).reshape(-1, 2),
         dyn_b=np.array([proj.to_metres(*e[1]) for e, *_ in dyn], np.float64).reshape(-1, 2),
         dyn_speed_mps=np.array([s for _, s, _ in dyn], np.float64),
-        projection_error_m=proj.error_m,
+        projection_error_m=proj.error_m, name=name,
     )
 
 

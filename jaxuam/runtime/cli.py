@@ -18,6 +18,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from jaxuam import config
+from jaxuam.maps.geojson import MapError, read_map
 from jaxuam.runtime.distributed import JoinError
 from jaxuam.runtime.folder import FolderError
 from jaxuam.runtime.runio import RunError
@@ -49,7 +50,20 @@ def check_seed(seed: int, lanes: int = 1) -> None:
 LONG_RUN_HELP = f"run even if estimated to take over {format_duration(LONG_RUN_S)}"
 """Help of both commands' ``--accept-long-run``."""
 
-USER_ERRORS = (InputError, FolderError, RunError, TooLargeError, JoinError)
+def read_map_arg(path: str | None, conflicting: object = None, flag: str = ""):
+    """The map ``--map`` names (a ``jaxuam.maps.AirspaceMap``), or ``None`` without one.
+
+    ``MapError`` (one line per problem) for a file that cannot be used; ``InputError`` when
+    ``flag`` (which the map replaces) is given too (``conflicting`` not ``None``).
+    """
+    if path is None:
+        return None
+    if conflicting is not None:
+        raise InputError(f"{flag} and --map: the map gives the airspace; give one of them")
+    return read_map(path)
+
+
+USER_ERRORS = (InputError, FolderError, RunError, TooLargeError, JoinError, MapError)
 """The errors that are the user's input, not a bug: one line and exit status 2."""
 
 

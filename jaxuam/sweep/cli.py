@@ -34,19 +34,26 @@ def parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--n", default=sweep_spec.DEFAULT_NS,
                    help="UAV counts: a..b, a..b:step or comma lists (1,2,5..10)")
-    p.add_argument("--static", default=sweep_spec.DEFAULT_STATIC,
-                   help="static obstacles per airspace, one per density")
-    p.add_argument("--dynamic", default=sweep_spec.DEFAULT_DYNAMIC,
-                   help="dynamic obstacles per airspace, one per density")
-    p.add_argument("--ppz", default=sweep_spec.DEFAULT_PPZ,
-                   help="PPZs per airspace, one per density (scenario 2 has none)")
+    p.add_argument("--static", default=None,
+                   help="static obstacles per airspace, one per density (default "
+                   f"{sweep_spec.DEFAULT_STATIC}; on a map, drawn on top of its own: 0)")
+    p.add_argument("--dynamic", default=None,
+                   help="dynamic obstacles per airspace, one per density (default "
+                   f"{sweep_spec.DEFAULT_DYNAMIC}; on a map 0)")
+    p.add_argument("--ppz", default=None,
+                   help="PPZs per airspace, one per density (default "
+                   f"{sweep_spec.DEFAULT_PPZ}: scenario 2 has none)")
+    p.add_argument("--map", default=None, metavar="GEOJSON",
+                   help="fly a map's airspace (its vertiports, PPZs and obstacles; "
+                   "jaxuam.maps): UAVs between its vertiports, random densities on top")
     p.add_argument("--episodes", type=int, default=d.episodes, help="airspaces (episodes) per cell")
     names = controller_names()
     p.add_argument("--controllers", default=",".join(names), help="comma list of: " + "; ".join(
         f"{n} ({REGISTRY[n].description})" for n in names) + "; a policy controller may name "
         "its run folder, e.g. ddpg,ddpg=runs/new/traffic, to compare policies on the same episodes")
-    p.add_argument("--area", default=f"{d.area_m / 1000:g}x{d.area_m / 1000:g}",
-                   help="airspace size in km (square)")
+    p.add_argument("--area", default=None,
+                   help=f"airspace size in km, square (default {d.area_m / 1000:g}x"
+                   f"{d.area_m / 1000:g}; a map gives its own)")
     p.add_argument("--placement", default=d.placement, choices=sweep_spec.PLACEMENTS,
                    help="obstacles and PPZs anywhere in the airspace, or along the UAVs' trips "
                    "(as in training)")
@@ -69,15 +76,21 @@ def parser() -> argparse.ArgumentParser:
 def spec_from_args(args: argparse.Namespace) -> SweepSpec:
     """The ``SweepSpec`` the arguments describe; ``InputError`` for anything malformed."""
     cli.check_seed(args.seed)
+    on_map = cli.read_map_arg(args.map, args.area, "--area")
+    defaults = {"static": sweep_spec.DEFAULT_STATIC, "dynamic": sweep_spec.DEFAULT_DYNAMIC,
+                "ppz": sweep_spec.DEFAULT_PPZ}
     try:
         ns = sweep_spec.parse_int_list(args.n, "--n", lo=1)
-        lists = [sweep_spec.parse_int_list(getattr(args, name), f"--{name}", lo=0, keep_order=True)
-                 for name in ("static", "dynamic", "ppz")]
+        lists = [sweep_spec.parse_int_list(
+            getattr(args, name) or ("0" if on_map else defaults[name]), f"--{name}", lo=0,
+            keep_order=True) for name in ("static", "dynamic", "ppz")]
         dens = sweep_spec.zip_densities(*lists)
         controllers = tuple(c.strip() for c in args.controllers.split(",") if c.strip())
+        where = ({"area_m": on_map.width_m, "height_m": on_map.height_m,
+                  "scene": on_map.scene(), "map_path": args.map} if on_map else
+                 {"area_m": sweep_spec.parse_area_km(args.area or sweep_spec.DEFAULT_AREA)})
         spec = SweepSpec(ns=ns, densities=dens, controllers=controllers, episodes=args.episodes,
-                         area_m=sweep_spec.parse_area_km(args.area), seed=args.seed,
-                         placement=args.placement)
+                         seed=args.seed, placement=args.placement, **where)
         sweep_spec.check_spec(spec)
     except ValueError as err:
         raise cli.InputError(str(err)) from err
@@ -186,7 +199,8 @@ def summary(spec: SweepSpec, rows: list[dict], caps: dict, outcome: dict, timing
     return {
         "spec": {"ns": spec.ns, "densities": [d.__dict__ for d in spec.densities],
                  "controllers": spec.controllers, "episodes": spec.episodes,
-                 "area_m": spec.area_m, "seed": spec.seed, "placement": spec.placement},
+                 "area_m": spec.area_m, "height_m": spec.height_m, "map": spec.map_path,
+                 "seed": spec.seed, "placement": spec.placement},
         "policies": {label: describe_policy(p) for label, p in policies.items()},
         "los_separation_m": LOS_SEPARATION_M,
         "devices": [str(d) for d in devices],
@@ -289,6 +303,8 @@ def write_figures(spec: SweepSpec, rows: list[dict], out: Path, policies: dict, 
         plots.plot_rate_vs_n(rows, "collision", "UAV collision rate (Fig. 11)",
                              out / "fig11_collision.png"),
     ]
+    if spec.scene is not None:
+        return paths + [map_figure(spec, out, policies)]
     name = (list(policies) or list(spec.controllers))[0]
     controller, weights = make_controller(split_controller(name)[0], policies.get(name))
     key = jax.random.PRNGKey(spec.seed)
@@ -308,15 +324,26 @@ def write_figures(spec: SweepSpec, rows: list[dict], out: Path, policies: dict, 
     return paths
 
 
+def map_figure(spec: SweepSpec, out: Path, policies: dict) -> Path:
+    """The map with the tracks of one episode (the middle N, first density) per controller."""
+    from jaxuam import plots
+    from jaxuam.replay import record_all
+
+    n, dens = spec.ns[len(spec.ns) // 2], spec.densities[0]
+    trajs = record_all(spec, dens, n, 0, None, policies)
+    return plots.plot_map_tracks(trajs, out / plots.MAP_FIGURE,
+                                 f"{spec.scene.name}: N = {n}, {dens.label}, episode 0")
+
+
 def main(argv: list[str] | None = None) -> int:
     """Parse, run, and turn bad input into one line and exit status 2."""
     from jaxuam.runtime.hostdevices import set_cpu_devices
 
     set_cpu_devices()
     args = parser().parse_args(argv)
-    from jaxuam.plots import METRIC_FIGURES, SWEEP_FIGURES
+    from jaxuam.plots import MAP_FIGURE, METRIC_FIGURES, SWEEP_FIGURES
 
-    folder = OutputFolder(Path(args.out), TABLES + METRIC_FIGURES + SWEEP_FIGURES)
+    folder = OutputFolder(Path(args.out), TABLES + METRIC_FIGURES + SWEEP_FIGURES + (MAP_FIGURE,))
 
     def go() -> int:
         spec = spec_from_args(args)  # every input check before joining other processes

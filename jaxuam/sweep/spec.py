@@ -1,6 +1,8 @@
 """What a capacity sweep runs: its cells, their command-line syntax, and the checks before compiling.
 
 A cell is (controller, obstacle density, N UAVs per airspace); each runs ``episodes`` airspaces.
+On a map (``SweepSpec.scene``) every airspace holds the map's zones and obstacles, its UAVs fly
+between its vertiports, and a density is what is drawn at random on top of the map.
 """
 
 from __future__ import annotations
@@ -12,7 +14,7 @@ from dataclasses import dataclass
 
 from jaxuam.airspace.stages import make_stage
 from jaxuam.airspace.validation import validate
-from jaxuam.config import EnvLimits, EnvParams, check_seed
+from jaxuam.config import EnvLimits, EnvParams, FixedScene, check_seed, limits_fields
 from jaxuam.control import REGISTRY, controller_names
 from jaxuam.runtime import sizing
 
@@ -20,6 +22,7 @@ DEFAULT_NS = "1..20"
 DEFAULT_STATIC = "0,15,30"
 DEFAULT_DYNAMIC = "0,2,4"
 DEFAULT_PPZ = "0"
+DEFAULT_AREA = "10x10"
 """The default sweep: N = 1..20 and three densities of scenario 2 (no PPZs): none, 15 static and
 2 dynamic obstacles, 30 and 4 (placed uniformly, 15 static obstacles block about 10% of
 straight trips)."""
@@ -148,6 +151,9 @@ class SweepSpec:
         placement: ``"uniform"`` (obstacles and PPZs anywhere in the airspace: a density that
             does not depend on N) or ``"trip"`` (along the UAVs' trips, as in training: with
             few UAVs all obstacles crowd onto their few trips).
+        scene: a map's fixed entities (``jaxuam.maps``), or ``None``; ``area_m`` and
+            ``height_m`` are then the map's extent east and north, metres.
+        map_path: the map file, as given (for the record).
     """
 
     ns: tuple[int, ...]
@@ -157,16 +163,33 @@ class SweepSpec:
     area_m: float = 10_000.0
     seed: int = 0
     placement: str = "uniform"
+    scene: FixedScene | None = None
+    height_m: float | None = None
+    map_path: str | None = None
+
+    @property
+    def fixed_counts(self) -> tuple[int, int, int]:
+        """The map's (static obstacles, dynamic obstacles, PPZs); zeros without a map."""
+        sc = self.scene
+        return (0, 0, 0) if sc is None else (len(sc.static), len(sc.dyn_a), len(sc.ppz))
+
+    @property
+    def area_m2(self) -> float:
+        """The airspace's area, square metres."""
+        return self.area_m * (self.area_m if self.height_m is None else self.height_m)
 
     @property
     def limits(self) -> EnvLimits:
-        """The static shape maxima of the sweep."""
+        """The static shape maxima of the sweep (a map's entities included)."""
+        n_static, n_dynamic, n_ppz = self.fixed_counts
         return EnvLimits(
             max_uavs=max(self.ns),
-            max_static=max(d.static for d in self.densities),
-            max_dynamic=max(d.dynamic for d in self.densities),
-            max_ppz=max(d.ppz for d in self.densities),
+            max_static=n_static + max(d.static for d in self.densities),
+            max_dynamic=n_dynamic + max(d.dynamic for d in self.densities),
+            max_ppz=n_ppz + max(d.ppz for d in self.densities),
             area_m=self.area_m,
+            height_m=self.height_m,
+            scene=self.scene,
         )
 
     @property
@@ -195,13 +218,19 @@ class SweepSpec:
 
 
 def base_params(spec: SweepSpec) -> EnvParams:
-    """The scenario-2 (``swarm``) params with the sweep's maxima as counts (for validation)."""
+    """The scenario-2 (``swarm``) params with the sweep's maxima as counts (for validation).
+
+    On a map the counts are those drawn on top of it (its own entities are always there), and
+    an episode lasts as the map's trips need (``airspace.mapped.map_max_steps``).
+    """
     lim = spec.limits
     _, params = make_stage(
         "swarm",
-        limits_overrides=dataclasses.asdict(lim),
-        scenario_overrides={"n_uavs": lim.max_uavs, "n_static": lim.max_static,
-                            "n_dynamic": lim.max_dynamic, "n_ppz": lim.max_ppz,
+        limits_overrides=limits_fields(lim),
+        scenario_overrides={"n_uavs": lim.max_uavs,
+                            "n_static": max(d.static for d in spec.densities),
+                            "n_dynamic": max(d.dynamic for d in spec.densities),
+                            "n_ppz": max(d.ppz for d in spec.densities),
                             "uniform_placement": int(spec.placement == "uniform")},
     )
     return params
@@ -235,7 +264,9 @@ def check_spec(spec: SweepSpec) -> None:
     params = base_params(spec)
     validate(spec.limits, params)
     ph, sc = params.physics, params.scenario
-    usable_m2 = spec.limits.usable_m**2
+    w, h = spec.limits.extent_m
+    m = spec.limits.edge_margin_m
+    usable_m2 = (w - 2 * m) * (h - 2 * m)
     for d in spec.densities:
         zones_m2 = math.pi * (
             (d.static + d.dynamic) * (float(ph.obstacle_safety_m) + float(sc.endpoint_clearance_m)) ** 2
@@ -257,11 +288,12 @@ def estimate(spec: SweepSpec, n_devices: int) -> tuple[float, float]:
     shared among the controllers' slices, which fly one after the other on every device.
     """
     classes = []
+    fixed = sum(spec.fixed_counts)
     for u in spec.uav_classes:
         cells = [(d, n) for _, d, n in spec.cells() if spec.uav_class(n) == u]
         n_airspaces = len(cells) * spec.episodes
         at_once = n_airspaces / max(len(spec.controllers), 1) / n_devices
-        work = sum(spec.episodes * sizing.step_checks(u, u + d.static + d.dynamic + d.ppz)
+        work = sum(spec.episodes * sizing.step_checks(u, u + fixed + d.static + d.dynamic + d.ppz)
                    for d, n in cells)
         classes.append((spec.class_limits(u), n_airspaces, at_once, work))
     return sizing.sweep(classes, n_devices)

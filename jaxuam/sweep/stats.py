@@ -30,7 +30,7 @@ def cell_stats(spec: SweepSpec, batch: Batch, out: dict[str, np.ndarray]) -> lis
         rows.append({
             "controller": ctrl, "density": dens.label, "n_static": dens.static,
             "n_dynamic": dens.dynamic, "n_ppz": dens.ppz, "n_uavs": n,
-            **traffic_density(n, spec.area_m),
+            **traffic_density(n, spec.area_m2),
             **counted,
             # Mean entities actually placed per airspace (placement leaves out an entity that has
             # no candidate spot clear of every origin and destination).
@@ -42,14 +42,14 @@ def cell_stats(spec: SweepSpec, batch: Batch, out: dict[str, np.ndarray]) -> lis
     return rows
 
 
-def traffic_density(n_uavs: int, area_m: float) -> dict[str, float]:
-    """Two densities of N UAVs in a square airspace of side ``area_m`` (metres).
+def traffic_density(n_uavs: int, area_m2: float) -> dict[str, float]:
+    """Two densities of N UAVs in an airspace of ``area_m2`` square metres.
 
     ``uavs_per_100km2``; ``traffic_density``, dimensionless: the expected number of UAVs inside
     one loss-of-separation disc (radius ``LOS_SEPARATION_M``) were the N spread uniformly,
     ``N pi S^2 / A``, so that airspaces of different sizes compare.
     """
-    area_m2 = float(area_m) ** 2
+    area_m2 = float(area_m2)
     return {"uavs_per_100km2": n_uavs * 1e8 / area_m2,
             "traffic_density": n_uavs * np.pi * LOS_SEPARATION_M**2 / area_m2}
 

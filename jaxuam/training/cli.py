@@ -16,6 +16,8 @@ from jaxuam.agents.ddpg import DDPGConfig
 from jaxuam.airspace.stages import STAGE_REGISTRY, stage_names
 from jaxuam.config import PAPER_REWARDS, REWARD_KINDS
 from jaxuam.layouts import OBS_LAYOUTS
+from jaxuam.maps.geojson import MapError
+from jaxuam.maps.stage import register_map_stage
 from jaxuam.runtime import cli, distributed, sizing
 from jaxuam.runtime.folder import INCOMPLETE, OutputFolder
 from jaxuam.training.config import TrainConfig
@@ -24,6 +26,9 @@ from jaxuam.training.presets import PRESET_LAYOUTS, PRESET_REWARDS, PRESETS
 from jaxuam.training.stopping import TARGET_HOLD_EVALS
 
 PROG = cli.prog_name("train.py")
+
+MAP_UAVS = 10
+"""UAVs per airspace of a run on a map (``--uavs``), as the ``swarm`` stage's."""
 
 
 def parser() -> argparse.ArgumentParser:
@@ -34,9 +39,13 @@ def parser() -> argparse.ArgumentParser:
         prog=PROG, formatter_class=cli.HelpFormatter,
         description="Train (or evaluate) a DDPG pilot in the jaxuam airspace simulator.",
     )
-    p.add_argument("--stage", default=d.stage, help="stage to train on: "
+    p.add_argument("--stage", default=None, help=f"stage to train on (default {d.stage}): "
                    + ", ".join(stage_names(trainable=True)) + "; --evaluate also takes "
                    + ", ".join(stage_names(trainable=False, mixture=False)))
+    p.add_argument("--map", default=None, metavar="GEOJSON",
+                   help="train (or --evaluate) on a map's airspace instead of a stage: --uavs "
+                   "UAVs flying between its vertiports among its zones and obstacles")
+    p.add_argument("--uavs", type=int, default=MAP_UAVS, help="UAVs per airspace on --map")
     p.add_argument("--reward", default=None, choices=list(REWARD_KINDS),
                    help="destination term of the reward: dot product (Eq. 7), distance (Eq. 6), "
                         "progress (distance gained per longest step; beyond the paper) or route "
@@ -117,8 +126,31 @@ def _target(text: str) -> float | str | None:
     return value
 
 
+def use_map(args: argparse.Namespace) -> None:
+    """Resolve ``--stage``: its default, or the stage of ``--map`` (registered here).
+
+    ``MapError`` for a bad map file; ``InputError`` for ``--stage`` with ``--map``.
+    """
+    if args.map is None:
+        args.stage = args.stage or TrainConfig.stage
+        return
+    if getattr(args, "map_stage", None) is not None:  # resolved already
+        return
+    if args.stage is not None:
+        raise cli.InputError("--stage and --map: the map is the airspace; give one of them")
+    if args.uavs < 1:
+        raise cli.InputError("--uavs must be >= 1")
+    try:
+        args.stage = args.map_stage = register_map_stage(args.map, args.uavs)
+    except ValueError as err:
+        if isinstance(err, MapError):
+            raise
+        raise cli.InputError(str(err)) from err
+
+
 def check_args(args: argparse.Namespace) -> None:
     """Refuse malformed arguments (``InputError``) before anything is built."""
+    use_map(args)
     if args.stage not in STAGE_REGISTRY:
         raise cli.InputError(f"unknown stage {args.stage!r}; choose one of "
                              f"{', '.join(STAGE_REGISTRY)}")
@@ -204,6 +236,7 @@ def config_from_args(args: argparse.Namespace, stage: str) -> TrainConfig:
             seeds=args.seeds, seed=args.seed, eval_episodes=args.eval_episodes,
             obs_layout=args.obs_layout, eval_every=args.eval_every, target=args.target,
             eval_during=args.eval_during, checkpoint_every_s=args.checkpoint_every_s, ddpg=ddpg,
+            map_path=args.map,
         )
     except ValueError as err:
         raise cli.InputError(str(err)) from err

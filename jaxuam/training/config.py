@@ -42,6 +42,8 @@ class TrainConfig:
         target: stop once the in-loop evaluation of every lane holds this success
             (``jaxuam.training.stopping``); ``None``: train every step. ``for_stage`` gives a run
             on its stage's default budget the stage's ``target_success``.
+        map_path: the map file of a map's stage (``jaxuam.maps.stage.register_map_stage``),
+            so that a resumed run registers it again; ``None`` for a built-in stage.
     """
 
     stage: str = "free"
@@ -60,6 +62,7 @@ class TrainConfig:
     checkpoint_every_s: float = 60.0
     ddpg: DDPGConfig = field(default_factory=lambda: PRESETS["default"])
     target: float | None = get_stage("free").target_success
+    map_path: str | None = None
 
     def __post_init__(self) -> None:
         choices = {"stage": stage_names(trainable=True), "reward": tuple(REWARD_KINDS),
@@ -131,6 +134,10 @@ class TrainConfig:
         written before early stopping had no target.
         """
         d = dict(d)
+        if d.get("map_path"):  # a map's stage: registered again from its file
+            from jaxuam.maps.stage import map_stage_uavs, register_map_stage
+
+            register_map_stage(d["map_path"], map_stage_uavs(str(d["stage"])))
         d.setdefault("obs_layout", "paper")
         d.setdefault("eval_every", 0)
         d.setdefault("target", None)

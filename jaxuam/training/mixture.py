@@ -12,7 +12,6 @@ group of one cell (``mixture_of``).
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 
 import jax
@@ -20,7 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxuam.airspace.stages import Cell, CellGroup, Mixture, get_stage, make_stage
-from jaxuam.config import EnvLimits, EnvParams
+from jaxuam.config import EnvLimits, EnvParams, limits_fields
 
 
 @dataclass(frozen=True)
@@ -45,8 +44,16 @@ def mixture_of(stage: str) -> Mixture:
 
 
 def _union_limits(group: CellGroup, obs_layout: str) -> EnvLimits:
-    """Limits that hold every cell of ``group``: the largest of each entity maximum."""
+    """Limits that hold every cell of ``group``: the largest of each entity maximum.
+
+    And the map its cells fly, if they fly one (all the same one).
+    """
     fields = {"max_uavs": 1, "max_static": 0, "max_dynamic": 0, "max_ppz": 0}
+    stage_limits = [make_stage(c.stage)[0] for c in group.cells]
+    maps = {(limits.height_m, limits.scene) for limits in stage_limits}
+    if len(maps) > 1:
+        raise ValueError(f"the cells of group {group.name!r} fly different maps")
+    (height_m, scene), = maps
     for cell in group.cells:
         limits, params = make_stage(cell.stage)
         given = dict(cell.scenario)
@@ -54,7 +61,8 @@ def _union_limits(group: CellGroup, obs_layout: str) -> EnvLimits:
             count = "n_" + name[len("max_"):]
             wanted = int(given.get(count, getattr(params.scenario, count)))
             fields[name] = max(fields[name], getattr(limits, name), wanted)
-    return EnvLimits(**fields, area_m=group.area_m, obs_layout=obs_layout)
+    return EnvLimits(**fields, area_m=group.area_m, obs_layout=obs_layout, height_m=height_m,
+                     scene=scene)
 
 
 def build(stage: str, obs_layout: str, n_envs: int, reward: str = "dot") -> tuple[BuiltGroup, ...]:
@@ -72,7 +80,7 @@ def build(stage: str, obs_layout: str, n_envs: int, reward: str = "dot") -> tupl
     built = []
     for group, n in zip(groups, counts, strict=True):
         limits = _union_limits(group, obs_layout)
-        rows = [make_stage(c.stage, reward=reward, limits_overrides=dataclasses.asdict(limits),
+        rows = [make_stage(c.stage, reward=reward, limits_overrides=limits_fields(limits),
                            scenario_overrides=dict(c.scenario))[1] for c in group.cells]
         for row in rows[1:]:
             for part in ("physics", "sensing", "reward"):

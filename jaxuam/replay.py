@@ -1,0 +1,243 @@
+"""``python -m jaxuam.replay``: watch one episode flown by each chosen controller, side by side.
+
+The episode is a sweep cell's: the same airspace that ``sweep_capacity.py`` flies for the same
+map (or area), density, N, seed and episode number (``sweep.batch.episode_key``), so a cell of a
+finished sweep can be replayed with ``--sweep RUN`` (its spec is read from ``RUN/sweep.json``).
+Every controller flies the same episode. Written: the animation (``.gif`` with matplotlib's
+Pillow writer, ``.mp4`` with ffmpeg when it is on the PATH) and, next to it, a map with every
+flown track (``<out stem>_tracks.png``). What is drawn: ``jaxuam.render``.
+
+    python -m jaxuam.replay --map examples/city.geojson --n 40 --controllers ddpg,mvp --out a.gif
+    python -m jaxuam.replay --sweep runs/sweep-city --n 40 --density 0s0d0p --episode 3
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+from jaxuam.runtime import cli
+from jaxuam.sweep import spec as sweep_spec
+
+PROG = "python -m jaxuam.replay"
+
+MAX_FRAMES = 240
+"""Frames of an animation by default: every ``ceil(steps / MAX_FRAMES)``-th step is drawn."""
+
+FORMATS = (".gif", ".mp4")
+"""The animation formats ``--out`` may name."""
+
+
+def parser() -> argparse.ArgumentParser:
+    """The command-line interface."""
+    p = argparse.ArgumentParser(prog=PROG, formatter_class=cli.HelpFormatter,
+                                description=__doc__.split("\n")[0])
+    p.add_argument("--map", default=None, metavar="GEOJSON", help="the map to fly (jaxuam.maps)")
+    p.add_argument("--sweep", default=None, metavar="RUN",
+                   help="replay a cell of this finished sweep (its map, area, seed, placement)")
+    p.add_argument("--area", default=None, help="airspace size in km without a map (10x10)")
+    p.add_argument("--n", type=int, default=10, help="UAVs in the airspace")
+    p.add_argument("--density", default="0s0d0p",
+                   help="obstacles drawn at random (on top of a map's): e.g. 15s2d0p")
+    p.add_argument("--placement", default="uniform", choices=sweep_spec.PLACEMENTS)
+    p.add_argument("--episode", type=int, default=0, help="episode number within the cell")
+    p.add_argument("--seed", type=int, default=0, help="PRNG seed of the episodes (as the sweep's)")
+    p.add_argument("--controllers", default="ddpg,mvp",
+                   help="comma list of controllers, each flown on the same episode")
+    p.add_argument("--policy", default=None, metavar="RUN",
+                   help="run folder of the ddpg policy (default: the shipped one)")
+    p.add_argument("--out", default="replay.gif", help="the animation: .gif or .mp4")
+    p.add_argument("--fps", type=int, default=12, help="frames per second")
+    p.add_argument("--every", type=int, default=None,
+                   help=f"steps per frame (default: at most {MAX_FRAMES} frames)")
+    p.add_argument("--width-px", type=int, default=480, help="width of each controller's panel")
+    return p
+
+
+def parse_density(label: str) -> sweep_spec.Density:
+    """``"15s2d0p"`` -> ``Density(15, 2, 0)``; ``InputError`` otherwise."""
+    import re
+
+    m = re.fullmatch(r"(\d+)s(\d+)d(\d+)p", label.strip())
+    if not m:
+        raise cli.InputError(f"--density: cannot read {label!r}; give e.g. 0s0d0p or 15s2d0p")
+    return sweep_spec.Density(*(int(g) for g in m.groups()))
+
+
+def spec_of(args: argparse.Namespace) -> tuple[sweep_spec.SweepSpec, sweep_spec.Density]:
+    """The one-cell-per-controller ``SweepSpec`` of the episode, and its density."""
+    controllers = tuple(c.strip() for c in args.controllers.split(",") if c.strip())
+    density = parse_density(args.density)
+    seed, placement, where = args.seed, args.placement, {}
+    if args.sweep is not None:
+        saved = _sweep_spec(Path(args.sweep))
+        seed, placement = saved["seed"], saved["placement"]
+        if saved.get("map"):
+            args.map = saved["map"]
+        else:
+            where = {"area_m": float(saved["area_m"])}
+    on_map = cli.read_map_arg(args.map, args.area, "--area")
+    if on_map is not None:
+        where = {"area_m": on_map.width_m, "height_m": on_map.height_m, "scene": on_map.scene(),
+                 "map_path": args.map}
+    elif not where:
+        where = {"area_m": sweep_spec.parse_area_km(args.area or sweep_spec.DEFAULT_AREA)}
+    cli.check_seed(seed)
+    if args.episode < 0 or args.n < 1:
+        raise cli.InputError("--episode must be >= 0 and --n >= 1")
+    spec = sweep_spec.SweepSpec(ns=(args.n,), densities=(density,), controllers=controllers,
+                                episodes=args.episode + 1, seed=seed, placement=placement, **where)
+    try:
+        sweep_spec.check_spec(spec)
+    except ValueError as err:
+        raise cli.InputError(str(err)) from err
+    return spec, density
+
+
+def _sweep_spec(run: Path) -> dict:
+    """The ``spec`` of a finished sweep's ``sweep.json``; ``InputError`` if there is none."""
+    try:
+        return json.loads((run / "sweep.json").read_text())["spec"]
+    except (OSError, KeyError, json.JSONDecodeError) as err:
+        raise cli.InputError(f"--sweep {run}: no finished sweep there ({err})") from None
+
+
+def record_all(spec: sweep_spec.SweepSpec, density: sweep_spec.Density, n: int, episode: int,
+               policy: str | None, policies: dict | None = None) -> dict[str, dict]:
+    """Every controller's recorded flight of the episode, by label.
+
+    ``policies``: the loaded policies by label (``sweep.cli.load_policies``; default: loaded
+    here, a bare ``ddpg`` flying ``policy``).
+    """
+    import numpy as np
+
+    from jaxuam.control import make_controller
+    from jaxuam.evaluation.trajectory import record_episode
+    from jaxuam.sweep.batch import episode_key
+    from jaxuam.sweep.cli import load_policies
+    from jaxuam.sweep.spec import base_params, split_controller
+
+    policies = load_policies(spec, policy) if policies is None else policies
+    limits = spec.class_limits(spec.uav_class(n))
+    params = base_params(spec)
+    sc = params.scenario.replace(n_uavs=np.int32(n), n_static=np.int32(density.static),
+                                 n_dynamic=np.int32(density.dynamic), n_ppz=np.int32(density.ppz))
+    params = params.replace(scenario=sc)
+    key = episode_key(spec.seed, n, density, episode)
+    out = {}
+    for label in spec.controllers:
+        controller, weights = make_controller(split_controller(label)[0], policies.get(label))
+        print(f"flying {label} ...", flush=True)
+        out[label] = record_episode(limits, params, controller, key, weights)
+    return out
+
+
+def last_step(traj: dict) -> int:
+    """The first step at which no UAV flies or waits any more (the episode's end)."""
+    import numpy as np
+
+    from jaxuam.airspace.state import FLYING, WAITING
+
+    in_play = np.isin(traj["status"], (FLYING, WAITING)).any(axis=1)
+    return int(np.flatnonzero(in_play)[-1]) + 1 if in_play.any() else 0
+
+
+def _tally(status) -> str:
+    import numpy as np
+
+    from jaxuam.airspace.state import ARRIVED, COLLIDED, ENTERED_PPZ, EXITED
+
+    counts = [int(np.sum(status == s)) for s in (ARRIVED, COLLIDED, ENTERED_PPZ, EXITED)]
+    return "arrived {} collided {} PPZ {} exited {}".format(*counts)
+
+
+def animate(trajs: dict[str, dict], out: Path, fps: int, every: int | None,
+            width_px: int) -> int:
+    """Write the side-by-side animation of ``trajs`` to ``out``; returns the frames drawn."""
+    import matplotlib.pyplot as plt
+    from matplotlib import animation
+
+    from jaxuam.render import draw_moving, draw_scene, frame_of_trajectory
+
+    end = max(last_step(t) for t in trajs.values())
+    every = every or max(1, math.ceil(end / MAX_FRAMES))
+    steps = list(range(0, end + 1, every))
+    if steps[-1] != end:
+        steps.append(end)
+    first = next(iter(trajs.values()))
+    east, north = first["extent_m"]
+    panel_w = width_px / 100
+    fig, axes = plt.subplots(1, len(trajs), figsize=(panel_w * len(trajs), panel_w * north / east
+                                                     + 0.5), dpi=100, squeeze=False)
+    axes = axes[0]
+    for ax, traj in zip(axes, trajs.values(), strict=True):
+        draw_scene(ax, frame_of_trajectory(traj, 0))
+        ax.set_aspect("equal")
+        ax.set_xticks([])
+        ax.set_yticks([])
+    fig.tight_layout()
+    drawn: list = []
+
+    def update(t: int) -> list:
+        for a in drawn:
+            a.remove()
+        drawn.clear()
+        for ax, (label, traj) in zip(axes, trajs.items(), strict=True):
+            drawn.extend(draw_moving(ax, frame_of_trajectory(traj, t)))
+            ax.set_title(f"{label}: {_tally(traj['status'][t])}", fontsize=8)
+        return drawn
+
+    anim = animation.FuncAnimation(fig, update, frames=steps, blit=False)
+    if out.suffix == ".mp4":
+        writer = animation.FFMpegWriter(fps=fps)
+    else:
+        writer = animation.PillowWriter(fps=fps)
+    tmp = out.with_name(out.stem + ".partial" + out.suffix)
+    anim.save(tmp, writer=writer)
+    tmp.replace(out)
+    plt.close(fig)
+    return len(steps)
+
+
+def check_out(out: Path) -> None:
+    """``InputError`` for an animation format that cannot be written here."""
+    from matplotlib import animation
+
+    if out.suffix not in FORMATS:
+        raise cli.InputError(f"--out {out}: write a {' or '.join(FORMATS)} file")
+    if out.suffix == ".mp4" and not animation.writers.is_available("ffmpeg"):
+        raise cli.InputError(f"--out {out}: an .mp4 needs ffmpeg on the PATH; write a .gif")
+    if not out.parent.exists():
+        raise cli.InputError(f"--out {out}: no folder {out.parent}")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Check the input, record every controller's flight, write the animation and the tracks."""
+    from jaxuam.plots import plot_map_tracks
+
+    out = Path(args.out)
+    check_out(out)
+    if args.fps < 1 or args.width_px < 100 or (args.every is not None and args.every < 1):
+        raise cli.InputError("--fps and --every must be >= 1 and --width-px >= 100")
+    spec, density = spec_of(args)
+    trajs = record_all(spec, density, args.n, args.episode, args.policy)
+    frames = animate(trajs, out, args.fps, args.every, args.width_px)
+    tracks = plot_map_tracks(trajs, out.with_name(out.stem + "_tracks.png"),
+                             f"N = {args.n}, {density.label}, episode {args.episode}")
+    for label, traj in trajs.items():
+        print(f"{label}: {_tally(traj['status'][-1])}")
+    print(f"wrote {out} ({frames} frames) and {tracks}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Parse and run; bad input is one line and exit status 2."""
+    args = parser().parse_args(argv)
+    return cli.main_wrapper(PROG, lambda: run(args))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

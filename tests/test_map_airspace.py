@@ -1,0 +1,186 @@
+"""A map's airspace: fixed zones where the file puts them, UAVs between vertiports, departures
+spaced, per-zone radii in every rule, a rectangular airspace, and the commands that fly it."""
+
+from __future__ import annotations
+
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxuam.airspace import AirspaceEnv
+from jaxuam.airspace.departures import release
+from jaxuam.airspace.state import ABSENT, ENTERED_PPZ, EXITED, FLYING, TIMED_OUT, WAITING
+from jaxuam.config import LOS_SEPARATION_M
+from jaxuam.control import make_controller
+from jaxuam.evaluation.trajectory import record_episode
+from jaxuam.maps import read_map
+from jaxuam.maps.stage import map_stage
+
+ROUND_TRIP_TOL_M = 1e-3
+"""Metres a map entity may move between the file (local metres) and the airspace (float32)."""
+
+
+def _point(kind, x, y, **props):
+    return {"type": "Feature", "geometry": {"type": "Point", "coordinates": [x, y]},
+            "properties": {"kind": kind, **props}}
+
+
+def _map(*features, w=20_000, h=10_000):
+    ring = [[0, 0], [w, 0], [w, h], [0, h], [0, 0]]
+    boundary = {"type": "Feature", "geometry": {"type": "Polygon", "coordinates": [ring]},
+                "properties": {"kind": "boundary"}}
+    return {"type": "FeatureCollection", "crs": "local-metres", "features": [boundary, *features]}
+
+
+TOWN = _map(
+    _point("vertiport", 2_000, 2_000, weight=1), _point("vertiport", 18_000, 8_000, weight=1),
+    _point("vertiport", 2_000, 8_000, weight=6),
+    _point("ppz", 10_000, 5_000, radius_m=2_000),
+    _point("obstacle", 6_000, 3_000, radius_m=120), _point("obstacle", 14_000, 7_000),
+    {"type": "Feature", "geometry": {"type": "LineString", "coordinates": [[6_000, 8_000],
+                                                                             [7_000, 8_000]]},
+     "properties": {"kind": "dynamic", "speed_mps": 25.0}},
+)
+"""A 20 km x 10 km town: three vertiports (the third six times as busy), a 2 km PPZ between
+them, a 120 m obstacle and a default one, one dynamic obstacle."""
+
+
+@pytest.fixture(scope="module")
+def town(tmp_path_factory):
+    path = tmp_path_factory.mktemp("town") / "town.geojson"
+    path.write_text(json.dumps(TOWN))
+    return str(path), read_map(path)
+
+
+def _reset(m, n, key=0, **kw):
+    limits, params = map_stage(m, n, **kw)
+    return limits, params, jax.jit(AirspaceEnv(limits).reset)(jax.random.PRNGKey(key), params)[1]
+
+
+def test_a_map_round_trips_into_the_airspace(town):
+    _, m = town
+    limits, params, st = _reset(m, 6, extra=(2, 0, 0))
+    assert limits.extent_m == (20_000, 10_000) and limits.max_static == 4
+    np.testing.assert_allclose(st.ppz_pos[:1], m.ppz, atol=ROUND_TRIP_TOL_M)
+    np.testing.assert_allclose(st.ppz_radius_m[:1], [2_000])
+    np.testing.assert_allclose(st.static_pos[:2], m.static, atol=ROUND_TRIP_TOL_M)
+    np.testing.assert_allclose(st.static_radius_m, [120, 50, 50, 50])  # 2 drawn at the default
+    assert bool(np.all(st.static_active[:2])) and int(np.sum(st.static_active)) == 4
+    ends = np.stack([st.dyn_center - st.dyn_half_path[:, None] * st.dyn_axis,
+                     st.dyn_center + st.dyn_half_path[:, None] * st.dyn_axis], axis=1)[0]
+    np.testing.assert_allclose(sorted(ends.tolist()), [[6_000, 8_000], [7_000, 8_000]],
+                               atol=ROUND_TRIP_TOL_M)
+    assert float(st.dyn_speed[0]) == 25.0
+    assert int(params.physics.max_steps) == 800  # twice 16.5 km at 70 m/s is less than 800 s
+
+
+def test_uavs_fly_between_two_different_vertiports_drawn_by_weight(town):
+    _, m = town
+    limits, params = map_stage(m, 64)
+    states = jax.jit(jax.vmap(lambda k: AirspaceEnv(limits).reset(k, params)[1]))(
+        jax.random.split(jax.random.PRNGKey(1), 50))
+    ports = np.asarray(m.vertiports, np.float32)
+    o = np.argmin(np.linalg.norm(np.asarray(states.origin)[..., None, :] - ports, axis=-1), -1)
+    d = np.argmin(np.linalg.norm(np.asarray(states.dest)[..., None, :] - ports, axis=-1), -1)
+    np.testing.assert_allclose(np.asarray(states.origin), ports[o], atol=ROUND_TRIP_TOL_M)
+    assert not np.any(o == d)
+    share = np.bincount(o.ravel(), minlength=3) / o.size
+    np.testing.assert_allclose(share, [1 / 8, 1 / 8, 6 / 8], atol=0.02)
+
+
+def test_one_uav_per_vertiport_leaves_at_once_the_rest_wait(town):
+    _, m = town
+    _, _, st = _reset(m, 12)
+    status = np.asarray(st.status)
+    origins = {tuple(p) for p in np.asarray(st.origin).round(3).tolist()}
+    assert int(np.sum(status == FLYING)) == len(origins)
+    assert int(np.sum(status == WAITING)) == 12 - len(origins)
+
+
+def test_a_waiting_uav_leaves_only_once_its_vertiport_is_clear(town):
+    _, m = town
+    _, _, st = _reset(m, 12)
+    port = np.asarray(st.origin)[int(np.flatnonzero(np.asarray(st.status) == WAITING)[0])]
+    same = np.flatnonzero(np.all(np.asarray(st.origin) == port, axis=1))
+    first, second = same[0], same[1]
+    for gap_m, leaves in ((LOS_SEPARATION_M - 1.0, False), (LOS_SEPARATION_M + 1.0, True)):
+        moved = st.replace(pos=st.pos.at[first].set(jnp.asarray(port) + jnp.array([gap_m, 0.0])))
+        assert (int(release(moved).status[second]) == FLYING) == leaves
+        assert all(int(release(moved).status[k]) == WAITING for k in same[2:])  # one at a time
+
+
+def test_every_departure_keeps_the_separation_from_the_last(town):
+    _, m = town
+    limits, params = map_stage(m, 16)
+    controller, _ = make_controller("straight")
+    traj = record_episode(limits, params, controller, jax.random.PRNGKey(5))
+    status, pos = traj["status"], traj["pos"]
+    left = (status[1:] == FLYING) & (status[:-1] == WAITING)  # (T, U): departed at t + 1
+    assert left.sum() >= 16 - 3
+    for t, i in zip(*np.nonzero(left), strict=True):
+        others = status[t + 1] == FLYING
+        others[i] = False
+        gaps = np.linalg.norm(pos[t + 1][others] - traj["origin"][i], axis=-1)
+        assert np.all(gaps >= LOS_SEPARATION_M)
+
+
+def test_waiting_uavs_are_no_obstacles_and_time_out_unflown(town):
+    _, m = town
+    limits, params, st = _reset(m, 12)
+    env = AirspaceEnv(limits)
+    waiting = np.asarray(st.status) == WAITING
+    port = np.asarray(st.origin)[np.argmax(waiting)]
+    # A flying UAV passes right over the waiting ones: no collision, they are on the ground.
+    st = st.replace(pos=st.pos.at[0].set(jnp.asarray(port) - jnp.array([30.0, 0.0])),
+                    vel=st.vel.at[0].set(jnp.array([60.0, 0.0])), status=st.status.at[0].set(FLYING))
+    _, after, *_ = env.step(jax.random.PRNGKey(0), st, jnp.zeros((12, 2)), params)
+    assert int(after.status[0]) == FLYING
+    end = st.replace(time=params.physics.max_steps - 1)
+    _, after, *_ = env.step(jax.random.PRNGKey(0), end, jnp.zeros((12, 2)), params)
+    assert np.all(np.asarray(after.status)[waiting] == TIMED_OUT)
+
+
+def test_a_zones_own_radius_decides_its_entry_and_how_it_is_sensed(town):
+    _, m = town
+    limits, params, st = _reset(m, 1)
+    env = AirspaceEnv(limits)
+    at = jnp.array([[10_000.0 - 1_900.0, 5_000.0]])  # 1.9 km from the 2 km PPZ's centre
+    inside = st.replace(pos=at - jnp.array([[60.0, 0.0]]), vel=jnp.array([[60.0, 0.0]]),
+                        status=jnp.array([FLYING]))
+    _, after, *_ = env.step(jax.random.PRNGKey(0), inside, jnp.zeros((1, 2)), params)
+    assert int(after.status[0]) == ENTERED_PPZ  # a 1 km zone (the model's) would not be entered
+    # Sensed as a zone of the model's radius (1 km) whose edge is as near: 1 km nearer.
+    far = st.replace(pos=jnp.array([[10_000.0 - 3_000.0, 5_000.0]]), status=jnp.array([FLYING]))
+    model = far.replace(ppz_pos=far.ppz_pos.at[0].set(jnp.array([9_000.0, 5_000.0])),
+                        ppz_radius_m=far.ppz_radius_m.at[0].set(params.physics.ppz_safety_m))
+    for layout in ("paper", "radar"):
+        lim = limits.__class__(**{**vars(limits), "obs_layout": layout})
+        a, b = (np.asarray(AirspaceEnv(lim).observe(s, params)) for s in (far, model))
+        np.testing.assert_allclose(a, b, atol=1e-5)
+
+
+def test_the_airspace_is_the_maps_rectangle(town):
+    _, m = town
+    limits, params, st = _reset(m, 1)
+    env = AirspaceEnv(limits)
+
+    def status_after(pos, vel):
+        s = st.replace(pos=jnp.array([pos]), vel=jnp.array([vel]), status=jnp.array([FLYING]))
+        return int(env.step(jax.random.PRNGKey(0), s, jnp.zeros((1, 2)), params)[1].status[0])
+
+    assert status_after([19_950.0, 1_000.0], [-1.0, 0.0]) == FLYING  # east of 10 km: inside
+    assert status_after([15_000.0, 9_980.0], [0.0, 60.0]) == EXITED  # north of 10 km: out
+
+
+def test_the_planner_goes_round_a_large_zone_of_the_map(town):
+    _, m = town
+    limits, params = map_stage(m, 8)
+    controller, _ = make_controller("planner")
+    traj = record_episode(limits, params, controller, jax.random.PRNGKey(2))
+    final = traj["status"][-1]
+    assert not np.any(final == ENTERED_PPZ) and np.sum(final != ABSENT) == 8
+    gap = np.linalg.norm(traj["pos"] - np.asarray(m.ppz[0]), axis=-1)
+    assert gap[traj["status"] == FLYING].min() > 2_000.0

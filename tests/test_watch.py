@@ -1,0 +1,165 @@
+"""Watching flights: the renderer's pixels, the gymnasium render modes, the replay command, and
+the map commands' refusals (one line, exit 2, before anything compiles)."""
+
+from __future__ import annotations
+
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from conftest import ROOT
+from PIL import Image
+
+from jaxuam import replay
+from jaxuam.airspace import AirspaceEnv
+from jaxuam.airspace.state import ABSENT, FLYING
+from jaxuam.maps import read_map
+from jaxuam.maps.stage import map_stage
+from jaxuam.render import COLOURS, frame_of_state, render_rgb
+from jaxuam.sweep import cli as sweep_cli
+from jaxuam.training import cli as train_cli
+
+SQUARE = {"type": "FeatureCollection", "crs": "local-metres", "features": [
+    {"type": "Feature", "properties": {"kind": "boundary"}, "geometry": {
+        "type": "Polygon", "coordinates": [[[0, 0], [4_000, 0], [4_000, 2_000], [0, 2_000],
+                                            [0, 0]]]}},
+    *({"type": "Feature", "properties": {"kind": "vertiport"},
+       "geometry": {"type": "Point", "coordinates": c}} for c in ([300, 300], [3_700, 1_700])),
+    {"type": "Feature", "properties": {"kind": "ppz", "radius_m": 300},
+     "geometry": {"type": "Point", "coordinates": [1_000, 1_500]}},
+    {"type": "Feature", "properties": {"kind": "obstacle", "radius_m": 150},
+     "geometry": {"type": "Point", "coordinates": [3_000, 500]}},
+]}
+"""A 4 km x 2 km map: two vertiports, a 300 m PPZ, a 150 m obstacle."""
+
+
+@pytest.fixture(scope="module")
+def square(tmp_path_factory):
+    path = tmp_path_factory.mktemp("square") / "square.geojson"
+    path.write_text(json.dumps(SQUARE))
+    return str(path)
+
+
+def _pixel(img: np.ndarray, x_m: float, y_m: float, extent=(4_000, 2_000)) -> np.ndarray:
+    h, w = img.shape[:2]
+    return img[int((1 - y_m / extent[1]) * h), int(x_m / extent[0] * w)].astype(int)
+
+
+def _hex(name: str) -> np.ndarray:
+    c = COLOURS[name].lstrip("#")
+    return np.array([int(c[i:i + 2], 16) for i in (0, 2, 4)])
+
+
+def test_a_frame_draws_each_entity_where_the_state_has_it(square):
+    limits, params = map_stage(read_map(square), 3)
+    _, st = AirspaceEnv(limits).reset(jax.random.PRNGKey(0), params)
+    st = st.replace(pos=jnp.array([[2_000.0, 1_000.0], [600.0, 400.0], [700.0, 400.0]]),
+                    status=jnp.array([FLYING, FLYING, FLYING]))  # UAVs 1 and 2: 100 m apart
+    img = render_rgb(frame_of_state(st, limits, 1.0), width_px=800)
+    assert img.shape == (400, 800, 3) and img.dtype == np.uint8
+    assert np.all(_pixel(img, 2_600, 1_000) == 255)  # empty sky is the background
+    ppz = _pixel(img, 1_000, 1_500)  # a translucent red disc: red stays, green and blue drop
+    assert ppz[0] > 230 and ppz[1] < 210 and ppz[2] < 210
+    assert np.abs(_pixel(img, 3_000, 500) - _hex("static")).max() < 30
+    assert np.abs(_pixel(img, 2_000, 1_000) - _hex("uav")).max() < 30
+    assert np.abs(_pixel(img, 600, 400) - _hex("los")).max() < 30  # in a loss of separation
+    st = st.replace(status=jnp.array([FLYING, ABSENT, ABSENT]))
+    img = render_rgb(frame_of_state(st, limits, 1.0), width_px=800)
+    assert np.all(_pixel(img, 600, 400) == 255)  # an absent UAV is not drawn
+
+
+def test_check_env_passes_with_a_render_mode_and_frames_are_collected():
+    import gymnasium as gym
+    from gymnasium.utils.env_checker import check_env
+    from gymnasium.wrappers import RenderCollection
+
+    import jaxuam.gym_env  # noqa: F401  (registers the id)
+
+    env = gym.make("jaxuam/Airspace-v0", stage="ppz", render_mode="rgb_array")
+    check_env(env.unwrapped)
+    collected = RenderCollection(env)
+    collected.reset(seed=3)
+    for _ in range(3):
+        collected.step(collected.action_space.sample())
+    frames = collected.render()
+    assert len(frames) == 4 and {f.shape for f in frames} == {(400, 400, 3)}
+    assert not np.array_equal(frames[0], frames[-1])  # the UAV moved
+    plain = gym.make("jaxuam/Airspace-v0", stage="free")
+    plain.reset(seed=0)
+    assert plain.render() is None
+    with pytest.warns(UserWarning, match="render_mode"), pytest.raises(ValueError, match="rgb_array"):
+        gym.make("jaxuam/Airspace-v0", stage="free", render_mode="ansi")
+
+
+def test_record_video_writes_a_video(tmp_path):
+    pytest.importorskip("moviepy")  # RecordVideo's own dependency (not in the pinned test set)
+    import gymnasium as gym
+    from gymnasium.wrappers import RecordVideo
+
+    import jaxuam.gym_env  # noqa: F401
+
+    env = RecordVideo(gym.make("jaxuam/Airspace-v0", stage="free", render_mode="rgb_array"),
+                      str(tmp_path), episode_trigger=lambda e: True)
+    env.reset(seed=0)
+    for _ in range(5):
+        env.step(env.action_space.sample())
+    env.close()
+    assert list(tmp_path.glob("*.mp4"))
+
+
+def test_replay_writes_an_animation_and_the_tracks(square, tmp_path, capsys):
+    out = tmp_path / "flight.gif"
+    code = replay.main(["--map", square, "--n", "3", "--controllers", "straight,planner",
+                        "--out", str(out), "--every", "20", "--width-px", "200"])
+    assert code == 0, capsys.readouterr().err
+    with Image.open(out) as gif:
+        assert gif.n_frames > 3 and gif.size[0] >= 400  # two panels of 200 px
+    assert (tmp_path / "flight_tracks.png").stat().st_size > 10_000
+    text = capsys.readouterr().out
+    assert "straight: arrived" in text and "planner: arrived" in text
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--out", "x.avi"], "write a .gif or .mp4"),
+    (["--density", "lots"], "--density: cannot read"),
+    (["--sweep", "/nonexistent"], "no finished sweep"),
+])
+def test_replay_refuses_bad_input_in_one_line(square, tmp_path, capsys, argv, message):
+    argv = ["--map", square, *argv] if "--sweep" not in argv else argv
+    if "--out" not in argv:
+        argv += ["--out", str(tmp_path / "a.gif")]
+    assert replay.main(argv) == 2
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()) == 1
+
+
+def test_bad_maps_exit_2_before_compiling_in_both_commands(tmp_path, capsys):
+    bad = tmp_path / "bad.geojson"
+    bad.write_text(json.dumps({"type": "FeatureCollection", "features": [
+        {"type": "Feature", "properties": {"kind": "vertiport"},
+         "geometry": {"type": "Point", "coordinates": [1, 2]}},
+        {"type": "Feature", "properties": {"kind": "ppz"},
+         "geometry": {"type": "Point", "coordinates": [1, 2]}}]}))
+    for main, argv in ((sweep_cli.main, ["--out", str(tmp_path / "s")]),
+                       (train_cli.main, ["--out", str(tmp_path / "t")])):
+        assert main(["--map", str(bad), *argv]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 2  # one line per problem: no radius, only one vertiport
+        assert "radius_m" in err[0] and "at least two vertiports" in err[1]
+        assert not (tmp_path / "s").exists() and not (tmp_path / "t").exists()
+
+
+def test_a_map_replaces_area_and_stage_flags(square, tmp_path, capsys):
+    assert sweep_cli.main(["--map", square, "--area", "10x10", "--out", str(tmp_path)]) == 2
+    assert "--area and --map" in capsys.readouterr().err
+    assert train_cli.main(["--map", square, "--stage", "ppz", "--out", str(tmp_path)]) == 2
+    assert "--stage and --map" in capsys.readouterr().err
+
+
+def test_the_example_city_map_reads_and_lasts_as_its_trips_need():
+    m = read_map(ROOT / "examples" / "city.geojson")
+    assert len(m.vertiports) == 12 and 40_000 < m.width_m < 50_000 and m.projection_error_m < 1.0
+    _, params = map_stage(m, 40)
+    assert int(params.physics.max_steps) == 1086  # twice its longest trip (38 km) at 70 m/s
