@@ -105,36 +105,6 @@ def _sweep_spec(run: Path) -> dict:
         raise cli.InputError(f"--sweep {run}: no finished sweep there ({err})") from None
 
 
-def record_all(spec: sweep_spec.SweepSpec, density: sweep_spec.Density, n: int, episode: int,
-               policy: str | None, policies: dict | None = None) -> dict[str, dict]:
-    """Every controller's recorded flight of the episode, by label.
-
-    ``policies``: the loaded policies by label (``sweep.cli.load_policies``; default: loaded
-    here, a bare ``ddpg`` flying ``policy``).
-    """
-    import numpy as np
-
-    from jaxuam.control import make_controller
-    from jaxuam.evaluation.trajectory import record_episode
-    from jaxuam.sweep.batch import episode_key
-    from jaxuam.sweep.cli import load_policies
-    from jaxuam.sweep.spec import base_params, split_controller
-
-    policies = load_policies(spec, policy) if policies is None else policies
-    limits = spec.class_limits(spec.uav_class(n))
-    params = base_params(spec)
-    sc = params.scenario.replace(n_uavs=np.int32(n), n_static=np.int32(density.static),
-                                 n_dynamic=np.int32(density.dynamic), n_ppz=np.int32(density.ppz))
-    params = params.replace(scenario=sc)
-    key = episode_key(spec.seed, n, density, episode)
-    out = {}
-    for label in spec.controllers:
-        controller, weights = make_controller(split_controller(label)[0], policies.get(label))
-        print(f"flying {label} ...", flush=True)
-        out[label] = record_episode(limits, params, controller, key, weights)
-    return out
-
-
 def last_step(traj: dict) -> int:
     """The first step at which no UAV flies or waits any more (the episode's end)."""
     import numpy as np
@@ -217,13 +187,16 @@ def check_out(out: Path) -> None:
 def run(args: argparse.Namespace) -> int:
     """Check the input, record every controller's flight, write the animation and the tracks."""
     from jaxuam.plots import plot_map_tracks
+    from jaxuam.sweep.cli import load_policies
+    from jaxuam.sweep.record import record_cell
 
     out = Path(args.out)
     check_out(out)
     if args.fps < 1 or args.width_px < 100 or (args.every is not None and args.every < 1):
         raise cli.InputError("--fps and --every must be >= 1 and --width-px >= 100")
     spec, density = spec_of(args)
-    trajs = record_all(spec, density, args.n, args.episode, args.policy)
+    policies = load_policies(spec, args.policy)
+    trajs = record_cell(spec, density, args.n, args.episode, policies)
     frames = animate(trajs, out, args.fps, args.every, args.width_px)
     tracks = plot_map_tracks(trajs, out.with_name(out.stem + "_tracks.png"),
                              f"N = {args.n}, {density.label}, episode {args.episode}")

@@ -162,7 +162,7 @@ def test_bad_action_flagged(free_env):
         {"stage": "free", "scenario_overrides": {"n_uavs": 2}, "limits_overrides": {"max_uavs": 2}},
         {"stage": "free", "limits_overrides": {"max_uavs": 4}},
         {"stage": "nowhere"},
-        {"stage": "free", "render_mode": "human"},
+        {"stage": "free", "render_mode": "ansi"},
     ],
 )
 def test_refusals(kwargs):

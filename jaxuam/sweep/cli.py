@@ -327,10 +327,10 @@ def write_figures(spec: SweepSpec, rows: list[dict], out: Path, policies: dict, 
 def map_figure(spec: SweepSpec, out: Path, policies: dict) -> Path:
     """The map with the tracks of one episode (the middle N, first density) per controller."""
     from jaxuam import plots
-    from jaxuam.replay import record_all
+    from jaxuam.sweep.record import record_cell
 
     n, dens = spec.ns[len(spec.ns) // 2], spec.densities[0]
-    trajs = record_all(spec, dens, n, 0, None, policies)
+    trajs = record_cell(spec, dens, n, 0, policies)
     return plots.plot_map_tracks(trajs, out / plots.MAP_FIGURE,
                                  f"{spec.scene.name}: N = {n}, {dens.label}, episode 0")
 

@@ -39,7 +39,7 @@ def parser() -> argparse.ArgumentParser:
         prog=PROG, formatter_class=cli.HelpFormatter,
         description="Train (or evaluate) a DDPG pilot in the jaxuam airspace simulator.",
     )
-    p.add_argument("--stage", default=None, help=f"stage to train on (default {d.stage}): "
+    p.add_argument("--stage", default=d.stage, action=_Given, help="stage to train on: "
                    + ", ".join(stage_names(trainable=True)) + "; --evaluate also takes "
                    + ", ".join(stage_names(trainable=False, mixture=False)))
     p.add_argument("--map", default=None, metavar="GEOJSON",
@@ -126,17 +126,22 @@ def _target(text: str) -> float | str | None:
     return value
 
 
+class _Given(argparse.Action):
+    """Store the value and note that the flag was given (``--stage`` with ``--map`` is refused)."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        setattr(namespace, self.dest, values)
+        setattr(namespace, self.dest + "_given", True)
+
+
 def use_map(args: argparse.Namespace) -> None:
-    """Resolve ``--stage``: its default, or the stage of ``--map`` (registered here).
+    """Set ``--stage`` to the stage of ``--map`` (registered here), if a map is given.
 
     ``MapError`` for a bad map file; ``InputError`` for ``--stage`` with ``--map``.
     """
-    if args.map is None:
-        args.stage = args.stage or TrainConfig.stage
+    if args.map is None or getattr(args, "map_stage", None) is not None:  # none, or done
         return
-    if getattr(args, "map_stage", None) is not None:  # resolved already
-        return
-    if args.stage is not None:
+    if getattr(args, "stage_given", False):
         raise cli.InputError("--stage and --map: the map is the airspace; give one of them")
     if args.uavs < 1:
         raise cli.InputError("--uavs must be >= 1")
