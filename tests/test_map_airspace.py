@@ -184,3 +184,29 @@ def test_the_planner_goes_round_a_large_zone_of_the_map(town):
     assert not np.any(final == ENTERED_PPZ) and np.sum(final != ABSENT) == 8
     gap = np.linalg.norm(traj["pos"] - np.asarray(m.ppz[0]), axis=-1)
     assert gap[traj["status"] == FLYING].min() > 2_000.0
+
+
+def test_a_map_sweep_gives_the_same_cells_on_one_and_two_devices(town, tmp_path):
+    import subprocess
+    import sys
+
+    from conftest import ROOT, read_cells, subprocess_env
+
+    path, _ = town
+    args = ["--map", path, "--n", "2,5", "--static", "0,3", "--dynamic", "0,1", "--episodes", "4",
+            "--controllers", "straight,mvp", "--no-figures", "--no-progress", "--seed", "7"]
+    runs = {}
+    for devices in (1, 2):
+        out = tmp_path / f"d{devices}"
+        proc = subprocess.run([sys.executable, str(ROOT / "sweep_capacity.py"), *args, "--out",
+                               str(out)], env=subprocess_env(devices), capture_output=True,
+                              text=True, timeout=600, cwd=ROOT)
+        assert proc.returncode == 0, proc.stderr
+        assert f"one call on {devices} device(s)" in proc.stdout
+        runs[devices] = read_cells(out)
+    assert runs[1] == runs[2] and len(runs[1]) == 2 * 2 * 2
+    for r in runs[1]:  # the map's 2 obstacles, 1 PPZ and 1 dynamic one, and those drawn on top
+        assert float(r["placed_static"]) == 2 + int(r["n_static"])
+        assert float(r["placed_ppz"]) == 1 and float(r["placed_dynamic"]) == 1 + int(r["n_dynamic"])
+    summary = json.loads((tmp_path / "d1" / "sweep.json").read_text())
+    assert summary["spec"]["map"] == path and summary["spec"]["height_m"] == 10_000
