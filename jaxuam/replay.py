@@ -4,8 +4,9 @@ The episode is a sweep cell's: the same airspace that ``sweep_capacity.py`` flie
 map (or area), density, N, seed and episode number (``sweep.batch.episode_key``), so a cell of a
 finished sweep can be replayed with ``--sweep RUN`` (its spec is read from ``RUN/sweep.json``).
 Every controller flies the same episode. Written: the animation (``.gif`` with matplotlib's
-Pillow writer, ``.mp4`` with ffmpeg when it is on the PATH) and, next to it, a map with every
-flown track (``<out stem>_tracks.png``). What is drawn: ``jaxuam.render``.
+Pillow writer, ``.mp4`` with ffmpeg when it is on the PATH or ``imageio-ffmpeg`` is installed)
+and, next to it, a map with every flown track (``<out stem>_tracks.png``). What is drawn:
+``jaxuam.render``.
 
     python -m jaxuam.replay --map examples/city.geojson --n 40 --controllers ddpg,mvp --out a.gif
     python -m jaxuam.replay --sweep runs/sweep-city --n 40 --density 0s0d0p --episode 3
@@ -172,14 +173,35 @@ def animate(trajs: dict[str, dict], out: Path, fps: int, every: int | None,
     return len(steps)
 
 
+def use_bundled_ffmpeg() -> None:
+    """Point matplotlib at ``imageio-ffmpeg``'s ffmpeg when none is on the PATH and it is there.
+
+    (``imageio-ffmpeg`` comes with ``moviepy``, which gymnasium's ``RecordVideo`` needs.)
+    """
+    import shutil
+
+    import matplotlib
+
+    if shutil.which(matplotlib.rcParams["animation.ffmpeg_path"]):
+        return
+    try:
+        import imageio_ffmpeg
+    except ImportError:
+        return
+    matplotlib.rcParams["animation.ffmpeg_path"] = imageio_ffmpeg.get_ffmpeg_exe()
+
+
 def check_out(out: Path) -> None:
     """``InputError`` for an animation format that cannot be written here."""
     from matplotlib import animation
 
     if out.suffix not in FORMATS:
         raise cli.InputError(f"--out {out}: write a {' or '.join(FORMATS)} file")
+    if out.suffix == ".mp4":
+        use_bundled_ffmpeg()
     if out.suffix == ".mp4" and not animation.writers.is_available("ffmpeg"):
-        raise cli.InputError(f"--out {out}: an .mp4 needs ffmpeg on the PATH; write a .gif")
+        raise cli.InputError(f"--out {out}: an .mp4 needs ffmpeg on the PATH (or pip install "
+                             "imageio-ffmpeg); write a .gif")
     if not out.parent.exists():
         raise cli.InputError(f"--out {out}: no folder {out.parent}")
 

@@ -210,3 +210,31 @@ def test_a_map_sweep_gives_the_same_cells_on_one_and_two_devices(town, tmp_path)
         assert float(r["placed_ppz"]) == 1 and float(r["placed_dynamic"]) == 1 + int(r["n_dynamic"])
     summary = json.loads((tmp_path / "d1" / "sweep.json").read_text())
     assert summary["spec"]["map"] == path and summary["spec"]["height_m"] == 10_000
+    # A cell of that sweep replays from its folder (the map, seed and placement read back).
+    from PIL import Image
+
+    from jaxuam import replay
+
+    gif = tmp_path / "cell.gif"
+    assert replay.main(["--sweep", str(tmp_path / "d1"), "--n", "5", "--density", "3s1d0p",
+                        "--episode", "2", "--controllers", "straight", "--out", str(gif),
+                        "--every", "25", "--width-px", "200"]) == 0
+    with Image.open(gif) as img:
+        assert img.n_frames > 2
+
+
+def test_a_map_trains_as_a_stage_and_a_saved_run_finds_it_again(town):
+    from jaxuam.airspace.stages import STAGE_REGISTRY, make_stage
+    from jaxuam.training import cli as train_cli
+    from jaxuam.training.config import TrainConfig
+
+    path, m = town
+    args = train_cli.parser().parse_args(["--map", path, "--uavs", "4", "--steps", "500"])
+    train_cli.check_args(args)
+    config = train_cli.config_from_args(args, args.stage)
+    assert config.stage == "map-town-4" and config.map_path == path
+    limits, params = make_stage(config.stage)
+    assert limits.scene == m.scene() and limits.extent_m == (20_000, 10_000)
+    assert int(params.scenario.n_uavs) == 4
+    del STAGE_REGISTRY[config.stage]  # a fresh process: the saved config registers it again
+    assert TrainConfig.from_json(config.to_json()) == config and config.stage in STAGE_REGISTRY

@@ -101,12 +101,12 @@ def test_record_video_writes_a_video(tmp_path):
     import jaxuam.gym_env  # noqa: F401
 
     env = RecordVideo(gym.make("jaxuam/Airspace-v0", stage="free", render_mode="rgb_array"),
-                      str(tmp_path), episode_trigger=lambda e: True)
+                      str(tmp_path / "videos"), episode_trigger=lambda e: True)
     env.reset(seed=0)
     for _ in range(5):
         env.step(env.action_space.sample())
     env.close()
-    assert list(tmp_path.glob("*.mp4"))
+    assert list((tmp_path / "videos").glob("*.mp4"))
 
 
 def test_replay_writes_an_animation_and_the_tracks(square, tmp_path, capsys):
@@ -163,3 +163,13 @@ def test_the_example_city_map_reads_and_lasts_as_its_trips_need():
     assert len(m.vertiports) == 12 and 40_000 < m.width_m < 50_000 and m.projection_error_m < 1.0
     _, params = map_stage(m, 40)
     assert int(params.physics.max_steps) == 1086  # twice its longest trip (38 km) at 70 m/s
+
+
+def test_an_mp4_without_ffmpeg_is_refused_in_one_line(square, tmp_path, capsys, monkeypatch):
+    from matplotlib import animation
+
+    monkeypatch.setattr(replay, "use_bundled_ffmpeg", lambda: None)
+    monkeypatch.setattr(animation.writers, "is_available", lambda name: False)
+    assert replay.main(["--map", square, "--out", str(tmp_path / "a.mp4")]) == 2
+    err = capsys.readouterr().err
+    assert "needs ffmpeg" in err and len(err.strip().splitlines()) == 1
