@@ -29,7 +29,7 @@ from jaxuam.config import EnvLimits, EnvParams
 from jaxuam.control.base import Entry, Memory, register
 from jaxuam.control.guidance import BRAKE_FRACTION, EPS_M, intruders, track
 from jaxuam.control.mvp import resolve
-from jaxuam.control.routes import graph, plan
+from jaxuam.control.routes import PAIR_TESTS_AT_ONCE, PAIR_TESTS_PER_PIECE, graph, plan
 
 RING_PPZ = 12
 """Route-graph vertices around a PPZ (a route at most 3.5% longer than the exact tangent)."""
@@ -56,6 +56,21 @@ at most at ``sqrt(a * OVERSHOOT_M / (1 - cos theta))`` (a turn of radius ``v^2 /
 SWEEP_CIRCLES = 5
 """Circles covering one dynamic obstacle's path (1 km at the default 500 m half path: circles
 250 m apart of radius sqrt(110^2 + 125^2) = 167 m cover the path's 110 m margin)."""
+
+def graph_bytes(limits: EnvLimits) -> int:
+    """Memory of one airspace's route-graph set-up beyond the sweep's calibrated model, bytes.
+
+    On a map of many zones (tested in pieces, ``routes.PAIR_TESTS_AT_ONCE``) the
+    (V, V) distances and weights and one piece's tests; 0 below (measured: 100 airspaces of the
+    example city's 880 vertices peaked at 1.05 GB RSS, JAX included).
+    """
+    v = (RING_PPZ * limits.max_ppz + RING_OBSTACLE * limits.max_static
+         + RING_OBSTACLE * SWEEP_CIRCLES * limits.max_dynamic)
+    circles = limits.max_ppz + limits.max_static + SWEEP_CIRCLES * limits.max_dynamic
+    if v * (v - 1) // 2 * circles <= PAIR_TESTS_AT_ONCE:
+        return 0
+    return 8 * v * v + PAIR_TESTS_PER_PIECE
+
 
 PURSUIT_M = 150.0
 """The UAV steers for the point this far ahead along its current leg (pure pursuit), metres, so

@@ -115,6 +115,32 @@ def upper_pairs(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return first.astype(np.int32), second.astype(np.int32), index
 
 
+PAIR_TESTS_AT_ONCE = 2**22
+"""Segment-circle tests ``graph`` makes in one piece at most; a map with more (a city's towers:
+880 nodes, 230 circles, 90 million tests) is tested in pieces of ``PAIR_TESTS_PER_PIECE``, one
+after the other. Every random airspace of the sweeps is below it (tested in one piece, as
+before)."""
+
+PAIR_TESTS_PER_PIECE = 2**18
+"""Segment-circle tests of one piece: about 10 MB of temporaries per airspace, which ``vmap``
+holds for every airspace of a batch at once (100 city airspaces: about 1 GB, not 40 GB)."""
+
+
+def _clear_pairs(nodes: jax.Array, first: np.ndarray, second: np.ndarray, centres: jax.Array,
+                 radii: jax.Array, active: jax.Array) -> jax.Array:
+    """(P,) whether the segment of each node pair (``first``, ``second``) is clear."""
+    n_pairs, n_circles = first.size, max(centres.shape[0], 1)
+    if n_pairs * n_circles <= PAIR_TESTS_AT_ONCE:
+        return clear(nodes[first], nodes[second], centres, radii, active)
+    size = max(PAIR_TESTS_PER_PIECE // n_circles, 1)
+    pad = -n_pairs % size
+    pieces = np.stack([np.concatenate([first, np.zeros(pad, np.int32)]),
+                       np.concatenate([second, np.zeros(pad, np.int32)])]).reshape(2, -1, size)
+    out = jax.lax.map(lambda ij: clear(nodes[ij[0]], nodes[ij[1]], centres, radii, active),
+                      jnp.asarray(pieces).transpose(1, 0, 2))
+    return out.reshape(-1)[:n_pairs]
+
+
 class Graph(NamedTuple):
     """The visibility graph of one map.
 
@@ -142,7 +168,7 @@ def graph(centres: jax.Array, radii: jax.Array, active: jax.Array, ring_sizes: t
     n = nodes.shape[0]
     valid = _valid_nodes(nodes, ring_layout(ring_sizes)[0], centres, radii, active, lo_m, hi_m)
     first, second, index = upper_pairs(n)
-    seen_pair = clear(nodes[first], nodes[second], centres, radii, active)  # (P,)
+    seen_pair = _clear_pairs(nodes, first, second, centres, radii, active)  # (P,)
     off_diagonal = ~np.eye(n, dtype=bool)
     seen = (seen_pair[index] if first.size else jnp.zeros((n, n), bool)) & off_diagonal
     seen = seen & valid[:, None] & valid[None, :]

@@ -16,6 +16,7 @@ from jaxuam.airspace.stages import make_stage
 from jaxuam.airspace.validation import validate
 from jaxuam.config import EnvLimits, EnvParams, FixedScene, check_seed, limits_fields
 from jaxuam.control import REGISTRY, controller_names
+from jaxuam.control.planner import graph_bytes
 from jaxuam.runtime import sizing
 
 DEFAULT_NS = "1..20"
@@ -296,4 +297,7 @@ def estimate(spec: SweepSpec, n_devices: int) -> tuple[float, float]:
         work = sum(spec.episodes * sizing.step_checks(u, u + fixed + d.static + d.dynamic + d.ppz)
                    for d, n in cells)
         classes.append((spec.class_limits(u), n_airspaces, at_once, work))
-    return sizing.sweep(classes, n_devices)
+    need, seconds = sizing.sweep(classes, n_devices)
+    if "planner" in {split_controller(c)[0] for c in spec.controllers}:  # its route graphs
+        need += max(at_once for _, _, at_once, _ in classes) * n_devices * graph_bytes(spec.limits)
+    return need, seconds
