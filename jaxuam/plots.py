@@ -396,6 +396,9 @@ def plot_swarm(traj: dict, out_dir: Path, title: str, n_show: int = 5) -> list[P
 MAP_FIGURE = "map_tracks.png"
 """The figure a sweep on a map writes: the map with one episode's flown tracks."""
 
+MAP_FIGURE_COLUMNS = 3
+"""Panels per row of ``plot_map_tracks`` (one per controller)."""
+
 
 def plot_map_tracks(trajs: dict[str, dict], path: Path, title: str) -> Path:
     """A map (zones, obstacles, vertiports) with every flown track, one panel per controller.
@@ -407,9 +410,13 @@ def plot_map_tracks(trajs: dict[str, dict], path: Path, title: str) -> Path:
 
     first = next(iter(trajs.values()))
     east, north = first["extent_m"]
-    fig, axes = plt.subplots(1, len(trajs), figsize=(6.5 * len(trajs), 6.5 * north / east + 0.8),
+    cols = min(len(trajs), MAP_FIGURE_COLUMNS)
+    rows = -(-len(trajs) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(6.5 * cols, rows * (6.5 * north / east + 0.8)),
                              squeeze=False)
-    for ax, (label, traj) in zip(axes[0], trajs.items(), strict=True):
+    for ax in axes.ravel()[len(trajs):]:
+        ax.set_visible(False)
+    for ax, (label, traj) in zip(axes.ravel()[:len(trajs)], trajs.items(), strict=True):
         draw_scene(ax, frame_of_trajectory(traj, 0))
         flying = traj["status"] == 0
         live = flying | np.concatenate([flying[:1], flying[:-1]], axis=0)  # and the end step
@@ -420,4 +427,4 @@ def plot_map_tracks(trajs: dict[str, dict], path: Path, title: str) -> Path:
                 ax.plot(*p[-1], "kx", ms=6, mew=1.5)
         ax.set_aspect("equal")
         ax.set(xlabel="east (m)", ylabel="north (m)", title=label)
-    return _finish(fig, axes[0], title, Path(path))
+    return _finish(fig, axes.ravel()[:len(trajs)], title, Path(path))
