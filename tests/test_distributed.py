@@ -69,3 +69,57 @@ def test_coordinator_auto_outside_a_cluster_job_is_one_line(tmp_path):
     assert proc.returncode == 2 and "Traceback" not in proc.stderr, proc.stderr
     assert lines[-1].startswith("sweep_capacity.py: error: --coordinator auto found no cluster job")
     assert not (tmp_path / "x").exists()
+
+
+def _process(tmp_path, port: int, pid: int, *extra: str) -> subprocess.Popen:
+    return subprocess.Popen(
+        [sys.executable, str(ROOT / "sweep_capacity.py"), *ARGS, "--out", str(tmp_path / "run"),
+         "--coordinator", f"localhost:{port}", "--num-processes", "2", "--process-id", str(pid),
+         *extra], env=subprocess_env(1, share_cache=False), stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE, text=True, cwd=ROOT)
+
+
+def test_a_taken_coordinator_port_is_one_line(tmp_path):
+    import socket
+
+    with socket.socket() as taken:
+        taken.bind(("localhost", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        proc = _process(tmp_path, port, 0, "--join-timeout-s", "5")
+        _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 2 and "Traceback" not in err, err
+    assert len(err.strip().splitlines()) == 1 and f"port {port} on localhost cannot be used" in err
+    assert not (tmp_path / "run").exists()
+
+
+@pytest.mark.parametrize("pid, message", [
+    (0, "process(es) 1 of 2 did not join within 3 s"), (1, "process 0 did not answer")])
+def test_a_partner_that_never_starts_is_named_in_one_line(tmp_path, pid, message):
+    from conftest import free_port
+
+    proc = _process(tmp_path, free_port(), pid, "--join-timeout-s", "3")
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 2 and message in err and "Traceback" not in err, err
+    assert len(err.strip().splitlines()) == 1 and not (tmp_path / "run").exists()
+
+
+def test_a_process_lost_mid_run_stops_the_other_at_once_in_one_line(tmp_path):
+    import time
+
+    from conftest import free_port
+
+    from jaxuam.runtime.rendezvous import LOST_EXIT
+
+    port = free_port()
+    procs = [_process(tmp_path, port, pid) for pid in (0, 1)]
+    first = procs[0].stdout.readline()  # printed once both have joined, before compiling
+    assert first.startswith("sweep:"), procs[0].stderr.read()
+    procs[1].kill()
+    procs[1].wait()
+    t0 = time.monotonic()
+    _, err = procs[0].communicate(timeout=120)
+    assert procs[0].returncode == LOST_EXIT and time.monotonic() - t0 < 30
+    assert err.strip().splitlines()[-1].startswith("jaxuam: lost process 1 of the run"), err
+    assert "Terminating process" not in err and "Traceback" not in err
+    assert (tmp_path / "run" / "INCOMPLETE").exists()

@@ -23,6 +23,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from jaxuam.runtime import rendezvous
+
 ENV_COORDINATOR = "JAX_COORDINATOR_ADDRESS"
 ENV_NUM_PROCESSES = "JAX_NUM_PROCESSES"
 ENV_PROCESS_ID = "JAX_PROCESS_ID"
@@ -52,6 +54,8 @@ def add_flags(parser: argparse.ArgumentParser) -> None:
                    help=f"processes in the run (default: ${ENV_NUM_PROCESSES})")
     g.add_argument("--process-id", type=int, default=None, metavar="I",
                    help=f"this process, 0..N-1 (default: ${ENV_PROCESS_ID})")
+    g.add_argument("--join-timeout-s", type=float, default=INIT_TIMEOUT_S, metavar="S",
+                   help="how long the processes wait for each other to start")
 
 
 def _env_int(name: str) -> int | None:
@@ -90,20 +94,25 @@ def cluster_from(args: argparse.Namespace) -> Cluster | None:
     return Cluster(coordinator, n, pid)
 
 
-def initialize(cluster: Cluster | None) -> None:
+def initialize(cluster: Cluster | None, timeout_s: float = INIT_TIMEOUT_S) -> None:
     """Join the run ``cluster`` describes (nothing for a single process).
 
-    Call before JAX first uses a device, after the host device count is set.
+    With an explicit coordinator the processes meet first (``rendezvous.meet``: a taken port or
+    a process that does not start within ``timeout_s`` is a ``RendezvousError``, and a process
+    lost later stops the others in one line). Call before JAX first uses a device, after the host
+    device count is set.
     """
     if cluster is None:
         return
     import jax
 
+    if cluster.coordinator is not None:
+        rendezvous.meet(cluster.coordinator, cluster.num_processes, cluster.process_id, timeout_s)
     jax.config.update("jax_cpu_collectives_implementation", "gloo")
     jax.distributed.initialize(coordinator_address=cluster.coordinator,
                                num_processes=cluster.num_processes,
                                process_id=cluster.process_id,
-                               initialization_timeout=INIT_TIMEOUT_S)
+                               initialization_timeout=max(int(timeout_s), 1))
 
 
 class JoinError(RuntimeError):
@@ -120,8 +129,13 @@ def join(args: argparse.Namespace) -> None:
         cluster = cluster_from(args)
     except ValueError as err:
         raise JoinError(str(err)) from err
+    timeout_s = getattr(args, "join_timeout_s", INIT_TIMEOUT_S)
+    if not timeout_s > 0:
+        raise JoinError(f"--join-timeout-s must be > 0, got {timeout_s}")
     try:
-        initialize(cluster)
+        initialize(cluster, timeout_s)
+    except rendezvous.RendezvousError as err:
+        raise JoinError(str(err)) from None
     except (ValueError, RuntimeError) as err:
         where = ("--coordinator auto found no cluster job to join (JAX detects Slurm, Open MPI "
                  "and mpi4py); give --coordinator HOST:PORT, --num-processes and --process-id"
@@ -129,6 +143,11 @@ def join(args: argparse.Namespace) -> None:
                  f"could not join the run at {cluster.coordinator}")
         reason = " ".join(str(err).split())[:200]
         raise JoinError(f"{where} ({reason})") from err
+
+
+def leave() -> None:
+    """Tell the other processes this one ends normally (``rendezvous.leave``); call on success."""
+    rendezvous.leave()
 
 
 def is_writer() -> bool:

@@ -349,7 +349,9 @@ def main(argv: list[str] | None = None) -> int:
         spec = spec_from_args(args)  # every input check before joining other processes
         policies = load_policies(spec, args.policy)
         distributed.join(args)
-        return run(args, folder, spec, policies)
+        code = run(args, folder, spec, policies)
+        distributed.leave()
+        return code
 
     return cli.main_wrapper(PROG, go, folder.interrupted)
 

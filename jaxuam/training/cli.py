@@ -418,7 +418,9 @@ def main(argv: list[str] | None = None) -> int:
     def go() -> int:
         check_inputs(args)
         distributed.join(args)
-        return run(args, session)
+        code = run(args, session)
+        distributed.leave()
+        return code
 
     return cli.main_wrapper(PROG, go, lambda: interrupted(args, session))
 
