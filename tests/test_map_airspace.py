@@ -230,11 +230,14 @@ def test_a_map_trains_as_a_stage_and_a_saved_run_finds_it_again(town):
 
     path, m = town
     args = train_cli.parser().parse_args(["--map", path, "--uavs", "4", "--steps", "500"])
-    train_cli.check_args(args)
-    config = train_cli.config_from_args(args, args.stage)
-    assert config.stage == "map-town-4" and config.map_path == path
-    limits, params = make_stage(config.stage)
-    assert limits.scene == m.scene() and limits.extent_m == (20_000, 10_000)
-    assert int(params.scenario.n_uavs) == 4
-    del STAGE_REGISTRY[config.stage]  # a fresh process: the saved config registers it again
-    assert TrainConfig.from_json(config.to_json()) == config and config.stage in STAGE_REGISTRY
+    try:
+        train_cli.check_args(args)
+        config = train_cli.config_from_args(args, args.stage)
+        assert config.stage == "map-town-4" and config.map_path == path
+        limits, params = make_stage(config.stage)
+        assert limits.scene == m.scene() and limits.extent_m == (20_000, 10_000)
+        assert int(params.scenario.n_uavs) == 4
+        del STAGE_REGISTRY[config.stage]  # a fresh process: the saved config registers it again
+        assert TrainConfig.from_json(config.to_json()) == config and config.stage in STAGE_REGISTRY
+    finally:  # the built-in registry stays as other tests (of this worker) expect it
+        STAGE_REGISTRY.pop("map-town-4", None)
