@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import re
 import sys
 from pathlib import Path
 
@@ -60,8 +61,6 @@ def parser() -> argparse.ArgumentParser:
 
 def parse_density(label: str) -> sweep_spec.Density:
     """``"15s2d0p"`` -> ``Density(15, 2, 0)``; ``InputError`` otherwise."""
-    import re
-
     m = re.fullmatch(r"(\d+)s(\d+)d(\d+)p", label.strip())
     if not m:
         raise cli.InputError(f"--density: cannot read {label!r}; give e.g. 0s0d0p or 15s2d0p")
@@ -81,17 +80,15 @@ def spec_of(args: argparse.Namespace) -> tuple[sweep_spec.SweepSpec, sweep_spec.
         else:
             where = {"area_m": float(saved["area_m"])}
     on_map = cli.read_map_arg(args.map, args.area, "--area")
-    if on_map is not None:
-        where = {"area_m": on_map.width_m, "height_m": on_map.height_m, "scene": on_map.scene(),
-                 "map_path": args.map}
-    elif not where:
-        where = {"area_m": sweep_spec.parse_area_km(args.area or sweep_spec.DEFAULT_AREA)}
     cli.check_seed(seed)
     if args.episode < 0 or args.n < 1:
         raise cli.InputError("--episode must be >= 0 and --n >= 1")
-    spec = sweep_spec.SweepSpec(ns=(args.n,), densities=(density,), controllers=controllers,
-                                episodes=args.episode + 1, seed=seed, placement=placement, **where)
     try:
+        if on_map is not None or not where:
+            where = sweep_spec.airspace_fields(on_map, args.map, args.area)
+        spec = sweep_spec.SweepSpec(ns=(args.n,), densities=(density,), controllers=controllers,
+                                    episodes=args.episode + 1, seed=seed, placement=placement,
+                                    **where)
         sweep_spec.check_spec(spec)
     except ValueError as err:
         raise cli.InputError(str(err)) from err

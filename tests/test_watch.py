@@ -125,6 +125,7 @@ def test_replay_writes_an_animation_and_the_tracks(square, tmp_path, capsys):
     (["--out", "x.avi"], "write a .gif or .mp4"),
     (["--density", "lots"], "--density: cannot read"),
     (["--sweep", "/nonexistent"], "no finished sweep"),
+    (["--area", "3x5"], "--area and --map"),
 ])
 def test_replay_refuses_bad_input_in_one_line(square, tmp_path, capsys, argv, message):
     argv = ["--map", square, *argv] if "--sweep" not in argv else argv
@@ -173,3 +174,9 @@ def test_an_mp4_without_ffmpeg_is_refused_in_one_line(square, tmp_path, capsys, 
     assert replay.main(["--map", square, "--out", str(tmp_path / "a.mp4")]) == 2
     err = capsys.readouterr().err
     assert "needs ffmpeg" in err and len(err.strip().splitlines()) == 1
+
+
+def test_replay_refuses_an_unreadable_area_in_one_line(tmp_path, capsys):
+    assert replay.main(["--area", "3x5", "--out", str(tmp_path / "a.gif")]) == 2
+    err = capsys.readouterr().err
+    assert "only square airspaces" in err and len(err.strip().splitlines()) == 1

@@ -208,7 +208,7 @@ def batched_map(fn: Callable, xs: Any, batch: int) -> Any:
 
 
 def _live(c: _Carry) -> jax.Array:
-    """(B,) airspaces with a UAV still flying."""
+    """(B,) airspaces with a UAV still flying (or, on a map, waiting to depart)."""
     return ~c.state.done
 
 

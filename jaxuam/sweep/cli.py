@@ -86,11 +86,9 @@ def spec_from_args(args: argparse.Namespace) -> SweepSpec:
             keep_order=True) for name in ("static", "dynamic", "ppz")]
         dens = sweep_spec.zip_densities(*lists)
         controllers = tuple(c.strip() for c in args.controllers.split(",") if c.strip())
-        where = ({"area_m": on_map.width_m, "height_m": on_map.height_m,
-                  "scene": on_map.scene(), "map_path": args.map} if on_map else
-                 {"area_m": sweep_spec.parse_area_km(args.area or sweep_spec.DEFAULT_AREA)})
         spec = SweepSpec(ns=ns, densities=dens, controllers=controllers, episodes=args.episodes,
-                         seed=args.seed, placement=args.placement, **where)
+                         seed=args.seed, placement=args.placement,
+                         **sweep_spec.airspace_fields(on_map, args.map, args.area))
         sweep_spec.check_spec(spec)
     except ValueError as err:
         raise cli.InputError(str(err)) from err

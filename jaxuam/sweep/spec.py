@@ -102,6 +102,18 @@ def parse_area_km(spec: str) -> float:
     return w * 1000.0
 
 
+def airspace_fields(on_map, map_path: str | None, area: str | None) -> dict:
+    """``SweepSpec``'s airspace fields: a map's extent and scene, or a square of ``--area`` km.
+
+    ``on_map``: the ``jaxuam.maps.AirspaceMap`` read from ``map_path``, or ``None``. ``ValueError``
+    for an ``--area`` that cannot be read.
+    """
+    if on_map is not None:
+        return {"area_m": on_map.width_m, "height_m": on_map.height_m, "scene": on_map.scene(),
+                "map_path": map_path}
+    return {"area_m": parse_area_km(area or DEFAULT_AREA)}
+
+
 @dataclass(frozen=True)
 class Density:
     """Obstacle counts per airspace: static obstacles, dynamic obstacles, PPZs."""
