@@ -115,6 +115,56 @@ class FixedScene:
 
 
 @dataclass(frozen=True)
+class NeighbourLimits:
+    """Static sizes of the neighbour grids (``jaxuam.airspace.neighbours``).
+
+    Cell lists of fixed capacity, through which every pair computation of a large airspace goes.
+
+    Three uniform grids over the airspace, each a square cell at least as wide as the largest
+    reach of the computations it serves, so that every pair within reach lies in adjacent cells. Each
+    UAV's candidates are three strips of three cells (its row and the rows either side), each strip
+    holding at most its ``*_slots`` entities. ``jaxuam.evaluation.neighbourhood`` picks and sizes
+    them from N, the area and the model's numbers.
+
+    Attributes:
+        near_m: cell side of the near grid, metres: sensing (radar and nearest obstacle),
+            collisions and APF.
+        far_m: cell side of the far grid, metres: MVP's look-ahead (MVP and the planner's
+            tactical layer).
+        conflict_m: cell side of the separation log's grid of UAVs only, metres: its conflict
+            look-ahead.
+        near_slots, far_slots: the most entities (static and dynamic obstacles and flying UAVs)
+            one strip of three cells may hold; more is an overflow, reported, never silent.
+        conflict_slots: the most flying UAVs one strip of the separation log's grid may hold.
+        los_slots: the most UAVs after it (in slot order) one UAV may be in loss of separation
+            with at once in the separation log; more is an overflow too.
+    """
+
+    near_m: float
+    far_m: float
+    conflict_m: float
+    near_slots: int
+    far_slots: int
+    conflict_slots: int
+    los_slots: int
+
+    def __post_init__(self) -> None:
+        for name in ("near_slots", "far_slots", "conflict_slots", "los_slots"):
+            _check_shape_int(name, getattr(self, name), 1)
+        for name in ("near_m", "far_m", "conflict_m"):
+            value = getattr(self, name)
+            if not (isinstance(value, numbers.Real) and math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+
+    def scaled(self, factor: int) -> NeighbourLimits:
+        """These grids with ``factor`` times the slots (the redo after an overflow)."""
+        return dataclasses.replace(self, near_slots=self.near_slots * factor,
+                                   far_slots=self.far_slots * factor,
+                                   conflict_slots=self.conflict_slots * factor,
+                                   los_slots=self.los_slots * factor)
+
+
+@dataclass(frozen=True)
 class EnvLimits:
     """Static limits: everything that fixes array shapes and so selects the compiled program.
 
@@ -148,6 +198,9 @@ class EnvLimits:
         scene: a map's fixed entities (``FixedScene``), or ``None`` for an airspace drawn at
             random; its entities take the first slots of ``max_static``, ``max_dynamic`` and
             ``max_ppz`` (the rest are drawn as ``Scenario`` asks).
+        neighbours: the neighbour grids (``NeighbourLimits``) every pair computation goes
+            through, or ``None`` for dense pairs (every UAV against every entity: faster for
+            small N).
     """
 
     max_uavs: int = 1
@@ -165,6 +218,7 @@ class EnvLimits:
     obs_layout: str = "paper"
     height_m: float | None = None
     scene: FixedScene | None = None
+    neighbours: NeighbourLimits | None = None
 
     def __post_init__(self) -> None:
         for name in ("max_uavs", "destination_candidates", "spacing_candidates",

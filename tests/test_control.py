@@ -135,7 +135,7 @@ def test_avoidance_baselines_beat_straight_on_traffic():
 
 
 def test_stateless_wraps_a_function():
-    controller = Stateless("zero", lambda state, obs, params: jnp.zeros_like(state.pos))
+    controller = Stateless("zero", lambda state, obs, params, limits: jnp.zeros_like(state.pos))
     assert controller.init(None, None) == ()
     state = make_state([{"pos": (2000.0, 5000.0), "dest": (8000.0, 5000.0)}], limits=EnvLimits())
     action, memory = controller.act(None, (), state, None, None)

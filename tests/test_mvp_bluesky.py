@@ -55,7 +55,7 @@ def project_velocity(rel, v_own, v_int, **kw):
     one = lambda x: jnp.asarray([[x]], jnp.float32)  # noqa: E731
     it = Intruders(rx=one(rel[0]), ry=one(rel[1]), wx=one(v_int[0]), wy=one(v_int[1]),
                    radius=jnp.asarray([SAFETY_M]), is_ppz=jnp.asarray([False]),
-                   fixed=jnp.asarray([False]), mask=jnp.asarray([[True]]))
+                   is_uav=jnp.asarray([True]), fixed=jnp.asarray([False]), mask=jnp.asarray([[True]]))
     vx, vy = resolve(params, jnp.asarray([v_own[0]], jnp.float32),
                      jnp.asarray([v_own[1]], jnp.float32), it, **kw)
     return np.array([float(vx[0]), float(vy[0])])

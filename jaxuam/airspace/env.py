@@ -89,7 +89,9 @@ class AirspaceEnv:
         (``arrived``, ``collided`` split into ``collided_static`` / ``collided_dynamic`` /
         ``collided_uav``, ``entered_ppz``, ``exited``, ``timed_out``), ``bad_action`` (the action
         was NaN or infinite and counted as zero), ``min_uav_separation_m`` and
-        ``nearest_obstacle_m``; and ``done`` (scalar: no UAV is flying any more).
+        ``nearest_obstacle_m``; and the scalars ``done`` (no UAV is flying any more) and
+        ``neighbour_overflow`` (a neighbour grid of this step's collision checks or sensing
+        overflowed: its results may miss a neighbour; always false with dense pairs).
         """
         del key
         ph = params.physics
@@ -106,7 +108,7 @@ class AirspaceEnv:
             state.status, state.pos, pos1, state.dest, state.static_pos, state.static_active,
             state.static_radius_m, state.dyn_pos, turn_pos, turn_frac, moved.dyn_pos,
             state.dyn_active, state.ppz_pos, state.ppz_active, state.ppz_radius_m,
-            time1, self.limits.extent_m, params,
+            time1, self.limits.extent_m, params, self.limits.neighbours,
         )
         new_state = moved.replace(status=ev.status)
         if self.limits.scene is not None:  # a map's UAVs wait at their vertiports
@@ -133,6 +135,7 @@ class AirspaceEnv:
             "min_uav_separation_m": ev.min_uav_separation_m,
             "nearest_obstacle_m": sensed.nearest_obstacle_m,
             "done": new_state.done,
+            "neighbour_overflow": ev.overflow | sensed.overflow,
         }
         return sensed.obs, new_state, reward.astype(jnp.float32), terminated, ev.timed_out, info
 

@@ -27,9 +27,10 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+from jaxuam.airspace import neighbours as nb
 from jaxuam.airspace.geometry import closest_approach, closest_approach_sq
 from jaxuam.airspace.state import ARRIVED, COLLIDED, ENTERED_PPZ, EXITED, FLYING, TIMED_OUT, WAITING
-from jaxuam.config import EnvParams
+from jaxuam.config import EnvParams, NeighbourLimits
 
 
 @struct.dataclass
@@ -38,6 +39,7 @@ class Events:
 
     ``collided_*`` split a collision by what was hit; ``status`` is the status after the step.
     ``min_uav_separation_m`` is the closest approach to any other flying UAV (inf if none).
+    ``overflow`` (scalar): a neighbour grid's strip held more entities than its slots.
     """
 
     arrived: jax.Array
@@ -50,6 +52,7 @@ class Events:
     timed_out: jax.Array
     status: jax.Array
     min_uav_separation_m: jax.Array
+    overflow: jax.Array
 
 
 def _any_within(rel0: jax.Array, rel1: jax.Array, mask: jax.Array, radius: jax.Array) -> jax.Array:
@@ -76,6 +79,7 @@ def detect(
     time1: jax.Array,
     extent_m: tuple[float, float],
     params: EnvParams,
+    neighbours: NeighbourLimits | None = None,
 ) -> Events:
     """Detect this step's events and the resulting status.
 
@@ -92,18 +96,18 @@ def detect(
         time1: step count after this step.
         extent_m: (east, north) extent of the airspace (m).
         params: the model's numbers.
+        neighbours: the neighbour grids (``EnvLimits.neighbours``): obstacles and UAVs are then
+            checked among each UAV's near-grid candidates (``_near_hits``), with the same
+            results; ``min_uav_separation_m`` is then inf beyond the near grid's cell.
     """
     ph = params.physics
     flying = status == FLYING
     n = pos0.shape[0]
     safety = ph.obstacle_safety_m
-    hit_static = _any_within(
-        static_pos[None] - pos0[:, None], static_pos[None] - pos1[:, None],
-        static_active[None], static_radius_m[None],
-    )
-    hit_dyn = _dynamic_hits(pos0, pos1, dyn_pos0, dyn_turn_pos, dyn_turn_frac, dyn_pos1,
-                            dyn_active, safety)
-    min_sep = _min_uav_separation(pos0, pos1, flying)
+    hits = _near_hits if neighbours is not None else _dense_hits
+    hit_static, hit_dyn, min_sep, overflow = hits(
+        pos0, pos1, flying, static_pos, static_active, static_radius_m, dyn_pos0, dyn_turn_pos,
+        dyn_turn_frac, dyn_pos1, dyn_active, safety, extent_m, neighbours)
     hit_uav = min_sep < safety
     ppz = _any_within(
         ppz_pos[None] - pos0[:, None], ppz_pos[None] - pos1[:, None], ppz_active[None],
@@ -114,7 +118,7 @@ def detect(
     arrived = closest_approach(dest - pos0, dest - pos1) < ph.arrival_radius_m
     timed_out = jnp.broadcast_to(time1 >= ph.max_steps, (n,))
     return _first_event(status, flying, hit_static, hit_dyn, hit_uav, ppz, out, arrived, timed_out,
-                        min_sep)
+                        min_sep).replace(overflow=overflow)
 
 
 def _dynamic_hits(pos0, pos1, dyn_pos0, dyn_turn_pos, dyn_turn_frac, dyn_pos1, dyn_active,
@@ -136,6 +140,60 @@ def _min_uav_separation(pos0: jax.Array, pos1: jax.Array, flying: jax.Array) -> 
     pair_sq = closest_approach_sq(pos0[None] - pos0[:, None], pos1[None] - pos1[:, None])  # (U, U)
     pair_on = flying[None, :] & flying[:, None] & ~jnp.eye(n, dtype=bool)
     return jnp.sqrt(jnp.min(jnp.where(pair_on, pair_sq, jnp.inf), axis=-1, initial=jnp.inf))
+
+
+def _dense_hits(pos0, pos1, flying, static_pos, static_active, static_radius_m, dyn_pos0,
+                dyn_turn_pos, dyn_turn_frac, dyn_pos1, dyn_active, safety, extent_m,
+                neighbours: None) -> tuple[jax.Array, ...]:
+    """``(hit_static, hit_dyn, min_sep, overflow)`` of ``detect``: every UAV against everything."""
+    del extent_m, neighbours
+    hit_static = _any_within(
+        static_pos[None] - pos0[:, None], static_pos[None] - pos1[:, None],
+        static_active[None], static_radius_m[None],
+    )
+    hit_dyn = _dynamic_hits(pos0, pos1, dyn_pos0, dyn_turn_pos, dyn_turn_frac, dyn_pos1,
+                            dyn_active, safety)
+    return hit_static, hit_dyn, _min_uav_separation(pos0, pos1, flying), jnp.zeros((), bool)
+
+
+def _near_hits(pos0, pos1, flying, static_pos, static_active, static_radius_m, dyn_pos0,
+               dyn_turn_pos, dyn_turn_frac, dyn_pos1, dyn_active, safety, extent_m,
+               neighbours: NeighbourLimits) -> tuple[jax.Array, ...]:
+    """``(hit_static, hit_dyn, min_sep, overflow)`` of ``detect`` among near-grid candidates.
+
+    The grid holds static obstacles, dynamic obstacles and flying UAVs at the start of the step
+    (in that index order). Each kind is checked with the dense path's own arithmetic
+    (a static obstacle start to end, a dynamic one on both legs, a UAV pair start to end), so
+    the results are the same wherever the grid's cell (at least the 50 m zone plus two steps at
+    full speed) does not overflow.
+    """
+    n_s, n_d, n = static_pos.shape[0], dyn_pos0.shape[0], pos0.shape[0]
+    start = jnp.concatenate([static_pos, dyn_pos0, pos0])
+    ent_on = jnp.concatenate([static_active, dyn_active, flying], axis=0)
+    cand = nb.candidates(pos0, start, ent_on, neighbours.near_m, extent_m,
+                         neighbours.near_slots, flying)
+    # Each entity's start, turn and end positions (m), turn fraction and radius (m), gathered
+    # one by one (separate gathers fuse into the arithmetic on XLA's CPU backend).
+    turn = nb.take(jnp.concatenate([static_pos, dyn_turn_pos, pos1]), cand)
+    end = nb.take(jnp.concatenate([static_pos, dyn_pos1, pos1]), cand)
+    frac = nb.take(jnp.concatenate([jnp.ones((n_s,)), dyn_turn_frac, jnp.ones((n,))]), cand)
+    radius = nb.take(jnp.concatenate([static_radius_m, jnp.full((n_d + n,), safety)]), cand)
+    start = nb.take(start, cand)
+    is_dyn = (cand.idx >= n_s) & (cand.idx < n_s + n_d)
+    is_uav = cand.idx >= n_s + n_d
+    p0, p1 = pos0[:, None], pos1[:, None]
+    rel_turn = turn - (p0 + frac[..., None] * (p1 - p0))
+    rel_end = end - p1
+    # Static and UAV: start to end; dynamic: start to turn, then turn to end.
+    first = closest_approach_sq(start - p0, jnp.where(is_dyn[..., None], rel_turn, rel_end))
+    second = closest_approach_sq(rel_turn, rel_end)
+    r2 = radius * radius
+    hit = cand.real & (first < r2)
+    hit_static = jnp.any(hit & (cand.idx < n_s), axis=-1)
+    hit_dyn = jnp.any((hit | (cand.real & (second < r2))) & is_dyn, axis=-1)
+    other = cand.real & is_uav & (cand.idx != (n_s + n_d + jnp.arange(n))[:, None])
+    min_sep = jnp.sqrt(jnp.min(jnp.where(other, first, jnp.inf), axis=-1, initial=jnp.inf))
+    return hit_static, hit_dyn, min_sep, cand.overflow
 
 
 def _first_event(status, flying, hit_static, hit_dyn, hit_uav, ppz, out, arrived, timed_out_at,
@@ -163,4 +221,5 @@ def _first_event(status, flying, hit_static, hit_dyn, hit_uav, ppz, out, arrived
         timed_out=timed_out,
         status=new_status,
         min_uav_separation_m=jnp.where(flying, min_sep, jnp.inf),
+        overflow=jnp.zeros((), bool),
     )

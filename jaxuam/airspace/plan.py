@@ -72,9 +72,9 @@ def with_plan(layout: ObsLayout, obs: jax.Array, pos: jax.Array, dest: jax.Array
 
 def _encode_route(state: AirspaceState, sensed, params, limits) -> jax.Array:
     """The radar's values, then the direct route's plan values (module docstring)."""
-    del sensed
     se = params.sensing
-    radar = encode_radar(state, params, limits, **RADAR_SLOTS)
+    near = None if sensed is None else sensed.near
+    radar = encode_radar(state, params, limits, **RADAR_SLOTS, near=near)
     plan = plan_values(state.pos, state.dest, *direct_plan(state.dest), se.position_scale_m)
     return jnp.concatenate([radar, plan], axis=-1)
 

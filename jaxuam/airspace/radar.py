@@ -25,7 +25,8 @@ with ``gap = distance - obstacle_safety_m``, ``is_uav`` (1 for another UAV, else
 ``ppz_range_m``: ``[rel_x, rel_y] / (ppz_range_m + ppz_safety_m)`` of the centre, closeness by the
 boundary gap over ``ppz_range_m``, ``present``. **Empty slots** (fewer entities in range than
 slots) read all zeros, ``present`` included. Ties in distance go to the lower entity index
-(static, then dynamic, then UAVs, each in slot order). On a map, an obstacle or PPZ of another
+(static, then dynamic, then UAVs, each in slot order; with neighbour grids, to the first in the
+grid's candidate order). On a map, an obstacle or PPZ of another
 radius than the model's is sensed as one of the model's radius with the same nearest edge
 (``geometry.as_model_zone``).
 """
@@ -35,6 +36,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from jaxuam.airspace import neighbours as nb
 from jaxuam.airspace.geometry import as_model_zone, unit
 from jaxuam.airspace.sensing import zone_growth
 from jaxuam.airspace.state import AirspaceState
@@ -136,22 +138,38 @@ def _slots(rx, ry, wx, wy, is_uav, seen, c, s, pos_scale, vel_scale, safety, ran
     return jnp.where(real[..., None], slot, 0.0)
 
 
-def _obstacle_slots(state: AirspaceState, params, k: int, c, s, grow_m) -> jax.Array:
-    """(U, k * 7) values of the obstacle slots."""
+def _obstacle_slots(state: AirspaceState, params, k: int, c, s, grow_m, limits,
+                    near: nb.Candidates | None) -> jax.Array:
+    """(U, k * 7) values of the obstacle slots.
+
+    With neighbour grids among near-grid candidates: ``near``, or built here when ``None``.
+    """
     ph, se = params.physics, params.sensing
     n_uav = state.pos.shape[0]
     pos = jnp.concatenate([state.static_pos, state.dyn_pos, state.pos], axis=0)
     vel = jnp.concatenate([jnp.zeros_like(state.static_pos), state.dyn_vel, state.vel], axis=0)
     present = jnp.concatenate([state.static_active, state.dyn_active, state.flying], axis=0)
     is_uav = jnp.arange(pos.shape[0]) >= pos.shape[0] - n_uav
-    not_self = ~jnp.eye(n_uav, pos.shape[0], k=pos.shape[0] - n_uav, dtype=bool)
-    rx, ry = pos[None, :, 0] - state.pos[:, 0:1], pos[None, :, 1] - state.pos[:, 1:2]
-    wx, wy = vel[None, :, 0] - state.vel[:, 0:1], vel[None, :, 1] - state.vel[:, 1:2]
-    if grow_m is not None:
-        rx, ry = as_model_zone(rx, ry, grow_m[None, :])
+    grid = limits.neighbours
+    if grid is None:
+        not_self = ~jnp.eye(n_uav, pos.shape[0], k=pos.shape[0] - n_uav, dtype=bool)
+        rx, ry = pos[None, :, 0] - state.pos[:, 0:1], pos[None, :, 1] - state.pos[:, 1:2]
+        wx, wy = vel[None, :, 0] - state.vel[:, 0:1], vel[None, :, 1] - state.vel[:, 1:2]
+        seen, is_uav = present[None, :] & not_self, is_uav[None, :]
+        grow = None if grow_m is None else grow_m[None, :]
+    else:
+        cand = near if near is not None else nb.candidates(
+            state.pos, pos, present, grid.near_m, limits.extent_m, grid.near_slots, state.flying)
+        at, w = nb.take(pos, cand), nb.take(vel, cand)
+        rx, ry = at[..., 0] - state.pos[:, 0:1], at[..., 1] - state.pos[:, 1:2]
+        wx, wy = w[..., 0] - state.vel[:, 0:1], w[..., 1] - state.vel[:, 1:2]
+        own = cand.idx == (pos.shape[0] - n_uav + jnp.arange(n_uav))[:, None]
+        seen, is_uav = cand.real & ~own, nb.take(is_uav, cand)
+        grow = None if grow_m is None else nb.take(grow_m, cand)
+    if grow is not None:
+        rx, ry = as_model_zone(rx, ry, grow)
     in_range = rx * rx + ry * ry <= (se.radar_range_m + ph.obstacle_safety_m) ** 2
-    seen = present[None, :] & not_self & in_range
-    slots = _slots(rx, ry, wx, wy, is_uav[None, :], seen, c, s,
+    slots = _slots(rx, ry, wx, wy, is_uav, seen & in_range, c, s,
                    se.radar_range_m + ph.obstacle_safety_m, 2.0 * ph.max_speed_mps,
                    ph.obstacle_safety_m, se.radar_range_m, k)
     return slots.reshape(n_uav, -1)
@@ -175,17 +193,19 @@ def _ppz_slots(state: AirspaceState, params, k: int, c, s, grow_m) -> jax.Array:
 
 
 def encode_radar(state: AirspaceState, params, limits, k_obstacles: int,
-                 k_ppz: int) -> jax.Array:
+                 k_ppz: int, near: nb.Candidates | None = None) -> jax.Array:
     """(U, 5 + 7 k_obstacles + 4 k_ppz) radar observation of every UAV (module docstring).
 
     ``limits``: the ``EnvLimits`` (the airspace's extent; a map's zones are sensed as zones of
-    the model's radius with the same nearest edge, ``sensing.zone_growth``).
+    the model's radius with the same nearest edge, ``sensing.zone_growth``; with
+    ``limits.neighbours`` obstacles and UAVs are sought among near-grid candidates: ``near``,
+    those ``sensing.sense`` built, or built here).
     """
     c, s = destination_frame(state)
     grow_obs, grow_ppz = zone_growth(state, params, limits)
     return jnp.concatenate([
         _own(state, params, limits.extent_m, c, s),
-        _obstacle_slots(state, params, k_obstacles, c, s, grow_obs),
+        _obstacle_slots(state, params, k_obstacles, c, s, grow_obs, limits, near),
         _ppz_slots(state, params, k_ppz, c, s, grow_ppz),
     ], axis=-1)
 
@@ -194,8 +214,8 @@ def radar_layout(name: str, k_obstacles: int, k_ppz: int) -> ObsLayout:
     """The radar layout with ``k_obstacles`` obstacle and ``k_ppz`` PPZ slots (this module)."""
 
     def encode(state: AirspaceState, sensed, params, limits) -> jax.Array:
-        del sensed
-        return encode_radar(state, params, limits, k_obstacles, k_ppz)
+        near = None if sensed is None else sensed.near
+        return encode_radar(state, params, limits, k_obstacles, k_ppz, near)
 
     w_o, w_p = OBSTACLE_SLOT_WIDTH, PPZ_SLOT_WIDTH
     return ObsLayout(

@@ -26,6 +26,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+from jaxuam.airspace import neighbours as nb
 from jaxuam.airspace.geometry import as_model_zone, unit
 from jaxuam.airspace.state import AirspaceState
 from jaxuam.layouts import OBS_LAYOUTS, ObsField, ObsLayout, register_layout
@@ -45,6 +46,9 @@ class Sensed:
         toward_ppz: (U, 2) unit vector to the nearest PPZ centre (zero if none).
         ppz_closeness: (U,) in [0, 1]; 0 when none is in range.
         nearest_obstacle_m: (U,) distance to the nearest obstacle, metres (inf if none).
+        overflow: () bool, a neighbour grid's strip held more entities than its slots.
+        near: with neighbour grids, every UAV's near-grid candidates among
+            ``obstacle_positions`` (the radar reuses them); else ``None``.
     """
 
     obs: jax.Array
@@ -53,6 +57,8 @@ class Sensed:
     toward_ppz: jax.Array
     ppz_closeness: jax.Array
     nearest_obstacle_m: jax.Array
+    overflow: jax.Array
+    near: nb.Candidates | None = None
 
 
 def _nearest(ent_pos: jax.Array, uav_pos: jax.Array, mask: jax.Array,
@@ -63,9 +69,7 @@ def _nearest(ent_pos: jax.Array, uav_pos: jax.Array, mask: jax.Array,
     of the model's radius with the same nearest edge (``geometry.as_model_zone``; a map's).
 
     Returns (vector from the UAV to it (U, 2), distance (U,), inf where the mask is empty). Ties
-    may go to either entity. One variadic min-reduction carries the vector along with the
-    distance (argmin and a gather, or a (U, K, 2) intermediate, are several times slower on
-    XLA's CPU backend).
+    may go to either entity.
     """
     if ent_pos.shape[0] == 0:
         return jnp.zeros_like(uav_pos), jnp.full(uav_pos.shape[:1], jnp.inf, uav_pos.dtype)
@@ -74,13 +78,38 @@ def _nearest(ent_pos: jax.Array, uav_pos: jax.Array, mask: jax.Array,
     ry = ent_pos[:, None, 1] - uav_pos[None, :, 1]
     if grow_m is not None:
         rx, ry = as_model_zone(rx, ry, grow_m[:, None])
-    d2 = jnp.where(mask.T, rx * rx + ry * ry, jnp.inf)
+    return _reduce_nearest(rx, ry, mask.T)
+
+
+def _nearest_candidates(ent_pos: jax.Array, uav_pos: jax.Array, grow_m: jax.Array | None,
+                        cand: nb.Candidates) -> tuple[jax.Array, jax.Array]:
+    """``_nearest`` among near-grid candidates ``cand`` (the UAVs last among the entities).
+
+    The same vector and distance wherever the nearest entity is within the grid's cell (the
+    closeness is 0 beyond ``obstacle_range_m`` < the cell in any case); inf beyond it.
+    """
+    n_uav = uav_pos.shape[0]
+    own = cand.idx == (ent_pos.shape[0] - n_uav + jnp.arange(n_uav))[:, None]
+    got = nb.take(ent_pos, cand)
+    rx, ry = got[..., 0] - uav_pos[:, None, 0], got[..., 1] - uav_pos[:, None, 1]
+    if grow_m is not None:
+        rx, ry = as_model_zone(rx, ry, nb.take(grow_m, cand))
+    return _reduce_nearest(rx.T, ry.T, (cand.real & ~own).T)
+
+
+def _reduce_nearest(rx: jax.Array, ry: jax.Array, mask: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Nearest of (K, U) relative positions under ``mask`` (K, U): (vector (U, 2), distance (U,)).
+
+    One variadic min-reduction carries the vector along with the distance (argmin and a gather,
+    or a (U, K, 2) intermediate, are several times slower on XLA's CPU backend).
+    """
+    d2 = jnp.where(mask, rx * rx + ry * ry, jnp.inf)
 
     def keep_nearer(a, b):
         take_b = b[0] < a[0]
         return tuple(jnp.where(take_b, bi, ai) for ai, bi in zip(a, b, strict=True))
 
-    zero = jnp.zeros((), uav_pos.dtype)
+    zero = jnp.zeros((), rx.dtype)
     d2_min, vx, vy = jax.lax.reduce((d2, rx, ry), (zero + jnp.inf, zero, zero), keep_nearer, (0,))
     return jnp.stack([vx, vy], axis=-1), jnp.sqrt(d2_min)
 
@@ -117,23 +146,33 @@ def zone_growth(state: AirspaceState, params,
 def sense(state: AirspaceState, params, limits) -> Sensed:
     """Sense every UAV's surroundings and encode its observation in ``limits.obs_layout``.
 
-    ``limits`` is the ``EnvLimits`` (its layout and airspace size). Absent UAVs read all zeros.
+    ``limits`` is the ``EnvLimits`` (its layout, airspace size and neighbour grids: with
+    ``limits.neighbours`` the nearest obstacle is sought among near-grid candidates, and
+    ``nearest_obstacle_m`` is inf beyond the grid's cell). Absent UAVs read all zeros.
     """
     ph, se = params.physics, params.sensing
     n_uav = state.pos.shape[0]
     ent_pos, ent_mask = obstacle_positions(state)
     n_other = ent_pos.shape[0] - n_uav
-    is_self = jnp.concatenate(
-        [jnp.zeros((n_uav, n_other), bool), jnp.eye(n_uav, dtype=bool)], axis=1
-    )
     grow_obs, grow_ppz = zone_growth(state, params, limits)
-    obs_vec, obs_dist = _nearest(ent_pos, state.pos, ent_mask[None, :] & ~is_self, grow_obs)
+    grid = limits.neighbours
+    if grid is None:
+        is_self = jnp.concatenate(
+            [jnp.zeros((n_uav, n_other), bool), jnp.eye(n_uav, dtype=bool)], axis=1
+        )
+        obs_vec, obs_dist = _nearest(ent_pos, state.pos, ent_mask[None, :] & ~is_self, grow_obs)
+        near, overflow = None, jnp.zeros((), bool)
+    else:
+        near = nb.candidates(state.pos, ent_pos, ent_mask, grid.near_m, limits.extent_m,
+                             grid.near_slots, state.flying)
+        obs_vec, obs_dist = _nearest_candidates(ent_pos, state.pos, grow_obs, near)
+        overflow = near.overflow
     ppz_mask = jnp.broadcast_to(state.ppz_active, (n_uav, state.ppz_pos.shape[0]))
     ppz_vec, ppz_dist = _nearest(state.ppz_pos, state.pos, ppz_mask, grow_ppz)
     c_obs = _closeness(obs_dist, ph.obstacle_safety_m, se.obstacle_range_m)
     c_ppz = _closeness(ppz_dist, ph.ppz_safety_m, se.ppz_range_m)
     e_obs, e_ppz = unit(obs_vec), unit(ppz_vec)
-    sensed = Sensed(jnp.zeros((n_uav, 0)), e_obs, c_obs, e_ppz, c_ppz, obs_dist)
+    sensed = Sensed(jnp.zeros((n_uav, 0)), e_obs, c_obs, e_ppz, c_ppz, obs_dist, overflow, near)
     obs = OBS_LAYOUTS[limits.obs_layout].encode(state, sensed, params, limits)
     obs = jnp.where(state.active[:, None], obs, 0.0).astype(jnp.float32)
     return sensed.replace(obs=obs)

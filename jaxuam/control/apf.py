@@ -9,7 +9,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxuam.airspace.state import AirspaceState
-from jaxuam.config import EnvParams
+from jaxuam.config import EnvLimits, EnvParams
 from jaxuam.control.base import register_stateless
 from jaxuam.control.guidance import EPS_M, intruders, nominal_velocity, track
 
@@ -28,7 +28,8 @@ APF_MIN_GAP_M = 5.0
 """Gaps to a safety zone below this are treated as this (keeps the repulsion finite)."""
 
 
-def apf(state: AirspaceState, obs: jax.Array, params: EnvParams) -> jax.Array:
+def apf(state: AirspaceState, obs: jax.Array, params: EnvParams,
+        limits: EnvLimits | None = None) -> jax.Array:
     """Artificial potential field: head along attraction + repulsion, slow down when repelled.
 
     The attraction is the unit vector toward the destination. Every entity whose safety zone is
@@ -38,7 +39,7 @@ def apf(state: AirspaceState, obs: jax.Array, params: EnvParams) -> jax.Array:
     the straight controller's braking profile divided by ``1 + total repulsion``.
     """
     del obs
-    it = intruders(state, params)
+    it = intruders(state, params, limits, "near")  # the near grid's cell covers every influence
     nx, ny = nominal_velocity(state, params)
     nominal_speed = jnp.sqrt(nx * nx + ny * ny)
     ex, ey = nx / jnp.maximum(nominal_speed, EPS_M), ny / jnp.maximum(nominal_speed, EPS_M)

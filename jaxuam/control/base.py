@@ -13,8 +13,9 @@ A controller flies the UAVs of one airspace. It is two pure functions and some s
 controller asks for; ``None``: any layout, the controller reads the state). The baselines see the
 whole state, as a ground station with surveillance would; a policy sees only its observation.
 
-A controller that needs the airspace's static limits (the planner: its size) declares a field
-``limits``; the rollout engine fills it in before flying (``bind_limits``).
+A controller that needs the airspace's static limits (the planner: its size; every baseline:
+the neighbour grids) declares a field ``limits``; the rollout engine fills it in before flying
+(``bind_limits``).
 
 ``register`` adds a controller to ``REGISTRY`` under its name; ``make_controller`` builds one.
 Every module of the ``jaxuam.control`` package is imported when the package is, so a new
@@ -54,11 +55,16 @@ class Controller(Protocol):
 
 @dataclass(frozen=True)
 class Stateless:
-    """A controller without memory or weights, from ``fn(state, obs, params) -> action``."""
+    """A controller without memory or weights, from ``fn(state, obs, params, limits) -> action``.
+
+    ``limits``: the airspace's ``EnvLimits`` (bound by the rollout engine; ``None`` until then:
+    a baseline then checks pairs densely).
+    """
 
     name: str
-    fn: Callable[[AirspaceState, jax.Array, EnvParams], jax.Array]
+    fn: Callable[[AirspaceState, jax.Array, EnvParams, Any], jax.Array]
     obs_layout: str | None = None
+    limits: Any = None
 
     def init(self, state: AirspaceState, params: EnvParams) -> Memory:
         """No memory."""
@@ -69,7 +75,7 @@ class Stateless:
             params: EnvParams) -> tuple[jax.Array, Memory]:
         """``fn``'s action; the memory stays empty."""
         del weights
-        return self.fn(state, obs, params), memory
+        return self.fn(state, obs, params, self.limits), memory
 
 
 @dataclass(frozen=True)
@@ -105,7 +111,7 @@ def register(entry: Entry) -> Entry:
 
 def register_stateless(fn: Callable, *, name: str, description: str, colour: str,
                        rank: int) -> Entry:
-    """Register ``fn(state, obs, params) -> action`` as a controller without memory or weights."""
+    """Register ``fn(state, obs, params, limits) -> action``: a controller without memory."""
     controller = Stateless(name, fn)
     return register(Entry(name, lambda _policy: (controller, None), description, colour, rank))
 

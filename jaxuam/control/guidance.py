@@ -11,8 +11,10 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from jaxuam.airspace import neighbours as nb
+from jaxuam.airspace.sensing import obstacle_positions
 from jaxuam.airspace.state import AirspaceState
-from jaxuam.config import EnvParams
+from jaxuam.config import EnvLimits, EnvParams
 
 EPS_M = 1e-6
 """Distances below this count as zero, metres (guards divisions)."""
@@ -43,12 +45,14 @@ def track(state: AirspaceState, params: EnvParams, vx: jax.Array, vy: jax.Array)
 
 
 class Intruders(NamedTuple):
-    """Everything a UAV must avoid, as (U, K) arrays per component, K = U + S + D + P entities.
+    """Everything a UAV must avoid, as (U, K) arrays per component.
 
-    ``rx, ry``: entity position minus UAV position (m); ``wx, wy``: entity velocity (m/s);
-    ``radius``: (K,) its safety distance (m); ``is_ppz``: (K,) bool; ``fixed``: (K,) bool, a
-    static obstacle or a PPZ; ``mask``: (U, K) whether the entity is present and not the UAV
-    itself.
+    With dense pairs K = U + S + D + P entities and ``radius``, ``is_ppz``, ``is_uav`` and
+    ``fixed`` are (K,); among neighbour-grid candidates (``intruders(..., limits)``) K is the
+    candidates plus the P PPZs and they are (U, K). ``rx, ry``: entity position minus UAV
+    position (m); ``wx, wy``: entity velocity (m/s); ``radius``: its safety distance (m);
+    ``is_ppz``, ``is_uav``: bool; ``fixed``: bool, a static obstacle or a PPZ; ``mask``: (U, K)
+    whether the entity is present and not the UAV itself.
     """
 
     rx: jax.Array
@@ -57,12 +61,55 @@ class Intruders(NamedTuple):
     wy: jax.Array
     radius: jax.Array
     is_ppz: jax.Array
+    is_uav: jax.Array
     fixed: jax.Array
     mask: jax.Array
 
 
-def intruders(state: AirspaceState, params: EnvParams) -> Intruders:
-    """Other UAVs (flying), static and dynamic obstacles and PPZs, relative to every UAV."""
+def intruders(state: AirspaceState, params: EnvParams, limits: EnvLimits | None = None,
+              reach: str = "far") -> Intruders:
+    """Other UAVs (flying), static and dynamic obstacles and PPZs, relative to every UAV.
+
+    With ``limits.neighbours`` the UAVs and obstacles are each UAV's candidates in the
+    ``reach`` (``"near"`` or ``"far"``) neighbour grid, and the PPZs (few, fixed per map) all of
+    them; otherwise (or without ``limits``) every entity.
+    """
+    grid = None if limits is None else limits.neighbours
+    if grid is None:
+        return _dense_intruders(state, params)
+    ph = params.physics
+    n_uav, n_s, n_d = state.pos.shape[0], state.static_pos.shape[0], state.dyn_pos.shape[0]
+    pos, on = obstacle_positions(state)  # static, dynamic, UAVs
+    vel = jnp.concatenate([jnp.zeros_like(state.static_pos), state.dyn_vel, state.vel], axis=0)
+    radius = jnp.concatenate([state.static_radius_m,
+                              jnp.full((n_d + n_uav,), ph.obstacle_safety_m)])
+    cell, slots = (grid.far_m, grid.far_slots) if reach == "far" else (grid.near_m,
+                                                                         grid.near_slots)
+    cand = nb.candidates(state.pos, pos, on, cell, limits.extent_m, slots, state.flying)
+    at, w = nb.take(pos, cand), nb.take(vel, cand)
+    is_uav = cand.idx >= n_s + n_d
+    own = cand.idx == (n_s + n_d + jnp.arange(n_uav))[:, None]
+    n_p = state.ppz_pos.shape[0]
+    rows = (n_uav, n_p)
+    return Intruders(
+        rx=jnp.concatenate([at[..., 0] - state.pos[:, 0:1],
+                            state.ppz_pos[None, :, 0] - state.pos[:, 0:1]], axis=1),
+        ry=jnp.concatenate([at[..., 1] - state.pos[:, 1:2],
+                            state.ppz_pos[None, :, 1] - state.pos[:, 1:2]], axis=1),
+        wx=jnp.concatenate([w[..., 0], jnp.zeros(rows)], axis=1),
+        wy=jnp.concatenate([w[..., 1], jnp.zeros(rows)], axis=1),
+        radius=jnp.concatenate([nb.take(radius, cand),
+                                jnp.broadcast_to(state.ppz_radius_m, rows)], axis=1),
+        is_ppz=jnp.concatenate([jnp.zeros(cand.idx.shape, bool), jnp.ones(rows, bool)], axis=1),
+        is_uav=jnp.concatenate([is_uav, jnp.zeros(rows, bool)], axis=1),
+        fixed=jnp.concatenate([cand.idx < n_s, jnp.ones(rows, bool)], axis=1),
+        mask=jnp.concatenate([cand.real & ~own,
+                              jnp.broadcast_to(state.ppz_active, rows)], axis=1),
+    )
+
+
+def _dense_intruders(state: AirspaceState, params: EnvParams) -> Intruders:
+    """Every other flying UAV, every obstacle and PPZ, relative to every UAV."""
     ph = params.physics
     n_uav, n_s, n_d, n_p = (
         state.pos.shape[0], state.static_pos.shape[0], state.dyn_pos.shape[0], state.ppz_pos.shape[0]
@@ -87,6 +134,7 @@ def intruders(state: AirspaceState, params: EnvParams) -> Intruders:
         wy=jnp.broadcast_to(vel[None, :, 1], (n_uav, pos.shape[0])),
         radius=radius,
         is_ppz=is_ppz,
+        is_uav=index < n_uav,
         fixed=fixed,
         mask=present[None, :] & not_self,
     )

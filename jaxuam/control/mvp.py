@@ -9,7 +9,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxuam.airspace.state import AirspaceState
-from jaxuam.config import EnvParams
+from jaxuam.config import EnvLimits, EnvParams
 from jaxuam.control.base import register_stateless
 from jaxuam.control.guidance import EPS_M, Intruders, intruders, nominal_velocity, track
 
@@ -39,15 +39,16 @@ approach (``t_cpa > 0``) instead of when the intruder leaves the protected zone 
 ``t_out > 0``, resolved with ``|t_cpa|``). ``resolve(..., resume_at_cpa=True)`` applies it."""
 
 
-def mvp(state: AirspaceState, obs: jax.Array, params: EnvParams) -> jax.Array:
+def mvp(state: AirspaceState, obs: jax.Array, params: EnvParams,
+        limits: EnvLimits | None = None) -> jax.Array:
     """State-based conflict detection and Modified Voltage Potential resolution (BlueSky's MVP).
 
     Flies ``resolve`` around the nominal velocity (straight at the destination, braking to
-    arrive).
+    arrive); with ``limits.neighbours`` against each UAV's far-grid candidates.
     """
     del obs
     nx, ny = nominal_velocity(state, params)
-    vx, vy = resolve(params, nx, ny, intruders(state, params))
+    vx, vy = resolve(params, nx, ny, intruders(state, params, limits, "far"))
     return track(state, params, vx, vy)
 
 

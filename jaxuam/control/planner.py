@@ -221,9 +221,8 @@ class Planner:
         # route's business, not a conflict of this leg; dynamic obstacles' paths are zones of
         # the route, so only other UAVs (and zones close ahead) are resolved tactically.
         horizon = to_go / jnp.maximum(speed, EPS_M)
-        it = intruders(state, params)
-        uav = jnp.arange(it.mask.shape[1]) < state.pos.shape[0]
-        it = it._replace(mask=it.mask & (it.fixed | uav)[None, :])
+        it = intruders(state, params, self.limits)
+        it = it._replace(mask=it.mask & (it.fixed | it.is_uav))
         vx, vy = resolve(params, heading[:, 0] * scale, heading[:, 1] * scale, it, horizon)
         return track(state, params, vx, vy), (waypoints, nxt)
 

@@ -29,11 +29,13 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+from jaxuam.airspace import neighbours as nb
 from jaxuam.airspace.env import AirspaceEnv
+from jaxuam.airspace.sensing import obstacle_positions
 from jaxuam.airspace.state import AirspaceState
 from jaxuam.config import EnvLimits, EnvParams
 from jaxuam.control.base import Controller, bind_limits
-from jaxuam.evaluation.separation import PairLog, empty_pairs, pair_step
+from jaxuam.evaluation.separation import PairLog, PartnerLog, empty_pairs, pair_step
 
 INIT_BATCH = 64
 """Airspaces reset at once (bounds the memory of the reset: placement checks 136 candidates per
@@ -60,6 +62,8 @@ class FlightLog:
         collided_uav: its collision involved another UAV.
         collided_obstacle: its collision involved a static or dynamic obstacle.
         pairs: conflicts and losses of separation between UAVs (``jaxuam.evaluation.separation``).
+        neighbour_overflow: () bool, a neighbour grid overflowed at some step of the episode
+            (``jaxuam.airspace.neighbours``): its results may have missed a neighbour.
     """
 
     episode_return: jax.Array
@@ -67,23 +71,33 @@ class FlightLog:
     flight_steps: jax.Array
     collided_uav: jax.Array
     collided_obstacle: jax.Array
-    pairs: PairLog
+    pairs: PairLog | PartnerLog
+    neighbour_overflow: jax.Array
 
 
-def empty_log(n_uavs: int) -> FlightLog:
-    """The log of one airspace before its first step."""
+def empty_log(n_uavs: int, limits: EnvLimits | None = None) -> FlightLog:
+    """The log of one airspace before its first step (``limits``: its neighbour grids)."""
     zb = jnp.zeros((n_uavs,), bool)
     return FlightLog(
         episode_return=jnp.zeros((n_uavs,), jnp.float32), flown_m=jnp.zeros((n_uavs,), jnp.float32),
         flight_steps=jnp.zeros((n_uavs,), jnp.int32), collided_uav=zb, collided_obstacle=zb,
-        pairs=empty_pairs(n_uavs),
+        pairs=empty_pairs(n_uavs, None if limits is None else limits.neighbours),
+        neighbour_overflow=jnp.zeros((), bool),
     )
 
 
 def update_log(log: FlightLog, before: AirspaceState, after: AirspaceState, reward: jax.Array,
-               info: dict) -> FlightLog:
-    """The log of one airspace after the step ``before -> after``."""
+               info: dict, limits: EnvLimits | None = None) -> FlightLog:
+    """The log of one airspace after the step ``before -> after`` (``limits``: its grids)."""
+    grid = None if limits is None else limits.neighbours
+    extent = None if limits is None else limits.extent_m
     flying = before.flying
+    pairs = pair_step(log.pairs, after.pos, after.vel, flying, extent, grid)
+    overflow = log.neighbour_overflow | info["neighbour_overflow"]
+    if grid is not None:  # the far grid of the controllers, and the pair log's own
+        pos, on = obstacle_positions(before)
+        overflow = overflow | pairs.overflow | nb.overflowed(
+            before.pos, pos, on, grid.far_m, limits.extent_m, grid.far_slots, flying)
     dx = after.pos[:, 0] - before.pos[:, 0]
     dy = after.pos[:, 1] - before.pos[:, 1]
     return FlightLog(
@@ -92,7 +106,8 @@ def update_log(log: FlightLog, before: AirspaceState, after: AirspaceState, rewa
         flight_steps=log.flight_steps + flying.astype(jnp.int32),
         collided_uav=log.collided_uav | info["collided_uav"],
         collided_obstacle=log.collided_obstacle | info["collided_static"] | info["collided_dynamic"],
-        pairs=pair_step(log.pairs, after.pos, after.vel, flying),
+        pairs=pairs,
+        neighbour_overflow=overflow,
     )
 
 
@@ -156,7 +171,7 @@ class _Engine:
         memory = batched_map(lambda a: self.controller.init(*a),
                              (state, per_airspace(params, self.axes, state.time.shape[0])),
                              INIT_BATCH)
-        log = jax.vmap(lambda _: empty_log(u))(state.time)
+        log = jax.vmap(lambda _: empty_log(u, self.env.limits))(state.time)
         return _Carry(obs, state, memory, log, params)
 
     def step(self, c: _Carry) -> tuple[_Carry, jax.Array]:
@@ -166,7 +181,8 @@ class _Engine:
             action, memory = self.controller.act(self.weights, memory, state, obs, p)
             action = jnp.where(state.flying[:, None], jnp.clip(action, -1.0, 1.0), 0.0)
             obs2, state2, reward, _, _, info = self.env.step(None, state, action, p)
-            return obs2, state2, memory, update_log(log, state, state2, reward, info), action
+            log = update_log(log, state, state2, reward, info, self.env.limits)
+            return obs2, state2, memory, log, action
 
         axes = (0, 0, 0, 0, self.axes)
         obs, state, memory, log, action = jax.vmap(one, in_axes=axes)(

@@ -10,8 +10,12 @@ Per pair of flying UAVs, after every step:
   (0 at the edge of the protected zone, 1 at a zero distance).
 
 Each is counted once per pair-event: a pair that stays in conflict (or in LoS) for many steps
-counts once, and again only after it has left and come back. Pairs are the upper triangle of
-(U, U) arrays, so memory grows as U^2 (4 MB of pair state per 1000-UAV airspace).
+counts once, and again only after it has left and come back. With dense pairs (``PairLog``) the
+pairs are the upper triangle of (U, U) arrays, so memory grows as U^2 (4 MB of pair state per
+1000-UAV airspace). With neighbour grids (``PartnerLog``) the pairs are each UAV's candidates in
+a grid of UAVs whose cell is at least ``conflict_reach_m``; the last step's conflicts and losses
+are recomputed from its positions and velocities, and each UAV keeps only its open LoS events
+(at most ``los_slots``): the same pair-events, counted the same way, in O(U) memory.
 """
 
 from __future__ import annotations
@@ -20,7 +24,8 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from jaxuam.config import CONFLICT_LOOKAHEAD_S, LOS_SEPARATION_M
+from jaxuam.airspace import neighbours as nb
+from jaxuam.config import CONFLICT_LOOKAHEAD_S, LOS_SEPARATION_M, NeighbourLimits
 
 
 @struct.dataclass
@@ -46,8 +51,61 @@ class PairLog:
     severity_max: jax.Array
 
 
-def empty_pairs(n_uavs: int) -> PairLog:
-    """The pair log of one airspace before its first step."""
+@struct.dataclass
+class PartnerLog:
+    """Separation bookkeeping of one airspace with neighbour grids, L = ``los_slots``.
+
+    Whether a pair was in conflict (or in LoS) after the last step is a function of that step's
+    positions and velocities, so they are kept (``last_*``) and the test is recomputed for this
+    step's candidate pairs: no (U, U) state. Only the depth of an open LoS event needs memory.
+
+    Attributes:
+        last_pos, last_vel: (U, 2) positions (m) and velocities (m/s) after the last step.
+        last_flying: (U,) bool, the UAVs that flew the last step (none before the first).
+        partner: (U, L) int32, the UAVs after each UAV (in slot order) it is in LoS with after
+            the last step, ascending; U in unused slots.
+        los_depth: (U, L) float32, the deepest intrusion so far of each of those LoS events.
+        conflicts, los_events, severity_sum, severity_max: as ``PairLog``'s.
+        overflow: () bool, a UAV was in LoS with more than L UAVs after it, or a strip of the
+            grid held more than its slots: counts may then miss pair-events.
+    """
+
+    last_pos: jax.Array
+    last_vel: jax.Array
+    last_flying: jax.Array
+    partner: jax.Array
+    los_depth: jax.Array
+    conflicts: jax.Array
+    los_events: jax.Array
+    severity_sum: jax.Array
+    severity_max: jax.Array
+    overflow: jax.Array
+
+    @property
+    def in_los(self) -> jax.Array:
+        """(..., U, L) bool: the slots that hold an open LoS event (unused slots hold U)."""
+        return self.partner < self.partner.shape[-2]
+
+
+def conflict_reach_m(max_speed_mps: float) -> float:
+    """How near a pair must be now to be in conflict within the look-ahead, metres.
+
+    Two UAVs close at most at twice ``max_speed_mps``.
+    """
+    return LOS_SEPARATION_M + 2.0 * max_speed_mps * CONFLICT_LOOKAHEAD_S
+
+
+def empty_pairs(n_uavs: int, neighbours: NeighbourLimits | None = None) -> PairLog | PartnerLog:
+    """The pair log of one airspace before its first step (``PartnerLog`` with neighbours)."""
+    if neighbours is not None:
+        n, slots = n_uavs, neighbours.los_slots
+        zero2 = jnp.zeros((n, 2), jnp.float32)
+        return PartnerLog(
+            last_pos=zero2, last_vel=zero2, last_flying=jnp.zeros((n,), bool),
+            partner=jnp.full((n, slots), n, jnp.int32),
+            los_depth=jnp.zeros((n, slots), jnp.float32), conflicts=jnp.zeros((), jnp.int32),
+            los_events=jnp.zeros((), jnp.int32), severity_sum=jnp.zeros((), jnp.float32),
+            severity_max=jnp.zeros((), jnp.float32), overflow=jnp.zeros((), bool))
     zb = jnp.zeros((n_uavs, n_uavs), bool)
     return PairLog(
         in_conflict=zb, in_los=zb, los_depth=jnp.zeros((n_uavs, n_uavs), jnp.float32),
@@ -71,11 +129,16 @@ def _pairwise(pos: jax.Array, vel: jax.Array) -> tuple[jax.Array, jax.Array]:
     return rx * rx + ry * ry, cx * cx + cy * cy
 
 
-def pair_step(log: PairLog, pos: jax.Array, vel: jax.Array, flying: jax.Array) -> PairLog:
+def pair_step(log: PairLog | PartnerLog, pos: jax.Array, vel: jax.Array, flying: jax.Array,
+              extent_m: tuple[float, float] | None = None,
+              neighbours: NeighbourLimits | None = None) -> PairLog | PartnerLog:
     """The pair log after a step.
 
-    ``pos`` (U, 2) m and ``vel`` (U, 2) m/s after the step; ``flying`` (U,) the UAVs that flew it.
+    ``pos`` (U, 2) m and ``vel`` (U, 2) m/s after the step; ``flying`` (U,) the UAVs that flew it;
+    a ``PartnerLog`` needs the airspace's ``extent_m`` and its ``neighbours``.
     """
+    if isinstance(log, PartnerLog):
+        return _partner_step(log, pos, vel, flying, extent_m, neighbours)
     n = pos.shape[0]
     d2, cpa2 = _pairwise(pos, vel)
     pair = flying[:, None] & flying[None, :] & jnp.triu(jnp.ones((n, n), bool), k=1)
@@ -94,6 +157,64 @@ def pair_step(log: PairLog, pos: jax.Array, vel: jax.Array, flying: jax.Array) -
     )
 
 
-def total_severity(log: PairLog) -> jax.Array:
+def _events_among(pos, vel, flying, cand: nb.Candidates, pair: jax.Array,
+                  ) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """(conflict, los, d2) of each UAV with its candidates (U, K), ``_pairwise``'s arithmetic.
+
+    ``pos`` (m), ``vel`` (m/s) and ``flying`` of every UAV at one step; ``pair`` (U, K): the
+    candidate is real and after the UAV in slot order. (Separate gathers fuse into the
+    arithmetic on XLA's CPU backend; one packed gather measured 2-3x slower here.)
+    """
+    p, v = nb.take(pos, cand), nb.take(vel, cand)
+    rx, ry = p[..., 0] - pos[:, None, 0], p[..., 1] - pos[:, None, 1]
+    vx, vy = v[..., 0] - vel[:, None, 0], v[..., 1] - vel[:, None, 1]
+    v2 = vx * vx + vy * vy
+    t_cpa = jnp.clip(-(rx * vx + ry * vy) / jnp.maximum(v2, 1e-9), 0.0, CONFLICT_LOOKAHEAD_S)
+    cx, cy = rx + vx * t_cpa, ry + vy * t_cpa
+    d2, cpa2 = rx * rx + ry * ry, cx * cx + cy * cy
+    pair = pair & flying[:, None] & nb.take(flying, cand)
+    s2 = LOS_SEPARATION_M**2
+    los = (d2 < s2) & pair
+    return ((cpa2 < s2) | los) & pair, los, d2
+
+
+def _partner_step(log: PartnerLog, pos, vel, flying, extent_m,
+                  neighbours: NeighbourLimits) -> PartnerLog:
+    """``pair_step`` of a ``PartnerLog``: the same events, the last step's state recomputed."""
+    n, slots = pos.shape[0], neighbours.los_slots
+    cand = nb.candidates(pos, pos, flying, neighbours.conflict_m, extent_m,
+                         neighbours.conflict_slots, flying)
+    after = cand.real & (cand.idx > jnp.arange(n)[:, None])
+    conflict, los, d2 = _events_among(pos, vel, flying, cand, after)
+    was_conflict, was_los, _ = _events_among(log.last_pos, log.last_vel, log.last_flying, cand,
+                                             after)
+    # Each UAV's LoS partners, lowest index first, in its L slots (float keys: XLA's CPU top_k is
+    # ~20x slower on integers; slot indices < 2^24 are exact in float32).
+    key = jnp.where(los, cand.idx, n).astype(jnp.float32)
+    if key.shape[1] < slots:
+        key = jnp.pad(key, ((0, 0), (0, slots - key.shape[1])), constant_values=n)
+        d2 = jnp.pad(d2, ((0, 0), (0, slots - d2.shape[1])))
+    neg, at = jax.lax.top_k(-key, slots)
+    partner = (-neg).astype(jnp.int32)
+    now_los = partner < n
+    dist = jnp.sqrt(jnp.take_along_axis(d2, at, axis=1))
+    same = (partner[:, :, None] == log.partner[:, None, :]) & now_los[:, :, None]  # (U, L, L)
+    old_depth = jnp.max(jnp.where(same, log.los_depth[:, None, :], 0.0), axis=-1)
+    depth_now = jnp.where(now_los, 1.0 - dist / LOS_SEPARATION_M, 0.0)
+    depth = jnp.where(now_los, jnp.maximum(old_depth, depth_now), 0.0)
+    closed = log.in_los & ~jnp.any(same, axis=1)  # an open event whose pair is not in LoS now
+    overflow = cand.overflow | jnp.any(jnp.sum(los, axis=1) > slots)
+    return PartnerLog(
+        last_pos=pos, last_vel=vel, last_flying=flying, partner=partner,
+        los_depth=depth.astype(jnp.float32),
+        conflicts=log.conflicts + jnp.sum(conflict & ~was_conflict, dtype=jnp.int32),
+        los_events=log.los_events + jnp.sum(los & ~was_los, dtype=jnp.int32),
+        severity_sum=log.severity_sum + jnp.sum(jnp.where(closed, log.los_depth, 0.0)),
+        severity_max=jnp.maximum(log.severity_max, jnp.max(depth, initial=0.0)),
+        overflow=log.overflow | overflow,
+    )
+
+
+def total_severity(log: PairLog | PartnerLog) -> jax.Array:
     """() summed severity of every LoS event, the ones still open included."""
     return log.severity_sum + jnp.sum(jnp.where(log.in_los, log.los_depth, 0.0))

@@ -100,7 +100,9 @@ def outcome_arrays(flown: Flown) -> dict[str, jax.Array]:
 
     ``status``, the log's per-UAV fields, ``origin`` and ``dest`` (U, 2), ``placed`` (3,): the
     static, dynamic and PPZ entities actually placed, and the pair log's counts: ``conflicts``,
-    ``los_events``, ``los_severity_sum`` and ``los_severity_max`` (``jaxuam.evaluation.separation``).
+    ``los_events``, ``los_severity_sum`` and ``los_severity_max`` (``jaxuam.evaluation.separation``),
+    and ``neighbour_overflow`` (a neighbour grid overflowed: the episode must be flown again
+    with more slots, ``jaxuam.evaluation.neighbourhood``).
     """
     s, log = flown.state, flown.log
     out = {
@@ -111,7 +113,8 @@ def outcome_arrays(flown: Flown) -> dict[str, jax.Array]:
     for name in ("flown_m", "flight_steps", "collided_uav", "collided_obstacle", "episode_return"):
         out[name] = getattr(log, name)
     out.update(conflicts=log.pairs.conflicts, los_events=log.pairs.los_events,
-               los_severity_sum=total_severity(log.pairs), los_severity_max=log.pairs.severity_max)
+               los_severity_sum=total_severity(log.pairs), los_severity_max=log.pairs.severity_max,
+               neighbour_overflow=log.neighbour_overflow)
     return out
 
 

@@ -64,12 +64,30 @@ CHUNK_COMPILE_S_PER_GROUP = 22.0
 time less a later one's. Reference machine: free 18 s, ppz 23 s, generalist 53 s (two groups)."""
 
 
+GRID_CHECK_COST = 3.0
+"""A UAV-candidate check through a neighbour grid costs this many dense checks (the gathers and
+the grid's sort; ``benchmarks/bench_scaling.py``)."""
+
+
 def entity_slots(limits: EnvLimits) -> int:
     """Entity slots of one airspace a UAV is checked against: UAVs, obstacles and PPZs."""
     return limits.max_uavs + limits.max_static + limits.max_dynamic + limits.max_ppz
 
 
-def step_checks(n_uavs: int, n_entities: int) -> int:
+def checked_entities(limits: EnvLimits, n_entities: int | None = None) -> float:
+    """Dense-check equivalents of the entities one UAV of ``limits`` is checked against.
+
+    ``n_entities`` (default every slot) with dense pairs; with neighbour grids, the far grid's
+    candidates and the PPZs, at ``GRID_CHECK_COST`` each, where that is fewer.
+    """
+    n = entity_slots(limits) if n_entities is None else n_entities
+    grids = limits.neighbours
+    if grids is None:
+        return n
+    return min(n, GRID_CHECK_COST * (3 * grids.far_slots + limits.max_ppz))
+
+
+def step_checks(n_uavs: int, n_entities: float) -> float:
     """UAV-entity checks of one step of an airspace of ``n_uavs`` UAVs among ``n_entities``."""
     return n_uavs * (n_entities + CHECKS_PER_UAV)
 
@@ -83,9 +101,13 @@ def flying(limits: EnvLimits, n_airspaces: float, at_once: float, work: float | 
     airspaces (default: every airspace full). Compilation is not included.
     """
     u, k = limits.max_uavs, entity_slots(limits)
-    per_airspace = 4 * (24 * u + 8 * k) + 6 * u * u  # the pair log: 2 bools and a float
-    need = n_airspaces * per_airspace + at_once * 48 * u * k + JAX_BASE_BYTES
-    work = n_airspaces * step_checks(u, k) if work is None else work
+    if limits.neighbours is None:
+        pair_log = 6 * u * u  # 2 bools and a float per pair
+    else:  # the last step's state and the open LoS events
+        pair_log = 4 * u * (5 + 2 * limits.neighbours.los_slots)
+    per_airspace = 4 * (24 * u + 8 * k) + pair_log
+    need = n_airspaces * per_airspace + at_once * 48 * u * checked_entities(limits) + JAX_BASE_BYTES
+    work = n_airspaces * step_checks(u, checked_entities(limits)) if work is None else work
     return need, slowdown() * work * STEPS_PER_FLIGHT_ESTIMATE / PAIR_CHECKS_PER_S
 
 

@@ -8,6 +8,7 @@ marked ``INCOMPLETE`` until the tables and figures are all written.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 import time
 from pathlib import Path
@@ -202,6 +203,7 @@ def summary(spec: SweepSpec, rows: list[dict], caps: dict, outcome: dict, timing
         "policies": {label: describe_policy(p) for label, p in policies.items()},
         "los_separation_m": LOS_SEPARATION_M,
         "devices": [str(d) for d in devices],
+        "pairs": pair_paths(spec),
         "timing_s": {**timing, "per_cell": timing["run_s"] / len(spec.cells())},
         "loop_steps": int(outcome["steps"].max()),
         "capacity": {f"{t:g}": [{"controller": c, "density": d, "capacity": v.n_uavs,
@@ -210,6 +212,15 @@ def summary(spec: SweepSpec, rows: list[dict], caps: dict, outcome: dict, timing
                                 for (c, d), v in caps[t].items()] for t in caps},
         "cells": rows,
     }
+
+
+def pair_paths(spec: SweepSpec) -> dict[str, object]:
+    """Per UAV class: ``"dense"`` or its neighbour grids' sizes (``config.NeighbourLimits``)."""
+    out = {}
+    for u in spec.uav_classes:
+        grids = spec.class_limits(u).neighbours
+        out[str(u)] = "dense" if grids is None else dataclasses.asdict(grids)
+    return out
 
 
 def describe_policy(policy) -> str | None:
@@ -259,6 +270,7 @@ def run(args: argparse.Namespace, folder: OutputFolder, spec: SweepSpec | None =
     rows = cell_stats(spec, batch, outcome)
     caps = {t: capacity(rows, t) for t in dict.fromkeys([args.threshold,
                                                          *sweep_spec.DEFAULT_THRESHOLDS])}
+    spec = dataclasses.replace(spec, grid_scale=timing.pop("grid_scale"))  # as flown
     timing["wall_including_compile"] = time.perf_counter() - t0
     if not writer:  # only process 0 writes
         return 0

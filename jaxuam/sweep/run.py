@@ -18,6 +18,8 @@ some positions, so the path efficiency is still reported rounded (``tally.EFFICI
 
 from __future__ import annotations
 
+import dataclasses
+import sys
 import time
 from collections.abc import Callable
 from typing import Any
@@ -29,6 +31,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from jaxuam.config import EnvParams
 from jaxuam.control import Controller, make_controller
+from jaxuam.evaluation.neighbourhood import OVERFLOW_FACTOR
 from jaxuam.evaluation.rollout import COMPACT_FACTORS, fly, reset_airspaces
 from jaxuam.evaluation.tally import outcome_arrays, pad_uavs
 from jaxuam.runtime.distributed import gather, global_array
@@ -110,8 +113,30 @@ def run_batch(spec: SweepSpec, policies: dict[str, Any], devices: list | None = 
 
     ``policies`` maps the labels of the controllers that fly a trained policy to their loaded
     ``jaxuam.runtime.runio.Policy``;
-    ``phase(name)`` is told when compiling and when flying start.
+    ``phase(name)`` is told when compiling and when flying start. A run whose neighbour grids
+    overflowed (``outcome_arrays``' ``neighbour_overflow``) is said so and flown again with
+    ``OVERFLOW_FACTOR`` times the slots, until none does; the timings then add up every try
+    (``grid_scale``: the slots' factor of the run kept).
     """
+    totals = {"compile_s": 0.0, "run_s": 0.0}
+    while True:
+        batch, out, timing = _run_once(spec, policies, devices, progress, phase)
+        for k in totals:
+            totals[k] += timing[k]
+        overflowed = int(np.sum(out.pop("neighbour_overflow")))
+        if not overflowed:
+            return batch, out, {**totals, "grid_scale": spec.grid_scale}
+        scale = spec.grid_scale * OVERFLOW_FACTOR
+        print(f"sweep: the neighbour grids overflowed in {overflowed} airspace(s) (a strip held "
+              f"more entities than its slots): flying again with {scale}x the slots",
+              file=sys.stderr, flush=True)
+        spec = dataclasses.replace(spec, grid_scale=scale)
+
+
+def _run_once(spec: SweepSpec, policies: dict[str, Any], devices: list | None,
+              progress: Progress | None, phase: Callable[[str], None] | None,
+              ) -> tuple[Batch, dict[str, np.ndarray], dict[str, float]]:
+    """One compile and run of the sweep (``run_batch`` without the redo)."""
     phase = phase or (lambda name: None)
     devices = list(devices if devices is not None else jax.devices())
     batch = build_batch(spec, len(devices))

@@ -17,6 +17,7 @@ from jaxuam.airspace.validation import validate
 from jaxuam.config import EnvLimits, EnvParams, FixedScene, check_seed, limits_fields
 from jaxuam.control import REGISTRY, controller_names
 from jaxuam.control.planner import graph_bytes
+from jaxuam.evaluation.neighbourhood import pick_neighbours
 from jaxuam.runtime import sizing
 
 DEFAULT_NS = "1..20"
@@ -167,6 +168,8 @@ class SweepSpec:
         scene: a map's fixed entities (``jaxuam.maps``), or ``None``; ``area_m`` and
             ``height_m`` are then the map's extent east and north, metres.
         map_path: the map file, as given (for the record).
+        grid_scale: the neighbour grids' slots are this many times their size
+            (``jaxuam.evaluation.neighbourhood``; doubled by the sweep after an overflow).
     """
 
     ns: tuple[int, ...]
@@ -179,6 +182,7 @@ class SweepSpec:
     scene: FixedScene | None = None
     height_m: float | None = None
     map_path: str | None = None
+    grid_scale: int = 1
 
     @property
     def fixed_counts(self) -> tuple[int, int, int]:
@@ -222,8 +226,12 @@ class SweepSpec:
         return min(c for c in ladder if c >= n)
 
     def class_limits(self, n_uavs: int) -> EnvLimits:
-        """The sweep's limits with ``n_uavs`` UAV slots (one UAV class)."""
-        return dataclasses.replace(self.limits, max_uavs=n_uavs)
+        """The sweep's limits with ``n_uavs`` UAV slots (one UAV class).
+
+        Dense pairs or neighbour grids, as ``neighbourhood.pick_neighbours`` chooses.
+        """
+        limits = dataclasses.replace(self.limits, max_uavs=n_uavs)
+        return pick_neighbours(limits, base_params(self), self.grid_scale)
 
     def cells(self) -> list[tuple[str, Density, int]]:
         """Every (controller, density, N) cell, controller-major."""
@@ -306,9 +314,10 @@ def estimate(spec: SweepSpec, n_devices: int) -> tuple[float, float]:
         cells = [(d, n) for _, d, n in spec.cells() if spec.uav_class(n) == u]
         n_airspaces = len(cells) * spec.episodes
         at_once = n_airspaces / max(len(spec.controllers), 1) / n_devices
-        work = sum(spec.episodes * sizing.step_checks(u, u + fixed + d.static + d.dynamic + d.ppz)
-                   for d, n in cells)
-        classes.append((spec.class_limits(u), n_airspaces, at_once, work))
+        limits = spec.class_limits(u)
+        work = sum(spec.episodes * sizing.step_checks(u, sizing.checked_entities(
+            limits, u + fixed + d.static + d.dynamic + d.ppz)) for d, n in cells)
+        classes.append((limits, n_airspaces, at_once, work))
     need, seconds = sizing.sweep(classes, n_devices)
     if "planner" in {split_controller(c)[0] for c in spec.controllers}:  # its route graphs
         need += max(at_once for _, _, at_once, _ in classes) * n_devices * graph_bytes(spec.limits)

@@ -1,0 +1,206 @@
+"""Neighbour grids: candidates hold every neighbour, overflows are reported, and every pair
+computation gives the dense path's results through them (issue 21)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxuam.airspace import neighbours as nb
+from jaxuam.airspace.env import AirspaceEnv
+from jaxuam.airspace.stages import make_stage
+from jaxuam.config import NeighbourLimits
+from jaxuam.control import make_controller
+from jaxuam.control.apf import apf
+from jaxuam.control.mvp import mvp
+from jaxuam.evaluation import neighbourhood, separation
+from jaxuam.evaluation.rollout import fly, reset_airspaces
+from jaxuam.evaluation.tally import outcome_arrays
+
+SIDE_M = 20_000.0
+N_UAVS = 120
+
+
+@pytest.fixture(scope="module")
+def airspace():
+    """Limits (dense), the same with grids, params and two reset airspaces of 120 UAVs."""
+    limits, params = make_stage(
+        "swarm", limits_overrides={"max_uavs": N_UAVS, "max_static": 120, "max_dynamic": 16,
+                                   "area_m": SIDE_M},
+        scenario_overrides={"n_uavs": N_UAVS, "n_static": 120, "n_dynamic": 16,
+                            "uniform_placement": 1})
+    grids = neighbourhood.grids_for(limits, params)
+    start = jax.jit(lambda k: reset_airspaces(limits, k, params))(
+        jax.random.split(jax.random.PRNGKey(3), 2))
+    return limits, dataclasses.replace(limits, neighbours=grids), params, start
+
+
+def _one(start, b: int = 0):
+    state = jax.tree_util.tree_map(lambda x: x[b], start)
+    vel = jax.random.normal(jax.random.PRNGKey(b), state.vel.shape) * 40.0
+    return state.replace(vel=vel)
+
+
+def test_candidates_hold_every_entity_within_a_cell():
+    rng = np.random.default_rng(0)
+    ent = rng.uniform(0, 10_000, (300, 2)).astype(np.float32)
+    on = rng.uniform(size=300) < 0.8
+    query = rng.uniform(0, 10_000, (50, 2)).astype(np.float32)
+    cell = 1000.0
+    c = nb.candidates(jnp.asarray(query), jnp.asarray(ent), jnp.asarray(on), cell,
+                      (10_000.0, 10_000.0), 24)
+    assert not bool(c.overflow)
+    idx, real = np.asarray(c.idx), np.asarray(c.real)
+    for q in range(50):
+        got = idx[q][real[q]]
+        assert len(set(got)) == len(got), "an entity listed twice"
+        assert on[got].all()
+        near = np.flatnonzero(on & np.all(np.abs(ent - query[q]) < cell, axis=1))
+        assert set(near) <= set(got)
+
+
+def test_an_overfull_strip_is_an_overflow():
+    ent = jnp.asarray(np.full((10, 2), 500.0, np.float32))
+    on = jnp.ones((10,), bool)
+    query = jnp.asarray([[700.0, 700.0], [9_500.0, 9_500.0]], jnp.float32)
+    args = (query, ent, on, 1000.0, (10_000.0, 10_000.0))
+    assert bool(nb.candidates(*args, 4).overflow)
+    assert bool(nb.overflowed(*args, 4))
+    assert not bool(nb.candidates(*args, 10).overflow)
+    # A query that is off does not count (the far one sees nothing anyway).
+    assert not bool(nb.candidates(*args, 4, query_on=jnp.asarray([False, True])).overflow)
+
+
+@pytest.mark.parametrize("layout", ["paper", "radar"])
+def test_a_step_is_the_same_through_the_grids(airspace, layout):
+    dense, grid, params, start = airspace
+    state = _one(start)
+    action = jax.random.uniform(jax.random.PRNGKey(9), state.pos.shape, minval=-1, maxval=1)
+    out = []
+    for limits in (dense, grid):
+        env = AirspaceEnv(dataclasses.replace(limits, obs_layout=layout))
+        out.append(jax.jit(lambda s, a, env=env: env.step(None, s, a, params))(state, action))
+    (obs_d, st_d, rew_d, *_, info_d), (obs_g, st_g, rew_g, *_, info_g) = out
+    # The same entities and the same arithmetic; XLA may fuse (and contract to FMA) the two
+    # programs differently, so values agree to float32 rounding, decisions exactly.
+    np.testing.assert_allclose(np.asarray(obs_g), np.asarray(obs_d), rtol=0, atol=1e-6)
+    np.testing.assert_array_equal(np.asarray(st_d.status), np.asarray(st_g.status))
+    np.testing.assert_allclose(np.asarray(rew_g), np.asarray(rew_d), rtol=0, atol=1e-6)
+    for key in ("collided_uav", "collided_static", "collided_dynamic", "arrived"):
+        np.testing.assert_array_equal(np.asarray(info_d[key]), np.asarray(info_g[key]))
+    sep_d, sep_g = np.asarray(info_d["min_uav_separation_m"]), np.asarray(info_g["min_uav_separation_m"])
+    near = sep_d < grid.neighbours.near_m  # beyond the near grid's cell the grid reads inf
+    np.testing.assert_allclose(sep_g[near], sep_d[near], rtol=1e-6)
+    assert np.isinf(sep_g[~near]).all()
+    assert not bool(info_g["neighbour_overflow"])
+    assert np.any(np.asarray(obs_d)[:, 8:] != 0) if layout == "radar" else True
+
+
+def test_the_baselines_act_the_same_through_the_grids(airspace):
+    dense, grid, params, start = airspace
+    state = _one(start, 1)
+    for fn in (mvp, apf):
+        a_d = jax.jit(lambda s, fn=fn: fn(s, None, params, dense))(state)
+        a_g = jax.jit(lambda s, fn=fn: fn(s, None, params, grid))(state)
+        np.testing.assert_allclose(np.asarray(a_g), np.asarray(a_d), rtol=0, atol=1e-5)
+
+
+def _walk(n: int, side: float, steps: int, seed: int):
+    """Random positions and velocities of ``n`` UAVs for ``steps`` steps (some land at half)."""
+    rng = np.random.default_rng(seed)
+    pos = rng.uniform(0, side, (n, 2)).astype(np.float32)
+    vel = rng.normal(0, 20, (n, 2)).astype(np.float32)
+    flying = np.ones((n,), bool)
+    for t in range(steps):
+        pos = pos + vel
+        vel = vel + rng.normal(0, 5, (n, 2)).astype(np.float32)
+        if t == steps // 2:
+            flying[: n // 6] = False
+        yield jnp.asarray(pos), jnp.asarray(vel), jnp.asarray(flying)
+
+
+def test_the_separation_log_counts_the_same_events():
+    side = 4000.0
+    grids = NeighbourLimits(near_m=2051.0, far_m=5701.0, conflict_m=4351.0, near_slots=64,
+                            far_slots=64, conflict_slots=64, los_slots=8)
+    d, p = separation.empty_pairs(60), separation.empty_pairs(60, grids)
+    step_d = jax.jit(separation.pair_step)
+    step_p = jax.jit(lambda log, a, b, c: separation.pair_step(log, a, b, c, (side, side), grids))
+    for pos, vel, flying in _walk(60, side, 60, 0):
+        d, p = step_d(d, pos, vel, flying), step_p(p, pos, vel, flying)
+        assert int(d.conflicts) == int(p.conflicts)
+        assert int(d.los_events) == int(p.los_events)
+        np.testing.assert_allclose(float(separation.total_severity(p)),
+                                   float(separation.total_severity(d)), rtol=1e-5)
+        assert float(d.severity_max) == float(p.severity_max)
+    assert int(d.los_events) > 20 and not bool(p.overflow)
+
+
+def test_too_many_losses_at_once_are_an_overflow():
+    grids = NeighbourLimits(near_m=2051.0, far_m=5701.0, conflict_m=4351.0, near_slots=8,
+                            far_slots=8, conflict_slots=8, los_slots=2)
+    pos = jnp.asarray([[1000.0, 1000.0], [1010.0, 1000.0], [1020.0, 1000.0], [1030.0, 1000.0]])
+    log = separation.pair_step(separation.empty_pairs(4, grids), pos, jnp.zeros_like(pos),
+                               jnp.ones((4,), bool), (5000.0, 5000.0), grids)
+    assert bool(log.overflow)  # UAV 0 is in LoS with 3 UAVs after it, 2 slots
+
+
+@pytest.mark.parametrize("name", ["straight", "mvp"])
+def test_a_rollout_is_the_same_through_the_grids(airspace, name):
+    dense, grid, params, start = airspace
+    ctrl, weights = make_controller(name)
+    outs = []
+    for limits in (dense, grid):
+        flown = jax.jit(lambda s, lim=limits: fly(lim, ctrl, weights, None, params, start=s,
+                                                  max_steps=120))(start)
+        outs.append(jax.tree_util.tree_map(np.asarray, outcome_arrays(flown)))
+    d, g = outs
+    assert not g["neighbour_overflow"].any()
+    for key in ("status", "collided_uav", "collided_obstacle", "flight_steps", "conflicts",
+                "los_events"):
+        np.testing.assert_array_equal(d[key], g[key])
+    # Sums run in another order through the grids (MVP's resolutions, the severities): floats
+    # agree to rounding.
+    for key in ("flown_m", "episode_return", "los_severity_sum"):
+        np.testing.assert_allclose(g[key], d[key], rtol=1e-4, atol=1e-2)
+    assert d["conflicts"].sum() > 0
+
+
+def test_grids_are_picked_for_large_airspaces_only():
+    small, params = make_stage("swarm", limits_overrides={"max_uavs": 64})
+    assert neighbourhood.pick_neighbours(small, params).neighbours is None
+    big, params = make_stage("swarm", limits_overrides={"max_uavs": 4000, "max_static": 2400,
+                                                        "max_dynamic": 320, "area_m": 89_443.0})
+    grids = neighbourhood.pick_neighbours(big, params).neighbours
+    assert grids is not None and grids.far_m > neighbourhood.far_reach_m(params, big)
+    assert neighbourhood.pick_neighbours(big, params, 2).neighbours.far_slots == 2 * grids.far_slots
+    narrow = dataclasses.replace(big, neighbours=dataclasses.replace(grids, far_m=1000.0))
+    with pytest.raises(ValueError, match="far_m"):
+        neighbourhood.check_neighbours(narrow, params)
+
+
+def test_a_sweep_that_overflows_is_flown_again_with_more_slots(monkeypatch, capsys):
+    from jaxuam.sweep import spec as sweep_spec
+    from jaxuam.sweep.cli import pair_paths
+    from jaxuam.sweep.run import run_batch
+
+    spec = sweep_spec.SweepSpec(ns=(40,), densities=sweep_spec.zip_densities((60,), (4,), (0,)),
+                                controllers=("straight",), episodes=2, area_m=20_000.0)
+    _, dense, _ = run_batch(spec, {})
+    assert pair_paths(spec) == {"40": "dense"}
+    # Grids for every class, with strips of 8 slots: too few for 40 UAVs and 64 obstacles.
+    monkeypatch.setattr(neighbourhood, "NEIGHBOURS_MIN_UAVS", 1)
+    monkeypatch.setattr(neighbourhood, "NEIGHBOURS_MAX_SHARE", float("inf"))
+    monkeypatch.setattr(neighbourhood, "_slots", lambda *_: neighbourhood.SLOT_ALIGN)
+    _, grid, timing = run_batch(spec, {})
+    said = capsys.readouterr().err
+    assert "neighbour grids overflowed" in said and "flying again with 2x the slots" in said
+    assert timing["grid_scale"] >= 2
+    flown = dataclasses.replace(spec, grid_scale=timing["grid_scale"])
+    assert pair_paths(flown)["40"]["far_slots"] == neighbourhood.SLOT_ALIGN * timing["grid_scale"]
+    for key in ("status", "flight_steps", "conflicts", "los_events", "collided_uav"):
+        np.testing.assert_array_equal(grid[key], dense[key])
