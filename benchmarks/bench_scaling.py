@@ -1,6 +1,6 @@
 """Cost of a step against N at a fixed density: per step, per UAV-step, and peak memory.
 
-    python benchmarks/bench_scaling.py [--ns 10,50,...,4000] [--controllers straight,mvp]
+    python benchmarks/bench_scaling.py [--ns 50,250,...,4000] [--controllers straight,mvp]
         [--pairs dense,grid]
 
 The airspace grows with N so that the density stays at ``--per-100km2`` UAVs per 100 km² (50:
@@ -105,7 +105,7 @@ def _table(rows: list[dict]) -> None:
 def main() -> None:
     """Measure every (N, controller, pair path) in a subprocess each; print the table."""
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--ns", default="10,50,100,250,500,1000,2000,4000")
+    p.add_argument("--ns", default="50,250,500,1000,1500,2000,4000")
     p.add_argument("--controllers", default="straight,mvp")
     p.add_argument("--pairs", default="dense,grid",
                    help="pair paths: dense (every UAV against every entity) and/or grid "

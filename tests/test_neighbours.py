@@ -198,9 +198,23 @@ def test_a_sweep_that_overflows_is_flown_again_with_more_slots(monkeypatch, caps
     monkeypatch.setattr(neighbourhood, "_slots", lambda *_: neighbourhood.SLOT_ALIGN)
     _, grid, timing = run_batch(spec, {})
     said = capsys.readouterr().err
-    assert "neighbour grids overflowed" in said and "flying again with 2x the slots" in said
+    assert "neighbour grids overflowed" in said and "again with 2x the slots" in said
     assert timing["grid_scale"] >= 2
     flown = dataclasses.replace(spec, grid_scale=timing["grid_scale"])
     assert pair_paths(flown)["40"]["far_slots"] == neighbourhood.SLOT_ALIGN * timing["grid_scale"]
     for key in ("status", "flight_steps", "conflicts", "los_events", "collided_uav"):
         np.testing.assert_array_equal(grid[key], dense[key])
+
+
+def test_the_estimate_counts_candidates_not_every_entity_on_grids():
+    from jaxuam.runtime import sizing
+
+    per_uav = []
+    for n, side in ((2000, 63_246.0), (4000, 89_443.0)):
+        limits, params = make_stage("swarm", limits_overrides={
+            "max_uavs": n, "max_static": round(0.3 * (side / 1000) ** 2), "area_m": side})
+        dense = sizing.checked_entities(limits)
+        grid = sizing.checked_entities(neighbourhood.pick_neighbours(limits, params))
+        assert dense == sizing.entity_slots(limits) and grid < dense
+        per_uav.append(grid)
+    assert per_uav[0] == pytest.approx(per_uav[1], rel=0.1)  # flat in N at a fixed density

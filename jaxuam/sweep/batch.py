@@ -90,11 +90,17 @@ def slice_flights(spec: SweepSpec, n_devices: int) -> list[int]:
     return flights
 
 
+Episode = tuple[Density, int, int]
+"""One (density, N, episode) of a sweep: the same airspace for every controller."""
+
+
 def _controller_slice(spec: SweepSpec, cells: list, controller: str, uav_class: int,
-                      keys_of: dict, n_devices: int) -> tuple[int, dict[str, np.ndarray]]:
+                      keys_of: dict, n_devices: int, only: set[Episode] | None = None,
+                      ) -> tuple[int, dict[str, np.ndarray]] | None:
     """The airspaces of one controller in one UAV class: (airspaces per device, arrays).
 
-    Padded to a multiple of the devices with copies of the last airspace.
+    Padded to a multiple of the devices with copies of the last airspace. ``only``: keep just
+    these episodes (``None`` when none of the class's is among them).
     """
     idx = _slice_cells(spec, cells, controller, uav_class)
     cell_ids = np.repeat(np.array(idx), spec.episodes)
@@ -102,6 +108,12 @@ def _controller_slice(spec: SweepSpec, cells: list, controller: str, uav_class: 
     keys = np.concatenate([keys_of[(cells[i][1], cells[i][2])] for i in idx])
     counts = np.repeat(np.array([[cells[i][2], cells[i][1].static, cells[i][1].dynamic,
                                   cells[i][1].ppz] for i in idx], np.int32), spec.episodes, axis=0)
+    if only is not None:
+        keep = np.array([(cells[c][1], cells[c][2], int(e)) in only
+                         for c, e in zip(cell_ids, episodes, strict=True)], bool)
+        if not keep.any():
+            return None
+        cell_ids, episodes, keys, counts = (a[keep] for a in (cell_ids, episodes, keys, counts))
     pad = _padding(len(cell_ids), n_devices)
     local = (len(cell_ids) + pad) // n_devices
     valid = np.concatenate([np.ones(len(cell_ids), bool), np.zeros(pad, bool)])
@@ -110,8 +122,12 @@ def _controller_slice(spec: SweepSpec, cells: list, controller: str, uav_class: 
                    "episode": episodes[take], "valid": valid}
 
 
-def build_batch(spec: SweepSpec, n_devices: int) -> Batch:
-    """Lay out every cell's episodes over UAV classes, controller slices and devices."""
+def build_batch(spec: SweepSpec, n_devices: int, only: set[Episode] | None = None) -> Batch:
+    """Lay out every cell's episodes over UAV classes, controller slices and devices.
+
+    ``only``: just these (density, N, episode), for every controller (a redo of some
+    airspaces); the classes without any are left out.
+    """
     cells = spec.cells()
     keys_of = {}
     for _, d, n in cells:
@@ -121,7 +137,10 @@ def build_batch(spec: SweepSpec, n_devices: int) -> Batch:
             )
     classes, slices = [], []
     for u in spec.uav_classes:
-        parts = [_controller_slice(spec, cells, c, u, keys_of, n_devices) for c in spec.controllers]
+        parts = [_controller_slice(spec, cells, c, u, keys_of, n_devices, only)
+                 for c in spec.controllers]
+        if parts[0] is None:
+            continue
         classes.append(UavClass(u, parts[0][0]))
         slices += parts
     rows = {"keys": [], "counts": [], "cell": [], "episode": [], "valid": []}

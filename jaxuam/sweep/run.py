@@ -113,33 +113,43 @@ def run_batch(spec: SweepSpec, policies: dict[str, Any], devices: list | None = 
 
     ``policies`` maps the labels of the controllers that fly a trained policy to their loaded
     ``jaxuam.runtime.runio.Policy``;
-    ``phase(name)`` is told when compiling and when flying start. A run whose neighbour grids
-    overflowed (``outcome_arrays``' ``neighbour_overflow``) is said so and flown again with
-    ``OVERFLOW_FACTOR`` times the slots, until none does; the timings then add up every try
-    (``grid_scale``: the slots' factor of the run kept).
+    ``phase(name)`` is told when compiling and when flying start. The airspaces whose neighbour
+    grids overflowed (``outcome_arrays``' ``neighbour_overflow``) are said so and flown again,
+    just those episodes (for every controller: they share one reset), with ``OVERFLOW_FACTOR``
+    times the slots, until none does; their results replace the first ones. The timings add up
+    every try; ``grid_scale`` is the largest slot factor flown.
     """
-    totals = {"compile_s": 0.0, "run_s": 0.0}
-    while True:
-        batch, out, timing = _run_once(spec, policies, devices, progress, phase)
-        for k in totals:
-            totals[k] += timing[k]
-        overflowed = int(np.sum(out.pop("neighbour_overflow")))
-        if not overflowed:
-            return batch, out, {**totals, "grid_scale": spec.grid_scale}
-        scale = spec.grid_scale * OVERFLOW_FACTOR
-        print(f"sweep: the neighbour grids overflowed in {overflowed} airspace(s) (a strip held "
-              f"more entities than its slots): flying again with {scale}x the slots",
-              file=sys.stderr, flush=True)
-        spec = dataclasses.replace(spec, grid_scale=scale)
-
-
-def _run_once(spec: SweepSpec, policies: dict[str, Any], devices: list | None,
-              progress: Progress | None, phase: Callable[[str], None] | None,
-              ) -> tuple[Batch, dict[str, np.ndarray], dict[str, float]]:
-    """One compile and run of the sweep (``run_batch`` without the redo)."""
-    phase = phase or (lambda name: None)
     devices = list(devices if devices is not None else jax.devices())
-    batch = build_batch(spec, len(devices))
+    batch, out, timing = _run_once(spec, policies, devices, progress, phase)
+    out = {k: np.array(v) for k, v in out.items()}  # writable: redone rows replace their own
+    over = out.pop("neighbour_overflow") & batch.valid
+    while over.any():
+        cells = spec.cells()
+        only = {(cells[batch.cell[r]][1], cells[batch.cell[r]][2], int(batch.episode[r]))
+                for r in np.flatnonzero(over)}
+        spec = dataclasses.replace(spec, grid_scale=spec.grid_scale * OVERFLOW_FACTOR)
+        print(f"sweep: the neighbour grids overflowed in {int(over.sum())} airspace(s) (a strip "
+              f"held more entities than its slots): flying those {len(only)} episode(s) again "
+              f"with {spec.grid_scale}x the slots", file=sys.stderr, flush=True)
+        redo, redone, more = _run_once(spec, policies, devices, None, phase, only)
+        for k in ("compile_s", "run_s"):
+            timing[k] += more[k]
+        row_of = {(batch.cell[r], batch.episode[r]): r for r in np.flatnonzero(batch.valid)}
+        rows = np.flatnonzero(redo.valid)
+        at = np.array([row_of[(redo.cell[r], redo.episode[r])] for r in rows])
+        for k in out:
+            out[k][at] = redone[k][rows]
+        over = np.zeros_like(over)
+        over[at] = redone.pop("neighbour_overflow")[rows]
+    return batch, out, {**timing, "grid_scale": spec.grid_scale}
+
+
+def _run_once(spec: SweepSpec, policies: dict[str, Any], devices: list,
+              progress: Progress | None, phase: Callable[[str], None] | None,
+              only: set | None = None) -> tuple[Batch, dict[str, np.ndarray], dict[str, float]]:
+    """One compile and run of the sweep, or of just the episodes ``only`` (``build_batch``)."""
+    phase = phase or (lambda name: None)
+    batch = build_batch(spec, len(devices), only)
     built = build_controllers(spec, policies)
     fn, sharding = make_sweep(spec, [c for c, _ in built], batch.classes, devices, progress)
     # Every process holds the whole host-side batch and policies; each puts its share on its
