@@ -199,9 +199,9 @@ def test_a_sweep_that_overflows_is_flown_again_with_more_slots(monkeypatch, caps
     _, grid, timing = run_batch(spec, {})
     said = capsys.readouterr().err
     assert "neighbour grids overflowed" in said and "again with 2x the slots" in said
-    assert timing["grid_scale"] >= 2
-    flown = dataclasses.replace(spec, grid_scale=timing["grid_scale"])
-    assert pair_paths(flown)["40"]["far_slots"] == neighbourhood.SLOT_ALIGN * timing["grid_scale"]
+    # Every overflowed airspace is flown again, each controller's one for it (one here).
+    assert timing["grid_redone"] and all(v >= 1 for v in timing["grid_redone"].values())
+    assert pair_paths(spec)["40"]["far_slots"] == neighbourhood.SLOT_ALIGN
     for key in ("status", "flight_steps", "conflicts", "los_events", "collided_uav"):
         np.testing.assert_array_equal(grid[key], dense[key])
 

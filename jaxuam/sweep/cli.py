@@ -191,8 +191,11 @@ def undecidable(rows: list[dict], caps: dict) -> list[str]:
 
 
 def summary(spec: SweepSpec, rows: list[dict], caps: dict, outcome: dict, timing: dict,
-            policies: dict, devices: list) -> dict:
-    """The JSON summary of a finished sweep."""
+            policies: dict, devices: list, grid_redone: dict | None = None) -> dict:
+    """The JSON summary of a finished sweep.
+
+    ``grid_redone``: airspaces flown again after a neighbour-grid overflow, by slot factor.
+    """
     from jaxuam.config import LOS_SEPARATION_M
 
     return {
@@ -204,6 +207,7 @@ def summary(spec: SweepSpec, rows: list[dict], caps: dict, outcome: dict, timing
         "los_separation_m": LOS_SEPARATION_M,
         "devices": [str(d) for d in devices],
         "pairs": pair_paths(spec),
+        "grid_redone": grid_redone or {},
         "timing_s": {**timing, "per_cell": timing["run_s"] / len(spec.cells())},
         "loop_steps": int(outcome["steps"].max()),
         "capacity": {f"{t:g}": [{"controller": c, "density": d, "capacity": v.n_uavs,
@@ -215,7 +219,11 @@ def summary(spec: SweepSpec, rows: list[dict], caps: dict, outcome: dict, timing
 
 
 def pair_paths(spec: SweepSpec) -> dict[str, object]:
-    """Per UAV class: ``"dense"`` or its neighbour grids' sizes (``config.NeighbourLimits``)."""
+    """Per UAV class: ``"dense"`` or its neighbour grids' sizes, as first flown.
+
+    The sizes are ``config.NeighbourLimits``' fields; ``sweep.json``'s ``grid_redone`` counts
+    the airspaces flown again with more slots.
+    """
     out = {}
     for u in spec.uav_classes:
         grids = spec.class_limits(u).neighbours
@@ -270,13 +278,13 @@ def run(args: argparse.Namespace, folder: OutputFolder, spec: SweepSpec | None =
     rows = cell_stats(spec, batch, outcome)
     caps = {t: capacity(rows, t) for t in dict.fromkeys([args.threshold,
                                                          *sweep_spec.DEFAULT_THRESHOLDS])}
-    spec = dataclasses.replace(spec, grid_scale=timing.pop("grid_scale"))  # as flown
+    redone = timing.pop("grid_redone")
     timing["wall_including_compile"] = time.perf_counter() - t0
     if not writer:  # only process 0 writes
         return 0
     write_csv(folder.path / "cells.csv", [flat_row(r) for r in rows])
     write_json(folder.path / "sweep.json", summary(spec, rows, caps, outcome, timing, policies,
-                                                   devices))
+                                                   devices, redone))
     print(format_table(spec, rows, caps))
     for line in undecidable(rows, caps):
         print(line)

@@ -117,21 +117,24 @@ def run_batch(spec: SweepSpec, policies: dict[str, Any], devices: list | None = 
     grids overflowed (``outcome_arrays``' ``neighbour_overflow``) are said so and flown again,
     just those episodes (for every controller: they share one reset), with ``OVERFLOW_FACTOR``
     times the slots, until none does; their results replace the first ones. The timings add up
-    every try; ``grid_scale`` is the largest slot factor flown.
+    every try; ``grid_redone`` maps each slot factor flown again to its airspaces.
     """
     devices = list(devices if devices is not None else jax.devices())
     batch, out, timing = _run_once(spec, policies, devices, progress, phase)
     out = {k: np.array(v) for k, v in out.items()}  # writable: redone rows replace their own
     over = out.pop("neighbour_overflow") & batch.valid
+    redone_at, scale = {}, spec.grid_scale
     while over.any():
         cells = spec.cells()
         only = {(cells[batch.cell[r]][1], cells[batch.cell[r]][2], int(batch.episode[r]))
                 for r in np.flatnonzero(over)}
-        spec = dataclasses.replace(spec, grid_scale=spec.grid_scale * OVERFLOW_FACTOR)
+        scale *= OVERFLOW_FACTOR
         print(f"sweep: the neighbour grids overflowed in {int(over.sum())} airspace(s) (a strip "
               f"held more entities than its slots): flying those {len(only)} episode(s) again "
-              f"with {spec.grid_scale}x the slots", file=sys.stderr, flush=True)
-        redo, redone, more = _run_once(spec, policies, devices, None, phase, only)
+              f"with {scale}x the slots", file=sys.stderr, flush=True)
+        redo, redone, more = _run_once(dataclasses.replace(spec, grid_scale=scale), policies,
+                                       devices, None, phase, only)
+        redone_at[str(scale)] = int(redo.valid.sum())
         for k in ("compile_s", "run_s"):
             timing[k] += more[k]
         row_of = {(batch.cell[r], batch.episode[r]): r for r in np.flatnonzero(batch.valid)}
@@ -141,7 +144,7 @@ def run_batch(spec: SweepSpec, policies: dict[str, Any], devices: list | None = 
             out[k][at] = redone[k][rows]
         over = np.zeros_like(over)
         over[at] = redone.pop("neighbour_overflow")[rows]
-    return batch, out, {**timing, "grid_scale": spec.grid_scale}
+    return batch, out, {**timing, "grid_redone": redone_at}
 
 
 def _run_once(spec: SweepSpec, policies: dict[str, Any], devices: list,
