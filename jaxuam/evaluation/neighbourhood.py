@@ -25,10 +25,12 @@ from jaxuam.evaluation.separation import conflict_reach_m
 
 NEIGHBOURS_MIN_UAVS = 1024
 """Fewest UAV slots for which neighbour grids are considered. Measured (``bench_scaling.py``, 50
-UAVs and 34 obstacles per 100 km²): per UAV-step, dense against grids, straight 4.80 against
-8.46 us at N = 1000, 8.00 against 8.35 at 1500, 10.78 against 9.62 at 2000; MVP 11.34 against
-13.52 at 1000, 18.37 against about 13.5 at 1500: a gathered candidate costs several dense
-checks on XLA's CPU backend."""
+UAVs and 34 obstacles per 100 km², README "Scaling with N"): per UAV-step, dense against grids,
+straight 4.71 against 8.71 us at N = 1000, 7.86 against 9.78 at 1500, 10.69 against 9.46 at
+2000; MVP 11.83 against 14.61 at 1000, 20.10 against 18.16 at 1500, 26.65 against 21.54 at
+2000: a gathered candidate costs several dense checks on XLA's CPU backend. From about 1,000
+slots the controllers that resolve conflicts (MVP, the planner) gain and straight flight loses
+less than a fifth."""
 
 NEIGHBOURS_MAX_SHARE = 0.35
 """Neighbour grids are used only where a UAV's far-grid candidates are at most this share of the
