@@ -28,9 +28,10 @@ NEIGHBOURS_MIN_UAVS = 1024
 UAVs and 34 obstacles per 100 km², README "Scaling with N"): per UAV-step, dense against grids,
 straight 4.71 against 8.71 us at N = 1000, 7.86 against 9.78 at 1500, 10.69 against 9.46 at
 2000; MVP 11.83 against 14.61 at 1000, 20.10 against 18.16 at 1500, 26.65 against 21.54 at
-2000: a gathered candidate costs several dense checks on XLA's CPU backend. From about 1,000
-slots the controllers that resolve conflicts (MVP, the planner) gain and straight flight loses
-less than a fifth."""
+2000: a gathered candidate costs several dense checks on XLA's CPU backend. A class's
+controllers share one path: from 1,024 slots the costly resolving controllers (MVP, the
+planner) are near or past their crossover, while straight flight pays up to 1.8x (at 1,000)
+until about 1,800."""
 
 NEIGHBOURS_MAX_SHARE = 0.35
 """Neighbour grids are used only where a UAV's far-grid candidates are at most this share of the
