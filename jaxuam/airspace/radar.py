@@ -38,7 +38,7 @@ import jax.numpy as jnp
 
 from jaxuam.airspace import neighbours as nb
 from jaxuam.airspace.geometry import as_model_zone, unit
-from jaxuam.airspace.sensing import zone_growth
+from jaxuam.airspace.sensing import obstacle_positions, obstacle_velocities, zone_growth
 from jaxuam.airspace.state import AirspaceState
 from jaxuam.layouts import ObsField, ObsLayout, SlotSet, register_layout
 
@@ -146,9 +146,8 @@ def _obstacle_slots(state: AirspaceState, params, k: int, c, s, grow_m, limits,
     """
     ph, se = params.physics, params.sensing
     n_uav = state.pos.shape[0]
-    pos = jnp.concatenate([state.static_pos, state.dyn_pos, state.pos], axis=0)
-    vel = jnp.concatenate([jnp.zeros_like(state.static_pos), state.dyn_vel, state.vel], axis=0)
-    present = jnp.concatenate([state.static_active, state.dyn_active, state.flying], axis=0)
+    pos, present = obstacle_positions(state)
+    vel = obstacle_velocities(state)
     is_uav = jnp.arange(pos.shape[0]) >= pos.shape[0] - n_uav
     grid = limits.neighbours
     if grid is None:

@@ -128,6 +128,11 @@ def obstacle_positions(state: AirspaceState) -> tuple[jax.Array, jax.Array]:
     return pos, mask
 
 
+def obstacle_velocities(state: AirspaceState) -> jax.Array:
+    """(S + D + U, 2) velocities (m/s) of ``obstacle_positions``' entities, in its order."""
+    return jnp.concatenate([jnp.zeros_like(state.static_pos), state.dyn_vel, state.vel], axis=0)
+
+
 def zone_growth(state: AirspaceState, params,
                 limits) -> tuple[jax.Array | None, jax.Array | None]:
     """How much larger than the model's each zone is, metres: (obstacles (S + D + U,), PPZs (P,)).
