@@ -97,3 +97,21 @@ class AirspaceState:
     def done(self) -> jax.Array:
         """Scalar bool: no UAV of this airspace is flying or waiting any more."""
         return ~jnp.any(self.in_play, axis=-1)
+
+
+UAV_FIELDS = ("pos", "vel", "origin", "dest", "status")
+"""The fields of ``AirspaceState`` with a UAV axis (first); every other field is per airspace or
+per obstacle."""
+
+
+def take_uavs(state: AirspaceState, idx: jax.Array) -> AirspaceState:
+    """``state`` with only the UAV slots ``idx`` (u,), in that order (one airspace)."""
+    return state.replace(**{f: getattr(state, f)[idx] for f in UAV_FIELDS})
+
+
+def put_uavs(full: AirspaceState, idx: jax.Array, small: AirspaceState) -> AirspaceState:
+    """``small`` (``take_uavs(full, idx)`` stepped on) with ``full``'s other UAV slots put back.
+
+    The slots not in ``idx`` keep their values in ``full``.
+    """
+    return small.replace(**{f: getattr(full, f).at[idx].set(getattr(small, f)) for f in UAV_FIELDS})

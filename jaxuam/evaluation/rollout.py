@@ -7,9 +7,12 @@ distance flown, flight time, collision kinds, conflicts and losses of separation
 
 The loop stops once no UAV of any airspace flies (or after ``max_steps``). Options:
 
-* ``compact``: once the live airspaces fit in ``1/f`` of the batch (for each factor ``f``),
-  they are gathered into a smaller batch that finishes the run (a few UAVs hovering until the
-  time-out then no longer keep the whole batch stepping); results are put back in place.
+* ``compact`` and ``compact_uavs``: once the live airspaces fit in ``1/f`` of the batch (for
+  each factor ``f`` of ``compact``), they are gathered into a smaller batch that finishes the
+  run (a few UAVs hovering until the time-out then no longer keep the whole batch stepping);
+  once the UAVs in play of every live airspace fit in ``1/f`` of its slots (``compact_uavs``),
+  they are gathered into fewer slots (landed UAVs no longer cost a slot). Results are put back
+  in place (``jaxuam.evaluation.compaction``).
 * ``record``: also return every step's positions, velocities, accelerations and statuses
   (the loop then runs all ``max_steps``, so moving obstacles keep moving after the last UAV).
 * ``report(t, flying)``: called inside the loop every ``REPORT_EVERY_STEPS`` steps, and once at
@@ -29,13 +32,14 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from jaxuam.airspace import neighbours as nb
+from jaxuam.airspace import state as airspace_state
 from jaxuam.airspace.env import AirspaceEnv
-from jaxuam.airspace.sensing import obstacle_positions
 from jaxuam.airspace.state import AirspaceState
 from jaxuam.config import EnvLimits, EnvParams
 from jaxuam.control.base import Controller, bind_limits
-from jaxuam.evaluation.separation import PairLog, PartnerLog, empty_pairs, pair_step
+from jaxuam.evaluation import compaction, flightlog
+from jaxuam.evaluation.compaction import Stage
+from jaxuam.evaluation.flightlog import FlightLog, empty_log, update_log
 
 INIT_BATCH = 64
 """Airspaces reset at once (bounds the memory of the reset: placement checks 136 candidates per
@@ -44,72 +48,6 @@ route graph about 1 MB per airspace of 50 zones while it is built)."""
 
 REPORT_EVERY_STEPS = 25
 """A running rollout reports its step to ``report`` this often."""
-
-COMPACT_FACTORS = (2, 8)
-"""The compaction of the sweep and the in-loop evaluation: a batch shrinks to 1/2, then 1/8 of its
-airspaces once its live ones fit. More stages compile more copies of the step; these two pay for
-themselves."""
-
-
-@struct.dataclass
-class FlightLog:
-    """What one airspace's episode did, per UAV (U,) unless noted.
-
-    Attributes:
-        episode_return: summed reward.
-        flown_m: distance flown, metres.
-        flight_steps: steps flown.
-        collided_uav: its collision involved another UAV.
-        collided_obstacle: its collision involved a static or dynamic obstacle.
-        pairs: conflicts and losses of separation between UAVs (``jaxuam.evaluation.separation``).
-        neighbour_overflow: () bool, a neighbour grid overflowed at some step of the episode
-            (``jaxuam.airspace.neighbours``): its results may have missed a neighbour.
-    """
-
-    episode_return: jax.Array
-    flown_m: jax.Array
-    flight_steps: jax.Array
-    collided_uav: jax.Array
-    collided_obstacle: jax.Array
-    pairs: PairLog | PartnerLog
-    neighbour_overflow: jax.Array
-
-
-def empty_log(n_uavs: int, limits: EnvLimits | None = None) -> FlightLog:
-    """The log of one airspace before its first step (``limits``: its neighbour grids)."""
-    zb = jnp.zeros((n_uavs,), bool)
-    return FlightLog(
-        episode_return=jnp.zeros((n_uavs,), jnp.float32), flown_m=jnp.zeros((n_uavs,), jnp.float32),
-        flight_steps=jnp.zeros((n_uavs,), jnp.int32), collided_uav=zb, collided_obstacle=zb,
-        pairs=empty_pairs(n_uavs, None if limits is None else limits.neighbours),
-        neighbour_overflow=jnp.zeros((), bool),
-    )
-
-
-def update_log(log: FlightLog, before: AirspaceState, after: AirspaceState, reward: jax.Array,
-               info: dict, limits: EnvLimits | None = None) -> FlightLog:
-    """The log of one airspace after the step ``before -> after`` (``limits``: its grids)."""
-    grid = None if limits is None else limits.neighbours
-    extent = None if limits is None else limits.extent_m
-    flying = before.flying
-    pairs = pair_step(log.pairs, after.pos, after.vel, flying, extent, grid)
-    overflow = log.neighbour_overflow | info["neighbour_overflow"]
-    if grid is not None:  # the far grid of the controllers, and the pair log's own
-        pos, on = obstacle_positions(before)
-        overflow = overflow | pairs.overflow | nb.overflowed(
-            before.pos, pos, on, grid.far_m, limits.extent_m, grid.far_slots, flying)
-    dx = after.pos[:, 0] - before.pos[:, 0]
-    dy = after.pos[:, 1] - before.pos[:, 1]
-    return FlightLog(
-        episode_return=log.episode_return + reward,
-        flown_m=log.flown_m + jnp.where(flying, jnp.sqrt(dx * dx + dy * dy), 0.0),
-        flight_steps=log.flight_steps + flying.astype(jnp.int32),
-        collided_uav=log.collided_uav | info["collided_uav"],
-        collided_obstacle=log.collided_obstacle | info["collided_static"] | info["collided_dynamic"],
-        pairs=pairs,
-        neighbour_overflow=overflow,
-    )
-
 
 @struct.dataclass
 class Flown:
@@ -223,30 +161,62 @@ def batched_map(fn: Callable, xs: Any, batch: int) -> Any:
     return jax.tree_util.tree_map(lambda y: y.reshape((chunks * batch,) + y.shape[2:])[:n], out)
 
 
-def _live(c: _Carry) -> jax.Array:
-    """(B,) airspaces with a UAV still flying (or, on a map, waiting to depart)."""
-    return ~c.state.done
-
-
 def _gather(c: _Carry, idx: jax.Array) -> _Carry:
+    """The airspaces ``idx`` of ``c`` (shared scalar params stay as they are)."""
     return jax.tree_util.tree_map(lambda x: x[idx] if jnp.ndim(x) > 0 else x, c)
 
 
 def _scatter(c: _Carry, idx: jax.Array, small: _Carry) -> _Carry:
+    """``c`` with its airspaces ``idx`` set from ``small``."""
     return jax.tree_util.tree_map(
         lambda x, y: x.at[idx].set(y) if jnp.ndim(x) > 0 else x, c, small
     )
 
 
-def _steps_until(engine: _Engine, c: _Carry, t: jax.Array, max_steps, cap: int | None,
+def _check_memory(memory: Any, n_uavs: int) -> None:
+    """Refuse a controller memory without the UAV axis first (after the airspaces') in a leaf."""
+    for leaf in jax.tree_util.tree_leaves(memory):
+        if jnp.ndim(leaf) < 2 or leaf.shape[1] != n_uavs:
+            raise ValueError(f"a controller memory leaf of shape {jnp.shape(leaf)} has no UAV "
+                             f"axis of {n_uavs} after the airspaces': it cannot fly with "
+                             "compact_uavs (jaxuam.control.base: memory)")
+
+
+def _take_uavs(c: _Carry, width: int) -> tuple[_Carry, jax.Array]:
+    """``c`` in ``width`` UAV slots per airspace, and the (B, width) slots kept."""
+    in_play = c.state.in_play
+    _check_memory(c.memory, in_play.shape[1])
+    idx = jax.vmap(compaction.in_play_first, in_axes=(0, None))(in_play, width)
+
+    def one(obs, state, memory, log, keep, ip):
+        return (obs[keep], airspace_state.take_uavs(state, keep),
+                compaction.take_rows(memory, keep), flightlog.take_uavs(log, keep, ip))
+
+    obs, state, memory, log = jax.vmap(one)(c.obs, c.state, c.memory, c.log, idx, in_play)
+    return _Carry(obs, state, memory, log, c.params), idx
+
+
+def _put_uavs(c: _Carry, idx: jax.Array, small: _Carry) -> _Carry:
+    """``small`` (``_take_uavs(c, ...)`` flown on) back in ``c``'s UAV slots."""
+
+    def one(obs, state, memory, log, keep, s_obs, s_state, s_memory, s_log):
+        return (obs.at[keep].set(s_obs), airspace_state.put_uavs(state, keep, s_state),
+                compaction.put_rows(memory, keep, s_memory),
+                flightlog.put_uavs(log, keep, s_log))
+
+    obs, state, memory, log = jax.vmap(one)(c.obs, c.state, c.memory, c.log, idx, small.obs,
+                                            small.state, small.memory, small.log)
+    return _Carry(obs, state, memory, log, small.params)
+
+
+def _steps_until(engine: _Engine, c: _Carry, t: jax.Array, max_steps, until: Stage | None,
                  report: Callable | None) -> tuple[jax.Array, _Carry]:
-    """Step until no UAV flies, ``max_steps``, or (``cap``) the live airspaces fit in ``cap``."""
+    """Step until no UAV flies, ``max_steps``, or (``until``) the carry fits that stage."""
 
     def cond(carry):
         t, c = carry
-        n_live = jnp.sum(_live(c), dtype=jnp.int32)
-        go = (t < max_steps) & (n_live > 0)
-        return go if cap is None else go & (n_live > cap)
+        go = (t < max_steps) & ~jnp.all(c.state.done)
+        return go if until is None else go & ~compaction.fits(c.state.in_play, until)
 
     def body(carry):
         t, c = carry
@@ -260,21 +230,35 @@ def _steps_until(engine: _Engine, c: _Carry, t: jax.Array, max_steps, cap: int |
     return jax.lax.while_loop(cond, body, (t, c))
 
 
-def _run_compacted(engine: _Engine, c: _Carry, max_steps, compact: tuple[int, ...],
-                   report: Callable | None) -> tuple[jax.Array, _Carry]:
-    """Step to the end, gathering the live airspaces into the next smaller batch as they fit."""
-    n = c.state.time.shape[0]
-    caps = sorted({-(-n // f) for f in compact if -(-n // f) < n}, reverse=True)
+def _run_compacted(engine_at: Callable[[int], _Engine], c: _Carry, max_steps,
+                   stages: tuple[Stage, ...], report: Callable | None,
+                   ) -> tuple[jax.Array, _Carry]:
+    """Step to the end through ``stages`` (``compaction.schedule``), each once the carry fits.
 
-    def go(c, t, caps):
-        if not caps:
+    ``engine_at(u)``: the engine of airspaces of ``u`` UAV slots.
+    """
+
+    def go(c, t, k):
+        engine = engine_at(stages[k].uavs)
+        if k + 1 == len(stages):
             return _steps_until(engine, c, t, max_steps, None, report)
-        t, c = _steps_until(engine, c, t, max_steps, caps[0], report)
-        idx = jnp.argsort(~_live(c), stable=True)[:caps[0]]  # the live airspaces first
-        t, small = go(_gather(c, idx), t, caps[1:])
-        return t, _scatter(c, idx, small)
+        here, nxt = stages[k], stages[k + 1]
+        t, c = _steps_until(engine, c, t, max_steps, nxt, report)
+        kept = c
+        if nxt.airspaces < here.airspaces:
+            rows = compaction.live_first(~c.state.done, nxt.airspaces)
+            kept = _gather(c, rows)
+        small = kept
+        if nxt.uavs < here.uavs:
+            small, slots = _take_uavs(kept, nxt.uavs)
+        t, small = go(small, t, k + 1)
+        if nxt.uavs < here.uavs:
+            small = _put_uavs(kept, slots, small)
+        if nxt.airspaces < here.airspaces:
+            small = _scatter(c, rows, small)
+        return t, small
 
-    return go(c, jnp.zeros((), jnp.int32), caps)
+    return go(c, jnp.zeros((), jnp.int32), 0)
 
 
 def _run_recorded(engine: _Engine, c: _Carry, max_steps: int,
@@ -300,7 +284,7 @@ def _run_recorded(engine: _Engine, c: _Carry, max_steps: int,
 
 def fly(limits: EnvLimits, controller: Controller, weights: Any, keys: jax.Array | None,
         params: EnvParams, *, max_steps: int | None = None, compact: tuple[int, ...] = (),
-        record: bool = False, report: Callable | None = None,
+        compact_uavs: tuple[int, ...] = (), record: bool = False, report: Callable | None = None,
         start: AirspaceState | None = None) -> Flown:
     """Fly ``controller`` in ``len(keys)`` fresh airspaces until every UAV has ended.
 
@@ -309,17 +293,24 @@ def fly(limits: EnvLimits, controller: Controller, weights: Any, keys: jax.Array
     to the params' episode length; with ``record`` it must be given, as a Python int (the length
     of the recorded arrays). See the module docstring for ``compact``, ``record`` and ``report``.
     """
-    if record and (compact or max_steps is None):
+    if record and (compact or compact_uavs or max_steps is None):
         raise ValueError("a recorded rollout needs a Python int max_steps and no compaction")
-    controller = bind_limits(controller, limits)
-    engine = _Engine(controller_env(limits, controller), controller, weights, params_axes(params))
+    axes = params_axes(params)
+
+    def engine_at(n_uavs: int) -> _Engine:
+        lim = limits if n_uavs == limits.max_uavs else dataclasses.replace(limits, max_uavs=n_uavs)
+        bound = bind_limits(controller, lim)
+        return _Engine(controller_env(lim, bound), bound, weights, axes)
+
+    engine = engine_at(limits.max_uavs)
     steps = params.physics.max_steps if max_steps is None else max_steps
     c = engine.start(reset_airspaces(limits, keys, params) if start is None else start, params)
     trace = None
     if record:
         t, c, trace = _run_recorded(engine, c, steps, params.physics.max_accel_mps2)
     else:
-        t, c = _run_compacted(engine, c, steps, compact, report)
+        stages = compaction.schedule(c.state.time.shape[0], limits.max_uavs, compact, compact_uavs)
+        t, c = _run_compacted(engine_at, c, steps, stages, report)
         if report is not None:  # the end: no UAV flies any more
             report(t, jnp.sum(c.state.flying, dtype=jnp.int32))
     return Flown(state=c.state, log=c.log, memory=c.memory, steps=t, trace=trace)

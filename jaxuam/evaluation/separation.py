@@ -218,3 +218,58 @@ def _partner_step(log: PartnerLog, pos, vel, flying, extent_m,
 def total_severity(log: PairLog | PartnerLog) -> jax.Array:
     """() summed severity of every LoS event, the ones still open included."""
     return log.severity_sum + jnp.sum(jnp.where(log.in_los, log.los_depth, 0.0))
+
+
+def take_uavs(log: PairLog | PartnerLog, idx: jax.Array, in_play: jax.Array,
+              ) -> PairLog | PartnerLog:
+    """The pair log of the UAV slots ``idx`` (u,) of one airspace, in that order.
+
+    ``in_play`` (U,): the UAVs that may still fly. ``idx`` holds every one of them, first and in
+    slot order (``compaction.in_play_first``), so the pairs keep their slot order. An open event
+    of a UAV that will not fly again closes now, as it would at the next step.
+    """
+    if isinstance(log, PartnerLog):
+        return _take_partners(log, idx, in_play)
+    both = in_play[:, None] & in_play[None, :]
+    closed = log.in_los & ~both
+    block = (idx[:, None], idx[None, :])
+    return log.replace(
+        in_conflict=(log.in_conflict & both)[block], in_los=(log.in_los & both)[block],
+        los_depth=jnp.where(both, log.los_depth, 0.0)[block],
+        severity_sum=log.severity_sum + jnp.sum(jnp.where(closed, log.los_depth, 0.0)))
+
+
+def _take_partners(log: PartnerLog, idx: jax.Array, in_play: jax.Array) -> PartnerLog:
+    """``take_uavs`` of a ``PartnerLog``: its partners renumbered to the new slots."""
+    n, u = log.partner.shape[0], idx.shape[0]
+    open_ = log.in_los & in_play[:, None] & jnp.take(in_play, log.partner, mode="fill",
+                                                     fill_value=False)
+    closed = log.in_los & ~open_
+    new_slot = jnp.full((n + 1,), u, jnp.int32).at[idx].set(jnp.arange(u, dtype=jnp.int32))
+    partner = jnp.where(open_, new_slot[log.partner], u)
+    return log.replace(
+        last_pos=log.last_pos[idx], last_vel=log.last_vel[idx], last_flying=log.last_flying[idx],
+        partner=partner[idx], los_depth=jnp.where(open_, log.los_depth, 0.0)[idx],
+        severity_sum=log.severity_sum + jnp.sum(jnp.where(closed, log.los_depth, 0.0)))
+
+
+def put_uavs(full: PairLog | PartnerLog, idx: jax.Array, small: PairLog | PartnerLog,
+             ) -> PairLog | PartnerLog:
+    """``small`` (``take_uavs(full, idx, ...)`` stepped on) back in ``full``'s U slots.
+
+    Every pair event of a slot not in ``idx`` was closed by ``take_uavs``.
+    """
+    if isinstance(full, PartnerLog):
+        n = full.partner.shape[0]
+        old_slot = jnp.append(idx, n).astype(jnp.int32)  # small's unused slot -> full's
+        rows = lambda x, y, fill: jnp.full_like(x, fill).at[idx].set(y)  # noqa: E731
+        return small.replace(
+            last_pos=full.last_pos.at[idx].set(small.last_pos),
+            last_vel=full.last_vel.at[idx].set(small.last_vel),
+            last_flying=full.last_flying.at[idx].set(small.last_flying),
+            partner=rows(full.partner, old_slot[small.partner], n),
+            los_depth=rows(full.los_depth, small.los_depth, 0.0))
+    block = (idx[:, None], idx[None, :])
+    return small.replace(**{
+        f: jnp.zeros_like(getattr(full, f)).at[block].set(getattr(small, f))
+        for f in ("in_conflict", "in_los", "los_depth")})

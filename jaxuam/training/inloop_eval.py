@@ -19,7 +19,8 @@ from jaxuam.agents.networks import PolicyNet
 from jaxuam.airspace.state import ABSENT
 from jaxuam.config import EnvLimits, EnvParams
 from jaxuam.control.policy import PolicyController
-from jaxuam.evaluation.rollout import COMPACT_FACTORS, fly
+from jaxuam.evaluation.compaction import COMPACT_FACTORS
+from jaxuam.evaluation.rollout import fly
 from jaxuam.evaluation.tally import ended
 from jaxuam.training.mixture import BuiltGroup
 
