@@ -158,10 +158,9 @@ def test_a_controller_memory_without_a_uav_axis_is_refused(airspaces):
         _outcomes(limits, params, start, StepCounter(shared=True), None, (2,))
 
 
-@pytest.mark.parametrize("name", ["mvp", "planner"])
-def test_a_compacted_rollout_gives_the_full_width_results(airspaces, name):
+def test_a_compacted_rollout_gives_the_full_width_results(airspaces):
     limits, params, start = airspaces
-    controller, weights = make_controller(name)
+    controller, weights = make_controller("planner")  # MVP's resolutions, and a memory
     _, a = _outcomes(limits, params, start, controller, weights, ())
     _, b = _outcomes(limits, params, start, controller, weights, (2, 4))
     for key in EXACT:
@@ -174,10 +173,11 @@ def test_a_compacted_rollout_gives_the_full_width_results(airspaces, name):
 def test_a_compacted_rollout_through_the_grids_gives_the_full_width_results(airspaces):
     limits, params, start = airspaces
     limits = dataclasses.replace(limits, neighbours=neighbourhood.grids_for(limits, params))
-    controller, weights = make_controller("mvp")
+    controller, weights = make_controller("straight")  # the pair log is a PartnerLog
     _, a = _outcomes(limits, params, start, controller, weights, ())
     _, b = _outcomes(limits, params, start, controller, weights, (2, 4))
     assert not a["neighbour_overflow"].any() and not b["neighbour_overflow"].any()
     for key in EXACT:
         np.testing.assert_array_equal(a[key], b[key], err_msg=key)
-    np.testing.assert_allclose(b["los_severity_sum"], a["los_severity_sum"], rtol=1e-4, atol=1e-4)
+    np.testing.assert_allclose(b["los_severity_sum"], a["los_severity_sum"], rtol=1e-5, atol=1e-6)
+    assert a["los_events"].sum() > 0

@@ -17,7 +17,7 @@ from jaxuam.config import NeighbourLimits
 from jaxuam.control import make_controller
 from jaxuam.control.apf import apf
 from jaxuam.control.mvp import mvp
-from jaxuam.evaluation import neighbourhood, separation
+from jaxuam.evaluation import compaction, neighbourhood, separation
 from jaxuam.evaluation.rollout import fly, reset_airspaces
 from jaxuam.evaluation.tally import outcome_arrays
 
@@ -190,6 +190,8 @@ def test_a_sweep_that_overflows_is_flown_again_with_more_slots(monkeypatch, caps
 
     spec = sweep_spec.SweepSpec(ns=(40,), densities=sweep_spec.zip_densities((60,), (4,), (0,)),
                                 controllers=("straight",), episodes=2, area_m=20_000.0)
+    # About the grids: no UAV stages, whose extra compiles would double the test's time.
+    monkeypatch.setattr(compaction, "UAV_COMPACT_MIN_SLOTS", 10**9)
     _, dense, _ = run_batch(spec, {})
     assert pair_paths(spec) == {"40": "dense"}
     # Grids for every class, with strips of 8 slots: too few for 40 UAVs and 64 obstacles.

@@ -2,8 +2,9 @@
 
 A controller flies the UAVs of one airspace. It is two pure functions and some static fields:
 
-* ``init(state, params) -> memory``: its memory at the start of an episode (any pytree; ``()``
-  for a controller without memory);
+* ``init(state, params) -> memory``: its memory at the start of an episode (any pytree whose
+  leaves have the UAV axis first, so that a rollout can drop the slots of UAVs that have ended:
+  ``jaxuam.evaluation.compaction``; ``()`` for a controller without memory);
 * ``act(weights, memory, state, obs, params) -> (action, memory)``: ``action`` (U, 2) in
   [-1, 1] per UAV (the environment scales it to +-0.3 g); ``weights`` are its traced parameters
   (a policy's network parameters; ``None`` for the baselines), so one compiled rollout serves
@@ -36,7 +37,7 @@ from jaxuam.airspace.state import AirspaceState
 from jaxuam.config import EnvParams
 
 Memory = Any
-"""A controller's memory between steps: any pytree."""
+"""A controller's memory between steps: any pytree, the UAV axis first in every leaf."""
 
 
 class Controller(Protocol):

@@ -34,9 +34,9 @@ pay for themselves."""
 
 UAV_COMPACT_FACTORS = (2, 4)
 """The UAV stages of the sweep: an airspace's slots shrink to 1/2, then 1/4, once the UAVs in play
-of every live airspace fit. Over the 64-slot class of ``--n 1..64`` (every controller), they
-leave 64-78% of the slot-steps of the airspace stages alone; 1/8 as well would leave 63-76%, for
-one more compiled step."""
+of every live airspace fit. Over the 64-slot class of ``--n 1..64`` they cut each controller's
+run time to 0.57-0.80 of the airspace stages' alone, for about 4 s more compile per controller
+(``benchmarks/bench_compaction.py``)."""
 
 UAV_COMPACT_MIN_SLOTS = 32
 """UAV classes of fewer slots are not compacted by the sweep: the step of a small class is mostly
