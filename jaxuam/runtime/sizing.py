@@ -35,7 +35,14 @@ CHECKS_PER_UAV = 8
 HELD_COPIES = 2
 """Copies of every airspace's state and log a sweep holds at its peak (the shared reset, the
 flying slice's carry and the results). The sweep of N = 1..64 peaked at about 6.8 GB RSS; one
-copy was estimated at 4.7 GiB in all."""
+copy was estimated at 4.7 GiB in all. A class flown with UAV stages holds one more copy per stage,
+``1/f`` of it for the stage of ``1/f`` of the slots (``uav_stage_copies``): with them the same
+sweep peaked at 8.7 GB (commit 0babb16)."""
+
+UAV_STAGE_WORK = 0.77
+"""The work of a UAV class flown with UAV stages (``jaxuam.evaluation.compaction``), against the
+same class at full width: the sweep of N = 1..64 ran 763.7 s with them (its classes of 32 and 64
+slots) against 986.4 s without, so the compacted classes alone gained more."""
 
 EVAL_COMPILE_S = 4.0
 """Seconds to compile the greedy evaluation of one stage on the reference machine:
@@ -117,18 +124,27 @@ def evaluation(limits: EnvLimits, episodes: int, runs: int = 1) -> tuple[float, 
     return need, slowdown() * EVAL_COMPILE_S + runs * fly_s
 
 
-def sweep(classes: Sequence[tuple[EnvLimits, int, float, float]], n_devices: int,
+def uav_stage_copies(uav_factors: Sequence[int]) -> float:
+    """Copies of a class's airspaces its UAV stages hold beside ``HELD_COPIES``: ``1/f`` each."""
+    return sum(1.0 / f for f in uav_factors)
+
+
+def sweep(classes: Sequence[tuple[EnvLimits, int, float, float, Sequence[int]]], n_devices: int,
           ) -> tuple[float, float]:
     """(bytes, seconds) of a sweep whose UAV classes fly one after the other.
 
     ``classes``: per UAV class, (its limits, its airspaces, airspaces per step of one device,
-    the ``step_checks`` of one step over its airspaces). Every class's airspaces are held at
-    once, ``HELD_COPIES`` times; the step temporaries are those of the largest class's step.
+    the ``step_checks`` of one step over its airspaces, its UAV stages' factors). Every class's
+    airspaces are held at once, ``HELD_COPIES`` times and ``uav_stage_copies`` more; the step
+    temporaries are those of the largest class's step; a class with UAV stages does
+    ``UAV_STAGE_WORK`` of its work.
     """
     need, seconds, temporaries = 0.0, 0.0, 0.0
-    for limits, n_airspaces, at_once, work in classes:
+    for limits, n_airspaces, at_once, work, uav_factors in classes:
         held, s = flying(limits, n_airspaces, 0, work)
-        need, seconds = need + HELD_COPIES * (held - JAX_BASE_BYTES), seconds + s
+        copies = HELD_COPIES + uav_stage_copies(uav_factors)
+        need += copies * (held - JAX_BASE_BYTES)
+        seconds += s * (UAV_STAGE_WORK if uav_factors else 1.0)
         temporaries = max(temporaries, flying(limits, 0, at_once, 0)[0])
     return need + temporaries, seconds / n_devices
 

@@ -17,6 +17,7 @@ from jaxuam.airspace.validation import validate
 from jaxuam.config import EnvLimits, EnvParams, FixedScene, check_seed, limits_fields
 from jaxuam.control import REGISTRY, controller_names
 from jaxuam.control.planner import graph_bytes
+from jaxuam.evaluation.compaction import sweep_uav_factors
 from jaxuam.evaluation.neighbourhood import pick_neighbours
 from jaxuam.runtime import sizing
 
@@ -317,8 +318,8 @@ def estimate(spec: SweepSpec, n_devices: int) -> tuple[float, float]:
         limits = spec.class_limits(u)
         work = sum(spec.episodes * sizing.step_checks(u, sizing.checked_entities(
             limits, u + fixed + d.static + d.dynamic + d.ppz)) for d, n in cells)
-        classes.append((limits, n_airspaces, at_once, work))
+        classes.append((limits, n_airspaces, at_once, work, sweep_uav_factors(limits)))
     need, seconds = sizing.sweep(classes, n_devices)
     if "planner" in {split_controller(c)[0] for c in spec.controllers}:  # its route graphs
-        need += max(at_once for _, _, at_once, _ in classes) * n_devices * graph_bytes(spec.limits)
+        need += max(at_once for _, _, at_once, _, _ in classes) * n_devices * graph_bytes(spec.limits)
     return need, seconds
