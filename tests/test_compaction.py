@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -22,6 +23,7 @@ from jaxuam.evaluation import compaction, neighbourhood, separation
 from jaxuam.evaluation.compaction import Stage, schedule
 from jaxuam.evaluation.rollout import fly, reset_airspaces
 from jaxuam.evaluation.tally import outcome_arrays
+from jaxuam.sweep import cli
 from jaxuam.sweep.spec import SweepSpec, zip_densities
 
 N_AIRSPACES, N_SLOTS = 4, 32
@@ -53,6 +55,10 @@ def test_the_sweep_compacts_large_classes_off_maps_only():
     assert compaction.sweep_uav_factors(spec.class_limits(16)) == ()
     default = SweepSpec(ns=tuple(range(1, 21)), densities=spec.densities, controllers=("mvp",))
     assert compaction.sweep_uav_factors(default.class_limits(20)) == ()  # its program unchanged
+    city = Path(__file__).resolve().parents[1] / "examples" / "city.geojson"
+    on_map = cli.spec_from_args(cli.parser().parse_args(["--map", str(city), "--n", "64"]))
+    assert on_map.scene is not None
+    assert compaction.sweep_uav_factors(on_map.class_limits(64)) == ()  # departures go on
 
 
 def _walk(n: int, side: float, steps: int, seed: int):
