@@ -16,8 +16,9 @@ from jaxuam.airspace.stages import make_stage
 from jaxuam.config import NeighbourLimits
 from jaxuam.control import make_controller
 from jaxuam.control.apf import apf
+from jaxuam.control.base import reads_far_grid
 from jaxuam.control.mvp import mvp
-from jaxuam.evaluation import compaction, neighbourhood, separation
+from jaxuam.evaluation import compaction, flightlog, neighbourhood, separation
 from jaxuam.evaluation.rollout import fly, reset_airspaces
 from jaxuam.evaluation.tally import outcome_arrays
 
@@ -107,6 +108,24 @@ def test_the_baselines_act_the_same_through_the_grids(airspace):
         a_d = jax.jit(lambda s, fn=fn: fn(s, None, params, dense))(state)
         a_g = jax.jit(lambda s, fn=fn: fn(s, None, params, grid))(state)
         np.testing.assert_allclose(np.asarray(a_g), np.asarray(a_d), rtol=0, atol=1e-5)
+
+
+def test_the_far_grid_is_checked_for_the_controllers_that_read_it(airspace):
+    _, grid, params, start = airspace
+    state = _one(start)
+    # A far grid of 8 slots per strip overflows among 120 UAVs and 136 obstacles; the other
+    # grids have room.
+    limits = dataclasses.replace(grid, neighbours=dataclasses.replace(
+        grid.neighbours, far_slots=neighbourhood.SLOT_ALIGN))
+    step = jax.jit(lambda s: AirspaceEnv(limits).step(None, s, jnp.zeros_like(s.pos), params))
+    _, after, reward, _, _, info = step(state)
+    assert not bool(info["neighbour_overflow"])
+    log = flightlog.empty_log(N_UAVS, limits)
+    for controller, overflows in (("mvp", True), ("planner", True), ("straight", False),
+                                  ("apf", False)):
+        far = reads_far_grid(make_controller(controller)[0])
+        logged = flightlog.update_log(log, state, after, reward, info, limits, far)
+        assert bool(logged.neighbour_overflow) == overflows, controller
 
 
 def _walk(n: int, side: float, steps: int, seed: int):

@@ -59,5 +59,5 @@ def apf(state: AirspaceState, obs: jax.Array, params: EnvParams,
     return track(state, params, fx / f * speed, fy / f * speed)
 
 
-register_stateless(apf, name="apf", colour="tab:orange", rank=2,
+register_stateless(apf, name="apf", colour="tab:orange", rank=2, far_grid=False,
                    description="artificial potential field (attraction + repulsion, sideways slide)")

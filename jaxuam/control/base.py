@@ -16,7 +16,9 @@ whole state, as a ground station with surveillance would; a policy sees only its
 
 A controller that needs the airspace's static limits (the planner: its size; every baseline:
 the neighbour grids) declares a field ``limits``; the rollout engine fills it in before flying
-(``bind_limits``).
+(``bind_limits``). On neighbour grids the rollout checks the far grid (``guidance.intruders(...,
+"far")``) for an overflow at every step, unless the controller declares ``far_grid = False``: it
+never reads that grid (``reads_far_grid``).
 
 ``register`` adds a controller to ``REGISTRY`` under its name; ``make_controller`` builds one.
 Every module of the ``jaxuam.control`` package is imported when the package is, so a new
@@ -66,6 +68,7 @@ class Stateless:
     fn: Callable[[AirspaceState, jax.Array, EnvParams, Any], jax.Array]
     obs_layout: str | None = None
     limits: Any = None
+    far_grid: bool = True
 
     def init(self, state: AirspaceState, params: EnvParams) -> Memory:
         """No memory."""
@@ -111,10 +114,18 @@ def register(entry: Entry) -> Entry:
 
 
 def register_stateless(fn: Callable, *, name: str, description: str, colour: str,
-                       rank: int) -> Entry:
-    """Register ``fn(state, obs, params, limits) -> action``: a controller without memory."""
-    controller = Stateless(name, fn)
+                       rank: int, far_grid: bool = True) -> Entry:
+    """Register ``fn(state, obs, params, limits) -> action``: a controller without memory.
+
+    ``far_grid``: ``fn`` may read the far neighbour grid (see the module docstring).
+    """
+    controller = Stateless(name, fn, far_grid=far_grid)
     return register(Entry(name, lambda _policy: (controller, None), description, colour, rank))
+
+
+def reads_far_grid(controller: Controller) -> bool:
+    """Whether ``controller`` may read the far neighbour grid (``far_grid``; by default yes)."""
+    return bool(getattr(controller, "far_grid", True))
 
 
 def bind_limits(controller: Controller, limits: Any) -> Controller:

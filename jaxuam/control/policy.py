@@ -47,12 +47,14 @@ def read_plan(layout: ObsLayout, obs: jax.Array, plan: Memory, pos: jax.Array,
 class PolicyController:
     """A deterministic actor network ``obs -> action``; its variables are the weights.
 
-    ``limits`` (bound by the rollout engine) is needed only by a layout that shows a plan.
+    ``limits`` (bound by the rollout engine) is needed only by a layout that shows a plan. It
+    reads no neighbour grid of its own (``far_grid``): its observation is the environment's.
     """
 
     net: PolicyNet
     name: str = "ddpg"
     limits: EnvLimits | None = None
+    far_grid: bool = False
 
     @property
     def obs_layout(self) -> str:

@@ -23,5 +23,5 @@ def straight(state: AirspaceState, obs: jax.Array, params: EnvParams,
     return track(state, params, vx, vy)
 
 
-register_stateless(straight, name="straight", colour="tab:gray", rank=1,
+register_stateless(straight, name="straight", colour="tab:gray", rank=1, far_grid=False,
                    description="straight at the destination, braking to arrive; no avoidance")

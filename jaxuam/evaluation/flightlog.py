@@ -58,16 +58,22 @@ def empty_log(n_uavs: int, limits: EnvLimits | None = None) -> FlightLog:
 
 
 def update_log(log: FlightLog, before: AirspaceState, after: AirspaceState, reward: jax.Array,
-               info: dict, limits: EnvLimits | None = None) -> FlightLog:
-    """The log of one airspace after the step ``before -> after`` (``limits``: its grids)."""
+               info: dict, limits: EnvLimits | None = None, far_grid: bool = True) -> FlightLog:
+    """The log of one airspace after the step ``before -> after`` (``limits``: its grids).
+
+    ``far_grid``: the controller may have read the far grid (``control.base.reads_far_grid``),
+    so its overflow is checked too.
+    """
     grid = None if limits is None else limits.neighbours
     extent = None if limits is None else limits.extent_m
     flying = before.flying
     pairs = pair_step(log.pairs, after.pos, after.vel, flying, extent, grid)
     overflow = log.neighbour_overflow | info["neighbour_overflow"]
-    if grid is not None:  # the far grid of the controllers, and the pair log's own
+    if grid is not None:  # the pair log's own grid, and the far grid of the controllers
+        overflow = overflow | pairs.overflow
+    if grid is not None and far_grid:
         pos, on = obstacle_positions(before)
-        overflow = overflow | pairs.overflow | nb.overflowed(
+        overflow = overflow | nb.overflowed(
             before.pos, pos, on, grid.far_m, limits.extent_m, grid.far_slots, flying)
     dx = after.pos[:, 0] - before.pos[:, 0]
     dy = after.pos[:, 1] - before.pos[:, 1]

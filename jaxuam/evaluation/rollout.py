@@ -36,7 +36,7 @@ from jaxuam.airspace import state as airspace_state
 from jaxuam.airspace.env import AirspaceEnv
 from jaxuam.airspace.state import AirspaceState
 from jaxuam.config import EnvLimits, EnvParams
-from jaxuam.control.base import Controller, bind_limits
+from jaxuam.control.base import Controller, bind_limits, reads_far_grid
 from jaxuam.evaluation import compaction, flightlog
 from jaxuam.evaluation.compaction import Stage
 from jaxuam.evaluation.flightlog import FlightLog, empty_log, update_log
@@ -97,6 +97,7 @@ class _Engine:
 
     def __init__(self, env: AirspaceEnv, controller: Controller, weights: Any, axes: EnvParams):
         self.env, self.controller, self.weights, self.axes = env, controller, weights, axes
+        self.far_grid = reads_far_grid(controller)
 
     def start(self, state: AirspaceState, params: EnvParams) -> _Carry:
         """The carry of freshly reset airspaces ``state``: observations, memories, empty logs.
@@ -119,7 +120,7 @@ class _Engine:
             action, memory = self.controller.act(self.weights, memory, state, obs, p)
             action = jnp.where(state.flying[:, None], jnp.clip(action, -1.0, 1.0), 0.0)
             obs2, state2, reward, _, _, info = self.env.step(None, state, action, p)
-            log = update_log(log, state, state2, reward, info, self.env.limits)
+            log = update_log(log, state, state2, reward, info, self.env.limits, self.far_grid)
             return obs2, state2, memory, log, action
 
         axes = (0, 0, 0, 0, self.axes)
