@@ -463,3 +463,20 @@ def free_port() -> int:
     with socket.socket() as s:
         s.bind(("localhost", 0))
         return s.getsockname()[1]
+
+
+def random_walk(n: int, side_m: float, steps: int, seed: int, ends: dict[int, int]):
+    """Random positions (m) and velocities (m/s) of ``n`` UAVs for ``steps`` steps, as jax arrays
+    ``(pos, vel, flying)`` per step; at step ``t`` of ``ends``, ``ends[t]`` more of the UAVs still
+    flying end (chosen at random)."""
+    rng = np.random.default_rng(seed)
+    pos = rng.uniform(0, side_m, (n, 2)).astype(np.float32)
+    vel = rng.normal(0, 20, (n, 2)).astype(np.float32)
+    flying = np.ones((n,), bool)
+    for t in range(steps):
+        pos = pos + vel
+        vel = vel + rng.normal(0, 5, (n, 2)).astype(np.float32)
+        if t in ends:
+            flying[rng.choice(np.flatnonzero(flying), ends[t], replace=False)] = False
+        yield jnp.asarray(pos), jnp.asarray(vel), jnp.asarray(flying)
+

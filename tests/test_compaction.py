@@ -14,6 +14,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import random_walk
 
 from jaxuam.airspace.stages import make_stage
 from jaxuam.airspace.state import FLYING
@@ -61,20 +62,6 @@ def test_the_sweep_compacts_large_classes_off_maps_only():
     assert compaction.sweep_uav_factors(on_map.class_limits(64)) == ()  # departures go on
 
 
-def _walk(n: int, side: float, steps: int, seed: int):
-    """Random positions and velocities of ``n`` UAVs; ``n // 6`` more end at each quarter."""
-    rng = np.random.default_rng(seed)
-    pos = rng.uniform(0, side, (n, 2)).astype(np.float32)
-    vel = rng.normal(0, 20, (n, 2)).astype(np.float32)
-    flying = np.ones((n,), bool)
-    for t in range(steps):
-        pos = pos + vel
-        vel = vel + rng.normal(0, 5, (n, 2)).astype(np.float32)
-        if t % (steps // 4) == steps // 4 - 1:
-            flying[rng.choice(np.flatnonzero(flying), n // 6, replace=False)] = False
-        yield jnp.asarray(pos), jnp.asarray(vel), jnp.asarray(flying)
-
-
 @pytest.mark.parametrize("grids", [None, NeighbourLimits(
     near_m=2051.0, far_m=5701.0, conflict_m=4351.0, near_slots=64, far_slots=64,
     conflict_slots=64, los_slots=8)], ids=["dense", "grids"])
@@ -85,7 +72,8 @@ def test_a_pair_log_taken_to_fewer_slots_counts_the_same_events(grids):
     step = jax.jit(lambda log, a, b, c: separation.pair_step(log, a, b, c, (side, side), grids))
     full = small = separation.empty_pairs(n, grids)
     keep, width, nested = jnp.arange(n), n, []
-    for t, (pos, vel, flying) in enumerate(_walk(n, side, 80, 1)):
+    ends = {t: n // 6 for t in (19, 39, 59, 79)}
+    for t, (pos, vel, flying) in enumerate(random_walk(n, side, 80, 1, ends)):
         if t % 20 == 19:  # some of the UAVs that flew the last step have ended
             in_play = flying[keep]
             width = width - n // 6

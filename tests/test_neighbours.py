@@ -9,6 +9,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import random_walk
 
 from jaxuam.airspace import neighbours as nb
 from jaxuam.airspace.env import AirspaceEnv
@@ -128,20 +129,6 @@ def test_the_far_grid_is_checked_for_the_controllers_that_read_it(airspace):
         assert bool(logged.neighbour_overflow) == overflows, controller
 
 
-def _walk(n: int, side: float, steps: int, seed: int):
-    """Random positions and velocities of ``n`` UAVs for ``steps`` steps (some land at half)."""
-    rng = np.random.default_rng(seed)
-    pos = rng.uniform(0, side, (n, 2)).astype(np.float32)
-    vel = rng.normal(0, 20, (n, 2)).astype(np.float32)
-    flying = np.ones((n,), bool)
-    for t in range(steps):
-        pos = pos + vel
-        vel = vel + rng.normal(0, 5, (n, 2)).astype(np.float32)
-        if t == steps // 2:
-            flying[: n // 6] = False
-        yield jnp.asarray(pos), jnp.asarray(vel), jnp.asarray(flying)
-
-
 def test_the_separation_log_counts_the_same_events():
     side = 4000.0
     grids = NeighbourLimits(near_m=2051.0, far_m=5701.0, conflict_m=4351.0, near_slots=64,
@@ -149,7 +136,7 @@ def test_the_separation_log_counts_the_same_events():
     d, p = separation.empty_pairs(60), separation.empty_pairs(60, grids)
     step_d = jax.jit(separation.pair_step)
     step_p = jax.jit(lambda log, a, b, c: separation.pair_step(log, a, b, c, (side, side), grids))
-    for pos, vel, flying in _walk(60, side, 60, 0):
+    for pos, vel, flying in random_walk(60, side, 60, 0, {30: 10}):
         d, p = step_d(d, pos, vel, flying), step_p(p, pos, vel, flying)
         assert int(d.conflicts) == int(p.conflicts)
         assert int(d.los_events) == int(p.los_events)
