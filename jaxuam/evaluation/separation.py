@@ -262,13 +262,12 @@ def put_uavs(full: PairLog | PartnerLog, idx: jax.Array, small: PairLog | Partne
     if isinstance(full, PartnerLog):
         n = full.partner.shape[0]
         old_slot = jnp.append(idx, n).astype(jnp.int32)  # small's unused slot -> full's
-        rows = lambda x, y, fill: jnp.full_like(x, fill).at[idx].set(y)  # noqa: E731
-        return small.replace(
+        return small.replace(  # the slots left out hold no open LoS event
             last_pos=full.last_pos.at[idx].set(small.last_pos),
             last_vel=full.last_vel.at[idx].set(small.last_vel),
             last_flying=full.last_flying.at[idx].set(small.last_flying),
-            partner=rows(full.partner, old_slot[small.partner], n),
-            los_depth=rows(full.los_depth, small.los_depth, 0.0))
+            partner=jnp.full_like(full.partner, n).at[idx].set(old_slot[small.partner]),
+            los_depth=jnp.zeros_like(full.los_depth).at[idx].set(small.los_depth))
     block = (idx[:, None], idx[None, :])
     return small.replace(**{
         f: jnp.zeros_like(getattr(full, f)).at[block].set(getattr(small, f))
