@@ -193,8 +193,8 @@ def test_a_map_sweep_gives_the_same_cells_on_one_and_two_devices(town, tmp_path)
     from conftest import ROOT, read_cells, subprocess_env
 
     path, _ = town
-    args = ["--map", path, "--n", "2,5", "--static", "0,3", "--dynamic", "0,1", "--episodes", "4",
-            "--controllers", "straight,mvp", "--no-figures", "--no-progress", "--seed", "7"]
+    args = ["--map", path, "--n", "2,5", "--static", "0,3", "--dynamic", "0,1", "--flights", "10",
+            "--controllers", "straight,mvp_radar", "--no-figures", "--no-progress", "--seed", "7"]
     runs = {}
     for devices in (1, 2):
         out = tmp_path / f"d{devices}"
@@ -205,6 +205,7 @@ def test_a_map_sweep_gives_the_same_cells_on_one_and_two_devices(town, tmp_path)
         assert f"one call on {devices} device(s)" in proc.stdout
         runs[devices] = read_cells(out)
     assert runs[1] == runs[2] and len(runs[1]) == 2 * 2 * 2
+    assert {int(r["episodes"]) for r in runs[1]} == {20}  # ceil(10 / N), at least 20 airspaces
     for r in runs[1]:  # the map's 2 obstacles, 1 PPZ and 1 dynamic one, and those drawn on top
         assert float(r["placed_static"]) == 2 + int(r["n_static"])
         assert float(r["placed_ppz"]) == 1 and float(r["placed_dynamic"]) == 1 + int(r["n_dynamic"])

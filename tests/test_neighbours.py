@@ -4,6 +4,7 @@ computation gives the dense path's results through them (issue 21)."""
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -12,6 +13,7 @@ import pytest
 from conftest import random_walk
 
 from jaxuam.airspace import neighbours as nb
+from jaxuam.airspace import validation
 from jaxuam.airspace.env import AirspaceEnv
 from jaxuam.airspace.stages import make_stage
 from jaxuam.config import NeighbourLimits
@@ -19,6 +21,7 @@ from jaxuam.control import make_controller
 from jaxuam.control.apf import apf
 from jaxuam.control.base import reads_far_grid
 from jaxuam.control.mvp import mvp
+from jaxuam.control.mvp_radar import mvp_radar
 from jaxuam.evaluation import compaction, flightlog, neighbourhood, separation
 from jaxuam.evaluation.rollout import fly, reset_airspaces
 from jaxuam.evaluation.tally import outcome_arrays
@@ -105,7 +108,7 @@ def test_a_step_is_the_same_through_the_grids(airspace, layout):
 def test_the_baselines_act_the_same_through_the_grids(airspace):
     dense, grid, params, start = airspace
     state = _one(start, 1)
-    for fn in (mvp, apf):
+    for fn in (mvp, apf, mvp_radar):
         a_d = jax.jit(lambda s, fn=fn: fn(s, None, params, dense))(state)
         a_g = jax.jit(lambda s, fn=fn: fn(s, None, params, grid))(state)
         np.testing.assert_allclose(np.asarray(a_g), np.asarray(a_d), rtol=0, atol=1e-5)
@@ -226,3 +229,56 @@ def test_the_estimate_counts_candidates_not_every_entity_on_grids():
         assert dense == sizing.entity_slots(limits) and grid < dense
         per_uav.append(grid)
     assert per_uav[0] == pytest.approx(per_uav[1], rel=0.1)  # flat in N at a fixed density
+
+
+def test_a_grid_narrower_than_the_models_reach_is_refused_before_compiling():
+    """Two UAVs 180 m apart closing head-on collide within one step; 100 m cells would miss it."""
+    limits, params = make_stage("swarm")
+    grids = neighbourhood.grids_for(limits, params)
+    narrow = dataclasses.replace(limits, neighbours=dataclasses.replace(grids, near_m=100.0))
+    with pytest.raises(ValueError, match="near_m = 100 m is narrower"):
+        validation.validate(narrow, params)
+    validation.validate(dataclasses.replace(limits, neighbours=grids), params)
+
+
+def _tie_airspace(layout: str):
+    """UAV 1 exactly between UAVs 0 (630 m east) and 2 (630 m west), across a near-grid cell
+    border, so that the grid lists UAV 2 before UAV 0."""
+    limits, params = make_stage("swarm", limits_overrides={"max_uavs": 3, "max_static": 0,
+                                                           "max_dynamic": 0, "obs_layout": layout},
+                                scenario_overrides={"n_uavs": 3, "n_static": 0, "n_dynamic": 0})
+    grid = dataclasses.replace(limits, neighbours=neighbourhood.grids_for(limits, params))
+    border = 3 * grid.neighbours.near_m
+    x = np.float32(border + 250.0)
+    state = jax.jit(AirspaceEnv(limits).reset)(jax.random.PRNGKey(0), params)[1]
+    pos = np.array([[x + 630.0, 5000.0], [x, 5000.0], [x - 630.0, 5000.0]], np.float32)
+    return limits, grid, params, state.replace(pos=jnp.asarray(pos), vel=jnp.zeros((3, 2)))
+
+
+@pytest.mark.parametrize("layout", ["paper", "radar"])
+def test_exact_distance_ties_go_to_the_lower_entity_on_both_paths(layout):
+    limits, grid, params, state = _tie_airspace(layout)
+    obs = [np.asarray(jax.jit(AirspaceEnv(lim).observe)(state, params)) for lim in (limits, grid)]
+    np.testing.assert_allclose(obs[1], obs[0], atol=1e-6)
+    if layout == "paper":  # UAV 1's nearest obstacle is UAV 0, to its east
+        assert obs[0][1, 2] > 0.3 and obs[0][1, 3] == 0.0
+    else:  # slot 0 holds UAV 0 (east), slot 1 UAV 2 (west); the destination frame turns them
+        from jaxuam.airspace import radar
+        slots = obs[0][1, radar.RADAR_LAYOUT.slices["obstacles"]].reshape(-1, 7)
+        c, s = (float(v[1]) for v in radar.destination_frame(state))
+        assert c * slots[0, 0] + -s * slots[0, 1] > 0 > c * slots[1, 0] + -s * slots[1, 1]
+
+
+def test_a_maps_grid_slots_hold_its_densest_strip_of_obstacles():
+    from jaxuam.maps.geojson import read_map
+    from jaxuam.sweep import spec as sweep_spec
+
+    city = read_map(str(Path(__file__).parents[1] / "examples" / "city.geojson"))
+    spec = sweep_spec.SweepSpec(ns=(160,), densities=(sweep_spec.Density(0, 0, 0),),
+                                controllers=("mvp",),
+                                **sweep_spec.airspace_fields(city, "city.geojson", None))
+    grids = neighbourhood.grids_for(spec.limits, sweep_spec.base_params(spec))
+    densest = neighbourhood.densest_fixed_strip(spec.limits, grids.near_m)
+    assert densest > 32  # the mean density's 32 slots would overflow there
+    assert grids.near_slots >= densest
+    assert grids.far_slots >= neighbourhood.densest_fixed_strip(spec.limits, grids.far_m)

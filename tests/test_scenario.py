@@ -324,3 +324,12 @@ def test_same_key_same_rollout(name):
     assert not np.array_equal(np.asarray(a["pos"]), np.asarray(c["pos"]))
     d = roll(k1, params, _random_actions(2, limits))
     assert not np.array_equal(np.asarray(a["pos"]), np.asarray(d["pos"]))
+
+
+@pytest.mark.parametrize("value", [float("nan"), float("inf"), 7, -3, 0.5])
+def test_route_exact_must_be_0_or_1(value):
+    limits, params = make_stage("ppz")
+    with pytest.raises(ValueError, match="route_exact"):
+        validation.validate(limits, params.replace(reward=params.reward.replace(route_exact=value)))
+    for ok in (0, 1):
+        validation.validate(limits, params.replace(reward=params.reward.replace(route_exact=ok)))

@@ -25,13 +25,14 @@ with ``gap = distance - obstacle_safety_m``, ``is_uav`` (1 for another UAV, else
 ``ppz_range_m``: ``[rel_x, rel_y] / (ppz_range_m + ppz_safety_m)`` of the centre, closeness by the
 boundary gap over ``ppz_range_m``, ``present``. **Empty slots** (fewer entities in range than
 slots) read all zeros, ``present`` included. Ties in distance go to the lower entity index
-(static, then dynamic, then UAVs, each in slot order; with neighbour grids, to the first in the
-grid's candidate order). On a map, an obstacle or PPZ of another
-radius than the model's is sensed as one of the model's radius with the same nearest edge
-(``geometry.as_model_zone``).
+(static, then dynamic, then UAVs, each in slot order), on dense pairs and neighbour grids
+alike. On a map, an obstacle or PPZ of another radius than the model's is sensed as one of the
+model's radius with the same nearest edge (``geometry.as_model_zone``).
 """
 
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -107,13 +108,65 @@ def _own(state: AirspaceState, params, extent_m: tuple[float, float], c: jax.Arr
     return jnp.stack([dest_dist, vx, vy, ex * closeness, ey * closeness], axis=-1)
 
 
-def _k_nearest(d2: jax.Array, k: int) -> tuple[jax.Array, jax.Array]:
-    """Indices (U, k) of the ``k`` smallest finite ``d2`` (U, E) per row and whether each is real."""
+class Picked(NamedTuple):
+    """The entities one radar slot set shows, (U, k) each, nearest first.
+
+    ``rx, ry``: entity minus UAV position, world frame, metres (a map's zone as the model's
+    zone with the same nearest edge); ``wx, wy``: entity minus UAV velocity, m/s; ``is_uav``:
+    float 1 for another UAV; ``entity``: int index into ``sensing.obstacle_positions`` (obstacle
+    slots) or into the PPZs; ``real``: the slot holds an entity.
+    """
+
+    rx: jax.Array
+    ry: jax.Array
+    wx: jax.Array
+    wy: jax.Array
+    is_uav: jax.Array
+    entity: jax.Array
+    real: jax.Array
+
+
+def _k_nearest(d2: jax.Array, k: int, entity: jax.Array | None = None,
+               ) -> tuple[jax.Array, jax.Array]:
+    """Columns (U, k) of the ``k`` smallest finite ``d2`` (U, E) per row and whether each is real.
+
+    Ties go to the lower entity index: the lower column when ``entity`` is ``None`` (columns in
+    entity order, dense pairs), else the lower ``entity`` (U, E) (neighbour-grid candidates,
+    which come in cell order).
+    """
     n_ent = d2.shape[1]
     if n_ent < k:
-        d2 = jnp.concatenate([d2, jnp.full((d2.shape[0], k - n_ent), jnp.inf, d2.dtype)], axis=1)
-    neg, idx = jax.lax.top_k(-d2, k)  # ties: the lower index first
-    return jnp.minimum(idx, max(n_ent - 1, 0)), jnp.isfinite(neg)
+        pad = ((0, 0), (0, k - n_ent))
+        d2 = jnp.pad(d2, pad, constant_values=jnp.inf)
+        if entity is not None:
+            entity = jnp.pad(entity, pad, constant_values=jnp.iinfo(jnp.int32).max)
+    neg, col = jax.lax.top_k(-d2, k)  # ties: the lower column first
+    if entity is not None:
+        col = _ties_by_entity(d2, entity, -neg, col)
+        neg = -jnp.take_along_axis(d2, col, axis=1)
+    return jnp.minimum(col, max(n_ent - 1, 0)), jnp.isfinite(neg)
+
+
+def _ties_by_entity(d2: jax.Array, entity: jax.Array, near_d2: jax.Array,
+                    col: jax.Array) -> jax.Array:
+    """``top_k``'s columns ``col`` (U, k) made to break ties by ``entity``, not by column.
+
+    Every entity nearer than the k-th distance is among ``col``; of those at exactly the k-th
+    distance, the lowest entities are taken; then the k are ordered by (distance, entity).
+    """
+    k = col.shape[1]
+    kth = near_d2[:, k - 1:k]
+    big = jnp.iinfo(jnp.int32).max
+    nearer_d2 = jnp.where(near_d2 < kth, near_d2, jnp.inf)
+    tie_entity = jnp.where(d2 == kth, entity, big)
+    _, tie_col = jax.lax.top_k(-tie_entity, k)  # the k lowest entities at the k-th distance
+    tie_d2 = jnp.where(jnp.take_along_axis(tie_entity, tie_col, axis=1) < big, kth, jnp.inf)
+    keys_d2 = jnp.concatenate([nearer_d2, tie_d2], axis=1)
+    keys_ent = jnp.concatenate([jnp.take_along_axis(entity, col, axis=1),
+                                jnp.take_along_axis(entity, tie_col, axis=1)], axis=1)
+    cols = jnp.concatenate([col, tie_col], axis=1)
+    _, _, ordered = jax.lax.sort((keys_d2, keys_ent, cols), dimension=1, num_keys=2)
+    return ordered[:, :k]
 
 
 def _gather(values: jax.Array, idx: jax.Array) -> jax.Array:
@@ -123,31 +176,39 @@ def _gather(values: jax.Array, idx: jax.Array) -> jax.Array:
     return jnp.take_along_axis(values, idx, axis=1)
 
 
-def _slots(rx, ry, wx, wy, is_uav, seen, c, s, pos_scale, vel_scale, safety, range_m, k):
-    """(U, k, 7) slots of the ``k`` nearest seen entities (relative (U, E) world components)."""
+def _pick(rx, ry, wx, wy, is_uav, seen, entity, k, tie_entity=None) -> Picked:
+    """The ``k`` nearest seen entities of relative (U, E) world components (``Picked``)."""
     d2 = jnp.where(seen, rx * rx + ry * ry, jnp.inf)
-    idx, real = _k_nearest(d2, k)
-    gx, gy, gwx, gwy = (_gather(v, idx) for v in (rx, ry, wx, wy))
-    px, py = turn(gx, gy, c, s)
-    vx, vy = turn(gwx, gwy, c, s)
-    gap = jnp.sqrt(gx * gx + gy * gy) - safety
+    idx, real = _k_nearest(d2, k, tie_entity)
+    uav = jnp.broadcast_to(is_uav, rx.shape).astype(rx.dtype)
+    ent = jnp.broadcast_to(entity, rx.shape)
+    return Picked(*(_gather(v, idx) for v in (rx, ry, wx, wy, uav, ent)), real)
+
+
+def _slots(p: Picked, c, s, pos_scale, vel_scale, safety, range_m) -> jax.Array:
+    """(U, k, 7) slot values of the picked entities (module docstring)."""
+    px, py = turn(p.rx, p.ry, c, s)
+    vx, vy = turn(p.wx, p.wy, c, s)
+    gap = jnp.sqrt(p.rx * p.rx + p.ry * p.ry) - safety
     closeness = jnp.clip(1.0 - gap / range_m, 0.0, 1.0)
-    uav = _gather(jnp.broadcast_to(is_uav, rx.shape).astype(rx.dtype), idx)
     slot = jnp.stack([px / pos_scale, py / pos_scale, vx / vel_scale, vy / vel_scale, closeness,
-                      uav, jnp.ones_like(px)], axis=-1)
-    return jnp.where(real[..., None], slot, 0.0)
+                      p.is_uav, jnp.ones_like(px)], axis=-1)
+    return jnp.where(p.real[..., None], slot, 0.0)
 
 
-def _obstacle_slots(state: AirspaceState, params, k: int, c, s, grow_m, limits,
-                    near: nb.Candidates | None) -> jax.Array:
-    """(U, k * 7) values of the obstacle slots.
+def pick_obstacles(state: AirspaceState, params, limits, k: int,
+                   near: nb.Candidates | None = None) -> Picked:
+    """The ``k`` obstacles or other flying UAVs the radar's obstacle slots show, nearest first.
 
-    With neighbour grids among near-grid candidates: ``near``, or built here when ``None``.
+    Those whose 50 m zone is within ``radar_range_m`` (module docstring). With neighbour grids
+    among near-grid candidates: ``near``, or built here when ``None``. MVP at the pilot's
+    information (``control.mvp_radar``) resolves against exactly these.
     """
     ph, se = params.physics, params.sensing
     n_uav = state.pos.shape[0]
     pos, present = obstacle_positions(state)
     vel = obstacle_velocities(state)
+    grow_m, _ = zone_growth(state, params, limits)
     is_uav = jnp.arange(pos.shape[0]) >= pos.shape[0] - n_uav
     grid = limits.neighbours
     if grid is None:
@@ -155,6 +216,7 @@ def _obstacle_slots(state: AirspaceState, params, k: int, c, s, grow_m, limits,
         rx, ry = pos[None, :, 0] - state.pos[:, 0:1], pos[None, :, 1] - state.pos[:, 1:2]
         wx, wy = vel[None, :, 0] - state.vel[:, 0:1], vel[None, :, 1] - state.vel[:, 1:2]
         seen, is_uav = present[None, :] & not_self, is_uav[None, :]
+        entity, ties = jnp.arange(pos.shape[0], dtype=jnp.int32)[None, :], None
         grow = None if grow_m is None else grow_m[None, :]
     else:
         cand = near if near is not None else nb.candidates(
@@ -164,20 +226,18 @@ def _obstacle_slots(state: AirspaceState, params, k: int, c, s, grow_m, limits,
         wx, wy = w[..., 0] - state.vel[:, 0:1], w[..., 1] - state.vel[:, 1:2]
         own = cand.idx == (pos.shape[0] - n_uav + jnp.arange(n_uav))[:, None]
         seen, is_uav = cand.real & ~own, nb.take(is_uav, cand)
+        entity = ties = cand.idx
         grow = None if grow_m is None else nb.take(grow_m, cand)
     if grow is not None:
         rx, ry = as_model_zone(rx, ry, grow)
     in_range = rx * rx + ry * ry <= (se.radar_range_m + ph.obstacle_safety_m) ** 2
-    slots = _slots(rx, ry, wx, wy, is_uav, seen & in_range, c, s,
-                   se.radar_range_m + ph.obstacle_safety_m, 2.0 * ph.max_speed_mps,
-                   ph.obstacle_safety_m, se.radar_range_m, k)
-    return slots.reshape(n_uav, -1)
+    return _pick(rx, ry, wx, wy, is_uav, seen & in_range, entity, k, ties)
 
 
-def _ppz_slots(state: AirspaceState, params, k: int, c, s, grow_m) -> jax.Array:
-    """(U, k * 4) values of the PPZ slots."""
+def pick_ppzs(state: AirspaceState, params, limits, k: int) -> Picked:
+    """The ``k`` active PPZs the radar's PPZ slots show (boundary within ``ppz_range_m``)."""
     ph, se = params.physics, params.sensing
-    n_uav = state.pos.shape[0]
+    _, grow_m = zone_growth(state, params, limits)
     rx = state.ppz_pos[None, :, 0] - state.pos[:, 0:1]
     ry = state.ppz_pos[None, :, 1] - state.pos[:, 1:2]
     if grow_m is not None:
@@ -185,10 +245,27 @@ def _ppz_slots(state: AirspaceState, params, k: int, c, s, grow_m) -> jax.Array:
     reach = se.ppz_range_m + ph.ppz_safety_m
     seen = state.ppz_active[None, :] & (rx * rx + ry * ry <= reach**2)
     zero = jnp.zeros_like(rx)
-    slots = _slots(rx, ry, zero, zero, jnp.zeros(rx.shape[1:], bool), seen, c, s, reach, 1.0,
-                   ph.ppz_safety_m, se.ppz_range_m, k)
+    entity = jnp.arange(rx.shape[1], dtype=jnp.int32)[None, :]
+    return _pick(rx, ry, zero, zero, jnp.zeros(rx.shape[1:], bool), seen, entity, k)
+
+
+def _obstacle_slots(state: AirspaceState, params, k: int, c, s, limits,
+                    near: nb.Candidates | None) -> jax.Array:
+    """(U, k * 7) values of the obstacle slots (``pick_obstacles``)."""
+    ph, se = params.physics, params.sensing
+    slots = _slots(pick_obstacles(state, params, limits, k, near), c, s,
+                   se.radar_range_m + ph.obstacle_safety_m, 2.0 * ph.max_speed_mps,
+                   ph.obstacle_safety_m, se.radar_range_m)
+    return slots.reshape(state.pos.shape[0], -1)
+
+
+def _ppz_slots(state: AirspaceState, params, k: int, c, s, limits) -> jax.Array:
+    """(U, k * 4) values of the PPZ slots (``pick_ppzs``)."""
+    ph, se = params.physics, params.sensing
+    slots = _slots(pick_ppzs(state, params, limits, k), c, s, se.ppz_range_m + ph.ppz_safety_m,
+                   1.0, ph.ppz_safety_m, se.ppz_range_m)
     # Keep rel position, closeness and present (PPZs do not move and are not UAVs).
-    return slots[..., jnp.array([0, 1, 4, 6])].reshape(n_uav, -1)
+    return slots[..., jnp.array([0, 1, 4, 6])].reshape(state.pos.shape[0], -1)
 
 
 def encode_radar(state: AirspaceState, params, limits, k_obstacles: int,
@@ -201,11 +278,10 @@ def encode_radar(state: AirspaceState, params, limits, k_obstacles: int,
     those ``sensing.sense`` built, or built here).
     """
     c, s = destination_frame(state)
-    grow_obs, grow_ppz = zone_growth(state, params, limits)
     return jnp.concatenate([
         _own(state, params, limits.extent_m, c, s),
-        _obstacle_slots(state, params, k_obstacles, c, s, grow_obs, limits, near),
-        _ppz_slots(state, params, k_ppz, c, s, grow_ppz),
+        _obstacle_slots(state, params, k_obstacles, c, s, limits, near),
+        _ppz_slots(state, params, k_ppz, c, s, limits),
     ], axis=-1)
 
 

@@ -69,7 +69,7 @@ def _nearest(ent_pos: jax.Array, uav_pos: jax.Array, mask: jax.Array,
     of the model's radius with the same nearest edge (``geometry.as_model_zone``; a map's).
 
     Returns (vector from the UAV to it (U, 2), distance (U,), inf where the mask is empty). Ties
-    may go to either entity.
+    go to the lower entity index.
     """
     if ent_pos.shape[0] == 0:
         return jnp.zeros_like(uav_pos), jnp.full(uav_pos.shape[:1], jnp.inf, uav_pos.dtype)
@@ -78,7 +78,8 @@ def _nearest(ent_pos: jax.Array, uav_pos: jax.Array, mask: jax.Array,
     ry = ent_pos[:, None, 1] - uav_pos[None, :, 1]
     if grow_m is not None:
         rx, ry = as_model_zone(rx, ry, grow_m[:, None])
-    return _reduce_nearest(rx, ry, mask.T)
+    entity = jnp.broadcast_to(jnp.arange(ent_pos.shape[0], dtype=jnp.int32)[:, None], rx.shape)
+    return _reduce_nearest(rx, ry, mask.T, entity)
 
 
 def _nearest_candidates(ent_pos: jax.Array, uav_pos: jax.Array, grow_m: jax.Array | None,
@@ -86,7 +87,8 @@ def _nearest_candidates(ent_pos: jax.Array, uav_pos: jax.Array, grow_m: jax.Arra
     """``_nearest`` among near-grid candidates ``cand`` (the UAVs last among the entities).
 
     The same vector and distance wherever the nearest entity is within the grid's cell (the
-    closeness is 0 beyond ``obstacle_range_m`` < the cell in any case); inf beyond it.
+    closeness is 0 beyond ``obstacle_range_m`` < the cell in any case), ties to the lower entity
+    index as there; inf beyond it.
     """
     n_uav = uav_pos.shape[0]
     own = cand.idx == (ent_pos.shape[0] - n_uav + jnp.arange(n_uav))[:, None]
@@ -94,23 +96,30 @@ def _nearest_candidates(ent_pos: jax.Array, uav_pos: jax.Array, grow_m: jax.Arra
     rx, ry = got[..., 0] - uav_pos[:, None, 0], got[..., 1] - uav_pos[:, None, 1]
     if grow_m is not None:
         rx, ry = as_model_zone(rx, ry, nb.take(grow_m, cand))
-    return _reduce_nearest(rx.T, ry.T, (cand.real & ~own).T)
+    return _reduce_nearest(rx.T, ry.T, (cand.real & ~own).T, cand.idx.T)
 
 
-def _reduce_nearest(rx: jax.Array, ry: jax.Array, mask: jax.Array) -> tuple[jax.Array, jax.Array]:
+def _reduce_nearest(rx: jax.Array, ry: jax.Array, mask: jax.Array,
+                    entity: jax.Array) -> tuple[jax.Array, jax.Array]:
     """Nearest of (K, U) relative positions under ``mask`` (K, U): (vector (U, 2), distance (U,)).
 
     One variadic min-reduction carries the vector along with the distance (argmin and a gather,
-    or a (U, K, 2) intermediate, are several times slower on XLA's CPU backend).
+    or a (U, K, 2) intermediate, are several times slower on XLA's CPU backend). ``entity``
+    (K, U) int32 breaks ties: the lower index wins, whatever order the entities come in (dense
+    pairs and neighbour-grid candidates agree).
     """
     d2 = jnp.where(mask, rx * rx + ry * ry, jnp.inf)
+    # Masked entities read (inf, 0, 0, last), the reduction's identity: none can win a tie.
+    last = jnp.array(jnp.iinfo(jnp.int32).max, jnp.int32)
+    rx, ry, entity = jnp.where(mask, rx, 0.0), jnp.where(mask, ry, 0.0), jnp.where(mask, entity, last)
 
     def keep_nearer(a, b):
-        take_b = b[0] < a[0]
+        take_b = (b[0] < a[0]) | ((b[0] == a[0]) & (b[3] < a[3]))
         return tuple(jnp.where(take_b, bi, ai) for ai, bi in zip(a, b, strict=True))
 
     zero = jnp.zeros((), rx.dtype)
-    d2_min, vx, vy = jax.lax.reduce((d2, rx, ry), (zero + jnp.inf, zero, zero), keep_nearer, (0,))
+    d2_min, vx, vy, _ = jax.lax.reduce((d2, rx, ry, entity), (zero + jnp.inf, zero, zero, last),
+                                       keep_nearer, (0,))
     return jnp.stack([vx, vy], axis=-1), jnp.sqrt(d2_min)
 
 

@@ -155,6 +155,7 @@ def validate(limits: EnvLimits, params: EnvParams) -> None:
     _check_int("uniform_placement", sc.uniform_placement, 0, 1)
     _check_int("max_steps", ph.max_steps, 1, None)
     _check_int("reward kind", params.reward.kind, 0, len(REWARD_KINDS) - 1)
+    _check_int("route_exact", params.reward.route_exact, 0, 1)
     # From here on every float is finite, so the comparisons below cannot be fooled by a NaN.
     _check_float_fields(params)
     if np.any(np.asarray(ph.dyn_speed_max_mps) < np.asarray(ph.dyn_speed_min_mps)):
@@ -177,6 +178,7 @@ def validate(limits: EnvLimits, params: EnvParams) -> None:
             f"[1, {limits.origin_slots}] here (or enlarge area_m)"
         )
     _check_placeable(limits, params)
+    _check_grids(limits, params)
     # The farthest corner of the usable square is at least usable * sqrt(2) / 2 from any point in
     # it: that is the longest trip the destination draw can always honour.
     longest_sure_trip = limits.usable_m * math.sqrt(2.0) / 2.0
@@ -185,6 +187,19 @@ def validate(limits: EnvLimits, params: EnvParams) -> None:
             f"min_trip_m must be in (0, {longest_sure_trip:.0f}] for a {limits.area_m:g} m airspace, "
             f"got {sc.min_trip_m}"
         )
+
+
+def _check_grids(limits: EnvLimits, params: EnvParams) -> None:
+    """Neighbour grids whose cells are narrower than the model's reaches would miss pairs."""
+    if limits.neighbours is None:
+        return
+    # The reaches come from the controllers' numbers (MVP's look-ahead, APF's influence), which
+    # import the airspace package: imported here, not at the top.
+    from jaxuam.evaluation.neighbourhood import check_neighbours
+
+    # Every reach grows with the numbers it is made of (speeds, ranges, zones): the largest of a
+    # batch of params is the widest reach.
+    check_neighbours(limits, jax.tree_util.tree_map(lambda x: np.max(np.asarray(x)), params))
 
 
 def _check_placeable(limits: EnvLimits, params: EnvParams) -> None:

@@ -38,6 +38,15 @@ of every live airspace fit. Over the 64-slot class of ``--n 1..64`` they cut eac
 run time to 0.57-0.80 of the airspace stages' alone, for about 4 s more compile per controller
 (``benchmarks/bench_compaction.py``)."""
 
+LONE_COMPACT_FACTORS = (8,)
+"""The airspace stages of a UAV class of at most ``LONE_COMPACT_MAX_SLOTS`` slots: its step is
+cheap, so a stage at 1/2 saves less run than the 6 compiled loops (one per controller of the
+default sweep, about 4 s each) cost."""
+
+LONE_COMPACT_MAX_SLOTS = 4
+"""The largest UAV class flown with ``LONE_COMPACT_FACTORS`` (the sweep's class of lone flights,
+``sweep.spec.LONE_CLASS_UAVS``)."""
+
 UAV_COMPACT_MIN_SLOTS = 32
 """UAV classes of fewer slots are not compacted by the sweep: the step of a small class is mostly
 its fixed cost, and each stage compiles another step (the default sweep's class of 20 keeps
@@ -72,6 +81,11 @@ def schedule(n_airspaces: int, n_uavs: int, airspace_factors: tuple[int, ...] = 
         if cap < stages[-1].airspaces:
             stages.append(Stage(cap, stages[-1].uavs))
     return tuple(stages)
+
+
+def sweep_factors(limits: EnvLimits) -> tuple[int, ...]:
+    """The airspace stages (``fly``'s ``compact``) the sweep flies a UAV class of ``limits`` in."""
+    return LONE_COMPACT_FACTORS if limits.max_uavs < UAV_COMPACT_MIN_SLOTS else COMPACT_FACTORS
 
 
 def sweep_uav_factors(limits: EnvLimits) -> tuple[int, ...]:

@@ -8,8 +8,9 @@ entities a dense pair check touches: ``pick_neighbours`` turns them on for airsp
 of the entities (both measured with ``benchmarks/bench_scaling.py``, README "Scaling with N").
 
 Slots per strip are sized from the mean density of entities with a margin for clustering
-(``_slots``); a run whose grid overflowed anyway is flown again with ``OVERFLOW_FACTOR`` times
-the slots (the sweep does: ``jaxuam.sweep.run``).
+(``_slots``), and on a map from its densest strip of its own obstacles
+(``densest_fixed_strip``); a run whose grid overflowed anyway is flown again with
+``OVERFLOW_FACTOR`` times the slots (the sweep does: ``jaxuam.sweep.run``).
 """
 
 from __future__ import annotations
@@ -17,7 +18,9 @@ from __future__ import annotations
 import dataclasses
 import math
 
-from jaxuam.airspace.neighbours import STRIPS
+import numpy as np
+
+from jaxuam.airspace.neighbours import STRIPS, grid_shape
 from jaxuam.config import EnvLimits, EnvParams, NeighbourLimits
 from jaxuam.control.apf import APF_INFLUENCE_OBSTACLE_M
 from jaxuam.control.mvp import MVP_LOOKAHEAD_S, MVP_PZ_FACTOR_OBSTACLE
@@ -106,15 +109,52 @@ def _slots(entities: int, limits: EnvLimits, cell_m: float) -> int:
     return SLOT_ALIGN * math.ceil(want / SLOT_ALIGN)
 
 
+def densest_fixed_strip(limits: EnvLimits, cell_m: float) -> int:
+    """The most of a map's own obstacles one strip of three ``cell_m`` cells can hold.
+
+    A map's static obstacles sit where the map puts them, often crowded (a city centre's towers),
+    so the mean density undercounts their strips: this bins them as the grid does and counts
+    every strip, plus the map's dynamic obstacles (they may be anywhere along their paths).
+    0 without a map.
+    """
+    scene = limits.scene
+    if scene is None:
+        return 0
+    if not scene.static:
+        return len(scene.dyn_a)
+    nx, ny = grid_shape(cell_m, limits.extent_m)
+    pos = np.asarray(scene.static, np.float64)
+    cx = np.clip(np.floor(pos[:, 0] / cell_m), 0, nx - 1).astype(int)
+    cy = np.clip(np.floor(pos[:, 1] / cell_m), 0, ny - 1).astype(int)
+    counts = np.zeros((ny, nx + 2), int)
+    np.add.at(counts, (cy, cx + 1), 1)
+    strips = counts[:, :-2] + counts[:, 1:-1] + counts[:, 2:]  # columns c-1, c, c+1
+    return int(strips.max()) + len(scene.dyn_a)
+
+
+def _obstacle_slots(limits: EnvLimits, cell_m: float) -> int:
+    """Slots per strip for every entity: ``_slots`` of the mean, or of a map's densest strip.
+
+    On a map, the most of its own obstacles in one strip (``densest_fixed_strip``) plus the
+    slots the other entities need at their mean density, if that is more.
+    """
+    every = _entities(limits)
+    fixed = 0 if limits.scene is None else len(limits.scene.static) + len(limits.scene.dyn_a)
+    densest = densest_fixed_strip(limits, cell_m)
+    if not densest:
+        return _slots(every, limits, cell_m)
+    crowded = densest + _slots(every - fixed, limits, cell_m)
+    return max(_slots(every, limits, cell_m), SLOT_ALIGN * math.ceil(crowded / SLOT_ALIGN))
+
+
 def grids_for(limits: EnvLimits, params: EnvParams) -> NeighbourLimits:
     """The neighbour grids of ``limits`` for the model's numbers ``params`` (always built)."""
     near = near_reach_m(params, limits) + REACH_MARGIN_M
     far = far_reach_m(params, limits) + REACH_MARGIN_M
     conflict = conflict_reach_m(float(params.physics.max_speed_mps)) + REACH_MARGIN_M
-    every = _entities(limits)
     return NeighbourLimits(
-        near_m=near, far_m=far, conflict_m=conflict, near_slots=_slots(every, limits, near),
-        far_slots=_slots(every, limits, far),
+        near_m=near, far_m=far, conflict_m=conflict, near_slots=_obstacle_slots(limits, near),
+        far_slots=_obstacle_slots(limits, far),
         conflict_slots=_slots(limits.max_uavs, limits, conflict), los_slots=LOS_SLOTS)
 
 

@@ -15,7 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxuam.airspace.state import ABSENT, ARRIVED, COLLIDED, ENTERED_PPZ, EXITED, STATUS_NAMES, TIMED_OUT
-from jaxuam.evaluation.intervals import poisson_interval, wilson_interval
+from jaxuam.evaluation.intervals import rate_interval, share_interval
 from jaxuam.evaluation.rollout import Flown
 from jaxuam.evaluation.separation import total_severity
 
@@ -29,7 +29,8 @@ class Metric:
             ``key_lo``, ``key_hi``); a Poisson rate has its interval beside it as ``key_ci95``.
         of: what it is counted over or averaged over.
         interval: ``"wilson"`` (a share's 95% interval), ``"poisson"`` (a count per exposure)
-            or ``""`` (none).
+            or ``""`` (none); both by airspace (``intervals.share_interval`` and
+            ``rate_interval``: the design effect of the airspaces' flights is ``key_deff``).
         status: for the share of flights that ended one way, that end status (else ``None``).
         label: the axis label of its figure against traffic density (``""``: no figure).
         stem: the file stem of that figure (``density_<stem>.png``).
@@ -141,10 +142,15 @@ def pad_uavs(out: dict[str, jax.Array], n_uavs: int) -> dict[str, jax.Array]:
     return padded
 
 
-def rate(k: int, n: int) -> dict:
-    """``k`` of ``n`` as ``{"rate", "ci95": [lo, hi] (Wilson), "count"}``."""
-    lo, hi = wilson_interval(int(k), int(n))
-    return {"rate": int(k) / n if n else float("nan"), "ci95": [lo, hi], "count": int(k)}
+def rate(hits: np.ndarray, trials: np.ndarray) -> dict:
+    """The pooled share of per-airspace ``hits`` of ``trials`` (both (K,)).
+
+    ``{"rate", "ci95": [lo, hi], "count", "deff"}``: the interval by airspace
+    (``intervals.share_interval``) and its design effect.
+    """
+    k, n = int(np.sum(hits)), int(np.sum(trials))
+    lo, hi, deff = share_interval(hits, trials)
+    return {"rate": k / n if n else float("nan"), "ci95": [lo, hi], "count": k, "deff": deff}
 
 
 def min_flight_time_s(trip_m: np.ndarray, physics) -> np.ndarray:
@@ -169,18 +175,23 @@ def _mean(x: np.ndarray, digits: int | None = None) -> float:
     return round(m, digits) if digits is not None else m
 
 
-def _separation(out: dict, flight_h: float) -> dict:
-    """Conflicts and losses of separation of a set of airspaces (``jaxuam.evaluation.separation``)."""
-    conflicts = int(np.asarray(out["conflicts"]).sum())
-    los = int(np.asarray(out["los_events"]).sum())
+def _separation(out: dict, hours: np.ndarray) -> dict:
+    """Conflicts and losses of separation of a set of airspaces (``jaxuam.evaluation.separation``).
+
+    ``hours`` (K,): each airspace's flight hours (the exposure of the rates per flight hour).
+    """
+    per_conflicts = np.asarray(out["conflicts"]).astype(np.int64)
+    per_los = np.asarray(out["los_events"]).astype(np.int64)
+    conflicts, los = int(per_conflicts.sum()), int(per_los.sum())
+    flight_h = float(hours.sum())
     row = {"conflicts": conflicts, "los_events": los}
-    for name, count in (("conflicts", conflicts), ("los", los)):
-        lo, hi = poisson_interval(count, flight_h)
+    for name, count, per in (("conflicts", conflicts, per_conflicts), ("los", los, per_los)):
+        lo, hi, _ = rate_interval(per, hours)
         row[f"{name}_per_flight_hour"] = count / flight_h if flight_h > 0 else float("nan")
         row[f"{name}_per_flight_hour_ci95"] = [lo, hi]
     # Intrusion prevention rate: the share of conflicts that did not become a loss (a LoS with
-    # no conflict flagged before it is possible, so the count is floored at zero).
-    row["ipr"] = rate(max(conflicts - los, 0), conflicts)
+    # no conflict flagged before it is possible, so each airspace's count is floored at zero).
+    row["ipr"] = rate(np.maximum(per_conflicts - per_los, 0), per_conflicts)
     severity = float(np.asarray(out["los_severity_sum"], np.float64).sum())
     row["los_severity_mean"] = severity / los if los else float("nan")
     row["los_severity_max"] = float(np.max(out["los_severity_max"], initial=0.0))
@@ -191,9 +202,11 @@ def tally(out: dict[str, np.ndarray], physics) -> dict:
     """Rates, safety and efficiency figures of a set of airspaces (``outcome_arrays``).
 
     ``physics`` gives the time step, arrival radius and limits (``jaxuam.config.Physics``).
-    Returns a JSON-ready dict: ``episodes``, ``uav_flights``; per outcome ``{rate, ci95,
-    count}`` (``success``, ``collision`` split into ``collision_uav`` / ``collision_obstacle``,
-    ``ppz_entry``, ``exit``, ``timeout``, and ``all_arrived`` per airspace); ``flight_hours``;
+    Every interval is by airspace, the unit that is independent (``intervals``: the flights of
+    one airspace share its fate). Returns a JSON-ready dict: ``episodes``, ``uav_flights``; per
+    outcome ``{rate, ci95, count, deff}`` (``success``, ``collision`` split into
+    ``collision_uav`` / ``collision_obstacle``, ``ppz_entry``, ``exit``, ``timeout``, and
+    ``all_arrived`` per airspace); ``flight_hours``;
     conflicts and losses of separation (LoS), each per flight hour with a Poisson interval, the
     intrusion prevention rate ``ipr`` = (conflicts - LoS) / conflicts, the mean and worst LoS
     severity; ``path_efficiency`` (straight-line distance less the arrival radius over the
@@ -208,19 +221,25 @@ def tally(out: dict[str, np.ndarray], physics) -> dict:
     arrived, collided = ended(status, "success"), ended(status, "collision")
     hit_uav = collided & np.asarray(out["collided_uav"])
     steps = np.asarray(out["flight_steps"])
-    flight_h = float(steps[present].sum()) * dt_s / 3600.0
+    hours = np.where(present, steps, 0).sum(axis=1).astype(np.float64) * dt_s / 3600.0
+    flight_h = float(hours.sum())
     trip = (np.asarray(out["dest"]) - np.asarray(out["origin"])).astype(np.float64)
     flown = np.asarray(out["flown_m"]).astype(np.float64)
     straight_m = np.clip(np.linalg.norm(trip, axis=-1) - float(physics.arrival_radius_m), 0.0, None)
     ftime = steps[arrived] * dt_s
+    per_airspace = present.sum(axis=1)
+
+    def share(hit: np.ndarray) -> dict:  # flights of each airspace that ended so, by airspace
+        return rate(hit.sum(axis=1), per_airspace)
+
     row = {
         "episodes": len(status), "uav_flights": flights,
-        **{m.key: rate(ended(status, m.key).sum(), flights) for m in OUTCOME_METRICS},
-        "collision_uav": rate(hit_uav.sum(), flights),
-        "collision_obstacle": rate((collided & ~hit_uav).sum(), flights),
-        "all_arrived": rate(np.all(arrived | ~present, axis=1).sum(), len(status)),
+        **{m.key: share(ended(status, m.key)) for m in OUTCOME_METRICS},
+        "collision_uav": share(hit_uav),
+        "collision_obstacle": share(collided & ~hit_uav),
+        "all_arrived": rate(np.all(arrived | ~present, axis=1), np.ones(len(status))),
         "flight_hours": flight_h,
-        **_separation(out, flight_h),
+        **_separation(out, hours),
         "path_efficiency": _mean(straight_m[arrived] / np.maximum(flown[arrived], 1e-6),
                                  EFFICIENCY_DIGITS),
         "time_efficiency": _mean(min_flight_time_s(trip, physics)[arrived]

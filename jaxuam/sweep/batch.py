@@ -61,12 +61,23 @@ class Batch:
                                for d in range(self.n_devices)])
 
 
+def _cell_key(seed: int, n: int, density: Density) -> jax.Array:
+    """The key the episodes of one (N, density) are folded from."""
+    key = jax.random.PRNGKey(seed)
+    for v in (n, density.static, density.dynamic, density.ppz):
+        key = jax.random.fold_in(key, v)
+    return key
+
+
 def episode_key(seed: int, n: int, density: Density, episode: int) -> np.ndarray:
     """The PRNG key of one airspace; independent of the controller and of the other cells."""
-    key = jax.random.PRNGKey(seed)
-    for v in (n, density.static, density.dynamic, density.ppz, episode):
-        key = jax.random.fold_in(key, v)
-    return np.asarray(key)
+    return np.asarray(jax.random.fold_in(_cell_key(seed, n, density), episode))
+
+
+def episode_keys(seed: int, n: int, density: Density, episodes: int) -> np.ndarray:
+    """(episodes, 2) ``episode_key`` of episodes ``0 .. episodes - 1`` of one cell, in one call."""
+    fold = jax.vmap(jax.random.fold_in, in_axes=(None, 0))
+    return np.asarray(fold(_cell_key(seed, n, density), np.arange(episodes, dtype=np.uint32)))
 
 
 def _slice_cells(spec: SweepSpec, cells: list, controller: str, uav_class: int) -> list[int]:
@@ -85,8 +96,8 @@ def slice_flights(spec: SweepSpec, n_devices: int) -> list[int]:
     for u in spec.uav_classes:
         for c in spec.controllers:
             ns = [cells[i][2] for i in _slice_cells(spec, cells, c, u)]
-            pad = _padding(len(ns) * spec.episodes, n_devices)
-            flights.append(spec.episodes * sum(ns) + pad * ns[-1])
+            pad = _padding(sum(spec.episodes_of(n) for n in ns), n_devices)
+            flights.append(sum(n * spec.episodes_of(n) for n in ns) + pad * ns[-1])
     return flights
 
 
@@ -103,11 +114,12 @@ def _controller_slice(spec: SweepSpec, cells: list, controller: str, uav_class: 
     these episodes (``None`` when none of the class's is among them).
     """
     idx = _slice_cells(spec, cells, controller, uav_class)
-    cell_ids = np.repeat(np.array(idx), spec.episodes)
-    episodes = np.tile(np.arange(spec.episodes), len(idx))
+    per_cell = np.array([spec.episodes_of(cells[i][2]) for i in idx])
+    cell_ids = np.repeat(np.array(idx), per_cell)
+    episodes = np.concatenate([np.arange(e) for e in per_cell])
     keys = np.concatenate([keys_of[(cells[i][1], cells[i][2])] for i in idx])
     counts = np.repeat(np.array([[cells[i][2], cells[i][1].static, cells[i][1].dynamic,
-                                  cells[i][1].ppz] for i in idx], np.int32), spec.episodes, axis=0)
+                                  cells[i][1].ppz] for i in idx], np.int32), per_cell, axis=0)
     if only is not None:
         keep = np.array([(cells[c][1], cells[c][2], int(e)) in only
                          for c, e in zip(cell_ids, episodes, strict=True)], bool)
@@ -132,9 +144,7 @@ def build_batch(spec: SweepSpec, n_devices: int, only: set[Episode] | None = Non
     keys_of = {}
     for _, d, n in cells:
         if (d, n) not in keys_of:
-            keys_of[(d, n)] = np.stack(
-                [episode_key(spec.seed, n, d, e) for e in range(spec.episodes)]
-            )
+            keys_of[(d, n)] = episode_keys(spec.seed, n, d, spec.episodes_of(n))
     classes, slices = [], []
     for u in spec.uav_classes:
         parts = [_controller_slice(spec, cells, c, u, keys_of, n_devices, only)

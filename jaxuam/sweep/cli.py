@@ -47,7 +47,13 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--map", default=None, metavar="GEOJSON",
                    help="fly a map's airspace (its vertiports, PPZs and obstacles; "
                    "jaxuam.maps): UAVs between its vertiports, random densities on top")
-    p.add_argument("--episodes", type=int, default=d.episodes, help="airspaces (episodes) per cell")
+    p.add_argument("--flights", type=int, default=None,
+                   help="UAV flights per cell: a cell of N UAVs flies ceil(FLIGHTS / N) airspaces "
+                   f"(at least {sweep_spec.MIN_EPISODES}), so every N carries the same evidence "
+                   "(default "
+                   f"{sweep_spec.DEFAULT_FLIGHTS} unless --episodes is given)")
+    p.add_argument("--episodes", type=int, default=None,
+                   help="airspaces (episodes) per cell, the same for every N (instead of --flights)")
     names = controller_names()
     p.add_argument("--controllers", default=",".join(names), help="comma list of: " + "; ".join(
         f"{n} ({REGISTRY[n].description})" for n in names) + "; a policy controller may name "
@@ -87,7 +93,7 @@ def spec_from_args(args: argparse.Namespace) -> SweepSpec:
             keep_order=True) for name in ("static", "dynamic", "ppz")]
         dens = sweep_spec.zip_densities(*lists)
         controllers = tuple(c.strip() for c in args.controllers.split(",") if c.strip())
-        spec = SweepSpec(ns=ns, densities=dens, controllers=controllers, episodes=args.episodes,
+        spec = SweepSpec(ns=ns, densities=dens, controllers=controllers, **evidence(args),
                          seed=args.seed, placement=args.placement,
                          **sweep_spec.airspace_fields(on_map, args.map, args.area))
         sweep_spec.check_spec(spec)
@@ -96,6 +102,26 @@ def spec_from_args(args: argparse.Namespace) -> SweepSpec:
     if not 0.0 < args.threshold < 1.0:
         raise cli.InputError(f"--threshold must be in (0, 1), got {args.threshold}")
     return spec
+
+
+def evidence(args: argparse.Namespace) -> dict:
+    """``SweepSpec``'s ``episodes`` and ``flights`` from ``--episodes`` and ``--flights``.
+
+    One of the two sizes the cells; neither given: ``DEFAULT_FLIGHTS`` flights per cell.
+    """
+    if args.flights is not None and args.episodes is not None:
+        raise ValueError("give --flights or --episodes, not both (flights per cell, or airspaces "
+                         "per cell)")
+    if args.episodes is not None:
+        return {"episodes": args.episodes}
+    return {"flights": sweep_spec.DEFAULT_FLIGHTS if args.flights is None else args.flights}
+
+
+def describe_evidence(spec: SweepSpec) -> str:
+    """``max(ceil(1000 / N), 20) episodes`` or ``100 episodes``: the airspaces of each cell."""
+    if spec.flights is None:
+        return f"{spec.episodes} episodes"
+    return f"max(ceil({spec.flights} / N), {spec.min_episodes}) episodes"
 
 
 def load_policies(spec: SweepSpec, policy: str | None) -> dict:
@@ -186,7 +212,7 @@ def undecidable(rows: list[dict], caps: dict) -> list[str]:
             need = next(n for n in range(1, 10**6) if wilson_interval(n, n)[0] >= t)
             notes.append(f"note: a cell of {fewest} UAV flights cannot show {t:g} (all arriving "
                          f"gives a lower bound of {best:.3f}); the "
-                         f"{t:g} capacity needs >= {need} flights per cell (--episodes)")
+                         f"{t:g} capacity needs >= {need} flights per cell (--flights)")
     return notes
 
 
@@ -197,14 +223,18 @@ def summary(spec: SweepSpec, rows: list[dict], caps: dict, outcome: dict, timing
     ``grid_redone``: airspaces flown again after a neighbour-grid overflow, by slot factor.
     """
     from jaxuam.config import LOS_SEPARATION_M
+    from jaxuam.evaluation.intervals import INTERVAL_METHOD
 
     return {
         "spec": {"ns": spec.ns, "densities": [d.__dict__ for d in spec.densities],
                  "controllers": spec.controllers, "episodes": spec.episodes,
+                 "flights": spec.flights, "min_episodes": spec.min_episodes,
+                 "episodes_per_n": {str(n): spec.episodes_of(n) for n in spec.ns},
                  "area_m": spec.area_m, "height_m": spec.height_m, "map": spec.map_path,
                  "seed": spec.seed, "placement": spec.placement},
         "policies": {label: describe_policy(p) for label, p in policies.items()},
         "los_separation_m": LOS_SEPARATION_M,
+        "interval": INTERVAL_METHOD,
         "devices": [str(d) for d in devices],
         "pairs": pair_paths(spec),
         "grid_redone": grid_redone or {},
@@ -260,9 +290,8 @@ def run(args: argparse.Namespace, folder: OutputFolder, spec: SweepSpec | None =
         folder.claim(overwrite=args.overwrite)
     n_cells = len(spec.cells())
     print(f"sweep: {n_cells} cells ({len(spec.ns)} N x {len(spec.densities)} densities x "
-          f"{len(spec.controllers)} controllers) x {spec.episodes} episodes = "
-          f"{n_cells * spec.episodes:,d} airspaces, "
-          f"{sum(n * spec.episodes for _, _, n in spec.cells()):,d} UAV flights, one call on "
+          f"{len(spec.controllers)} controllers) x {describe_evidence(spec)} = "
+          f"{spec.airspaces:,d} airspaces, {spec.uav_flights:,d} UAV flights, one call on "
           f"{len(devices)} device(s) in {jax.process_count()} process(es); estimated "
           f"{sizing.format_duration(seconds)}, {need / 2**30:.1f} GiB", flush=True)
     for label, policy in policies.items():

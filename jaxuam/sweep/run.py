@@ -31,7 +31,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from jaxuam.config import EnvParams
 from jaxuam.control import Controller, make_controller
-from jaxuam.evaluation.compaction import COMPACT_FACTORS, sweep_uav_factors
+from jaxuam.evaluation.compaction import sweep_factors, sweep_uav_factors
 from jaxuam.evaluation.neighbourhood import OVERFLOW_FACTOR
 from jaxuam.evaluation.rollout import fly, reset_airspaces
 from jaxuam.evaluation.tally import outcome_arrays, pad_uavs
@@ -89,7 +89,7 @@ def make_sweep(spec: SweepSpec, controllers: list[Controller], classes: tuple[Ua
             start = reset_airspaces(limits, keys[first], params)
             for c, controller in enumerate(controllers):
                 flown = fly(limits, controller, weights[c], None, params, start=start,
-                            max_steps=max_steps, compact=COMPACT_FACTORS,
+                            max_steps=max_steps, compact=sweep_factors(limits),
                             compact_uavs=sweep_uav_factors(limits),
                             report=slice_report(device, g * len(controllers) + c))
                 outs.append(pad_uavs(outcome_arrays(flown), n_uavs))

@@ -37,6 +37,18 @@ MAX_ZONE_SHARE = 0.5
 """A density whose safety zones would cover more than this share of the usable airspace is
 refused: origins and destinations could not be kept clear of them (placement would drop many)."""
 
+DEFAULT_FLIGHTS = 1000
+"""UAV flights per cell when neither ``--flights`` nor ``--episodes`` is given: every cell holds
+the same evidence, ``ceil(1000 / N)`` airspaces of N UAVs (1,000 lone flights at N = 1, 50
+airspaces at N = 20), so the capacity is not decided by the cell with the fewest flights.
+1,000 flights that all arrive give a lower bound of 0.996."""
+
+MIN_EPISODES = 20
+"""Fewest airspaces a cell sized by flights flies (``SweepSpec.min_episodes``): the intervals
+come from the variation between airspaces (``evaluation.intervals``), and a normal interval from
+a handful of them is too narrow (a Student t with 4 degrees of freedom is 1.42 times the normal's
+width; with 19, 1.08). It decides from N = 51 on at 1,000 flights."""
+
 DEFAULT_THRESHOLDS = (0.8, 0.95)
 """Capacity thresholds on the lower 95% bound of UAV success (the paper's level, and a strict one)."""
 
@@ -50,6 +62,13 @@ MIN_CLASS_UAVS = 16
 """The smallest UAV class. Each class compiles its own copy of every controller's step (and
 reset): on the default sweep (N = 1..20) classes of 10 and 20 UAVs ran 34 s faster but compiled
 29 s longer than one class of 20, so it keeps one; N = 1..64 flies in classes of 16, 32, 64."""
+
+
+LONE_CLASS_UAVS = 4
+"""A sweep sized by flights (``SweepSpec.flights``) flies its cells of at most this many UAVs in a
+class of their own, below ``MIN_CLASS_UAVS``: there they hold most airspaces (N = 1..4 are 58% of
+the default sweep's at 1,000 flights per cell), and in a class of 20 slots an airspace of one UAV
+pays for 20."""
 
 
 MAX_LIST_VALUES = 10_000
@@ -160,7 +179,11 @@ class SweepSpec:
         controllers: registered controller names (``jaxuam.control.controller_names()``); a
             controller that flies a trained policy may name its run folder, ``ddpg=RUN``, so
             that several policies (of any observation layouts) compare on the same episodes.
-        episodes: airspaces per cell.
+        episodes: airspaces per cell, when ``flights`` is ``None``.
+        flights: UAV flights per cell: a cell of N UAVs flies ``ceil(flights / N)`` airspaces,
+            and at least ``min_episodes`` (``episodes_of``); ``None``: ``episodes`` airspaces in
+            every cell.
+        min_episodes: the fewest airspaces of a cell sized by ``flights``.
         area_m: side of the square airspace, metres.
         seed: PRNG seed of the episodes.
         placement: ``"uniform"`` (obstacles and PPZs anywhere in the airspace: a density that
@@ -177,6 +200,8 @@ class SweepSpec:
     densities: tuple[Density, ...]
     controllers: tuple[str, ...]
     episodes: int = 100
+    flights: int | None = None
+    min_episodes: int = MIN_EPISODES
     area_m: float = 10_000.0
     seed: int = 0
     placement: str = "uniform"
@@ -184,6 +209,22 @@ class SweepSpec:
     height_m: float | None = None
     map_path: str | None = None
     grid_scale: int = 1
+
+    def episodes_of(self, n: int) -> int:
+        """Airspaces (episodes) of a cell of ``n`` UAVs (``flights`` or ``episodes``)."""
+        if self.flights is None:
+            return self.episodes
+        return max(-(-self.flights // n), self.min_episodes)
+
+    @property
+    def airspaces(self) -> int:
+        """Airspaces of the whole sweep, every controller's."""
+        return sum(self.episodes_of(n) for _, _, n in self.cells())
+
+    @property
+    def uav_flights(self) -> int:
+        """UAV flights of the whole sweep, every controller's."""
+        return sum(n * self.episodes_of(n) for _, _, n in self.cells())
 
     @property
     def fixed_counts(self) -> tuple[int, int, int]:
@@ -224,6 +265,8 @@ class SweepSpec:
             if smaller < MIN_CLASS_UAVS or smaller == size:
                 break
             size = smaller
+        if self.flights is not None and min(self.ns) <= LONE_CLASS_UAVS < ladder[-1]:
+            ladder.append(LONE_CLASS_UAVS)
         return min(c for c in ladder if c >= n)
 
     def class_limits(self, n_uavs: int) -> EnvLimits:
@@ -282,6 +325,8 @@ def check_spec(spec: SweepSpec) -> None:
         raise ValueError(f"unknown placement {spec.placement!r}; choose from {', '.join(PLACEMENTS)}")
     if spec.episodes < 1:
         raise ValueError(f"--episodes must be >= 1, got {spec.episodes}")
+    if spec.flights is not None and spec.flights < 1:
+        raise ValueError(f"--flights must be >= 1, got {spec.flights}")
     check_seed(spec.seed)
     params = base_params(spec)
     validate(spec.limits, params)
@@ -313,10 +358,10 @@ def estimate(spec: SweepSpec, n_devices: int) -> tuple[float, float]:
     fixed = sum(spec.fixed_counts)
     for u in spec.uav_classes:
         cells = [(d, n) for _, d, n in spec.cells() if spec.uav_class(n) == u]
-        n_airspaces = len(cells) * spec.episodes
+        n_airspaces = sum(spec.episodes_of(n) for _, n in cells)
         at_once = n_airspaces / max(len(spec.controllers), 1) / n_devices
         limits = spec.class_limits(u)
-        work = sum(spec.episodes * sizing.step_checks(u, sizing.checked_entities(
+        work = sum(spec.episodes_of(n) * sizing.step_checks(u, sizing.checked_entities(
             limits, u + fixed + d.static + d.dynamic + d.ppz)) for d, n in cells)
         classes.append((limits, n_airspaces, at_once, work, sweep_uav_factors(limits)))
     need, seconds = sizing.sweep(classes, n_devices)

@@ -17,7 +17,7 @@ BASELINE = "straight"
 
 
 def cell_stats(spec: SweepSpec, batch: Batch, out: dict[str, np.ndarray]) -> list[dict]:
-    """One row per cell: every rate with its Wilson 95% interval, LoS per flight hour, efficiency."""
+    """One row per cell: every rate with its 95% interval by airspace, LoS per hour, efficiency."""
     physics = base_params(spec).physics
     rows = []
     for ci, (ctrl, dens, n) in enumerate(spec.cells()):
@@ -107,12 +107,17 @@ def capacity(rows: list[dict], threshold: float) -> dict[tuple[str, str], Capaci
 
 
 def flat_row(row: dict) -> dict:
-    """A cell row flattened for CSV: ``success`` becomes ``success``, ``success_lo``, ``success_hi``."""
+    """A cell row flattened for CSV: ``success`` becomes four columns.
+
+    ``success``, ``success_lo``, ``success_hi`` and ``success_deff`` (the design effect its
+    interval by airspace carries).
+    """
     flat = {}
     for k, v in row.items():
         if isinstance(v, dict) and "rate" in v:
             flat[k] = v["rate"]
             flat[f"{k}_lo"], flat[f"{k}_hi"] = v["ci95"]
+            flat[f"{k}_deff"] = v["deff"]
         elif isinstance(v, list):
             flat[f"{k}_lo"], flat[f"{k}_hi"] = v
         else:
