@@ -367,7 +367,7 @@ def _session_compilation_cache():
 ROOT = Path(__file__).resolve().parents[1]
 
 SMALL_SWEEP_ARGS = ["--n", "1,4", "--static", "0,3", "--dynamic", "0,1", "--ppz", "0,1",
-                    "--episodes", "6", "--seed", "3", "--no-progress"]
+                    "--flights", "20", "--seed", "3", "--no-progress"]
 """``sweep_capacity.py`` flags of the small end-to-end sweep (every controller unless given)."""
 
 

@@ -79,3 +79,15 @@ def test_a_sweep_by_flights_records_its_episodes(tmp_path, capsys):
     first = (out / "cells.csv").read_bytes()
     assert main([*args, "--overwrite"]) == 0
     assert (out / "cells.csv").read_bytes() == first
+
+
+def test_a_sweep_by_flights_flies_lone_flights_in_a_class_of_their_own():
+    dens = (sweep_spec.Density(0, 0, 0),)
+    by_flights = sweep_spec.SweepSpec(ns=tuple(range(1, 21)), densities=dens, controllers=("mvp",),
+                                      flights=1000)
+    assert by_flights.uav_classes == (sweep_spec.LONE_CLASS_UAVS, 20) == (4, 20)
+    assert by_flights.uav_class(4) == 4 and by_flights.uav_class(5) == 20
+    by_episodes = sweep_spec.SweepSpec(ns=tuple(range(1, 21)), densities=dens, controllers=("mvp",))
+    assert by_episodes.uav_classes == (20,)  # --episodes keeps the classes it had
+    assert sweep_spec.SweepSpec(ns=(1, 3), densities=dens, controllers=("mvp",),
+                                flights=10).uav_classes == (3,)

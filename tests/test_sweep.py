@@ -346,7 +346,7 @@ def test_small_sweep_end_to_end_and_two_devices_equal_one(tmp_path, small_sweep_
     rows = read_cells(one_dir)
     assert len(rows) == 2 * 2 * len(controller_names())
     for r in rows:
-        assert int(r["episodes"]) == 6 and int(r["uav_flights"]) == 6 * int(r["n_uavs"])
+        assert int(r["episodes"]) == 20 and int(r["uav_flights"]) == 20 * int(r["n_uavs"])
         outcomes = sum(float(r[k]) for k in ("success", "collision", "ppz_entry", "exit", "timeout"))
         assert outcomes == pytest.approx(1.0)
         assert float(r["success_lo"]) <= float(r["success"]) <= float(r["success_hi"])

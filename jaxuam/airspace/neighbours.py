@@ -124,6 +124,31 @@ def overflowed(query_pos: jax.Array, ent_pos: jax.Array, ent_on: jax.Array, cell
     return jnp.any((count > slots) & on[:, None])
 
 
+def largest_zone_m(params, limits) -> float:
+    """The largest obstacle safety radius of the airspace, metres (a map's may be larger)."""
+    radii = (limits.scene.static_radius_m if limits.scene is not None else ())
+    return max((float(params.physics.obstacle_safety_m), *map(float, radii)))
+
+
+def fastest_mps(params, limits) -> float:
+    """The fastest mover of the airspace (UAV or dynamic obstacle), m/s."""
+    ph = params.physics
+    speeds = (limits.scene.dyn_speed_mps if limits.scene is not None else ())
+    return max((float(ph.max_speed_mps), float(ph.dyn_speed_max_mps), *map(float, speeds)))
+
+
+def environment_reach_m(params, limits) -> float:
+    """The farthest the environment's own pair computations look through the near grid, metres.
+
+    Sensing (radar range, or obstacle range, beyond a zone's edge) and a collision within one
+    step (a zone plus both bodies' displacement). Concrete ``params`` (the largest of a batch).
+    """
+    ph, se = params.physics, params.sensing
+    zone = largest_zone_m(params, limits)
+    sensing = max(float(se.radar_range_m), float(se.obstacle_range_m)) + zone
+    return max(sensing, zone + 2.0 * fastest_mps(params, limits) * float(ph.dt_s))
+
+
 def take(values: jax.Array, cand: Candidates) -> jax.Array:
     """``values`` (E, ...) at each query's candidates: (Q, K, ...)."""
     if values.shape[0] == 0:

@@ -17,6 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxuam.airspace.mapped import draw_airspace
+from jaxuam.airspace.neighbours import environment_reach_m
 from jaxuam.config import REWARD_KINDS, EnvLimits, EnvParams, as_float32
 
 MAX_UNPLACED_SHARE = 0.01
@@ -190,16 +191,23 @@ def validate(limits: EnvLimits, params: EnvParams) -> None:
 
 
 def _check_grids(limits: EnvLimits, params: EnvParams) -> None:
-    """Neighbour grids whose cells are narrower than the model's reaches would miss pairs."""
-    if limits.neighbours is None:
-        return
-    # The reaches come from the controllers' numbers (MVP's look-ahead, APF's influence), which
-    # import the airspace package: imported here, not at the top.
-    from jaxuam.evaluation.neighbourhood import check_neighbours
+    """A near grid narrower than the environment's reach would miss collisions and neighbours.
 
+    The controllers' reaches (APF's influence, MVP's far grid) are checked where controllers
+    fly (``evaluation.neighbourhood.check_neighbours``, which the sweep's grids satisfy by
+    construction).
+    """
+    grids = limits.neighbours
+    if grids is None:
+        return
     # Every reach grows with the numbers it is made of (speeds, ranges, zones): the largest of a
     # batch of params is the widest reach.
-    check_neighbours(limits, jax.tree_util.tree_map(lambda x: np.max(np.asarray(x)), params))
+    largest = jax.tree_util.tree_map(lambda x: np.max(np.asarray(x)), params)
+    reach = environment_reach_m(largest, limits)
+    if grids.near_m < reach:
+        raise ValueError(f"the neighbour grid's near_m = {grids.near_m:g} m is narrower than the "
+                         f"{reach:g} m that sensing and collisions reach; build it with "
+                         "jaxuam.evaluation.neighbourhood.pick_neighbours")
 
 
 def _check_placeable(limits: EnvLimits, params: EnvParams) -> None:

@@ -28,9 +28,9 @@ import jax.numpy as jnp
 from jaxuam.config import EnvLimits
 
 COMPACT_FACTORS = (2, 8)
-"""The airspace stages of the sweep and the in-loop evaluation: a batch shrinks to 1/2, then 1/8
-of its airspaces once its live ones fit. More stages compile more copies of the step; these two
-pay for themselves."""
+"""The airspace stages of the sweep (classes of 32 slots or more) and the in-loop evaluation: a
+batch shrinks to 1/2, then 1/8 of its airspaces once its live ones fit. More stages compile more
+copies of the step; these two pay for themselves."""
 
 UAV_COMPACT_FACTORS = (2, 4)
 """The UAV stages of the sweep: an airspace's slots shrink to 1/2, then 1/4, once the UAVs in play
@@ -38,14 +38,11 @@ of every live airspace fit. Over the 64-slot class of ``--n 1..64`` they cut eac
 run time to 0.57-0.80 of the airspace stages' alone, for about 4 s more compile per controller
 (``benchmarks/bench_compaction.py``)."""
 
-LONE_COMPACT_FACTORS = (8,)
-"""The airspace stages of a UAV class of at most ``LONE_COMPACT_MAX_SLOTS`` slots: its step is
-cheap, so a stage at 1/2 saves less run than the 6 compiled loops (one per controller of the
-default sweep, about 4 s each) cost."""
-
-LONE_COMPACT_MAX_SLOTS = 4
-"""The largest UAV class flown with ``LONE_COMPACT_FACTORS`` (the sweep's class of lone flights,
-``sweep.spec.LONE_CLASS_UAVS``)."""
+SMALL_CLASS_FACTORS = (8,)
+"""The sweep's airspace stages for a UAV class of fewer than ``UAV_COMPACT_MIN_SLOTS`` slots: its
+step is cheap, so a stage at 1/2 saves less run than its compiled loops (one per controller, about
+4 s each) cost. Measured on the default sweep (classes of 4 and 20 slots, 6 controllers, this
+2-core machine): compile 114.0 -> 70.1 s, run 147.5 -> 155.5 s, every cell identical."""
 
 UAV_COMPACT_MIN_SLOTS = 32
 """UAV classes of fewer slots are not compacted by the sweep: the step of a small class is mostly
@@ -84,8 +81,11 @@ def schedule(n_airspaces: int, n_uavs: int, airspace_factors: tuple[int, ...] = 
 
 
 def sweep_factors(limits: EnvLimits) -> tuple[int, ...]:
-    """The airspace stages (``fly``'s ``compact``) the sweep flies a UAV class of ``limits`` in."""
-    return LONE_COMPACT_FACTORS if limits.max_uavs < UAV_COMPACT_MIN_SLOTS else COMPACT_FACTORS
+    """The airspace stages (``fly``'s ``compact``) the sweep flies a UAV class of ``limits`` in.
+
+    ``COMPACT_FACTORS``, or ``SMALL_CLASS_FACTORS`` below ``UAV_COMPACT_MIN_SLOTS`` slots.
+    """
+    return SMALL_CLASS_FACTORS if limits.max_uavs < UAV_COMPACT_MIN_SLOTS else COMPACT_FACTORS
 
 
 def sweep_uav_factors(limits: EnvLimits) -> tuple[int, ...]:

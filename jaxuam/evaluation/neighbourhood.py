@@ -20,7 +20,13 @@ import math
 
 import numpy as np
 
-from jaxuam.airspace.neighbours import STRIPS, grid_shape
+from jaxuam.airspace.neighbours import (
+    STRIPS,
+    environment_reach_m,
+    fastest_mps,
+    grid_shape,
+    largest_zone_m,
+)
 from jaxuam.config import EnvLimits, EnvParams, NeighbourLimits
 from jaxuam.control.apf import APF_INFLUENCE_OBSTACLE_M
 from jaxuam.control.mvp import MVP_LOOKAHEAD_S, MVP_PZ_FACTOR_OBSTACLE
@@ -54,30 +60,14 @@ SLOT_ALIGN = 8
 """Slots per strip are rounded up to a multiple of this."""
 
 
-def _largest_zone_m(params: EnvParams, limits: EnvLimits) -> float:
-    """The largest obstacle safety radius of the airspace, metres (a map's may be larger)."""
-    radii = (limits.scene.static_radius_m if limits.scene is not None else ())
-    return max((float(params.physics.obstacle_safety_m), *map(float, radii)))
-
-
-def _fastest_mps(params: EnvParams, limits: EnvLimits) -> float:
-    """The fastest mover of the airspace (UAV or dynamic obstacle), m/s."""
-    ph = params.physics
-    speeds = (limits.scene.dyn_speed_mps if limits.scene is not None else ())
-    return max((float(ph.max_speed_mps), float(ph.dyn_speed_max_mps), *map(float, speeds)))
-
-
 def near_reach_m(params: EnvParams, limits: EnvLimits) -> float:
     """The farthest the near grid's computations look, metres.
 
-    Sensing (radar range, or obstacle range, beyond a zone's edge), a collision within one step
-    (a zone plus both bodies' displacement) and APF's influence beyond a zone.
+    The environment's own (``neighbours.environment_reach_m``: sensing, a collision within one
+    step) and APF's influence beyond a zone.
     """
-    ph, se = params.physics, params.sensing
-    zone = _largest_zone_m(params, limits)
-    sensing = max(float(se.radar_range_m), float(se.obstacle_range_m)) + zone
-    collision = zone + 2.0 * _fastest_mps(params, limits) * float(ph.dt_s)
-    return max(sensing, collision, APF_INFLUENCE_OBSTACLE_M + zone)
+    zone = largest_zone_m(params, limits)
+    return max(environment_reach_m(params, limits), APF_INFLUENCE_OBSTACLE_M + zone)
 
 
 def far_reach_m(params: EnvParams, limits: EnvLimits) -> float:
@@ -86,8 +76,8 @@ def far_reach_m(params: EnvParams, limits: EnvLimits) -> float:
     MVP's conflicts: a protected zone entered within its look-ahead, closing at most at the
     fastest UAV's speed plus the fastest mover's.
     """
-    closing = float(params.physics.max_speed_mps) + _fastest_mps(params, limits)
-    return MVP_PZ_FACTOR_OBSTACLE * _largest_zone_m(params, limits) + closing * MVP_LOOKAHEAD_S
+    closing = float(params.physics.max_speed_mps) + fastest_mps(params, limits)
+    return MVP_PZ_FACTOR_OBSTACLE * largest_zone_m(params, limits) + closing * MVP_LOOKAHEAD_S
 
 
 def _entities(limits: EnvLimits) -> int:

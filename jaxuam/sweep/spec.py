@@ -55,8 +55,9 @@ DEFAULT_THRESHOLDS = (0.8, 0.95)
 
 UAV_CLASS_FACTOR = 2
 """The sweep flies its cells in UAV classes: airspaces of N UAVs are padded to the smallest of
-``M, M / 2, M / 4, ...`` (``M`` the sweep's largest N, halved down to ``MIN_CLASS_UAVS``) that
-holds N, not all to ``M``: a step costs about U (U + obstacles) per airspace of U slots."""
+``M, M / 2, M / 4, ...`` (``M`` the sweep's largest N, halved down to ``MIN_CLASS_UAVS``; and
+``LONE_CLASS_UAVS`` in a sweep sized by flights) that holds N, not all to ``M``: a step costs
+about U (U + obstacles) per airspace of U slots."""
 
 MIN_CLASS_UAVS = 16
 """The smallest UAV class. Each class compiles its own copy of every controller's step (and
@@ -68,7 +69,8 @@ LONE_CLASS_UAVS = 4
 """A sweep sized by flights (``SweepSpec.flights``) flies its cells of at most this many UAVs in a
 class of their own, below ``MIN_CLASS_UAVS``: there they hold most airspaces (N = 1..4 are 58% of
 the default sweep's at 1,000 flights per cell), and in a class of 20 slots an airspace of one UAV
-pays for 20."""
+pays for 20. Measured on the default sweep (this 2-core machine): run 258.1 -> 167.4 s, for one
+more class to compile."""
 
 
 MAX_LIST_VALUES = 10_000

@@ -51,7 +51,9 @@ def evaluate(actor_params: Any, net: PolicyNet, stage: str, episodes: int = 1000
     The policy sees observations in its own layout ``net.obs_layout``.
 
     Returns a JSON-ready dict: per-outcome ``counts`` and ``rates``, ``success_rate`` with its
-    Wilson 95% interval ``success_ci95``, the mean episode return, and the whole ``tally``.
+    95% interval by airspace ``success_ci95`` (``evaluation.intervals``: Wilson's on the flights
+    the airspaces are worth) and its design effect ``success_deff``, the mean episode return, and
+    the whole ``tally``.
     """
     limits, params = make_stage(stage, reward=reward,
                                 limits_overrides={"obs_layout": net.obs_layout})
@@ -67,6 +69,7 @@ def evaluate(actor_params: Any, net: PolicyNet, stage: str, episodes: int = 1000
         "rates": {k: counts[k] / max(n, 1) for k in OUTCOMES},
         "success_rate": counts["arrived"] / max(n, 1),
         "success_ci95": row["success"]["ci95"],
+        "success_deff": row["success"]["deff"],
         "mean_return": row["mean_return"],
         "eval_seed": seed,
         "tally": row,
