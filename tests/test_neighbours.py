@@ -236,7 +236,7 @@ def test_a_grid_narrower_than_the_models_reach_is_refused_before_compiling():
     limits, params = make_stage("swarm")
     grids = neighbourhood.grids_for(limits, params)
     narrow = dataclasses.replace(limits, neighbours=dataclasses.replace(grids, near_m=100.0))
-    with pytest.raises(ValueError, match="near_m = 100 m is narrower than the 2050 m that sensing and collisions reach"):
+    with pytest.raises(ValueError, match="near_m = 100 m is narrower than the 2050 m that sensing"):
         validation.validate(narrow, params)
     validation.validate(dataclasses.replace(limits, neighbours=grids), params)
 

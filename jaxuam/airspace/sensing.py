@@ -142,6 +142,13 @@ def obstacle_velocities(state: AirspaceState) -> jax.Array:
     return jnp.concatenate([jnp.zeros_like(state.static_pos), state.dyn_vel, state.vel], axis=0)
 
 
+def obstacle_radii(state: AirspaceState, params) -> jax.Array:
+    """(S + D + U,) safety radii (m) of ``obstacle_positions``' entities, in its order."""
+    n_moving = state.dyn_pos.shape[0] + state.pos.shape[0]
+    return jnp.concatenate([state.static_radius_m,
+                            jnp.full((n_moving,), params.physics.obstacle_safety_m)])
+
+
 def zone_growth(state: AirspaceState, params,
                 limits) -> tuple[jax.Array | None, jax.Array | None]:
     """How much larger than the model's each zone is, metres: (obstacles (S + D + U,), PPZs (P,)).

@@ -12,7 +12,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxuam.airspace import neighbours as nb
-from jaxuam.airspace.sensing import obstacle_positions, obstacle_velocities
+from jaxuam.airspace.sensing import obstacle_positions, obstacle_radii, obstacle_velocities
 from jaxuam.airspace.state import AirspaceState
 from jaxuam.config import EnvLimits, EnvParams
 
@@ -77,12 +77,10 @@ def intruders(state: AirspaceState, params: EnvParams, limits: EnvLimits | None 
     grid = None if limits is None else limits.neighbours
     if grid is None:
         return _dense_intruders(state, params)
-    ph = params.physics
     n_uav, n_s, n_d = state.pos.shape[0], state.static_pos.shape[0], state.dyn_pos.shape[0]
     pos, on = obstacle_positions(state)  # static, dynamic, UAVs
     vel = obstacle_velocities(state)
-    radius = jnp.concatenate([state.static_radius_m,
-                              jnp.full((n_d + n_uav,), ph.obstacle_safety_m)])
+    radius = obstacle_radii(state, params)
     cell, slots = (grid.far_m, grid.far_slots) if reach == "far" else (grid.near_m,
                                                                          grid.near_slots)
     cand = nb.candidates(state.pos, pos, on, cell, limits.extent_m, slots, state.flying)

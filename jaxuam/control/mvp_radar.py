@@ -14,7 +14,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxuam.airspace.radar import RADAR_SLOTS, pick_obstacles, pick_ppzs
-from jaxuam.airspace.sensing import obstacle_positions, obstacle_velocities
+from jaxuam.airspace.sensing import obstacle_positions, obstacle_radii, obstacle_velocities
 from jaxuam.airspace.state import AirspaceState
 from jaxuam.config import EnvLimits, EnvParams
 from jaxuam.control.base import register_stateless
@@ -28,13 +28,11 @@ def radar_intruders(state: AirspaceState, params: EnvParams, limits: EnvLimits) 
     Obstacle and UAV slots first, then PPZ slots; an empty slot is masked out.
     """
     n_s, n_d = state.static_pos.shape[0], state.dyn_pos.shape[0]
-    n_uav = state.pos.shape[0]
     seen = pick_obstacles(state, params, limits, RADAR_SLOTS["k_obstacles"])
     zones = pick_ppzs(state, params, limits, RADAR_SLOTS["k_ppz"])
     pos, _ = obstacle_positions(state)
     vel = obstacle_velocities(state)
-    radius = jnp.concatenate([state.static_radius_m,
-                              jnp.full((n_d + n_uav,), params.physics.obstacle_safety_m)])
+    radius = obstacle_radii(state, params)
 
     def at(values: jax.Array, index: jax.Array) -> jax.Array:  # (E, ...) at (U, k) entities
         return values[index] if values.shape[0] else jnp.zeros(index.shape + values.shape[1:])
