@@ -47,7 +47,7 @@ MIN_EPISODES = 20
 """Fewest airspaces a cell sized by flights flies (``SweepSpec.min_episodes``): the intervals
 come from the variation between airspaces (``evaluation.intervals``), and a normal interval from
 a handful of them is too narrow (a Student t with 4 degrees of freedom is 1.42 times the normal's
-width; with 19, 1.08). It decides from N = 51 on at 1,000 flights."""
+width; with 19, 1.07). It decides from N = 51 on at 1,000 flights."""
 
 DEFAULT_THRESHOLDS = (0.8, 0.95)
 """Capacity thresholds on the lower 95% bound of UAV success (the paper's level, and a strict one)."""
