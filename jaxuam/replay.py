@@ -21,7 +21,7 @@ import re
 import sys
 from pathlib import Path
 
-from jaxuam.runtime import cli
+from jaxuam.runtime import cli, compile_cache
 from jaxuam.sweep import spec as sweep_spec
 
 PROG = "python -m jaxuam.replay"
@@ -56,6 +56,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--every", type=int, default=None,
                    help=f"steps per frame (default: at most {MAX_FRAMES} frames)")
     p.add_argument("--width-px", type=int, default=480, help="width of each controller's panel")
+    cli.add_compile_cache_flag(p)
     return p
 
 
@@ -227,8 +228,14 @@ def run(args: argparse.Namespace) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """Parse and run; bad input is one line and exit status 2."""
+    compile_cache.quiet_xla_log()
     args = parser().parse_args(argv)
-    return cli.main_wrapper(PROG, lambda: run(args))
+
+    def go() -> int:
+        compile_cache.enable(args.no_compile_cache)
+        return run(args)
+
+    return cli.main_wrapper(PROG, go)
 
 
 if __name__ == "__main__":

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import io
+import time
 
 import pytest
 
@@ -66,10 +67,10 @@ class _Terminal(io.StringIO):
 
 
 def test_progress_on_a_pipe_is_plain_lines_every_few_seconds(monkeypatch):
-    clock = iter([0.0, 0.0, 0.0, 0.0, 1.0, 2.0, 6.0])  # start, phase (2), one per update
+    clock = iter([0.0, 0.0, 0.0, 1.0, 2.0, 6.0])  # start, phase, one per update
     monkeypatch.setattr(cli.time, "perf_counter", lambda: next(clock))
     pipe = _Pipe()
-    bar = cli.Progress(True, every_s=5.0, stream=pipe)
+    bar = cli.Progress(True, every_s=5.0, stream=pipe, heartbeat_s=0)
     bar.phase("flying")
     for done in (1, 2, 3, 4):
         bar.update(done, 10, f"step {done}")
@@ -79,6 +80,23 @@ def test_progress_on_a_pipe_is_plain_lines_every_few_seconds(monkeypatch):
     assert lines[0] == "flying  0 s elapsed"  # the phase is shown at once
     assert [line.split(":")[1].split()[1] for line in lines[1:]] == ["1", "4"]  # t = 0 s and 6 s
     assert all(line.startswith("flying: step") and "left" in line for line in lines[1:])
+
+
+def test_a_quiet_progress_line_is_shown_again_by_the_heartbeat():
+    pipe = _Pipe()
+    bar = cli.Progress(True, every_s=5.0, stream=pipe, heartbeat_s=0.05)
+    bar.phase("compiling")
+    bar.update(1, 3, "program 1/3")
+    time.sleep(2.5)  # the heartbeat looks once a second at most
+    bar.close()
+    lines = pipe.getvalue().splitlines()
+    assert lines[:2] == ["compiling  0 s elapsed", "compiling: program 1/3  0 s elapsed  0 s left"]
+    again = lines[2:]
+    assert again and all(line.startswith("compiling: program 1/3  ") for line in again)
+    assert all(line.endswith(" s elapsed") for line in again)  # no stale "left" on a heartbeat
+    n = len(pipe.getvalue())
+    time.sleep(1.2)
+    assert len(pipe.getvalue()) == n  # closed: no more lines
 
 
 def test_progress_on_a_terminal_redraws_one_line():

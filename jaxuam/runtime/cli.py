@@ -13,12 +13,14 @@ import argparse
 import math
 import shutil
 import sys
+import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
 
 from jaxuam import config
 from jaxuam.maps.geojson import MapError, read_map
+from jaxuam.runtime import compile_cache
 from jaxuam.runtime.distributed import JoinError
 from jaxuam.runtime.folder import FolderError
 from jaxuam.runtime.runio import RunError
@@ -63,9 +65,17 @@ def read_map_arg(path: str | None, conflicting: object = None, flag: str = ""):
     return read_map(path)
 
 
+def add_compile_cache_flag(p: argparse.ArgumentParser) -> None:
+    """``--no-compile-cache`` (``jaxuam.runtime.compile_cache``)."""
+    p.add_argument("--no-compile-cache", action="store_true", help=compile_cache.help_text())
+
+
 USER_ERRORS = (InputError, FolderError, RunError, TooLargeError, JoinError, MapError)
 """The errors that are the user's input, not a bug: one line and exit status 2."""
 
+
+HEARTBEAT_S = 10.0
+"""A progress line that has not changed for this long (seconds) is shown again."""
 
 ERASE_TO_END = "\033[K"
 """Terminal control sequence: erase from the cursor to the end of the line."""
@@ -76,46 +86,71 @@ class Progress:
 
     ``update(done, total, text)`` reports ``done`` of ``total`` units of the current ``phase``;
     the line adds the elapsed time and, once something is done, the time left (from the rate of
-    the current phase).
+    the current phase). A heartbeat thread shows the line again every ``heartbeat_s`` seconds
+    with its elapsed time while nothing new is reported (a long compilation, a long slice), so a
+    log file never goes silent for longer. ``close`` stops it.
     """
 
-    def __init__(self, enabled: bool, every_s: float = 5.0, stream=None):
+    def __init__(self, enabled: bool, every_s: float = 5.0, stream=None,
+                 heartbeat_s: float = HEARTBEAT_S):
         self.enabled, self.every_s = enabled, every_s
         self.stream = stream if stream is not None else sys.stderr
         self.tty = self.stream.isatty()
         self.t0 = time.perf_counter()
-        self.last_line = -math.inf
+        self.last_line = -math.inf  # the last line an update showed
+        self.last_write = self.t0  # the last line anything showed
         self.drawn = False
         self.phase_name = ""
         self.phase_t0 = self.t0
+        self.text = ""  # the current line without its times
+        self.lock = threading.Lock()
+        self.stopped = threading.Event()
+        self.heart = None
+        if enabled and heartbeat_s > 0:
+            self.heart = threading.Thread(target=self._beat, args=(heartbeat_s,), daemon=True)
+            self.heart.start()
 
     def phase(self, name: str) -> None:
         """Start a new phase: its name is shown at once, and its first update too."""
-        self.phase_name = name
-        self.last_line = -math.inf
-        self.phase_t0 = time.perf_counter()
-        if self.enabled:
-            line = f"{name}  {format_duration(time.perf_counter() - self.t0)} elapsed"
-            if self.tty:
-                self._draw(line)
-            else:
-                self.stream.write(line + "\n")
-            self.stream.flush()
+        with self.lock:
+            self.phase_name, self.text = name, name
+            self.last_line = -math.inf
+            self.phase_t0 = time.perf_counter()
+            if self.enabled:
+                self._show(f"{name}  {format_duration(self.phase_t0 - self.t0)} elapsed", True,
+                           self.phase_t0)
+                self.last_line = -math.inf  # the phase's first update is shown too
 
     def update(self, done: float, total: float, text: str = "") -> None:
         """Show progress of the current phase."""
         if not self.enabled:
             return
-        now = time.perf_counter()
-        elapsed, in_phase = now - self.t0, now - self.phase_t0
-        left = (f"  {format_duration(in_phase / done * (total - done))} left"
-                if 0 < done < total else "")
-        line = f"{self.phase_name}: {text}  {format_duration(elapsed)} elapsed{left}"
+        with self.lock:
+            now = time.perf_counter()
+            in_phase = now - self.phase_t0
+            left = (f"  {format_duration(in_phase / done * (total - done))} left"
+                    if 0 < done < total else "")
+            self.text = f"{self.phase_name}: {text}"
+            self._show(f"{self.text}  {format_duration(now - self.t0)} elapsed{left}",
+                       now - self.last_line >= self.every_s, now)
+
+    def _beat(self, every_s: float) -> None:
+        """The heartbeat: the current line again, with its elapsed time, when it went quiet."""
+        while not self.stopped.wait(min(every_s, 1.0)):
+            with self.lock:
+                now = time.perf_counter()
+                if self.text and now - self.last_write >= every_s:
+                    self._show(f"{self.text}  {format_duration(now - self.t0)} elapsed", True, now)
+
+    def _show(self, line: str, due: bool, now: float) -> None:
+        """Draw ``line`` on a terminal; write it as a new line elsewhere when ``due`` (at ``now``)."""
         if self.tty:
             self._draw(line)
-        elif now - self.last_line >= self.every_s:
+        elif due:
             self.stream.write(line + "\n")
-            self.last_line = now
+        else:
+            return
+        self.last_line = self.last_write = now
         self.stream.flush()
 
     def _draw(self, line: str) -> None:
@@ -125,11 +160,15 @@ class Progress:
         self.drawn = True
 
     def close(self) -> None:
-        """End a redrawn line."""
-        if self.enabled and self.tty and self.drawn:
-            self.stream.write("\n")
-            self.stream.flush()
-            self.drawn = False
+        """Stop the heartbeat; end a redrawn line."""
+        self.stopped.set()
+        if self.heart is not None:
+            self.heart.join()
+        with self.lock:
+            if self.enabled and self.tty and self.drawn:
+                self.stream.write("\n")
+                self.stream.flush()
+                self.drawn = False
 
 
 class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):

@@ -14,7 +14,7 @@ import time
 from pathlib import Path
 
 from jaxuam.control import REGISTRY, controller_names
-from jaxuam.runtime import cli, distributed, sizing
+from jaxuam.runtime import cli, compile_cache, distributed, sizing
 from jaxuam.runtime.folder import OutputFolder
 from jaxuam.sweep import spec as sweep_spec
 from jaxuam.sweep.spec import SweepSpec, split_controller
@@ -76,6 +76,7 @@ def parser() -> argparse.ArgumentParser:
                    help=cli.LONG_RUN_HELP)
     p.add_argument("--no-figures", action="store_true", help="write no figures")
     p.add_argument("--no-progress", action="store_true", help="no progress line")
+    cli.add_compile_cache_flag(p)
     distributed.add_flags(p)
     return p
 
@@ -147,40 +148,35 @@ def load_policies(spec: SweepSpec, policy: str | None) -> dict:
 
 
 class SweepProgress:
-    """Adapts the sweep's in-loop reports ``(device, slice, step, flying)`` to ``cli.Progress``.
+    """Adapts the sweep's reports ``(done, total, slice, phase)`` to ``cli.Progress``.
 
-    XLA may run the slices (one per UAV class and controller, ``jaxuam.sweep.batch``) in any
-    order, even side by side, so each (device, slice) is tracked on its own. A slice's progress
-    is the share of its UAV flights that have ended. A process hears only from its own
-    ``n_local`` devices and shows their share.
+    While compiling: programs compiled of all (a reset per UAV class, a flight per slice). While
+    flying: the share of all UAV flights (padding included) in the slices that have ended; the
+    slices fly one after the other (``jaxuam.sweep.run``).
     """
 
-    def __init__(self, bar: cli.Progress, spec: SweepSpec, n_devices: int, n_local: int):
+    def __init__(self, bar: cli.Progress, spec: SweepSpec, n_devices: int):
         from jaxuam.sweep.batch import slice_flights  # imports jax: not before the input checks
 
-        self.bar, self.spec, self.n_devices = bar, spec, n_local
-        self.classes = spec.uav_classes
-        self.flights = [f * n_local // n_devices for f in slice_flights(spec, n_devices)]
-        self.latest: dict[tuple[int, int], int] = {}
+        self.bar, self.spec = bar, spec
+        self.flights = slice_flights(spec, n_devices)
+        self.current = ""
 
-    def __call__(self, device, slice_index, step, flying) -> None:
-        """Record one report and show the reporting slice and the whole sweep's progress."""
-        k = int(slice_index)
-        self.latest[(int(device), k)] = int(flying)
-        ended = sum(self._ended(i) for i in range(len(self.flights)))
-        flying_now = sum(f for (_, i), f in self.latest.items() if i == k)
+    def __call__(self, done: int, total: int, slice_index: int, phase: str) -> None:
+        """Record one report: a program compiled or a slice flown."""
+        if phase != self.current:
+            self.current = phase
+            self.bar.phase(phase)
         n_ctrl = len(self.spec.controllers)
-        u = self.classes[k // n_ctrl]
+        what = (f"{self.spec.controllers[slice_index % n_ctrl]}, up to "
+                f"{self.spec.uav_classes[slice_index // n_ctrl]} UAVs")
+        if phase == "compiling":
+            self.bar.update(done, total, f"{done}/{total} programs ({what})")
+            return
+        ended = sum(self.flights[:done])
         self.bar.update(ended, sum(self.flights),
-                        f"{self.spec.controllers[k % n_ctrl]} (slice {k + 1}/{len(self.flights)}, "
-                        f"up to {u} UAVs) step {int(step)}, {flying_now:,d} UAVs flying, "
-                        f"{ended / max(sum(self.flights), 1):.0%} of all flights ended")
-
-    def _ended(self, k: int) -> int:
-        reports = [f for (_, i), f in self.latest.items() if i == k]
-        if len(reports) < self.n_devices:
-            return 0
-        return max(self.flights[k] - sum(reports), 0)
+                        f"{done}/{total} slices ({what}), {ended:,d} UAV flights, "
+                        f"{ended / max(sum(self.flights), 1):.0%} of all")
 
 
 def format_table(spec: SweepSpec, rows: list[dict], caps: dict[float, dict]) -> str:
@@ -299,9 +295,8 @@ def run(args: argparse.Namespace, folder: OutputFolder, spec: SweepSpec | None =
     bar = cli.Progress(writer and not args.no_progress)
     t0 = time.perf_counter()
     try:
-        batch, outcome, timing = run_batch(
-            spec, policies, devices,
-            SweepProgress(bar, spec, len(devices), jax.local_device_count()), phase=bar.phase)
+        batch, outcome, timing = run_batch(spec, policies, devices,
+                                           SweepProgress(bar, spec, len(devices)))
     finally:
         bar.close()
     rows = cell_stats(spec, batch, outcome)
@@ -387,6 +382,7 @@ def main(argv: list[str] | None = None) -> int:
     from jaxuam.runtime.hostdevices import set_cpu_devices
 
     set_cpu_devices()
+    compile_cache.quiet_xla_log()
     args = parser().parse_args(argv)
     from jaxuam.plots import MAP_FIGURE, METRIC_FIGURES, SWEEP_FIGURES
 
@@ -395,6 +391,7 @@ def main(argv: list[str] | None = None) -> int:
     def go() -> int:
         spec = spec_from_args(args)  # every input check before joining other processes
         policies = load_policies(spec, args.policy)
+        compile_cache.enable(args.no_compile_cache)
         distributed.join(args)
         code = run(args, folder, spec, policies)
         distributed.leave()

@@ -1,14 +1,17 @@
-"""The sweep's one jitted call: every controller slice flown by the rollout engine, on every device.
+"""The sweep's jitted programs: every controller slice flown by the rollout engine, on every device.
 
 The devices may belong to several processes (``jaxuam.runtime.distributed``): every process builds the
 same host-side batch, puts its share on its devices, and gathers the whole result.
 
-``shard_map`` runs, on each device, the device's share of every controller slice, one slice after
-the other; each slice is one ``jaxuam.evaluation.rollout.fly`` (its own ``while_loop``, compacted
-toward the end). The slices come in groups, one per UAV class (``SweepSpec.uav_classes``: each group's
-airspaces have as many UAV slots as its largest N needs); every controller slice of a group flies
-the same episodes, so they are reset once for all controllers. Counts of UAVs and obstacles are
-per-airspace data; the shapes are the group's UAV class and the sweep's largest obstacle counts.
+The slices come in groups, one per UAV class (``SweepSpec.uav_classes``: each group's airspaces have
+as many UAV slots as its largest N needs); every controller slice of a group flies the same
+episodes, so they are reset once for all controllers. A class's reset and each of its slices is one
+jitted ``shard_map`` program: on each device, the device's share of every cell of the class (all
+its N and densities batched), one ``jaxuam.evaluation.rollout.fly`` (its own ``while_loop``,
+compacted toward the end). The programs run one after the other, queued without waiting; the host
+gathers each slice's results as it ends and reports progress then, so no program calls back into
+Python, and every one can be kept by the persistent compilation cache. Counts of UAVs and obstacles
+are per-airspace data; the shapes are the group's UAV class and the sweep's largest obstacle counts.
 
 Determinism: the results are the same on any number of devices (tested; measured bit for bit
 on 1 and 2 devices over 18,000 UAV flights, flown distances included). An earlier layout, all
@@ -39,8 +42,9 @@ from jaxuam.runtime.distributed import gather, global_array
 from jaxuam.sweep.batch import Batch, UavClass, build_batch
 from jaxuam.sweep.spec import SweepSpec, base_params, split_controller
 
-Progress = Callable[[int, int, int, int], None]
-"""``progress(device, slice, step, flying)``, called from inside the loops."""
+Progress = Callable[[int, int, int, str], None]
+"""``progress(done, total, slice, phase)``: ``done`` of ``total`` programs compiled or slices flown
+(``phase`` "compiling" or "flying"), ``slice`` the index of the last one."""
 
 
 def with_counts(params: EnvParams, counts: jax.Array) -> EnvParams:
@@ -60,70 +64,140 @@ def build_controllers(spec: SweepSpec, policies: dict[str, Any]) -> list[tuple[C
             for label in spec.controllers]
 
 
-def make_sweep(spec: SweepSpec, controllers: list[Controller], classes: tuple[UavClass, ...],
-               devices: list, progress: Progress | None = None, max_steps: int | None = None):
-    """Build the jitted ``sweep(keys, counts, weights) -> dict`` over ``devices``.
+@dataclasses.dataclass
+class Sweep:
+    """The sweep's jitted programs over ``devices``: one reset per UAV class, one flight per slice.
 
-    ``keys`` (B, 2) and ``counts`` (B, 4) follow ``build_batch``'s layout (its ``classes``);
-    ``weights`` holds one entry per controller (its traced parameters, ``None`` for the
-    baselines). The result holds, per airspace, ``tally.outcome_arrays`` (padded to the sweep's
-    largest N) and ``steps`` (the loop steps of the device). ``max_steps`` cuts the episodes short
-    (benchmarks only; default: the model's 800 steps).
+    Slice ``g * n_controllers + c`` (``build_batch``'s layout) is controller ``c`` flying UAV class
+    ``g``'s airspaces from that class's one reset. Each program is its own call, with no Python
+    callback inside, so JAX's persistent compilation cache can keep it
+    (``jaxuam.runtime.compile_cache``), and progress is reported between them.
     """
-    params0, n_uavs = base_params(spec), spec.limits.max_uavs
 
-    def slice_report(device: jax.Array, index: int):
-        if progress is None:
-            return None
-        return lambda t, flying: jax.debug.callback(progress, device, index, t, flying)
+    resets: list  # per class: jitted (keys, counts) -> AirspaceState
+    flights: list  # per slice: jitted (start, counts, weights) -> outcome dict
+    sharding: NamedSharding
+    n_controllers: int
 
-    def local(keys, counts, weights):
-        device = jax.lax.axis_index("d")
-        outs, t_end, row = [], jnp.zeros((), jnp.int32), 0
-        for g, uav_class in enumerate(classes):
-            limits = spec.class_limits(uav_class.max_uavs)
-            # Every controller slice of a group holds the same episodes in the same order
-            # (``build_batch``): one reset serves them all.
-            first = slice(row, row + uav_class.local)
-            params = with_counts(params0, counts[first])
-            start = reset_airspaces(limits, keys[first], params)
-            for c, controller in enumerate(controllers):
-                flown = fly(limits, controller, weights[c], None, params, start=start,
-                            max_steps=max_steps, compact=sweep_factors(limits),
-                            compact_uavs=sweep_uav_factors(limits),
-                            report=slice_report(device, g * len(controllers) + c))
-                outs.append(pad_uavs(outcome_arrays(flown), n_uavs))
-                t_end = jnp.maximum(t_end, flown.steps)
-            row += uav_class.local * len(controllers)
-        out = {k: jnp.concatenate([o[k] for o in outs]) for k in outs[0]}
-        out["steps"] = jnp.broadcast_to(t_end, out["status"].shape[:1])
+    def inputs(self, batch: Batch, weights: tuple) -> list[tuple]:
+        """Per class: its (keys, counts) laid out on the devices; per controller its weights."""
+        replicated = NamedSharding(self.sharding.mesh, PartitionSpec())
+        put = [jax.tree_util.tree_map(lambda w: global_array(np.asarray(w), replicated), w)
+               for w in weights]
+        out = []
+        for g in range(len(self.resets)):
+            rows = batch.slice_rows(g * self.n_controllers)  # every slice of a class: same rows
+            out.append((global_array(batch.keys[rows], self.sharding),
+                        global_array(batch.counts[rows], self.sharding), put))
         return out
 
+    def compile(self, inputs: list[tuple], progress: Progress | None = None) -> Sweep:
+        """The same sweep with every program compiled (``progress`` after each)."""
+        total = len(self.resets) + len(self.flights)
+        resets, flights, done = [], [], 0
+        if progress is not None:
+            progress(0, total, 0, "compiling")
+        for g, (keys, counts, weights) in enumerate(inputs):
+            resets.append(self.resets[g].lower(keys, counts).compile())
+            done += 1
+            if progress is not None:
+                progress(done, total, g * self.n_controllers, "compiling")
+            # The reset's own output shardings (XLA replicates the arrays of size 0).
+            start = jax.tree_util.tree_map(
+                lambda a, sh: jax.ShapeDtypeStruct(a.shape, a.dtype, sharding=sh),
+                resets[-1].out_info, resets[-1].output_shardings)
+            for c in range(self.n_controllers):
+                k = g * self.n_controllers + c
+                flights.append(self.flights[k].lower(start, counts, weights[c]).compile())
+                done += 1
+                if progress is not None:
+                    progress(done, total, k, "compiling")
+        return dataclasses.replace(self, resets=resets, flights=flights)
+
+    def __call__(self, inputs: list[tuple], progress: Progress | None = None,
+                 ) -> list[dict[str, np.ndarray]]:
+        """Fly every slice; returns each slice's outcome (whole arrays, in slice order)."""
+        outs, total = [], len(self.flights)
+        if progress is not None:
+            progress(0, total, 0, "flying")
+        for g, (keys, counts, weights) in enumerate(inputs):
+            start = self.resets[g](keys, counts)
+            flown = [self.flights[g * self.n_controllers + c](start, counts, weights[c])
+                     for c in range(self.n_controllers)]
+            del start  # freed once its last slice has flown
+            for c, out in enumerate(flown):
+                outs.append(gather(out))
+                if progress is not None:
+                    progress(len(outs), total, g * self.n_controllers + c, "flying")
+        return outs
+
+
+def make_sweep(spec: SweepSpec, controllers: list[Controller], classes: tuple[UavClass, ...],
+               devices: list, max_steps: int | None = None) -> Sweep:
+    """Build the sweep's programs over ``devices`` (``Sweep``; none compiled yet).
+
+    A class's reset takes its ``keys`` (B, 2) and ``counts`` (B, 4) (``build_batch``'s rows of
+    the class's first slice); a slice's flight takes the reset airspaces, the counts and its
+    controller's traced weights (``None`` for the baselines). A flight returns, per airspace,
+    ``tally.outcome_arrays`` (padded to the sweep's largest N) and ``steps`` (the loop steps of
+    the slice on its device). ``max_steps`` cuts the episodes short (benchmarks only; default: the
+    model's 800 steps).
+    """
+    params0, n_uavs = base_params(spec), spec.limits.max_uavs
     mesh = Mesh(np.array(devices), ("d",))
-    batch_spec = PartitionSpec("d")
-    sharded = jax.shard_map(
-        local, mesh=mesh, in_specs=(batch_spec, batch_spec, PartitionSpec()),
-        out_specs=batch_spec, check_vma=False,
-    )
-    return jax.jit(sharded), NamedSharding(mesh, batch_spec)
+    rows, same = PartitionSpec("d"), PartitionSpec()
+
+    def sharded(fn, in_specs):
+        return jax.jit(jax.shard_map(fn, mesh=mesh, in_specs=in_specs, out_specs=rows,
+                                     check_vma=False))
+
+    def reset_of(limits):
+        return lambda keys, counts: reset_airspaces(limits, keys, with_counts(params0, counts))
+
+    def flight_of(limits, controller):
+        def flight(start, counts, weights):
+            flown = fly(limits, controller, weights, None, with_counts(params0, counts),
+                        start=start, max_steps=max_steps, compact=sweep_factors(limits),
+                        compact_uavs=sweep_uav_factors(limits))
+            out = pad_uavs(outcome_arrays(flown), n_uavs)
+            out["steps"] = jnp.broadcast_to(flown.steps, out["status"].shape[:1])
+            return out
+        return flight
+
+    resets, flights = [], []
+    for uav_class in classes:
+        limits = spec.class_limits(uav_class.max_uavs)
+        resets.append(sharded(reset_of(limits), (rows, rows)))
+        flights += [sharded(flight_of(limits, controller), (rows, rows, same))
+                    for controller in controllers]
+    return Sweep(resets, flights, NamedSharding(mesh, rows), len(controllers))
+
+
+def assemble(batch: Batch, outs: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
+    """The slices' outcomes as whole-batch arrays in ``batch``'s row order."""
+    whole = {k: np.zeros((len(batch.valid),) + v.shape[1:], v.dtype) for k, v in outs[0].items()}
+    for index, out in enumerate(outs):
+        at = batch.slice_rows(index)
+        for k, v in out.items():
+            whole[k][at] = v
+    return whole
 
 
 def run_batch(spec: SweepSpec, policies: dict[str, Any], devices: list | None = None,
-              progress: Progress | None = None, phase: Callable[[str], None] | None = None,
+              progress: Progress | None = None,
               ) -> tuple[Batch, dict[str, np.ndarray], dict[str, float]]:
     """Compile and run the sweep; returns the batch layout, per-airspace outcomes and timings (s).
 
     ``policies`` maps the labels of the controllers that fly a trained policy to their loaded
-    ``jaxuam.runtime.runio.Policy``;
-    ``phase(name)`` is told when compiling and when flying start. The airspaces whose neighbour
+    ``jaxuam.runtime.runio.Policy``; ``progress`` is told of every program compiled and every
+    slice flown (``Progress``). The airspaces whose neighbour
     grids overflowed (``outcome_arrays``' ``neighbour_overflow``) are said so and flown again,
     just those episodes (for every controller: they share one reset), with ``OVERFLOW_FACTOR``
     times the slots, until none does; their results replace the first ones. The timings add up
     every try; ``grid_redone`` maps each slot factor flown again to its airspaces.
     """
     devices = list(devices if devices is not None else jax.devices())
-    batch, out, timing = _run_once(spec, policies, devices, progress, phase)
-    out = {k: np.array(v) for k, v in out.items()}  # writable: redone rows replace their own
+    batch, out, timing = _run_once(spec, policies, devices, progress)
     over = out.pop("neighbour_overflow") & batch.valid
     redone_at, scale = {}, spec.grid_scale
     while over.any():
@@ -135,7 +209,7 @@ def run_batch(spec: SweepSpec, policies: dict[str, Any], devices: list | None = 
               f"held more entities than its slots): flying those {len(only)} episode(s) again "
               f"with {scale}x the slots", file=sys.stderr, flush=True)
         redo, redone, more = _run_once(dataclasses.replace(spec, grid_scale=scale), policies,
-                                       devices, None, phase, only)
+                                       devices, progress, only)
         redone_at[str(scale)] = int(redo.valid.sum())
         for k in ("compile_s", "run_s"):
             timing[k] += more[k]
@@ -150,25 +224,18 @@ def run_batch(spec: SweepSpec, policies: dict[str, Any], devices: list | None = 
 
 
 def _run_once(spec: SweepSpec, policies: dict[str, Any], devices: list,
-              progress: Progress | None, phase: Callable[[str], None] | None,
-              only: set | None = None) -> tuple[Batch, dict[str, np.ndarray], dict[str, float]]:
+              progress: Progress | None, only: set | None = None,
+              ) -> tuple[Batch, dict[str, np.ndarray], dict[str, float]]:
     """One compile and run of the sweep, or of just the episodes ``only`` (``build_batch``)."""
-    phase = phase or (lambda name: None)
     batch = build_batch(spec, len(devices), only)
     built = build_controllers(spec, policies)
-    fn, sharding = make_sweep(spec, [c for c, _ in built], batch.classes, devices, progress)
+    sweep = make_sweep(spec, [c for c, _ in built], batch.classes, devices)
     # Every process holds the whole host-side batch and policies; each puts its share on its
     # devices (one process: the same as a device_put).
-    replicated = NamedSharding(sharding.mesh, PartitionSpec())
-    weights = jax.tree_util.tree_map(lambda w: global_array(np.asarray(w), replicated),
-                                     tuple(w for _, w in built))
-    keys = global_array(batch.keys, sharding)
-    counts = global_array(batch.counts, sharding)
+    inputs = sweep.inputs(batch, tuple(w for _, w in built))
     t0 = time.perf_counter()
-    phase("compiling")
-    compiled = fn.lower(keys, counts, weights).compile()
+    compiled = sweep.compile(inputs, progress)
     t1 = time.perf_counter()
-    phase("flying")
-    out = gather(compiled(keys, counts, weights))
+    out = assemble(batch, compiled(inputs, progress))
     t2 = time.perf_counter()
     return batch, out, {"compile_s": t1 - t0, "run_s": t2 - t1}

@@ -18,7 +18,7 @@ from jaxuam.config import PAPER_REWARDS, REWARD_KINDS
 from jaxuam.layouts import OBS_LAYOUTS
 from jaxuam.maps.geojson import MapError
 from jaxuam.maps.stage import register_map_stage
-from jaxuam.runtime import cli, distributed, sizing
+from jaxuam.runtime import cli, compile_cache, distributed, sizing
 from jaxuam.runtime.folder import INCOMPLETE, OutputFolder
 from jaxuam.training.config import TrainConfig
 from jaxuam.training.driver import RunStatus
@@ -111,6 +111,7 @@ def add_run_flags(p: argparse.ArgumentParser, d: TrainConfig) -> None:
     p.add_argument("--accept-long-run", action="store_true",
                    help=cli.LONG_RUN_HELP)
     p.add_argument("--no-progress", action="store_true", help="no progress line")
+    cli.add_compile_cache_flag(p)
 
 
 def _target(text: str) -> float | str | None:
@@ -413,10 +414,12 @@ def main(argv: list[str] | None = None) -> int:
 
     args = parser().parse_args(argv)
     set_cpu_devices()
+    compile_cache.quiet_xla_log()
     session = Session()
 
     def go() -> int:
         check_inputs(args)
+        compile_cache.enable(args.no_compile_cache)
         distributed.join(args)
         code = run(args, session)
         distributed.leave()
