@@ -1,9 +1,9 @@
 """Demo: fly a baseline controller (straight flight by default) in every stage; how flights ended.
 
 ``python -m jaxuam.demo [--airspaces 1000] [--seed 0] [--controller straight]``. The table it
-prints is the README's "how often does a straight flight fail" table: obstacles and PPZs are
-placed to stand in the way, so a controller that ignores them must fail often in ``ppz`` and
-``dense``.
+prints is the "how often does a straight flight fail" table of ``docs/model.md``: obstacles and
+PPZs are placed to stand in the way, so a controller that ignores them must fail often in ``ppz``
+and ``dense``.
 """
 
 from __future__ import annotations
@@ -20,18 +20,26 @@ from jaxuam.evaluation.rollout import make_rollout
 from jaxuam.evaluation.tally import tally_flown
 from jaxuam.runtime.cli import HelpFormatter
 
+PROG = "python -m jaxuam.demo"
+
+
+def parser() -> argparse.ArgumentParser:
+    """The command-line interface."""
+    baselines = [n for n in controller_names() if not REGISTRY[n].needs_policy]
+    p = argparse.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0],
+                                formatter_class=HelpFormatter)
+    p.add_argument("--airspaces", type=int, default=1000, help="airspaces per stage")
+    p.add_argument("--seed", type=int, default=0, help="PRNG seed")
+    p.add_argument("--controller", default="straight", choices=baselines, help="who flies")
+    return p
+
 
 def main(argv: list[str] | None = None) -> int:
     """Run the demo; returns the exit status."""
-    baselines = [n for n in controller_names() if not REGISTRY[n].needs_policy]
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0],
-                                     formatter_class=HelpFormatter)
-    parser.add_argument("--airspaces", type=int, default=1000, help="airspaces per stage")
-    parser.add_argument("--seed", type=int, default=0, help="PRNG seed")
-    parser.add_argument("--controller", default="straight", choices=baselines, help="who flies")
-    args = parser.parse_args(argv)
+    p = parser()
+    args = p.parse_args(argv)
     if args.airspaces < 1:
-        parser.error("--airspaces must be >= 1")
+        p.error("--airspaces must be >= 1")
     controller, weights = make_controller(args.controller)
     print(f"jax {jax.__version__} on {jax.devices()[0].platform}; {args.airspaces} airspaces per stage; "
           f"{args.controller} controller\n")

@@ -44,7 +44,10 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--n", type=int, default=10, help="UAVs in the airspace")
     p.add_argument("--density", default="0s0d0p",
                    help="obstacles drawn at random (on top of a map's): e.g. 15s2d0p")
-    p.add_argument("--placement", default="uniform", choices=sweep_spec.PLACEMENTS)
+    p.add_argument("--placement", default="uniform", choices=sweep_spec.PLACEMENTS,
+                   help="where the random obstacles and PPZs of --density go: anywhere in the "
+                   "airspace, or along the UAVs' trips (as the sweep's --placement; with --sweep, "
+                   "the sweep's)")
     p.add_argument("--episode", type=int, default=0, help="episode number within the cell")
     p.add_argument("--seed", type=int, default=0, help="PRNG seed of the episodes (as the sweep's)")
     p.add_argument("--controllers", default="ddpg,mvp",

@@ -133,12 +133,16 @@ class Progress:
 
 
 class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
-    """Shows ``(default: X)`` once, and not at all for flags and ``None`` defaults."""
+    """Shows ``(default: X)`` once, and not at all for flags and ``None`` defaults.
+
+    A help that already says its default (``(default...``) gets no second one.
+    """
 
     def _get_help_string(self, action: argparse.Action) -> str:
         text = action.help or ""
         default = action.default
-        if "%(default)" in text or default is None or default is False or default == argparse.SUPPRESS:
+        if ("%(default)" in text or "(default" in text or default is None or default is False
+                or default == argparse.SUPPRESS):
             return text
         return super()._get_help_string(action)
 
