@@ -9,7 +9,7 @@ controller flies them as the sweep does, with the airspace stages (``COMPACT_FAC
 without and then with the UAV stages (``UAV_COMPACT_FACTORS``). Reported: compile time apart, the
 median run time of ``--repeats`` runs, their ratio, and how many per-UAV results differ (the
 statuses must not; floats may differ in the last bits, as sums over fewer slots run in another
-order). Prints a markdown table that can be pasted into the README.
+order). Prints a markdown table that can be pasted into docs/benchmarks.md.
 """
 
 from __future__ import annotations

@@ -8,7 +8,7 @@ every airspace; the batch axis is sharded over the JAX devices (``--devices``, d
 device per core via ``--xla_force_host_platform_device_count``). Compile time is measured apart
 (``lower().compile()``), run time is the median of ``--repeats`` runs. In the same run the numpy
 reference model (``jaxuam.reference``, one airspace in a Python loop) is timed on the same stages
-and the ratio printed. Output is a markdown table that can be pasted into the README.
+and the ratio printed. Output is a markdown table that can be pasted into docs/benchmarks.md.
 """
 
 from __future__ import annotations

@@ -13,7 +13,7 @@ process's peak RSS. The per-UAV-step
 cost of an O(N) step stays flat as N grows; with dense pairs it grows in proportion to N. Both
 pair paths are measured in one run (``--pairs``): dense, and the neighbour grids that
 ``jaxuam.evaluation.neighbourhood.grids_for`` sizes (forced on at every N, to show the crossover).
-Prints a markdown table that can be pasted into the README.
+Prints a markdown table that can be pasted into docs/benchmarks.md.
 """
 
 from __future__ import annotations

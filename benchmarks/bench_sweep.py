@@ -13,7 +13,7 @@ In one run, on this machine (the batch sharded over every JAX device, one per co
 3. the dense matrix-multiply peak measured with a large ``jnp.dot`` (float32);
 4. the default sweep's shape (N = 1..20, 3 densities, every controller) at ``--cell-episodes``
    episodes per cell: run time per cell.
-Prints markdown that can be pasted into the README.
+Prints markdown that can be pasted into docs/benchmarks.md.
 """
 
 from __future__ import annotations

@@ -13,7 +13,7 @@ In one run, on this machine:
 4. the same update driven one step at a time from a Python loop (the usual non-fused way);
 5. with ``--run``: the wall-clock time (compilation included, from its ``metrics.csv``) at which
    that run's in-loop evaluation first reached each target of ``TARGETS``.
-Prints markdown that can be pasted into the README.
+Prints markdown that can be pasted into docs/benchmarks.md.
 """
 
 from __future__ import annotations

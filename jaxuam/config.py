@@ -334,7 +334,7 @@ class Scenario:
     ``k`` is UAV ``k mod n_uavs``) at a random fraction ``t`` of the trip and a random lateral
     offset, so that they stand in the way of a straight flight (or, with ``uniform_placement``,
     uniformly over the airspace): a straight-line controller must fail often in ``ppz`` and
-    ``dense`` (``docs/design.md``, "Stages"). The README reports how often it fails.
+    ``dense`` (``docs/design.md``, "Stages"). ``docs/model.md`` reports how often it fails.
     """
 
     n_uavs: int = 1

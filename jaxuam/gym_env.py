@@ -26,7 +26,7 @@ module first (gymnasium 1.x has no plugin entry points: a registered id needs it
 imported JAX (gymnasium's default context on Linux) would hang on its first JAX call, since the
 JAX threads' locks are copied held; ``JaxUamEnv`` refuses to start in such a worker with one line
 that says so, and gymnasium raises it in the parent. For many airspaces at once the native path
-is ``jaxuam.AirspaceEnv`` under ``jax.vmap`` (README, "Benchmark").
+is ``jaxuam.AirspaceEnv`` under ``jax.vmap`` (docs/benchmarks.md).
 
 The id has no ``max_episode_steps``, so ``gym.make`` adds no ``TimeLimit``: the environment
 truncates by itself at ``max_steps`` (800), and an event on the last step stays a termination.

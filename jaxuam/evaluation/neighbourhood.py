@@ -5,7 +5,8 @@ so a grid whose cell is at least that reach gives the dense path's results
 (``jaxuam.airspace.neighbours``). The grids pay once each UAV's candidates are fewer than the
 entities a dense pair check touches: ``pick_neighbours`` turns them on for airspaces of at least
 ``NEIGHBOURS_MIN_UAVS`` UAV slots whose far-grid candidates are at most ``NEIGHBOURS_MAX_SHARE``
-of the entities (both measured with ``benchmarks/bench_scaling.py``, README "Scaling with N").
+of the entities (both measured with ``benchmarks/bench_scaling.py``, ``docs/benchmarks.md``,
+"Scaling with N").
 
 Slots per strip are sized from the mean density of entities with a margin for clustering
 (``_slots``), and on a map from its densest strip of its own obstacles
@@ -34,7 +35,7 @@ from jaxuam.evaluation.separation import conflict_reach_m
 
 NEIGHBOURS_MIN_UAVS = 1024
 """Fewest UAV slots for which neighbour grids are considered. Measured (``bench_scaling.py``, 50
-UAVs and 34 obstacles per 100 km², README "Scaling with N"): per UAV-step, dense against grids,
+UAVs and 34 obstacles per 100 km², ``docs/benchmarks.md``): per UAV-step, dense against grids,
 straight 4.71 against 8.71 us at N = 1000, 7.86 against 9.78 at 1500, 10.69 against 9.46 at
 2000; MVP 11.83 against 14.61 at 1000, 20.10 against 18.16 at 1500, 26.65 against 21.54 at
 2000: a gathered candidate costs several dense checks on XLA's CPU backend. A class's

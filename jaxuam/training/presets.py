@@ -16,7 +16,7 @@ PRESETS = {
     ),
     # Ours: TD3's three fixes, 3-step returns and a LayerNorm critic on the radar layout, and the
     # planner's labels cloned while the cloning weight shrinks over the first
-    # ``teacher_decay_steps`` (README, "The learned pilot" and the ablation: each switch's
+    # ``teacher_decay_steps`` (docs/training.md, "The learned pilot" and the ablation: each switch's
     # measured effect at equal wall-clock; the shipped pilot's recipe).
     "default": DDPGConfig(
         hidden=(128, 128), gamma=0.97, tau=0.01, lr_actor=1e-3, lr_critic=1e-3, batch_size=256,
@@ -32,4 +32,5 @@ PRESET_LAYOUTS = {"paper": "paper", "default": "radar"}
 
 PRESET_REWARDS = {"paper": "dot", "default": "route"}
 """The reward each preset trains with unless ``--reward`` says otherwise: the paper's Eq. 7, and
-ours, progress along the planner's route with a time cost (README, "The planner as a teacher")."""
+ours, progress along the planner's route with a time cost (``docs/training.md``, "The planner as a
+teacher")."""
