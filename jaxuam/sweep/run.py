@@ -38,6 +38,7 @@ from jaxuam.evaluation.compaction import sweep_factors, sweep_uav_factors
 from jaxuam.evaluation.neighbourhood import OVERFLOW_FACTOR
 from jaxuam.evaluation.rollout import fly, reset_airspaces
 from jaxuam.evaluation.tally import outcome_arrays, pad_uavs
+from jaxuam.runtime import program_cache
 from jaxuam.runtime.distributed import gather, global_array
 from jaxuam.sweep.batch import Batch, UavClass, build_batch
 from jaxuam.sweep.spec import SweepSpec, base_params, split_controller
@@ -78,6 +79,8 @@ class Sweep:
     flights: list  # per slice: jitted (start, counts, weights) -> outcome dict
     sharding: NamedSharding
     n_controllers: int
+    reset_parts: list  # per class: what its reset is built from (``program_cache`` keys)
+    flight_parts: list  # per slice: what its flight is built from
 
     def inputs(self, batch: Batch, weights: tuple) -> list[tuple]:
         """Per class: its (keys, counts) laid out on the devices; per controller its weights."""
@@ -98,7 +101,8 @@ class Sweep:
         if progress is not None:
             progress(0, total, 0, "compiling")
         for g, (keys, counts, weights) in enumerate(inputs):
-            resets.append(self.resets[g].lower(keys, counts).compile())
+            resets.append(program_cache.compiled("sweep-reset", self.reset_parts[g],
+                                                 self.resets[g], (keys, counts)))
             done += 1
             if progress is not None:
                 progress(done, total, g * self.n_controllers, "compiling")
@@ -108,7 +112,8 @@ class Sweep:
                 resets[-1].out_info, resets[-1].output_shardings)
             for c in range(self.n_controllers):
                 k = g * self.n_controllers + c
-                flights.append(self.flights[k].lower(start, counts, weights[c]).compile())
+                flights.append(program_cache.compiled("sweep-flight", self.flight_parts[k],
+                                                      self.flights[k], (start, counts, weights[c])))
                 done += 1
                 if progress is not None:
                     progress(done, total, k, "compiling")
@@ -164,13 +169,17 @@ def make_sweep(spec: SweepSpec, controllers: list[Controller], classes: tuple[Ua
             return out
         return flight
 
-    resets, flights = [], []
+    resets, flights, reset_parts, flight_parts = [], [], [], []
     for uav_class in classes:
         limits = spec.class_limits(uav_class.max_uavs)
         resets.append(sharded(reset_of(limits), (rows, rows)))
-        flights += [sharded(flight_of(limits, controller), (rows, rows, same))
-                    for controller in controllers]
-    return Sweep(resets, flights, NamedSharding(mesh, rows), len(controllers))
+        reset_parts.append((limits, params0))
+        for controller in controllers:
+            flights.append(sharded(flight_of(limits, controller), (rows, rows, same)))
+            flight_parts.append((limits, params0, controller, max_steps, n_uavs,
+                                 sweep_factors(limits), sweep_uav_factors(limits)))
+    return Sweep(resets, flights, NamedSharding(mesh, rows), len(controllers), reset_parts,
+                 flight_parts)
 
 
 def assemble(batch: Batch, outs: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:

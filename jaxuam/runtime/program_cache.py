@@ -1,0 +1,145 @@
+"""Compiled programs kept across runs, beside the compilation cache: a second run skips tracing too.
+
+JAX's persistent compilation cache (``jaxuam.runtime.compile_cache``) saves XLA's compilation,
+but every run still traces and lowers its programs in Python, which is most of what is left of a
+cached sweep's compile time (a slice's rollout traces the environment once per compaction stage).
+``compiled`` keeps each compiled program whole (``jax.experimental.serialize_executable``) in
+``<compilation cache>/programs/``, under a key of everything that shapes the program: the source
+of the ``jaxuam`` package, the jax and jaxlib versions, the backend and its devices, the program's
+name and its Python-level inputs (``describe``), and its arguments' shapes, dtypes and shardings.
+A run that finds its key loads the program instead of tracing, lowering and compiling it. Used
+only where the compilation cache is on and in a single process; an entry that cannot be loaded is
+compiled again and rewritten. Entries are written to a temporary file and renamed, so several
+processes may share the folder. Loading an entry unpickles it: the folder is as trusted as the
+code (it is the user's own cache folder).
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import os
+import pickle
+import re
+import tempfile
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import jax
+import numpy as np
+
+FOLDER_NAME = "programs"
+"""The sub-folder of the compilation cache that holds the compiled programs."""
+
+SUFFIX = ".jaxprogram"
+"""The file suffix of one compiled program."""
+
+
+@functools.cache
+def source_digest() -> str:
+    """SHA-256 of every ``.py`` file of the ``jaxuam`` package (paths and contents)."""
+    root = Path(__file__).resolve().parents[1]
+    h = hashlib.sha256()
+    for path in sorted(root.rglob("*.py")):
+        h.update(str(path.relative_to(root)).encode())
+        h.update(path.read_bytes())
+    return h.hexdigest()
+
+
+def folder() -> Path | None:
+    """Where compiled programs are kept, or ``None`` (no compilation cache, or several processes)."""
+    base = jax.config.jax_compilation_cache_dir
+    if not base or jax.process_count() > 1:
+        return None
+    return Path(base) / FOLDER_NAME
+
+
+def describe(obj: Any) -> bytes:
+    """Bytes that identify ``obj`` for a key: arrays by their bytes, anything else by its repr.
+
+    Memory addresses (``<function f at 0x...>``) are left out of reprs: the source digest covers
+    the code.
+    """
+    leaves, tree = jax.tree_util.tree_flatten(obj)
+    out = [str(tree).encode()]
+    for leaf in leaves:
+        if isinstance(leaf, (np.ndarray, jax.Array, np.generic)):
+            a = np.asarray(leaf)
+            out += [str((a.shape, a.dtype)).encode(), a.tobytes()]
+        else:
+            out.append(re.sub(r" at 0x[0-9a-fA-F]+", "", repr(leaf)).encode())
+    return b"\x00".join(out)
+
+
+def _signature(args: Sequence[Any]) -> bytes:
+    """Shapes, dtypes and shardings of ``args``' leaves."""
+    parts = []
+    for leaf in jax.tree_util.tree_leaves(args):
+        sharding = getattr(leaf, "sharding", None)
+        spec = getattr(sharding, "spec", None)
+        parts.append(f"{tuple(leaf.shape)}|{leaf.dtype}|{spec}")
+    return "\n".join(parts).encode()
+
+
+def program_key(name: str, parts: Sequence[Any], args: Sequence[Any]) -> str:
+    """The key of program ``name`` built from ``parts`` and called with ``args``."""
+    import jaxlib
+
+    h = hashlib.sha256()
+    devices = ",".join(f"{d.platform}:{d.id}" for d in jax.devices())
+    for item in (source_digest(), jax.__version__, jaxlib.__version__, devices,
+                 str(jax.config.jax_enable_x64), os.environ.get("XLA_FLAGS", ""), name):
+        h.update(item.encode() + b"\x00")
+    for part in parts:
+        h.update(describe(part) + b"\x01")
+    h.update(_signature(args))
+    return h.hexdigest()[:40]
+
+
+def _load(path: Path):
+    """The compiled program at ``path``, or ``None`` when absent or unloadable."""
+    from jax.experimental import serialize_executable
+
+    try:
+        return serialize_executable.deserialize_and_load(*pickle.loads(path.read_bytes()))
+    except Exception:  # noqa: BLE001 - a damaged or foreign entry is compiled again
+        return None
+
+
+def _store(path: Path, program) -> None:
+    """Write ``program`` to ``path`` whole (a temporary file renamed); a failure leaves no entry.
+
+    A program that cannot be serialised (one with closed-over constants) is not kept.
+    """
+    from jax.experimental import serialize_executable
+
+    try:
+        data = pickle.dumps(serialize_executable.serialize(program))
+    except (ValueError, NotImplementedError, pickle.PicklingError, TypeError):
+        return
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        os.replace(tmp, path)
+    except OSError:
+        pass
+
+
+def compiled(name: str, parts: Sequence[Any], fn: Callable, args: Sequence[Any]):
+    """``fn`` (a ``jax.jit`` function) compiled for ``args``: loaded when kept, else compiled and kept.
+
+    ``parts``: every Python-level input ``fn`` was built from (limits, params, controller, ...),
+    for the key. Without a program folder (``folder``) this is ``fn.lower(*args).compile()``.
+    """
+    root = folder()
+    if root is None:
+        return fn.lower(*args).compile()
+    path = root / f"{name}-{program_key(name, parts, args)}{SUFFIX}"
+    program = _load(path) if path.exists() else None
+    if program is None:
+        program = fn.lower(*args).compile()
+        _store(path, program)
+    return program
