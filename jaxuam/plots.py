@@ -10,6 +10,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.ticker import MaxNLocator  # noqa: E402
 
 from jaxuam.control import REGISTRY  # noqa: E402
 from jaxuam.evaluation.tally import FIGURE_METRICS  # noqa: E402
@@ -210,6 +211,7 @@ def plot_metric(rows: list[dict], key: str, ylabel: str, path: Path,
     fig, axes = plt.subplots(1, len(densities), figsize=(4.6 * len(densities), 4.2), sharey=True,
                              squeeze=False)
     per_density = rows[0]["uavs_per_100km2"] / max(rows[0]["traffic_density"], 1e-12)
+    power = _power_of_ten(max(r["traffic_density"] for r in rows))
     for ax, dens in zip(axes[0], densities, strict=True):
         for ctrl in controllers:
             cell = sorted((r for r in rows if r["controller"] == ctrl and r["density"] == dens),
@@ -236,9 +238,7 @@ def plot_metric(rows: list[dict], key: str, ylabel: str, path: Path,
             ax.set_yscale("symlog", linthresh=0.1)
         ax.set_title(f"density {dens}")
         ax.set_xlabel("UAVs per 100 km$^2$")
-        top = ax.secondary_xaxis("top", functions=(lambda v: v / per_density,
-                                                   lambda v: v * per_density))
-        top.set_xlabel(r"traffic density N$\pi$S$^2$/A", fontsize=8)
+        _density_axis(ax, per_density, power)
     axes[0, 0].set_ylabel(ylabel)
     axes[0, 0].legend(fontsize=8)
     note = ""
@@ -250,6 +250,29 @@ def plot_metric(rows: list[dict], key: str, ylabel: str, path: Path,
     fig.suptitle(f"{ylabel} against traffic density{note}", y=1.06 + 0.07 * bool(note))
     _save(fig, path)
     return path
+
+
+def _power_of_ten(value: float) -> int:
+    """The power of ten of ``value``'s leading digit (0 for zero)."""
+    return int(np.floor(np.log10(value))) if value > 0 else 0
+
+
+TOP_TICKS = 4
+"""At most this many intervals between the ticks of the traffic-density (top) axis."""
+
+
+def _density_axis(ax, per_density: float, power: int) -> None:
+    """The top axis of a panel against UAVs per 100 km^2: the dimensionless traffic density.
+
+    Its values are shown in units of ``10**power`` (said in the label), a few ticks of them, so
+    that the labels of a small density (0.0012, 0.0014, ...) do not run into each other.
+    """
+    scale = per_density * 10.0 ** power
+    top = ax.secondary_xaxis("top", functions=(lambda v: v / scale, lambda v: v * scale))
+    top.xaxis.set_major_locator(MaxNLocator(nbins=TOP_TICKS, steps=[1, 2, 2.5, 5, 10]))
+    top.tick_params(labelsize=8)
+    unit = rf" ($\times 10^{{{power}}}$)" if power else ""
+    top.set_xlabel(rf"traffic density N$\pi$S$^2$/A{unit}", fontsize=8)
 
 
 def plot_density_metrics(rows: list[dict], out_dir: Path, threshold: float,
