@@ -427,9 +427,11 @@ def plot_map_tracks(trajs: dict[str, dict], path: Path, title: str) -> Path:
     """A map (zones, obstacles, vertiports) with every flown track, one panel per controller.
 
     ``trajs``: recorded episodes (``evaluation.trajectory``) by controller label. A track is
-    drawn from departure to where the flight ended (a cross for a collision, PPZ or exit).
+    drawn from departure to where the flight ended, marked there as ``render.draw_ends`` does (a
+    star for an arrival; a cross per UAV for a collision, a PPZ entry or an exit); a legend
+    under the panels says what each mark is.
     """
-    from jaxuam.render import ENDED_BADLY, draw_scene, frame_of_trajectory
+    from jaxuam.render import draw_ends, draw_scene, frame_of_trajectory, legend_entries
 
     first = next(iter(trajs.values()))
     east, north = first["extent_m"]
@@ -439,15 +441,29 @@ def plot_map_tracks(trajs: dict[str, dict], path: Path, title: str) -> Path:
                              squeeze=False)
     for ax in axes.ravel()[len(trajs):]:
         ax.set_visible(False)
-    for ax, (label, traj) in zip(axes.ravel()[:len(trajs)], trajs.items(), strict=True):
-        draw_scene(ax, frame_of_trajectory(traj, 0))
+    scenes = [frame_of_trajectory(traj, 0) for traj in trajs.values()]
+    for ax, (label, traj), scene in zip(axes.ravel()[:len(trajs)], trajs.items(), scenes,
+                                        strict=True):
+        draw_scene(ax, scene)
+        ax.set_aspect("equal")
         flying = traj["status"] == 0
         live = flying | np.concatenate([flying[:1], flying[:-1]], axis=0)  # and the end step
         for i in np.flatnonzero(live.any(axis=0)):
             p = traj["pos"][live[:, i], i]
             ax.plot(p[:, 0], p[:, 1], lw=0.6, alpha=0.8)
-            if traj["status"][-1, i] in ENDED_BADLY:
-                ax.plot(*p[-1], "kx", ms=6, mew=1.5)
-        ax.set_aspect("equal")
+        draw_ends(ax, traj["pos"][-1], traj["status"][-1], size=36.0, linewidth=1.5)
         ax.set(xlabel="east (m)", ylabel="north (m)", title=label)
+    _legend_under(fig, axes.ravel()[:len(trajs)], *legend_entries(scenes, tracks=True),
+                  ncol=2 * cols)
     return _finish(fig, axes.ravel()[:len(trajs)], title, Path(path))
+
+
+def _legend_under(fig, axes, handles: list, labels: list[str], ncol: int) -> None:
+    """One legend for the whole figure, just under the lowest of ``axes`` (and its labels)."""
+    renderer = fig.canvas.get_renderer()
+    for ax in axes:
+        ax.apply_aspect()
+    bottom = min(ax.get_tightbbox(renderer).y0 for ax in axes)
+    y = fig.transFigure.inverted().transform((0.0, bottom))[1]
+    fig.legend(handles, labels, loc="upper center", bbox_to_anchor=(0.5, y), fontsize=8,
+               ncol=min(len(labels), ncol), frameon=False)

@@ -6,7 +6,7 @@ finished sweep can be replayed with ``--sweep RUN`` (its spec is read from ``RUN
 Every controller flies the same episode. Written: the animation (``.gif`` with matplotlib's
 Pillow writer, ``.mp4`` with ffmpeg when it is on the PATH or ``imageio-ffmpeg`` is installed)
 and, next to it, a map with every flown track (``<out stem>_tracks.png``). What is drawn:
-``jaxuam.render``.
+``jaxuam.render``; a legend under the panels says what each mark is.
 
     python -m jaxuam.replay --map examples/city.geojson --n 40 --controllers ddpg,mvp --out a.gif
     python -m jaxuam.replay --sweep runs/sweep-city --n 40 --density 0s0d0p --episode 3
@@ -31,6 +31,9 @@ MAX_FRAMES = 240
 
 FORMATS = (".gif", ".mp4")
 """The animation formats ``--out`` may name."""
+
+LEGEND_COLUMN_IN, LEGEND_ROW_IN = 2.3, 0.17
+"""The width of a column and the height of a row of the legend under the panels, inches."""
 
 
 def parser() -> argparse.ArgumentParser:
@@ -122,31 +125,51 @@ def _tally(status) -> str:
     return "arrived {} collided {} PPZ {} exited {}".format(*counts)
 
 
+def animation_figure(trajs: dict[str, dict], width_px: int):
+    """The animation's figure: a panel per controller with its scene drawn, a legend under them.
+
+    Returns ``(figure, axes)``; ``width_px``: the width of each panel.
+    """
+    import matplotlib.pyplot as plt
+
+    from jaxuam.render import draw_scene, frame_of_trajectory, legend_entries
+
+    first = next(iter(trajs.values()))
+    east, north = first["extent_m"]
+    panel_w = width_px / 100
+    scenes = [frame_of_trajectory(traj, 0) for traj in trajs.values()]
+    handles, labels = legend_entries(scenes)
+    ncol = max(1, min(len(labels), int(panel_w * len(trajs) / LEGEND_COLUMN_IN)))
+    legend_h = LEGEND_ROW_IN * math.ceil(len(labels) / ncol) + 0.1
+    height = panel_w * north / east + 0.5 + legend_h
+    fig, axes = plt.subplots(1, len(trajs), figsize=(panel_w * len(trajs), height), dpi=100,
+                             squeeze=False)
+    axes = axes[0]
+    for ax, scene in zip(axes, scenes, strict=True):
+        draw_scene(ax, scene)
+        ax.set_aspect("equal", anchor="S")  # spare height above the map, none above the legend
+        ax.set_xticks([])
+        ax.set_yticks([])
+    fig.legend(handles, labels, loc="lower center", ncol=ncol, fontsize=7, frameon=False,
+               borderaxespad=0.2, handletextpad=0.4, columnspacing=1.0)
+    fig.tight_layout(rect=(0, legend_h / height, 1, 1))
+    return fig, axes
+
+
 def animate(trajs: dict[str, dict], out: Path, fps: int, every: int | None,
             width_px: int) -> int:
     """Write the side-by-side animation of ``trajs`` to ``out``; returns the frames drawn."""
     import matplotlib.pyplot as plt
     from matplotlib import animation
 
-    from jaxuam.render import draw_moving, draw_scene, frame_of_trajectory
+    from jaxuam.render import draw_moving, frame_of_trajectory
 
     end = max(last_step(t) for t in trajs.values())
     every = every or max(1, math.ceil(end / MAX_FRAMES))
     steps = list(range(0, end + 1, every))
     if steps[-1] != end:
         steps.append(end)
-    first = next(iter(trajs.values()))
-    east, north = first["extent_m"]
-    panel_w = width_px / 100
-    fig, axes = plt.subplots(1, len(trajs), figsize=(panel_w * len(trajs), panel_w * north / east
-                                                     + 0.5), dpi=100, squeeze=False)
-    axes = axes[0]
-    for ax, traj in zip(axes, trajs.values(), strict=True):
-        draw_scene(ax, frame_of_trajectory(traj, 0))
-        ax.set_aspect("equal")
-        ax.set_xticks([])
-        ax.set_yticks([])
-    fig.tight_layout()
+    fig, axes = animation_figure(trajs, width_px)
     drawn: list = []
 
     def update(t: int) -> list:

@@ -1,6 +1,7 @@
-"""What the figures show, from hand-made sweep rows (no jit).
+"""What the figures show, from hand-made sweep rows and trajectories (no jit).
 
-The density figures' tick labels do not run into each other.
+The density figures' tick labels do not run into each other; the map of tracks and the replay's
+frames have a legend; each UAV of a collision gets its own cross where it is.
 """
 
 from __future__ import annotations
@@ -12,8 +13,10 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-from jaxuam import plots  # noqa: E402
+from jaxuam import plots, replay  # noqa: E402
+from jaxuam.airspace.state import ARRIVED, COLLIDED, ENTERED_PPZ, FLYING  # noqa: E402
 from jaxuam.evaluation.tally import FIGURE_METRICS  # noqa: E402
+from jaxuam.render import draw_moving, draw_scene, frame_of_trajectory  # noqa: E402
 from jaxuam.sweep.stats import traffic_density  # noqa: E402
 
 
@@ -102,3 +105,106 @@ def test_density_top_axis_is_the_traffic_density(figures, tmp_path):
     np.testing.assert_allclose(np.array(top.get_xlim()) * 1e-3, np.array(ax.get_xlim()) * per[0])
     assert per[0] == pytest.approx(per[1])
     assert ax.get_xlabel() == "UAVs per 100 km$^2$"
+
+
+# ------------------------------------------------------------- tracks, frames, crosses -----
+
+def _trajectory() -> dict:
+    """Four UAVs on a 10 km square: 0 and 1 collide 30 m apart, 2 arrives, 3 enters the PPZ."""
+    steps, n = 30, 4
+    t = np.minimum(np.arange(steps), 20)[:, None]
+    pos = np.zeros((steps, n, 2))
+    pos[:, 0] = np.concatenate([1000 + 100 * t, np.full_like(t, 5000)], axis=1)
+    pos[:, 1] = np.concatenate([5030 - 100 * t, np.full_like(t, 5020)], axis=1)
+    pos[:, 2] = np.stack([np.full(steps, 2000.0), 1000 + 200 * np.minimum(np.arange(steps), 25)], 1)
+    pos[:, 3] = np.stack([np.full(steps, 8000.0), 9000 - 150 * np.minimum(np.arange(steps), 10)], 1)
+    status = np.full((steps, n), FLYING)
+    status[20:, :2] = COLLIDED
+    status[25:, 2] = ARRIVED
+    status[10:, 3] = ENTERED_PPZ
+    return {
+        "pos": pos, "vel": np.zeros_like(pos), "accel_mps2": np.zeros_like(pos), "status": status,
+        "origin": pos[0], "dest": np.array([[9000.0, 5000], [500, 5000], [2000, 6000], [8000, 2000]]),
+        "static_pos": np.array([[3000.0, 3000]]), "static_active": np.array([True]),
+        "static_radius_m": np.array([50.0]),
+        "ppz_pos": np.array([[8000.0, 7000]]), "ppz_active": np.array([True]),
+        "ppz_radius_m": np.array([1000.0]), "ppz_safety_m": 1000.0,
+        "dyn_pos": np.stack([[[4000.0 + 50 * k, 2000]] for k in range(steps)]),
+        "dyn_active": np.array([True]), "dyn_center": np.array([[4500.0, 2000]]),
+        "dyn_axis": np.array([[1.0, 0]]), "dyn_half_path": np.array([1500.0]),
+        "extent_m": np.array([10_000.0, 10_000.0]),
+        "vertiports": np.array([[1000.0, 5000], [9000, 5000]]),
+        "dt_s": 1.0, "area_m": 10_000.0, "name": "",
+    }
+
+
+def _by_gid(ax, gid: str) -> list:
+    return [a for a in (*ax.collections, *ax.texts) if a.get_gid() == gid]
+
+
+def _legend_texts(fig) -> list[str]:
+    assert len(fig.legends) == 1
+    return [t.get_text() for t in fig.legends[0].get_texts()]
+
+
+def _assert_two_crosses_and_a_count(ax, traj: dict) -> None:
+    """UAVs 0 and 1 collided: a cross each at its own position, and a "2" (they coincide)."""
+    crosses, = _by_gid(ax, "end:collided")
+    np.testing.assert_allclose(crosses.get_offsets(), traj["pos"][-1, :2])
+    assert crosses.get_paths() and len(crosses.get_offsets()) == 2
+    assert [t.get_text() for t in _by_gid(ax, "count:collided")] == ["2"]
+    ppz, = _by_gid(ax, "end:entered_ppz")
+    np.testing.assert_allclose(ppz.get_offsets(), traj["pos"][-1, 3:])
+    arrived, = _by_gid(ax, "end:arrived")
+    np.testing.assert_allclose(arrived.get_offsets(), traj["pos"][-1, 2:3])
+
+
+SCENE_ENTRIES = ("PPZ", "static obstacle", "dynamic obstacle", "vertiport", "arrival",
+                 "collision", "PPZ entry", "exit")
+
+
+def test_map_tracks_have_a_legend_and_a_cross_per_colliding_uav(figures, tmp_path):
+    traj = _trajectory()
+    plots.plot_map_tracks({"mvp": traj, "straight": traj}, tmp_path / "m.png", "t")
+    fig, = figures
+    texts = _legend_texts(fig)
+    for entry in (*SCENE_ENTRIES, "UAV track"):
+        assert any(t.startswith(entry) for t in texts), (entry, texts)
+    for ax in fig.axes[:2]:
+        _assert_two_crosses_and_a_count(ax, traj)
+
+
+def test_replay_frames_have_a_legend_and_a_cross_per_colliding_uav():
+    traj = _trajectory()
+    fig, axes = replay.animation_figure({"mvp": traj, "straight": traj}, width_px=200)
+    try:
+        texts = _legend_texts(fig)
+        for entry in (*SCENE_ENTRIES, "flying UAV", "UAV in a loss of separation",
+                      "destination of a flying UAV"):
+            assert any(t.startswith(entry) for t in texts), (entry, texts)
+        fig.canvas.draw()  # the legend fits under the panels, inside the figure
+        legend = fig.legends[0].get_window_extent()
+        assert legend.y0 >= 0 and legend.y1 <= min(ax.get_window_extent().y0 for ax in axes)
+        draw_moving(axes[0], frame_of_trajectory(traj, 29))
+        _assert_two_crosses_and_a_count(axes[0], traj)
+    finally:
+        plt.close(fig)
+
+
+def test_crosses_apart_get_no_count_and_a_scene_without_zones_lists_none():
+    traj = _trajectory()
+    traj["pos"][20:, 1] = [7000.0, 5000.0]  # UAV 1 ended 4 km from UAV 0
+    for k in ("static_active", "ppz_active", "dyn_active"):
+        traj[k] = np.zeros_like(traj[k])
+    traj["vertiports"] = np.zeros((0, 2))
+    fig, axes = replay.animation_figure({"mvp": traj}, width_px=200)
+    try:
+        texts = _legend_texts(fig)
+        for entry in ("PPZ (", "static obstacle", "dynamic obstacle", "vertiport"):
+            assert not any(t.startswith(entry) for t in texts), (entry, texts)
+        draw_scene(axes[0], frame_of_trajectory(traj, 0))
+        draw_moving(axes[0], frame_of_trajectory(traj, 29))
+        assert len(_by_gid(axes[0], "end:collided")[0].get_offsets()) == 2
+        assert _by_gid(axes[0], "count:collided") == []
+    finally:
+        plt.close(fig)
