@@ -57,11 +57,32 @@ def _label(history: list[dict], lane: int) -> str:
     return f"{row['reward']} reward, seed {row['seed']}"
 
 
-def plot_training(history: list[dict], out_dir: Path) -> list[Path]:
+def training_title(stage: str) -> str:
+    """``"training on stage ppz"``, or ``"training on mixture generalist"`` for a mixture."""
+    from jaxuam.airspace.stages import get_stage
+
+    try:
+        kind = "mixture" if get_stage(stage).mixture is not None else "stage"
+    except ValueError:  # not registered in this process: say the name anyway
+        kind = "stage"
+    return f"training on {kind} {stage}"
+
+
+MARKED_POINTS = 50
+"""A series of at most this many points has a marker on each (a single point is then drawn)."""
+
+
+def _marked(n: int) -> dict:
+    """``plot`` keywords that draw a marker on each of ``n`` points when they are few."""
+    return {"marker": "o", "ms": 3} if n <= MARKED_POINTS else {}
+
+
+def plot_training(history: list[dict], out_dir: Path, stage: str) -> list[Path]:
     """Training curves against episodes (the paper's Figures 4-7; Figure 3 with several rewards).
 
     Writes ``training_curves.png`` and, when lanes use different rewards,
-    ``reward_comparison.png``. Returns the paths written.
+    ``reward_comparison.png``, both titled with ``stage`` (the stage or mixture trained).
+    Returns the paths written.
     """
     out_dir = Path(out_dir)
     if not history:
@@ -73,7 +94,7 @@ def plot_training(history: list[dict], out_dir: Path) -> list[Path]:
     for ax, (key, title) in zip(axes[:2].ravel(), TRAINING_PANELS, strict=True):
         for lane in lanes:
             x, y = _lane_series(history, lane, key)
-            ax.plot(x, y, label=_label(history, lane), lw=1.2)
+            ax.plot(x, y, label=_label(history, lane), lw=1.2, **_marked(len(x)))
         ax.set_title(title)
         ax.set_ylim(-0.02, 1.02)
         ax.grid(alpha=0.3)
@@ -82,11 +103,11 @@ def plot_training(history: list[dict], out_dir: Path) -> list[Path]:
     for ax in axes[-1]:
         ax.set_xlabel("episodes (UAV flights ended)")
     axes[0, 0].legend(fontsize=8)
-    fig.suptitle(f"training on stage {history[0].get('stage', '')}".strip())
+    fig.suptitle(training_title(stage))
     paths = [out_dir / TRAINING_FIGURES[0]]
     _save(fig, paths[0])
     if len({r["reward"] for r in history}) > 1:
-        paths.append(plot_reward_comparison(history, out_dir / TRAINING_FIGURES[1]))
+        paths.append(plot_reward_comparison(history, out_dir / TRAINING_FIGURES[1], stage))
     return paths
 
 
@@ -96,15 +117,16 @@ def _plot_evaluations(history: list[dict], lanes: list[int], axes) -> None:
         x, _ = _lane_series(history, lane, "episodes")
         rows = [r for r in history if r["lane"] == lane]
         keep = [i for i, r in enumerate(rows) if r.get("eval_score", "") != ""]
-        axes[0].plot(x[keep], [float(rows[i]["eval_score"]) for i in keep], marker=".",
-                     label=_label(history, lane), lw=1.2)
+        axes[0].plot(x[keep], [float(rows[i]["eval_score"]) for i in keep],
+                     label=_label(history, lane), lw=1.2, **_marked(len(keep)))
     rows = [r for r in history if r["lane"] == lanes[0]]
     x, _ = _lane_series(history, lanes[0], "episodes")
     keep = [i for i, r in enumerate(rows) if r.get("eval_score", "") != ""]
     cells = [k for k in rows[keep[0]] if k.startswith("eval_") and k not in
              ("eval_score", "eval_collided")]
     for k in cells:
-        axes[1].plot(x[keep], [float(rows[i][k]) for i in keep], lw=1.0, label=k[len("eval_"):])
+        axes[1].plot(x[keep], [float(rows[i][k]) for i in keep], lw=1.0, label=k[len("eval_"):],
+                     **_marked(len(keep)))
     axes[0].set_title("greedy evaluation score (best policy kept)")
     axes[1].set_title(f"greedy success per cell ({_label(history, lanes[0])})")
     if len(cells) <= 8:
@@ -114,8 +136,11 @@ def _plot_evaluations(history: list[dict], lanes: list[int], axes) -> None:
         ax.grid(alpha=0.3)
 
 
-def plot_reward_comparison(history: list[dict], path: Path) -> Path:
-    """Success rate against episodes, one line (mean over seeds) per reward (the paper's Fig. 3)."""
+def plot_reward_comparison(history: list[dict], path: Path, stage: str) -> Path:
+    """Success rate against episodes, one line (mean over seeds) per reward (the paper's Fig. 3).
+
+    Titled with ``stage``, the stage or mixture trained.
+    """
     fig, ax = plt.subplots(figsize=(7, 4.5))
     for reward in sorted({r["reward"] for r in history}):
         lanes = sorted({r["lane"] for r in history if r["reward"] == reward})
@@ -123,7 +148,8 @@ def plot_reward_comparison(history: list[dict], path: Path) -> Path:
         n = min(len(x) for x, _ in series)
         x = np.mean([s[0][:n] for s in series], axis=0)
         y = np.stack([s[1][:n] for s in series])
-        ax.plot(x, y.mean(0), label=f"{reward} reward (mean of {len(lanes)} seed(s))")
+        ax.plot(x, y.mean(0), label=f"{reward} reward (mean of {len(lanes)} seed(s))",
+                **_marked(len(x)))
         if len(lanes) > 1:
             ax.fill_between(x, y.min(0), y.max(0), alpha=0.2)
     ax.set_xlabel("episodes")
@@ -131,7 +157,7 @@ def plot_reward_comparison(history: list[dict], path: Path) -> Path:
     ax.set_ylim(-0.02, 1.02)
     ax.grid(alpha=0.3)
     ax.legend()
-    ax.set_title("dot-product vs distance reward (paper Fig. 3)")
+    ax.set_title(f"dot-product vs distance reward (paper Fig. 3), {training_title(stage)}")
     _save(fig, path)
     return path
 

@@ -1,7 +1,8 @@
-"""What the figures show, from hand-made sweep rows and trajectories (no jit).
+"""What the figures show, from hand-made sweep rows, training histories and trajectories (no jit).
 
 The density figures' tick labels do not run into each other; the map of tracks and the replay's
-frames have a legend; each UAV of a collision gets its own cross where it is.
+frames have a legend; each UAV of a collision gets its own cross where it is; a training figure
+names its stage; an in-loop evaluation drawn once still shows.
 """
 
 from __future__ import annotations
@@ -208,3 +209,47 @@ def test_crosses_apart_get_no_count_and_a_scene_without_zones_lists_none():
         assert _by_gid(axes[0], "count:collided") == []
     finally:
         plt.close(fig)
+
+
+# ------------------------------------------------------------------ training figures -----
+
+def _history(chunks: int, evaluated_at: tuple[int, ...], rewards=("dot",)) -> list[dict]:
+    """Rows as ``training.driver.chunk_rows`` writes them: a lane per reward, two eval cells."""
+    rows = []
+    for c in range(1, chunks + 1):
+        for lane, reward in enumerate(rewards):
+            row = {"chunk": c, "lane": lane, "seed": 0, "reward": reward, "episodes": 10,
+                   "success_rate": 0.1 * c, "collided_rate": 0.1, "entered_ppz_rate": 0.05,
+                   "exited_rate": 0.0, "eval_score": "", "eval_collided": "", "eval_free": "",
+                   "eval_ppz": ""}
+            if c in evaluated_at:
+                row.update(eval_score=0.6, eval_collided=0.1, eval_free=0.7, eval_ppz=0.5)
+            rows.append(row)
+    return rows
+
+
+@pytest.mark.parametrize("stage, kind", [("ppz", "stage"), ("generalist", "mixture")])
+def test_training_figures_name_their_stage(figures, tmp_path, stage, kind):
+    paths = plots.plot_training(_history(3, (3,), rewards=("dot", "distance")), tmp_path, stage)
+    assert [p.name for p in paths] == list(plots.TRAINING_FIGURES)
+    curves, comparison = figures
+    assert curves._suptitle.get_text() == f"training on {kind} {stage}"
+    assert f"training on {kind} {stage}" in comparison.axes[0].get_title()
+
+
+def _shows_data(line) -> bool:
+    """A line is seen: two points or more, or a marker on its one point."""
+    return len(line.get_xdata()) > 1 or line.get_marker() not in (None, "None", "", " ")
+
+
+@pytest.mark.parametrize("chunks, evaluated_at", [(3, (3,)), (1, (1,)), (5, (2, 4))])
+def test_every_panel_shows_its_points_even_one(figures, tmp_path, chunks, evaluated_at):
+    plots.plot_training(_history(chunks, evaluated_at), tmp_path, "ppz")
+    fig, = figures
+    axes = fig.axes
+    assert len(axes) == 6
+    for ax in axes:
+        assert ax.lines and all(_shows_data(line) for line in ax.lines), ax.get_title()
+    cells = axes[5]
+    assert cells.get_title().startswith("greedy success per cell")
+    assert sorted(len(line.get_xdata()) for line in cells.lines) == [len(evaluated_at)] * 2

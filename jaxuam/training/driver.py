@@ -382,7 +382,7 @@ def finish(config: TrainConfig, s: Setup, ts: TrainState, history: list[dict], o
     save_policy(out_dir / LAST_POLICY_DIR, policies[best]["last"],
                 policy_meta(config, s.limits, best, s.lanes, -1.0, which="last"))
     write_json(out_dir / "eval.json", summary)
-    plot_training(history, out_dir)
+    plot_training(history, out_dir, config.stage)
     return summary
 
 
