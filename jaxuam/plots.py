@@ -10,6 +10,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.ticker import MaxNLocator  # noqa: E402
 
 from jaxuam.control import REGISTRY  # noqa: E402
 from jaxuam.evaluation.tally import FIGURE_METRICS  # noqa: E402
@@ -56,11 +57,32 @@ def _label(history: list[dict], lane: int) -> str:
     return f"{row['reward']} reward, seed {row['seed']}"
 
 
-def plot_training(history: list[dict], out_dir: Path) -> list[Path]:
+def training_title(stage: str) -> str:
+    """``"training on stage ppz"``, or ``"training on mixture generalist"`` for a mixture."""
+    from jaxuam.airspace.stages import get_stage
+
+    try:
+        kind = "mixture" if get_stage(stage).mixture is not None else "stage"
+    except ValueError:  # not registered in this process: say the name anyway
+        kind = "stage"
+    return f"training on {kind} {stage}"
+
+
+MARKED_POINTS = 50
+"""A series of at most this many points has a marker on each (a single point is then drawn)."""
+
+
+def _marked(n: int) -> dict:
+    """``plot`` keywords that draw a marker on each of ``n`` points when they are few."""
+    return {"marker": "o", "ms": 3} if n <= MARKED_POINTS else {}
+
+
+def plot_training(history: list[dict], out_dir: Path, stage: str) -> list[Path]:
     """Training curves against episodes (the paper's Figures 4-7; Figure 3 with several rewards).
 
     Writes ``training_curves.png`` and, when lanes use different rewards,
-    ``reward_comparison.png``. Returns the paths written.
+    ``reward_comparison.png``, both titled with ``stage`` (the stage or mixture trained).
+    Returns the paths written.
     """
     out_dir = Path(out_dir)
     if not history:
@@ -72,7 +94,7 @@ def plot_training(history: list[dict], out_dir: Path) -> list[Path]:
     for ax, (key, title) in zip(axes[:2].ravel(), TRAINING_PANELS, strict=True):
         for lane in lanes:
             x, y = _lane_series(history, lane, key)
-            ax.plot(x, y, label=_label(history, lane), lw=1.2)
+            ax.plot(x, y, label=_label(history, lane), lw=1.2, **_marked(len(x)))
         ax.set_title(title)
         ax.set_ylim(-0.02, 1.02)
         ax.grid(alpha=0.3)
@@ -81,11 +103,11 @@ def plot_training(history: list[dict], out_dir: Path) -> list[Path]:
     for ax in axes[-1]:
         ax.set_xlabel("episodes (UAV flights ended)")
     axes[0, 0].legend(fontsize=8)
-    fig.suptitle(f"training on stage {history[0].get('stage', '')}".strip())
+    fig.suptitle(training_title(stage))
     paths = [out_dir / TRAINING_FIGURES[0]]
     _save(fig, paths[0])
     if len({r["reward"] for r in history}) > 1:
-        paths.append(plot_reward_comparison(history, out_dir / TRAINING_FIGURES[1]))
+        paths.append(plot_reward_comparison(history, out_dir / TRAINING_FIGURES[1], stage))
     return paths
 
 
@@ -95,15 +117,16 @@ def _plot_evaluations(history: list[dict], lanes: list[int], axes) -> None:
         x, _ = _lane_series(history, lane, "episodes")
         rows = [r for r in history if r["lane"] == lane]
         keep = [i for i, r in enumerate(rows) if r.get("eval_score", "") != ""]
-        axes[0].plot(x[keep], [float(rows[i]["eval_score"]) for i in keep], marker=".",
-                     label=_label(history, lane), lw=1.2)
+        axes[0].plot(x[keep], [float(rows[i]["eval_score"]) for i in keep],
+                     label=_label(history, lane), lw=1.2, **_marked(len(keep)))
     rows = [r for r in history if r["lane"] == lanes[0]]
     x, _ = _lane_series(history, lanes[0], "episodes")
     keep = [i for i, r in enumerate(rows) if r.get("eval_score", "") != ""]
     cells = [k for k in rows[keep[0]] if k.startswith("eval_") and k not in
              ("eval_score", "eval_collided")]
     for k in cells:
-        axes[1].plot(x[keep], [float(rows[i][k]) for i in keep], lw=1.0, label=k[len("eval_"):])
+        axes[1].plot(x[keep], [float(rows[i][k]) for i in keep], lw=1.0, label=k[len("eval_"):],
+                     **_marked(len(keep)))
     axes[0].set_title("greedy evaluation score (best policy kept)")
     axes[1].set_title(f"greedy success per cell ({_label(history, lanes[0])})")
     if len(cells) <= 8:
@@ -113,8 +136,11 @@ def _plot_evaluations(history: list[dict], lanes: list[int], axes) -> None:
         ax.grid(alpha=0.3)
 
 
-def plot_reward_comparison(history: list[dict], path: Path) -> Path:
-    """Success rate against episodes, one line (mean over seeds) per reward (the paper's Fig. 3)."""
+def plot_reward_comparison(history: list[dict], path: Path, stage: str) -> Path:
+    """Success rate against episodes, one line (mean over seeds) per reward (the paper's Fig. 3).
+
+    Titled with ``stage``, the stage or mixture trained.
+    """
     fig, ax = plt.subplots(figsize=(7, 4.5))
     for reward in sorted({r["reward"] for r in history}):
         lanes = sorted({r["lane"] for r in history if r["reward"] == reward})
@@ -122,7 +148,8 @@ def plot_reward_comparison(history: list[dict], path: Path) -> Path:
         n = min(len(x) for x, _ in series)
         x = np.mean([s[0][:n] for s in series], axis=0)
         y = np.stack([s[1][:n] for s in series])
-        ax.plot(x, y.mean(0), label=f"{reward} reward (mean of {len(lanes)} seed(s))")
+        ax.plot(x, y.mean(0), label=f"{reward} reward (mean of {len(lanes)} seed(s))",
+                **_marked(len(x)))
         if len(lanes) > 1:
             ax.fill_between(x, y.min(0), y.max(0), alpha=0.2)
     ax.set_xlabel("episodes")
@@ -130,7 +157,7 @@ def plot_reward_comparison(history: list[dict], path: Path) -> Path:
     ax.set_ylim(-0.02, 1.02)
     ax.grid(alpha=0.3)
     ax.legend()
-    ax.set_title("dot-product vs distance reward (paper Fig. 3)")
+    ax.set_title(f"dot-product vs distance reward (paper Fig. 3), {training_title(stage)}")
     _save(fig, path)
     return path
 
@@ -210,6 +237,7 @@ def plot_metric(rows: list[dict], key: str, ylabel: str, path: Path,
     fig, axes = plt.subplots(1, len(densities), figsize=(4.6 * len(densities), 4.2), sharey=True,
                              squeeze=False)
     per_density = rows[0]["uavs_per_100km2"] / max(rows[0]["traffic_density"], 1e-12)
+    power = _power_of_ten(max(r["traffic_density"] for r in rows))
     for ax, dens in zip(axes[0], densities, strict=True):
         for ctrl in controllers:
             cell = sorted((r for r in rows if r["controller"] == ctrl and r["density"] == dens),
@@ -236,9 +264,7 @@ def plot_metric(rows: list[dict], key: str, ylabel: str, path: Path,
             ax.set_yscale("symlog", linthresh=0.1)
         ax.set_title(f"density {dens}")
         ax.set_xlabel("UAVs per 100 km$^2$")
-        top = ax.secondary_xaxis("top", functions=(lambda v: v / per_density,
-                                                   lambda v: v * per_density))
-        top.set_xlabel(r"traffic density N$\pi$S$^2$/A", fontsize=8)
+        _density_axis(ax, per_density, power)
     axes[0, 0].set_ylabel(ylabel)
     axes[0, 0].legend(fontsize=8)
     note = ""
@@ -250,6 +276,29 @@ def plot_metric(rows: list[dict], key: str, ylabel: str, path: Path,
     fig.suptitle(f"{ylabel} against traffic density{note}", y=1.06 + 0.07 * bool(note))
     _save(fig, path)
     return path
+
+
+def _power_of_ten(value: float) -> int:
+    """The power of ten of ``value``'s leading digit (0 for zero)."""
+    return int(np.floor(np.log10(value))) if value > 0 else 0
+
+
+TOP_TICKS = 4
+"""At most this many intervals between the ticks of the traffic-density (top) axis."""
+
+
+def _density_axis(ax, per_density: float, power: int) -> None:
+    """The top axis of a panel against UAVs per 100 km^2: the dimensionless traffic density.
+
+    Its values are shown in units of ``10**power`` (said in the label), a few ticks of them, so
+    that the labels of a small density (0.0012, 0.0014, ...) do not run into each other.
+    """
+    scale = per_density * 10.0 ** power
+    top = ax.secondary_xaxis("top", functions=(lambda v: v / scale, lambda v: v * scale))
+    top.xaxis.set_major_locator(MaxNLocator(nbins=TOP_TICKS, steps=[1, 2, 2.5, 5, 10]))
+    top.tick_params(labelsize=8)
+    unit = rf" ($\times 10^{{{power}}}$)" if power else ""
+    top.set_xlabel(rf"traffic density N$\pi$S$^2$/A{unit}", fontsize=8)
 
 
 def plot_density_metrics(rows: list[dict], out_dir: Path, threshold: float,
@@ -404,9 +453,11 @@ def plot_map_tracks(trajs: dict[str, dict], path: Path, title: str) -> Path:
     """A map (zones, obstacles, vertiports) with every flown track, one panel per controller.
 
     ``trajs``: recorded episodes (``evaluation.trajectory``) by controller label. A track is
-    drawn from departure to where the flight ended (a cross for a collision, PPZ or exit).
+    drawn from departure to where the flight ended, marked there as ``render.draw_ends`` does (a
+    star for an arrival; a cross per UAV for a collision, a PPZ entry or an exit); a legend
+    under the panels says what each mark is.
     """
-    from jaxuam.render import ENDED_BADLY, draw_scene, frame_of_trajectory
+    from jaxuam.render import draw_ends, draw_scene, frame_of_trajectory, legend_entries
 
     first = next(iter(trajs.values()))
     east, north = first["extent_m"]
@@ -416,15 +467,29 @@ def plot_map_tracks(trajs: dict[str, dict], path: Path, title: str) -> Path:
                              squeeze=False)
     for ax in axes.ravel()[len(trajs):]:
         ax.set_visible(False)
-    for ax, (label, traj) in zip(axes.ravel()[:len(trajs)], trajs.items(), strict=True):
-        draw_scene(ax, frame_of_trajectory(traj, 0))
+    scenes = [frame_of_trajectory(traj, 0) for traj in trajs.values()]
+    for ax, (label, traj), scene in zip(axes.ravel()[:len(trajs)], trajs.items(), scenes,
+                                        strict=True):
+        draw_scene(ax, scene)
+        ax.set_aspect("equal")
         flying = traj["status"] == 0
         live = flying | np.concatenate([flying[:1], flying[:-1]], axis=0)  # and the end step
         for i in np.flatnonzero(live.any(axis=0)):
             p = traj["pos"][live[:, i], i]
             ax.plot(p[:, 0], p[:, 1], lw=0.6, alpha=0.8)
-            if traj["status"][-1, i] in ENDED_BADLY:
-                ax.plot(*p[-1], "kx", ms=6, mew=1.5)
-        ax.set_aspect("equal")
+        draw_ends(ax, traj["pos"][-1], traj["status"][-1], size=36.0, linewidth=1.5)
         ax.set(xlabel="east (m)", ylabel="north (m)", title=label)
+    _legend_under(fig, axes.ravel()[:len(trajs)], *legend_entries(scenes, tracks=True),
+                  ncol=2 * cols)
     return _finish(fig, axes.ravel()[:len(trajs)], title, Path(path))
+
+
+def _legend_under(fig, axes, handles: list, labels: list[str], ncol: int) -> None:
+    """One legend for the whole figure, just under the lowest of ``axes`` (and its labels)."""
+    renderer = fig.canvas.get_renderer()
+    for ax in axes:
+        ax.apply_aspect()
+    bottom = min(ax.get_tightbbox(renderer).y0 for ax in axes)
+    y = fig.transFigure.inverted().transform((0.0, bottom))[1]
+    fig.legend(handles, labels, loc="upper center", bbox_to_anchor=(0.5, y), fontsize=8,
+               ncol=min(len(labels), ncol), frameon=False)
