@@ -129,17 +129,19 @@ def _store(path: Path, program) -> None:
 
 
 def compiled(name: str, parts: Sequence[Any], fn: Callable, args: Sequence[Any]):
-    """``fn`` (a ``jax.jit`` function) compiled for ``args``: loaded when kept, else compiled and kept.
+    """``(program, loaded)``: ``fn`` (a ``jax.jit`` function) compiled for ``args``.
 
-    ``parts``: every Python-level input ``fn`` was built from (limits, params, controller, ...),
-    for the key. Without a program folder (``folder``) this is ``fn.lower(*args).compile()``.
+    Loaded (``loaded`` true) when kept, else compiled and kept. ``parts``: every Python-level
+    input ``fn`` was built from (limits, params, controller, ...), for the key. Without a program
+    folder (``folder``) this is ``fn.lower(*args).compile()``.
     """
     root = folder()
     if root is None:
-        return fn.lower(*args).compile()
+        return fn.lower(*args).compile(), False
     path = root / f"{name}-{program_key(name, parts, args)}{SUFFIX}"
     program = _load(path) if path.exists() else None
-    if program is None:
-        program = fn.lower(*args).compile()
-        _store(path, program)
-    return program
+    if program is not None:
+        return program, True
+    program = fn.lower(*args).compile()
+    _store(path, program)
+    return program, False

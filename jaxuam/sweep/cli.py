@@ -275,7 +275,7 @@ def run(args: argparse.Namespace, folder: OutputFolder, spec: SweepSpec | None =
     import jax
 
     from jaxuam.runtime.runio import write_csv, write_json
-    from jaxuam.sweep.run import run_batch
+    from jaxuam.sweep.run import peak_rss_bytes, run_batch
     from jaxuam.sweep.stats import capacity, cell_stats, flat_row
 
     devices = jax.devices()
@@ -303,22 +303,36 @@ def run(args: argparse.Namespace, folder: OutputFolder, spec: SweepSpec | None =
     caps = {t: capacity(rows, t) for t in dict.fromkeys([args.threshold,
                                                          *sweep_spec.DEFAULT_THRESHOLDS])}
     redone = timing.pop("grid_redone")
+    programs = timing.pop("programs")
+    memory = {"estimated_bytes": need, "peak_rss_compiled_bytes": timing.pop("peak_rss_compiled"),
+              "peak_rss_bytes": timing.pop("peak_rss")}
     timing["wall_including_compile"] = time.perf_counter() - t0
     if not writer:  # only process 0 writes
         return 0
     write_csv(folder.path / "cells.csv", [flat_row(r) for r in rows])
-    write_json(folder.path / "sweep.json", summary(spec, rows, caps, outcome, timing, policies,
-                                                   devices, redone))
+    record = {**summary(spec, rows, caps, outcome, timing, policies, devices, redone),
+              "programs": programs, "memory": memory}
+    write_json(folder.path / "sweep.json", record)
     print(format_table(spec, rows, caps))
     for line in undecidable(rows, caps):
         print(line)
-    print(f"compile {timing['compile_s']:.1f} s, run {timing['run_s']:.1f} s "
-          f"({1000 * timing['run_s'] / n_cells:.0f} ms per cell), wall "
-          f"{timing['wall_including_compile']:.1f} s; wrote cells.csv and sweep.json in {folder.path}")
+    loaded = sum(p["loaded"] for p in programs)
+    print(f"compile {timing['compile_s']:.1f} s ({loaded} of {len(programs)} programs loaded from "
+          f"the cache), run {timing['run_s']:.1f} s ({1000 * timing['run_s'] / n_cells:.0f} ms per "
+          f"cell), wall {timing['wall_including_compile']:.1f} s; wrote cells.csv and sweep.json "
+          f"in {folder.path}", flush=True)
     if not args.no_figures:
+        t_fig = time.perf_counter()
         paths = write_figures(spec, rows, folder.path, policies, args.threshold,
                               caps[args.threshold])
+        record["timing_s"]["figures_s"] = time.perf_counter() - t_fig
         print("figures: " + ", ".join(str(p) for p in paths))
+    record["timing_s"]["wall_s"] = time.perf_counter() - t0
+    memory["peak_rss_bytes"] = peak_rss_bytes()
+    write_json(folder.path / "sweep.json", record)
+    print(f"wall {sizing.format_duration(record['timing_s']['wall_s'])} (estimated "
+          f"{sizing.format_duration(seconds)}), peak memory {memory['peak_rss_bytes'] / 2**30:.1f} "
+          f"GiB (estimated {need / 2**30:.1f} GiB)")
     folder.finish()
     return 0
 

@@ -94,30 +94,39 @@ class Sweep:
                         global_array(batch.counts[rows], self.sharding), put))
         return out
 
-    def compile(self, inputs: list[tuple], progress: Progress | None = None) -> Sweep:
-        """The same sweep with every program compiled (``progress`` after each)."""
+    def compile(self, inputs: list[tuple], progress: Progress | None = None,
+                ) -> tuple[Sweep, list[dict]]:
+        """(the same sweep with every program compiled, a record per program).
+
+        A record: ``program`` ("reset" or the controller's index), ``uav_class``, ``s`` (seconds
+        to compile or load) and ``loaded`` (kept from an earlier run, ``program_cache``).
+        ``progress`` is told after each program.
+        """
         total = len(self.resets) + len(self.flights)
-        resets, flights, done = [], [], 0
+        resets, flights, log = [], [], []
+
+        def build(kind: str, parts, fn, args, g: int, what):
+            t0 = time.perf_counter()
+            program, loaded = program_cache.compiled(f"sweep-{kind}", parts, fn, args)
+            log.append({"program": what, "uav_class": g, "s": time.perf_counter() - t0,
+                        "loaded": loaded})
+            if progress is not None:
+                progress(len(log), total, g * self.n_controllers + max(int(what), 0), "compiling")
+            return program
+
         if progress is not None:
             progress(0, total, 0, "compiling")
         for g, (keys, counts, weights) in enumerate(inputs):
-            resets.append(program_cache.compiled("sweep-reset", self.reset_parts[g],
-                                                 self.resets[g], (keys, counts)))
-            done += 1
-            if progress is not None:
-                progress(done, total, g * self.n_controllers, "compiling")
+            resets.append(build("reset", self.reset_parts[g], self.resets[g], (keys, counts), g, -1))
             # The reset's own output shardings (XLA replicates the arrays of size 0).
             start = jax.tree_util.tree_map(
                 lambda a, sh: jax.ShapeDtypeStruct(a.shape, a.dtype, sharding=sh),
                 resets[-1].out_info, resets[-1].output_shardings)
             for c in range(self.n_controllers):
                 k = g * self.n_controllers + c
-                flights.append(program_cache.compiled("sweep-flight", self.flight_parts[k],
-                                                      self.flights[k], (start, counts, weights[c])))
-                done += 1
-                if progress is not None:
-                    progress(done, total, k, "compiling")
-        return dataclasses.replace(self, resets=resets, flights=flights)
+                flights.append(build("flight", self.flight_parts[k], self.flights[k],
+                                     (start, counts, weights[c]), g, c))
+        return dataclasses.replace(self, resets=resets, flights=flights), log
 
     def __call__(self, inputs: list[tuple], progress: Progress | None = None,
                  ) -> list[dict[str, np.ndarray]]:
@@ -222,6 +231,8 @@ def run_batch(spec: SweepSpec, policies: dict[str, Any], devices: list | None = 
         redone_at[str(scale)] = int(redo.valid.sum())
         for k in ("compile_s", "run_s"):
             timing[k] += more[k]
+        timing["programs"] += more["programs"]
+        timing["peak_rss"] = more["peak_rss"]
         row_of = {(batch.cell[r], batch.episode[r]): r for r in np.flatnonzero(batch.valid)}
         rows = np.flatnonzero(redo.valid)
         at = np.array([row_of[(redo.cell[r], redo.episode[r])] for r in rows])
@@ -243,8 +254,18 @@ def _run_once(spec: SweepSpec, policies: dict[str, Any], devices: list,
     # devices (one process: the same as a device_put).
     inputs = sweep.inputs(batch, tuple(w for _, w in built))
     t0 = time.perf_counter()
-    compiled = sweep.compile(inputs, progress)
+    compiled, programs = sweep.compile(inputs, progress)
     t1 = time.perf_counter()
+    compile_rss = peak_rss_bytes()
     out = assemble(batch, compiled(inputs, progress))
     t2 = time.perf_counter()
-    return batch, out, {"compile_s": t1 - t0, "run_s": t2 - t1}
+    return batch, out, {"compile_s": t1 - t0, "run_s": t2 - t1, "programs": programs,
+                        "peak_rss_compiled": compile_rss, "peak_rss": peak_rss_bytes()}
+
+
+def peak_rss_bytes() -> int:
+    """The largest resident memory this process has held so far (bytes; Linux and macOS)."""
+    import resource
+
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return int(peak if sys.platform == "darwin" else peak * 1024)
