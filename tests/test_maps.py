@@ -94,7 +94,7 @@ def test_the_plate_carree_error_is_what_the_projection_avoids():
                  _point("vertiport", 9_000, 9_000)), "radius_m must be a positive number"),
     (_metres_map(_point("ppz", 5_000, 5_000, radius_m=1_000),
                  _point("vertiport", 5_500, 5_000, name="clinic"), _point("vertiport", 1, 1)),
-     "(clinic): inside the PPZ of feature 1"),
+     "(clinic): inside the PPZ feature 1"),
     (_metres_map(_point("vertiport", 1, 1)), "at least two vertiports, it has 1"),
     (_metres_map(_point("vertiport", 1, 1), _point("vertiport", 2, 2),
                  *[_point("ppz", 9_000, 9_000, radius_m=10)] * (MAX_PPZ + 1)),
@@ -127,3 +127,42 @@ def test_every_problem_of_a_map_is_listed(tmp_path):
     text = str(err.value)
     assert "unknown kind" in text and "radius_m" in text and "two vertiports" in text
     assert len(err.value.problems) == 3
+
+
+_PADS = (_point("vertiport", 1_000, 1_000, name="north"), _point("vertiport", 19_000, 9_000))
+
+
+@pytest.mark.parametrize("near, message", [
+    (_point("obstacle", 1_000, 1_000), "(north): inside the obstacle feature 3"),
+    (_point("obstacle", 1_150, 1_000), "(north): near the obstacle feature 3 (150 m from it, "
+                                       "safety radius 50 m)"),
+    (_point("ppz", 1_000, 2_100, radius_m=1_000), "(north): near the PPZ feature 3"),
+    (_dynamic([900, 1_100], [2_000, 1_100]), "(north): near the dynamic obstacle's path "
+                                             "feature 3 (100 m"),
+    (_point("vertiport", 1_000, 1_000), "(north): 0 m from the vertiport feature 3"),
+    (_point("vertiport", 1_100, 1_000), "(north): 100 m from the vertiport feature 3; "
+                                        "vertiports must be at least 150 m apart"),
+])
+def test_a_vertiport_with_something_within_the_separation_is_refused(tmp_path, near, message):
+    with pytest.raises(MapError) as err:
+        read_map(_write(tmp_path, _metres_map(*_PADS, near)))
+    assert message in str(err.value)
+    assert len(err.value.problems) == 1  # one line per problem
+
+
+def test_a_vertiport_clear_by_the_separation_is_accepted(tmp_path):
+    clear = (_point("obstacle", 1_201, 1_000), _point("ppz", 1_000, 2_151, radius_m=1_000),
+             _dynamic([900, 1_201], [2_000, 1_201]), _point("vertiport", 1_000, 849))
+    assert len(read_map(_write(tmp_path, _metres_map(*_PADS, *clear))).vertiports) == 3
+
+
+def test_every_crowded_vertiport_is_its_own_line_and_the_sweep_refuses_it(tmp_path, capsys):
+    from jaxuam.sweep import cli as sweep_cli
+
+    data = _metres_map(*_PADS, _point("obstacle", 19_000, 9_000), _point("vertiport", 1_000, 1_050))
+    path = _write(tmp_path, data)
+    assert sweep_cli.main(["--map", path, "--n", "2", "--out", str(tmp_path / "out")]) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 2 and "(north): 50 m from the vertiport" in lines[0]
+    assert "feature 2: inside the obstacle feature 3" in lines[1]
+    assert not (tmp_path / "out").exists()

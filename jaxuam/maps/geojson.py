@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from jaxuam.config import FixedScene, Physics
+from jaxuam.maps.clearance import crowded_vertiports
 from jaxuam.maps.projection import Projection, local_projection
 
 KINDS = ("vertiport", "ppz", "obstacle", "dynamic", "boundary")
@@ -282,7 +283,8 @@ def _to_metres(found: dict, proj: Projection, name: str) -> AirspaceMap:
 
 
 def check_map(m: AirspaceMap, found: dict, bounds: tuple[float, ...]) -> list[str]:
-    """Problems of a projected map: its size, positions outside it, vertiports inside PPZs."""
+    """Problems of a projected map: its size, positions outside it, crowded vertiports
+    (``jaxuam.maps.clearance``)."""
     out = []
     if not (0 < m.width_m <= MAX_SIDE_M and 0 < m.height_m <= MAX_SIDE_M):
         out.append(f"the airspace is {m.width_m / 1000:,.1f} km x {m.height_m / 1000:,.1f} km; "
@@ -294,9 +296,10 @@ def check_map(m: AirspaceMap, found: dict, bounds: tuple[float, ...]) -> list[st
     for (_, _, where), a, b in zip(found["dynamic"], m.dyn_a, m.dyn_b, strict=True):
         if not all(0 <= p[0] <= m.width_m and 0 <= p[1] <= m.height_m for p in (a, b)):
             out.append(f"{where}: its path leaves the airspace's bounds {bounds}")
-    for (_, _, _, where), v in zip(found["vertiport"], m.vertiports, strict=True):
-        for (_, r, _, pwhere), c in zip(found["ppz"], m.ppz, strict=True):
-            if np.linalg.norm(v - c) < r:
-                out.append(f"{where}: inside the PPZ of {pwhere} ({np.linalg.norm(v - c):,.0f} m "
-                           f"from its centre, radius {r:,.0f} m)")
+    def labels(kind: str) -> list[str]:
+        return [item[-1] for item in found[kind]]
+
+    out += crowded_vertiports(m.vertiports, labels("vertiport"), m.static, m.static_radius_m,
+                              labels("obstacle"), m.ppz, m.ppz_radius_m, labels("ppz"), m.dyn_a,
+                              m.dyn_b, labels("dynamic"))
     return out

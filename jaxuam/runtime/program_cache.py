@@ -128,17 +128,28 @@ def _store(path: Path, program) -> None:
         pass
 
 
-def compiled(name: str, parts: Sequence[Any], fn: Callable, args: Sequence[Any]):
+def path_of(name: str, key: str) -> Path | None:
+    """The file of program ``name`` under ``key``, or ``None`` without a program folder."""
+    root = folder()
+    return None if root is None else root / f"{name}-{key}{SUFFIX}"
+
+
+def is_kept(name: str, key: str) -> bool:
+    """Whether program ``name`` under ``key`` was kept by an earlier run."""
+    path = path_of(name, key)
+    return path is not None and path.exists()
+
+
+def compiled(name: str, key: str, fn: Callable, args: Sequence[Any]):
     """``(program, loaded)``: ``fn`` (a ``jax.jit`` function) compiled for ``args``.
 
-    Loaded (``loaded`` true) when kept, else compiled and kept. ``parts``: every Python-level
-    input ``fn`` was built from (limits, params, controller, ...), for the key. Without a program
-    folder (``folder``) this is ``fn.lower(*args).compile()``.
+    Loaded (``loaded`` true) when kept under ``key`` (``program_key``: of every Python-level input
+    ``fn`` was built from, and of ``args``), else compiled and kept. Without a program folder
+    (``folder``) this is ``fn.lower(*args).compile()``.
     """
-    root = folder()
-    if root is None:
+    path = path_of(name, key)
+    if path is None:
         return fn.lower(*args).compile(), False
-    path = root / f"{name}-{program_key(name, parts, args)}{SUFFIX}"
     program = _load(path) if path.exists() else None
     if program is not None:
         return program, True

@@ -149,6 +149,50 @@ def sweep(classes: Sequence[tuple[EnvLimits, int, float, float, Sequence[int]]],
     return need + temporaries, seconds / n_devices
 
 
+SWEEP_LOOP_COMPILE_S = 2.7
+"""Seconds to trace and compile one loop of a sweep slice (a compaction stage of one controller)
+on the reference machine, a random airspace: the default sweep (24 loops, 2 resets) compiled in
+70.1 s."""
+
+SWEEP_RESET_COMPILE_S = 3.0
+"""Seconds to trace and compile one UAV class's reset of a random airspace (reference machine)."""
+
+MAP_COMPILE_FACTOR = 5.0
+"""A map's programs compile this many times slower than a random airspace's (its obstacles,
+zones and vertiports are constants of every program)."""
+
+PROGRAM_LOAD_S = 0.5
+"""Seconds to load one program kept by an earlier run (``jaxuam.runtime.program_cache``)."""
+
+FIGURES_PLOT_S = 15.0
+"""Seconds to draw a sweep's figures from its table (about fifteen, matplotlib)."""
+
+RECORD_S = 25.0
+"""Seconds to compile and fly one recorded episode of the figures (crossing, five UAVs, a map cell
+per controller), random airspace, nothing cached; a map's takes ``MAP_COMPILE_FACTOR`` times more."""
+
+RECORD_CACHED_S = 8.0
+"""The same when the compilation cache holds it (tracing is left)."""
+
+
+def sweep_compile(programs: Sequence[tuple[int, bool]], on_map: bool) -> float:
+    """Seconds to compile or load a sweep's programs: ``(loops, kept)`` each, a reset 0 loops."""
+    factor = MAP_COMPILE_FACTOR if on_map else 1.0
+    total = 0.0
+    for loops, kept in programs:
+        if kept:
+            total += PROGRAM_LOAD_S
+        else:
+            total += factor * (SWEEP_LOOP_COMPILE_S * loops if loops else SWEEP_RESET_COMPILE_S)
+    return slowdown() * total
+
+
+def sweep_figures(recorded: int, on_map: bool, cached: bool) -> float:
+    """Seconds to write a sweep's figures with ``recorded`` recorded episodes among them."""
+    each = RECORD_CACHED_S if cached else RECORD_S * (MAP_COMPILE_FACTOR if on_map else 1.0)
+    return slowdown() * (FIGURES_PLOT_S + recorded * each)
+
+
 def replay_bytes(buffer_size: int, obs_size: int, n_lanes: int, labels: bool = False) -> int:
     """Memory of ``n_lanes`` replay buffers of float32 transitions (with teacher ``labels``), bytes."""
     per_transition = 4 * (2 * obs_size + ACTION_SIZE + 2 + (ACTION_SIZE + 1 if labels else 0))

@@ -179,6 +179,28 @@ class SweepProgress:
                         f"{ended / max(sum(self.flights), 1):.0%} of all")
 
 
+def estimate(spec: SweepSpec, policies: dict, devices: list, figures: bool,
+             ) -> tuple[float, float, str]:
+    """(bytes, seconds, the seconds' parts in words) of the whole command on ``devices``.
+
+    Compiling (or loading the programs an earlier run kept), flying, and the figures
+    (``jaxuam.runtime.sizing``).
+    """
+    from jaxuam.sweep.run import program_plan
+
+    need, fly_s = sweep_spec.estimate(spec, len(devices))
+    plan = program_plan(spec, policies, devices)
+    on_map = spec.scene is not None
+    compile_s = sizing.sweep_compile(plan, on_map)
+    kept = sum(k for _, k in plan)
+    recorded = len(spec.controllers) if on_map else 2
+    fig_s = sizing.sweep_figures(recorded, on_map, kept == len(plan)) if figures else 0.0
+    f = sizing.format_duration
+    words = (f"compile {f(compile_s)}, {kept} of {len(plan)} programs kept from an earlier run; "
+             f"fly {f(fly_s)}" + (f"; figures {f(fig_s)}" if figures else ""))
+    return need, compile_s + fly_s + fig_s, words
+
+
 def format_table(spec: SweepSpec, rows: list[dict], caps: dict[float, dict]) -> str:
     """Success rate (%) per N, and the capacities, one line per controller and density."""
     head = f"{'controller':<9} {'density':<9} " + " ".join(f"{n:>4d}" for n in spec.ns)
@@ -280,16 +302,16 @@ def run(args: argparse.Namespace, folder: OutputFolder, spec: SweepSpec | None =
 
     devices = jax.devices()
     writer = distributed.is_writer()
-    need, seconds = sweep_spec.estimate(spec, len(devices))
+    need, seconds, parts = estimate(spec, policies, devices, not args.no_figures)
     sizing.check_fits("this sweep", need, seconds, args.accept_long_run)
     if writer:
         folder.claim(overwrite=args.overwrite)
     n_cells = len(spec.cells())
     print(f"sweep: {n_cells} cells ({len(spec.ns)} N x {len(spec.densities)} densities x "
           f"{len(spec.controllers)} controllers) x {describe_evidence(spec)} = "
-          f"{spec.airspaces:,d} airspaces, {spec.uav_flights:,d} UAV flights, one call on "
+          f"{spec.airspaces:,d} airspaces, {spec.uav_flights:,d} UAV flights, on "
           f"{len(devices)} device(s) in {jax.process_count()} process(es); estimated "
-          f"{sizing.format_duration(seconds)}, {need / 2**30:.1f} GiB", flush=True)
+          f"{sizing.format_duration(seconds)} ({parts}), {need / 2**30:.1f} GiB", flush=True)
     for label, policy in policies.items():
         print(f"{label} policy: {describe_policy(policy)}", flush=True)
     bar = cli.Progress(writer and not args.no_progress)

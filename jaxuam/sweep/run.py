@@ -65,6 +65,10 @@ def build_controllers(spec: SweepSpec, policies: dict[str, Any]) -> list[tuple[C
             for label in spec.controllers]
 
 
+RESET, FLIGHT = "sweep-reset", "sweep-flight"
+"""The names of the sweep's programs in the program cache."""
+
+
 @dataclasses.dataclass
 class Sweep:
     """The sweep's jitted programs over ``devices``: one reset per UAV class, one flight per slice.
@@ -104,29 +108,47 @@ class Sweep:
         """
         total = len(self.resets) + len(self.flights)
         resets, flights, log = [], [], []
+        keys_of = self.keys(inputs)
 
-        def build(kind: str, parts, fn, args, g: int, what):
+        def build(kind: str, fn, args, g: int, what: int):
             t0 = time.perf_counter()
-            program, loaded = program_cache.compiled(f"sweep-{kind}", parts, fn, args)
+            program, loaded = program_cache.compiled(kind, keys_of[len(log)][1], fn, args)
             log.append({"program": what, "uav_class": g, "s": time.perf_counter() - t0,
                         "loaded": loaded})
             if progress is not None:
-                progress(len(log), total, g * self.n_controllers + max(int(what), 0), "compiling")
+                progress(len(log), total, g * self.n_controllers + max(what, 0), "compiling")
             return program
 
         if progress is not None:
             progress(0, total, 0, "compiling")
         for g, (keys, counts, weights) in enumerate(inputs):
-            resets.append(build("reset", self.reset_parts[g], self.resets[g], (keys, counts), g, -1))
+            resets.append(build(RESET, self.resets[g], (keys, counts), g, -1))
             # The reset's own output shardings (XLA replicates the arrays of size 0).
             start = jax.tree_util.tree_map(
                 lambda a, sh: jax.ShapeDtypeStruct(a.shape, a.dtype, sharding=sh),
                 resets[-1].out_info, resets[-1].output_shardings)
             for c in range(self.n_controllers):
                 k = g * self.n_controllers + c
-                flights.append(build("flight", self.flight_parts[k], self.flights[k],
-                                     (start, counts, weights[c]), g, c))
+                flights.append(build(FLIGHT, self.flights[k], (start, counts, weights[c]), g, c))
         return dataclasses.replace(self, resets=resets, flights=flights), log
+
+    def keys(self, inputs: list[tuple]) -> list[tuple[str, str]]:
+        """``(name, program_cache key)`` of every program, in compile order (a reset, its flights).
+
+        A flight's key holds its reset's: the reset fixes the airspaces' shapes it starts from.
+        """
+        out = []
+        for g, (keys, counts, weights) in enumerate(inputs):
+            reset = program_cache.program_key(RESET, self.reset_parts[g], (keys, counts))
+            out.append((RESET, reset))
+            for c in range(self.n_controllers):
+                parts = (*self.flight_parts[g * self.n_controllers + c], reset)
+                out.append((FLIGHT, program_cache.program_key(FLIGHT, parts, (counts, weights[c]))))
+        return out
+
+    def kept(self, inputs: list[tuple]) -> list[bool]:
+        """Per program (``keys``' order): kept by an earlier run, so it will be loaded."""
+        return [program_cache.is_kept(name, key) for name, key in self.keys(inputs)]
 
     def __call__(self, inputs: list[tuple], progress: Progress | None = None,
                  ) -> list[dict[str, np.ndarray]]:
@@ -189,6 +211,25 @@ def make_sweep(spec: SweepSpec, controllers: list[Controller], classes: tuple[Ua
                                  sweep_factors(limits), sweep_uav_factors(limits)))
     return Sweep(resets, flights, NamedSharding(mesh, rows), len(controllers), reset_parts,
                  flight_parts)
+
+
+def program_plan(spec: SweepSpec, policies: dict[str, Any], devices: list,
+                 ) -> list[tuple[int, bool]]:
+    """Per program of the sweep, in compile order: (its loops, kept by an earlier run).
+
+    A flight compiles one loop per stage it flies (``compaction``), a reset none. Nothing is
+    traced or compiled: for the estimate.
+    """
+    batch = build_batch(spec, len(devices))
+    built = build_controllers(spec, policies)
+    sweep = make_sweep(spec, [c for c, _ in built], batch.classes, devices)
+    kept = sweep.kept(sweep.inputs(batch, tuple(w for _, w in built)))
+    loops = []
+    for uav_class in batch.classes:
+        limits = spec.class_limits(uav_class.max_uavs)
+        stages = 1 + len(sweep_factors(limits)) + len(sweep_uav_factors(limits))
+        loops += [0] + [stages] * len(built)
+    return list(zip(loops, kept, strict=True))
 
 
 def assemble(batch: Batch, outs: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
