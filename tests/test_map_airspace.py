@@ -202,22 +202,30 @@ def test_a_map_sweep_gives_the_same_cells_on_one_and_two_devices(town, tmp_path)
                                str(out)], env=subprocess_env(devices), capture_output=True,
                               text=True, timeout=600, cwd=ROOT)
         assert proc.returncode == 0, proc.stderr
-        assert f"one call on {devices} device(s)" in proc.stdout
+        assert f"on {devices} device(s)" in proc.stdout
         runs[devices] = read_cells(out)
     assert runs[1] == runs[2] and len(runs[1]) == 2 * 2 * 2
     assert {int(r["episodes"]) for r in runs[1]} == {20}  # ceil(10 / N), at least 20 airspaces
     for r in runs[1]:  # the map's 2 obstacles, 1 PPZ and 1 dynamic one, and those drawn on top
-        assert float(r["placed_static"]) == 2 + int(r["n_static"])
-        assert float(r["placed_ppz"]) == 1 and float(r["placed_dynamic"]) == 1 + int(r["n_dynamic"])
+        assert float(r["placed_static"]) == int(r["n_static"]) and int(r["n_static"]) in (2, 5)
+        assert float(r["placed_ppz"]) == int(r["n_ppz"]) == 1
+        assert float(r["placed_dynamic"]) == int(r["n_dynamic"])
+    assert {r["density"] for r in runs[1]} == {"2s1d1p", "5s2d1p"}  # the map's entities counted
     summary = json.loads((tmp_path / "d1" / "sweep.json").read_text())
     assert summary["spec"]["map"] == path and summary["spec"]["height_m"] == 10_000
+    import hashlib  # the result names the map's bytes, and its projection error (metres: none)
+    from pathlib import Path
+
+    assert summary["spec"]["map_sha256"] == hashlib.sha256(Path(path).read_bytes()).hexdigest()
+    assert summary["spec"]["map_projection_error_m"] == 0.0
+    assert summary["spec"]["density_labels"] == ["2s1d1p", "5s2d1p"]
     # A cell of that sweep replays from its folder (the map, seed and placement read back).
     from PIL import Image
 
     from jaxuam import replay
 
     gif = tmp_path / "cell.gif"
-    assert replay.main(["--sweep", str(tmp_path / "d1"), "--n", "5", "--density", "3s1d0p",
+    assert replay.main(["--sweep", str(tmp_path / "d1"), "--n", "5", "--density", "5s2d1p",
                         "--episode", "2", "--controllers", "straight", "--out", str(gif),
                         "--every", "25", "--width-px", "200"]) == 0
     with Image.open(gif) as img:

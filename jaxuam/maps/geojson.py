@@ -21,6 +21,8 @@ one line each (the command-line tools print them and exit with status 2).
 
 from __future__ import annotations
 
+import dataclasses
+import hashlib
 import json
 import math
 from dataclasses import dataclass
@@ -72,6 +74,8 @@ class AirspaceMap:
             ``dyn_speed_mps`` (D,).
         projection_error_m: the largest error of a distance between two of the map's points
             that the projection makes, metres (0 for a map in local metres).
+        sha256: the SHA-256 of the file's bytes (hex), so that a result names the map it came
+            from.
     """
 
     width_m: float
@@ -88,6 +92,7 @@ class AirspaceMap:
     dyn_speed_mps: np.ndarray
     projection_error_m: float
     name: str = "map"
+    sha256: str = ""
 
     def scene(self) -> FixedScene:
         """The map's fixed entities as the simulator holds them (``EnvLimits.scene``)."""
@@ -242,7 +247,7 @@ def read_map(path: str | Path) -> AirspaceMap:
     problems += check_map(m, found, bounds)
     if problems:
         raise MapError(str(path), problems)
-    return m
+    return dataclasses.replace(m, sha256=hashlib.sha256(path.read_bytes()).hexdigest())
 
 
 def _check_counts(found: dict) -> list[str]:
@@ -283,8 +288,10 @@ def _to_metres(found: dict, proj: Projection, name: str) -> AirspaceMap:
 
 
 def check_map(m: AirspaceMap, found: dict, bounds: tuple[float, ...]) -> list[str]:
-    """Problems of a projected map: its size, positions outside it, crowded vertiports
-    (``jaxuam.maps.clearance``)."""
+    """Problems of a projected map: its size, positions outside it, crowded vertiports.
+
+    Crowded: ``jaxuam.maps.clearance``.
+    """
     out = []
     if not (0 < m.width_m <= MAX_SIDE_M and 0 < m.height_m <= MAX_SIDE_M):
         out.append(f"the airspace is {m.width_m / 1000:,.1f} km x {m.height_m / 1000:,.1f} km; "

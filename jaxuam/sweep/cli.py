@@ -210,11 +210,12 @@ def format_table(spec: SweepSpec, rows: list[dict], caps: dict[float, dict]) -> 
     for ctrl in spec.controllers:
         for dens in spec.densities:
             by_n = {r["n_uavs"]: r for r in rows
-                    if r["controller"] == ctrl and r["density"] == dens.label}
+                    if r["controller"] == ctrl and r["density"] == spec.label(dens)}
             cells = " ".join(f"{100 * by_n[n]['success']['rate']:4.0f}" for n in spec.ns)
-            capstr = "  ".join(f"{caps[t][(ctrl, dens.label)].label:>{len(f'cap@{t:g}')}}"
+            label = spec.label(dens)
+            capstr = "  ".join(f"{caps[t][(ctrl, label)].label:>{len(f'cap@{t:g}')}}"
                                for t in caps)
-            lines.append(f"{ctrl:<9} {dens.label:<9} {cells}  {capstr}")
+            lines.append(f"{ctrl:<9} {label:<9} {cells}  {capstr}")
     return "\n".join(lines)
 
 
@@ -245,10 +246,13 @@ def summary(spec: SweepSpec, rows: list[dict], caps: dict, outcome: dict, timing
 
     return {
         "spec": {"ns": spec.ns, "densities": [d.__dict__ for d in spec.densities],
+                 "density_labels": [spec.label(d) for d in spec.densities],
                  "controllers": spec.controllers, "episodes": spec.episodes,
                  "flights": spec.flights, "min_episodes": spec.min_episodes,
                  "episodes_per_n": {str(n): spec.episodes_of(n) for n in spec.ns},
                  "area_m": spec.area_m, "height_m": spec.height_m, "map": spec.map_path,
+                 "map_sha256": spec.map_sha256,
+                 "map_projection_error_m": spec.map_projection_error_m,
                  "seed": spec.seed, "placement": spec.placement},
         "policies": {label: describe_policy(p) for label, p in policies.items()},
         "los_separation_m": LOS_SEPARATION_M,
@@ -277,6 +281,15 @@ def pair_paths(spec: SweepSpec) -> dict[str, object]:
         grids = spec.class_limits(u).neighbours
         out[str(u)] = "dense" if grids is None else dataclasses.asdict(grids)
     return out
+
+
+def describe_map(spec: SweepSpec) -> str:
+    """One line on the map a sweep flies: its file, contents, SHA-256 and projection error."""
+    sc = spec.scene
+    return (f"map {spec.map_path} ({sc.name}: {spec.area_m / 1000:,.1f} km x "
+            f"{spec.height_m / 1000:,.1f} km, {len(sc.vertiports)} vertiports, {len(sc.static)} "
+            f"obstacles, {len(sc.dyn_a)} dynamic, {len(sc.ppz)} PPZs; sha256 "
+            f"{spec.map_sha256[:12]}..., projection error {spec.map_projection_error_m:.2f} m)")
 
 
 def describe_policy(policy) -> str | None:
@@ -312,6 +325,8 @@ def run(args: argparse.Namespace, folder: OutputFolder, spec: SweepSpec | None =
           f"{spec.airspaces:,d} airspaces, {spec.uav_flights:,d} UAV flights, on "
           f"{len(devices)} device(s) in {jax.process_count()} process(es); estimated "
           f"{sizing.format_duration(seconds)} ({parts}), {need / 2**30:.1f} GiB", flush=True)
+    if spec.scene is not None:
+        print(describe_map(spec), flush=True)
     for label, policy in policies.items():
         print(f"{label} policy: {describe_policy(policy)}", flush=True)
     bar = cli.Progress(writer and not args.no_progress)
@@ -410,7 +425,7 @@ def map_figure(spec: SweepSpec, out: Path, policies: dict) -> Path:
     n, dens = spec.ns[len(spec.ns) // 2], spec.densities[0]
     trajs = record_cell(spec, dens, n, 0, policies)
     return plots.plot_map_tracks(trajs, out / plots.MAP_FIGURE,
-                                 f"{spec.scene.name}: N = {n}, {dens.label}, episode 0")
+                                 f"{spec.scene.name}: N = {n}, {spec.label(dens)}, episode 0")
 
 
 def main(argv: list[str] | None = None) -> int:

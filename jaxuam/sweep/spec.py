@@ -133,7 +133,8 @@ def airspace_fields(on_map, map_path: str | None, area: str | None) -> dict:
     """
     if on_map is not None:
         return {"area_m": on_map.width_m, "height_m": on_map.height_m, "scene": on_map.scene(),
-                "map_path": map_path}
+                "map_path": map_path, "map_sha256": on_map.sha256,
+                "map_projection_error_m": on_map.projection_error_m}
     return {"area_m": parse_area_km(area or DEFAULT_AREA)}
 
 
@@ -193,7 +194,9 @@ class SweepSpec:
             few UAVs all obstacles crowd onto their few trips).
         scene: a map's fixed entities (``jaxuam.maps``), or ``None``; ``area_m`` and
             ``height_m`` are then the map's extent east and north, metres.
-        map_path: the map file, as given (for the record).
+        map_path: the map file, as given (for the record); ``map_sha256`` the SHA-256 of its
+            bytes as read, ``map_projection_error_m`` the largest distance error of its
+            projection, metres (``jaxuam.maps.AirspaceMap.projection_error_m``).
         grid_scale: the neighbour grids' slots are this many times their size
             (``jaxuam.evaluation.neighbourhood``; doubled by the sweep after an overflow).
     """
@@ -210,6 +213,8 @@ class SweepSpec:
     scene: FixedScene | None = None
     height_m: float | None = None
     map_path: str | None = None
+    map_sha256: str | None = None
+    map_projection_error_m: float | None = None
     grid_scale: int = 1
 
     def episodes_of(self, n: int) -> int:
@@ -233,6 +238,15 @@ class SweepSpec:
         """The map's (static obstacles, dynamic obstacles, PPZs); zeros without a map."""
         sc = self.scene
         return (0, 0, 0) if sc is None else (len(sc.static), len(sc.dyn_a), len(sc.ppz))
+
+    def label(self, density: Density) -> str:
+        """``density``'s name as the airspace holds it: on a map, its own entities included.
+
+        ``45s2d2p`` for a map of 45 static, 2 dynamic obstacles and 2 PPZs with nothing drawn on
+        top; without a map ``density.label``.
+        """
+        s, d, p = self.fixed_counts
+        return Density(density.static + s, density.dynamic + d, density.ppz + p).label
 
     @property
     def area_m2(self) -> float:

@@ -28,8 +28,12 @@ def cell_stats(spec: SweepSpec, batch: Batch, out: dict[str, np.ndarray]) -> lis
         counted = tally({k: out[k][sel] for k in TALLY_FIELDS}, physics)
         placed = out["placed"][sel]
         rows.append({
-            "controller": ctrl, "density": dens.label, "n_static": dens.static,
-            "n_dynamic": dens.dynamic, "n_ppz": dens.ppz, "n_uavs": n,
+            # On a map the counts are the airspace's: the map's own and the random ones on top.
+            "controller": ctrl, "density": spec.label(dens),
+            **dict(zip(("n_static", "n_dynamic", "n_ppz"), (
+                f + x for f, x in zip(spec.fixed_counts, (dens.static, dens.dynamic, dens.ppz),
+                                      strict=True)), strict=True)),
+            "n_uavs": n,
             **traffic_density(n, spec.area_m2),
             **counted,
             # Mean entities actually placed per airspace (placement leaves out an entity that has
