@@ -337,7 +337,7 @@ def test_small_sweep_end_to_end_and_two_devices_equal_one(tmp_path, small_sweep_
     # Two devices, two of the controllers: a cell's numbers depend neither on the device count
     # nor on the other controllers of the sweep.
     two = sweep_script(tmp_path / "two", 2, "--no-figures", "--controllers", "ddpg,planner")
-    assert "one call on 1 device(s)" in one.stdout and "one call on 2 device(s)" in two.stdout
+    assert "on 1 device(s)" in one.stdout and "on 2 device(s)" in two.stdout
     def without_dep(rows):  # the domino effect needs straight flight in the sweep
         return [{k: v for k, v in r.items() if k != "dep"} for r in rows]
 
@@ -357,6 +357,20 @@ def test_small_sweep_end_to_end_and_two_devices_equal_one(tmp_path, small_sweep_
                  "fig11_collision", "fig12_swarm_itineraries", "fig13_swarm_time_series"):
         assert (one_dir / f"{name}.png").stat().st_size > 10_000
     assert "capacity" in one.stdout and "mvp" in one.stdout
+
+
+def test_a_second_identical_sweep_loads_every_program_and_gives_the_same_cells(
+        tmp_path, small_sweep_one_device):
+    import re
+
+    one_dir, one = small_sweep_one_device
+    again = sweep_script(tmp_path / "again", 1, "--no-figures")
+    loaded, total = map(int, re.search(r"(\d+) of (\d+) programs loaded", again.stdout).groups())
+    assert loaded == total > 0
+    assert f"{total} of {total} programs kept from an earlier run" in again.stdout  # the estimate
+    assert read_cells(tmp_path / "again") == read_cells(one_dir)
+    programs = json.loads((tmp_path / "again" / "sweep.json").read_text())["programs"]
+    assert all(p["loaded"] for p in programs) and len(programs) == total
 
 
 def test_bad_sizes_are_refused_within_seconds(capsys, tmp_path):

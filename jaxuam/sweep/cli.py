@@ -340,7 +340,7 @@ def run(args: argparse.Namespace, folder: OutputFolder, spec: SweepSpec | None =
     caps = {t: capacity(rows, t) for t in dict.fromkeys([args.threshold,
                                                          *sweep_spec.DEFAULT_THRESHOLDS])}
     redone = timing.pop("grid_redone")
-    programs = timing.pop("programs")
+    programs, slices = timing.pop("programs"), timing.pop("slices")
     memory = {"estimated_bytes": need, "peak_rss_compiled_bytes": timing.pop("peak_rss_compiled"),
               "peak_rss_bytes": timing.pop("peak_rss")}
     timing["wall_including_compile"] = time.perf_counter() - t0
@@ -348,7 +348,7 @@ def run(args: argparse.Namespace, folder: OutputFolder, spec: SweepSpec | None =
         return 0
     write_csv(folder.path / "cells.csv", [flat_row(r) for r in rows])
     record = {**summary(spec, rows, caps, outcome, timing, policies, devices, redone),
-              "programs": programs, "memory": memory}
+              "programs": programs, "slices": slices, "memory": memory}
     write_json(folder.path / "sweep.json", record)
     print(format_table(spec, rows, caps))
     for line in undecidable(rows, caps):

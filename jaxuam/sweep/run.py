@@ -102,8 +102,9 @@ class Sweep:
                 ) -> tuple[Sweep, list[dict]]:
         """(the same sweep with every program compiled, a record per program).
 
-        A record: ``program`` ("reset" or the controller's index), ``uav_class``, ``s`` (seconds
-        to compile or load) and ``loaded`` (kept from an earlier run, ``program_cache``).
+        A record: ``program`` (the controller's index, -1 for the class's reset), ``uav_class``
+        (its index), ``s`` (seconds to compile or load), ``loaded`` (kept from an earlier run,
+        ``program_cache``) and ``peak_rss`` (the process's peak memory so far, bytes).
         ``progress`` is told after each program.
         """
         total = len(self.resets) + len(self.flights)
@@ -114,7 +115,7 @@ class Sweep:
             t0 = time.perf_counter()
             program, loaded = program_cache.compiled(kind, keys_of[len(log)][1], fn, args)
             log.append({"program": what, "uav_class": g, "s": time.perf_counter() - t0,
-                        "loaded": loaded})
+                        "loaded": loaded, "peak_rss": peak_rss_bytes()})
             if progress is not None:
                 progress(len(log), total, g * self.n_controllers + max(what, 0), "compiling")
             return program
@@ -151,9 +152,13 @@ class Sweep:
         return [program_cache.is_kept(name, key) for name, key in self.keys(inputs)]
 
     def __call__(self, inputs: list[tuple], progress: Progress | None = None,
-                 ) -> list[dict[str, np.ndarray]]:
-        """Fly every slice; returns each slice's outcome (whole arrays, in slice order)."""
-        outs, total = [], len(self.flights)
+                 log: list | None = None) -> list[dict[str, np.ndarray]]:
+        """Fly every slice; returns each slice's outcome (whole arrays, in slice order).
+
+        ``log`` gets a record per slice as it ends: ``slice``, ``s`` (seconds since flying
+        started) and ``peak_rss`` (the process's peak memory so far, bytes).
+        """
+        outs, total, t0 = [], len(self.flights), time.perf_counter()
         if progress is not None:
             progress(0, total, 0, "flying")
         for g, (keys, counts, weights) in enumerate(inputs):
@@ -161,8 +166,12 @@ class Sweep:
             flown = [self.flights[g * self.n_controllers + c](start, counts, weights[c])
                      for c in range(self.n_controllers)]
             del start  # freed once its last slice has flown
-            for c, out in enumerate(flown):
-                outs.append(gather(out))
+            for c in range(self.n_controllers):
+                outs.append(gather(flown[c]))
+                flown[c] = None  # the device copy goes as soon as the host holds it
+                if log is not None:
+                    log.append({"slice": len(outs) - 1, "s": time.perf_counter() - t0,
+                                "peak_rss": peak_rss_bytes()})
                 if progress is not None:
                     progress(len(outs), total, g * self.n_controllers + c, "flying")
         return outs
@@ -273,6 +282,7 @@ def run_batch(spec: SweepSpec, policies: dict[str, Any], devices: list | None = 
         for k in ("compile_s", "run_s"):
             timing[k] += more[k]
         timing["programs"] += more["programs"]
+        timing["slices"] += more["slices"]
         timing["peak_rss"] = more["peak_rss"]
         row_of = {(batch.cell[r], batch.episode[r]): r for r in np.flatnonzero(batch.valid)}
         rows = np.flatnonzero(redo.valid)
@@ -297,11 +307,12 @@ def _run_once(spec: SweepSpec, policies: dict[str, Any], devices: list,
     t0 = time.perf_counter()
     compiled, programs = sweep.compile(inputs, progress)
     t1 = time.perf_counter()
-    compile_rss = peak_rss_bytes()
-    out = assemble(batch, compiled(inputs, progress))
+    compile_rss, slices = peak_rss_bytes(), []
+    out = assemble(batch, compiled(inputs, progress, slices))
     t2 = time.perf_counter()
     return batch, out, {"compile_s": t1 - t0, "run_s": t2 - t1, "programs": programs,
-                        "peak_rss_compiled": compile_rss, "peak_rss": peak_rss_bytes()}
+                        "slices": slices, "peak_rss_compiled": compile_rss,
+                        "peak_rss": peak_rss_bytes()}
 
 
 def peak_rss_bytes() -> int:

@@ -1,0 +1,87 @@
+"""The commands' compilation cache and the sweep's kept programs: where, when off, what a key holds."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxuam.runtime import compile_cache, program_cache
+
+
+@pytest.mark.parametrize("value", ["off", "0", "OFF", "no", "false", "none"])
+def test_the_cache_is_off_by_flag_or_environment(monkeypatch, value):
+    monkeypatch.delenv(compile_cache.CACHE_ENV, raising=False)
+    assert compile_cache.cache_dir(disabled=True) is None
+    monkeypatch.setenv(compile_cache.CACHE_ENV, value)
+    assert compile_cache.cache_dir() is None and compile_cache.enable() is None
+
+
+def test_the_cache_folder_is_the_users_cache_or_the_one_named(monkeypatch, tmp_path):
+    monkeypatch.delenv(compile_cache.CACHE_ENV, raising=False)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    assert compile_cache.cache_dir() == tmp_path / "xdg" / "jaxuam" / "xla"
+    monkeypatch.delenv("XDG_CACHE_HOME")
+    assert compile_cache.cache_dir() == Path.home() / ".cache" / "jaxuam" / "xla"
+    monkeypatch.setenv(compile_cache.CACHE_ENV, str(tmp_path / "mine"))
+    assert compile_cache.cache_dir() == tmp_path / "mine"
+
+
+def test_a_folder_jax_was_given_is_kept(monkeypatch, tmp_path):
+    monkeypatch.setenv(compile_cache.CACHE_ENV, str(tmp_path / "mine"))
+    given = jax.config.jax_compilation_cache_dir  # the test session's (conftest)
+    assert given and compile_cache.enable() == Path(given)
+    assert jax.config.jax_compilation_cache_dir == given and not (tmp_path / "mine").exists()
+
+
+def test_xla_log_is_quiet_unless_the_user_set_it(monkeypatch):
+    monkeypatch.delenv("TF_CPP_MIN_LOG_LEVEL", raising=False)
+    compile_cache.quiet_xla_log()
+    assert compile_cache.os.environ["TF_CPP_MIN_LOG_LEVEL"] == "3"
+    monkeypatch.setenv("TF_CPP_MIN_LOG_LEVEL", "0")
+    compile_cache.quiet_xla_log()
+    assert compile_cache.os.environ["TF_CPP_MIN_LOG_LEVEL"] == "0"
+
+
+def _program(scale: float):
+    return jax.jit(lambda x: jnp.cumsum(x * scale) + jnp.sin(x))
+
+
+def test_a_kept_program_is_loaded_and_computes_the_same(tmp_path):
+    x = jnp.arange(7.0)
+    key = program_cache.program_key("test-cumsum", (2.0, "a"), (x,))
+    first, loaded = program_cache.compiled("test-cumsum", key, _program(2.0), (x,))
+    assert not loaded and program_cache.is_kept("test-cumsum", key)
+    again, loaded = program_cache.compiled("test-cumsum", key, _program(2.0), (x,))
+    assert loaded
+    np.testing.assert_array_equal(np.asarray(again(x)), np.asarray(first(x)))
+
+
+def test_a_key_changes_with_every_input_but_not_with_memory_addresses():
+    x, y = jnp.zeros(3), jnp.zeros(4)
+
+    def f():
+        pass
+
+    base = program_cache.program_key("p", (1.0, np.arange(3)), (x,))
+    assert program_cache.program_key("p", (1.0, np.arange(3)), (x,)) == base
+    assert program_cache.program_key("q", (1.0, np.arange(3)), (x,)) != base
+    assert program_cache.program_key("p", (1.5, np.arange(3)), (x,)) != base
+    assert program_cache.program_key("p", (1.0, np.arange(3) + 1), (x,)) != base  # array bytes
+    assert program_cache.program_key("p", (1.0, np.arange(3)), (y,)) != base  # shapes
+    assert program_cache.describe(f) == program_cache.describe(f)
+    assert b" at 0x" not in program_cache.describe(f) and b"function" in program_cache.describe(f)
+
+
+def test_a_damaged_entry_is_compiled_again_and_rewritten():
+    x = jnp.arange(5.0)
+    key = program_cache.program_key("test-damaged", (), (x,))
+    program_cache.compiled("test-damaged", key, _program(3.0), (x,))
+    path = program_cache.path_of("test-damaged", key)
+    path.write_bytes(path.read_bytes()[:100])  # as if read while another process wrote it
+    program, loaded = program_cache.compiled("test-damaged", key, _program(3.0), (x,))
+    assert not loaded and np.allclose(program(x), _program(3.0)(x))
+    assert program_cache.compiled("test-damaged", key, _program(3.0), (x,))[1]  # whole again
