@@ -149,48 +149,69 @@ def sweep(classes: Sequence[tuple[EnvLimits, int, float, float, Sequence[int]]],
     return need + temporaries, seconds / n_devices
 
 
-SWEEP_LOOP_COMPILE_S = 2.7
-"""Seconds to trace and compile one loop of a sweep slice (a compaction stage of one controller)
-on the reference machine, a random airspace: the default sweep (24 loops, 2 resets) compiled in
-70.1 s."""
+SWEEP_LOOP_COMPILE_S = {"ddpg": 4.0, "straight": 2.0, "apf": 2.5, "mvp": 2.8, "mvp_radar": 3.0,
+                        "planner": 5.0}
+"""Seconds to trace and compile one loop of a sweep slice (a compaction stage: ``fly`` compiles
+its step once per stage) on the reference machine, random airspace, by controller. Measured:
+the default sweep's 12 slices of 2 loops (``sweep.json``'s ``programs``, divided by the run's
+``slowdown``). A controller not listed costs the largest."""
 
-SWEEP_RESET_COMPILE_S = 3.0
-"""Seconds to trace and compile one UAV class's reset of a random airspace (reference machine)."""
+SWEEP_LOOP_COMPILE_S_PER_MAP_ENTITY = {"mvp": 0.006, "mvp_radar": 0.02, "planner": 0.03}
+"""The same, added per entity of a map (obstacle, dynamic obstacle, PPZ): the controllers that
+search the map's zones compile them in. Measured on the example city (191 entities)."""
 
-MAP_COMPILE_FACTOR = 5.0
-"""A map's programs compile this many times slower than a random airspace's (its obstacles,
-zones and vertiports are constants of every program)."""
+SWEEP_RESET_COMPILE_S = 8.0
+"""Seconds to trace and compile one UAV class's reset (reference machine)."""
 
-PROGRAM_LOAD_S = 0.5
+PROGRAM_LOAD_S = 0.4
 """Seconds to load one program kept by an earlier run (``jaxuam.runtime.program_cache``)."""
 
-FIGURES_PLOT_S = 15.0
+FIGURES_PLOT_S = 10.0
 """Seconds to draw a sweep's figures from its table (about fifteen, matplotlib)."""
 
-RECORD_S = 25.0
-"""Seconds to compile and fly one recorded episode of the figures (crossing, five UAVs, a map cell
-per controller), random airspace, nothing cached; a map's takes ``MAP_COMPILE_FACTOR`` times more."""
+RECORD_S = 8.0
+"""Seconds to compile and fly one recorded episode of a sweep's figures (crossing, five UAVs)
+with nothing cached, random airspace; on a map a recorded cell per controller costs its slice's
+``sweep_loop_compile_s``."""
 
-RECORD_CACHED_S = 8.0
-"""The same when the compilation cache holds it (tracing is left)."""
+RECORD_CACHED_FACTOR = 0.35
+"""A recorded episode whose program the compilation cache holds costs this share (tracing is
+left): the example city's six went from 158.5 s to 52.7 s."""
 
 
-def sweep_compile(programs: Sequence[tuple[int, bool]], on_map: bool) -> float:
-    """Seconds to compile or load a sweep's programs: ``(loops, kept)`` each, a reset 0 loops."""
-    factor = MAP_COMPILE_FACTOR if on_map else 1.0
+def sweep_loop_compile_s(controller: str, map_entities: int) -> float:
+    """Seconds to compile one loop of ``controller``'s slice (reference machine)."""
+    base = SWEEP_LOOP_COMPILE_S.get(controller, max(SWEEP_LOOP_COMPILE_S.values()))
+    return base + SWEEP_LOOP_COMPILE_S_PER_MAP_ENTITY.get(controller, 0.0) * map_entities
+
+
+def sweep_compile(programs: Sequence[tuple[str | None, int, bool]], map_entities: int) -> float:
+    """Seconds to compile or load a sweep's programs: ``(controller, loops, kept)`` each.
+
+    A class's reset has controller ``None`` (and no loop).
+    """
     total = 0.0
-    for loops, kept in programs:
+    for controller, loops, kept in programs:
         if kept:
             total += PROGRAM_LOAD_S
+        elif controller is None:
+            total += SWEEP_RESET_COMPILE_S
         else:
-            total += factor * (SWEEP_LOOP_COMPILE_S * loops if loops else SWEEP_RESET_COMPILE_S)
+            total += loops * sweep_loop_compile_s(controller, map_entities)
     return slowdown() * total
 
 
-def sweep_figures(recorded: int, on_map: bool, cached: bool) -> float:
-    """Seconds to write a sweep's figures with ``recorded`` recorded episodes among them."""
-    each = RECORD_CACHED_S if cached else RECORD_S * (MAP_COMPILE_FACTOR if on_map else 1.0)
-    return slowdown() * (FIGURES_PLOT_S + recorded * each)
+def sweep_figures(controllers: Sequence[str], map_entities: int | None, cached: bool) -> float:
+    """Seconds to write a sweep's figures: the plots and the recorded episodes.
+
+    ``map_entities``: ``None`` off a map (two recorded episodes), else a recorded cell per
+    controller (``controllers``).
+    """
+    if map_entities is None:
+        record = 2 * RECORD_S
+    else:
+        record = sum(2 * sweep_loop_compile_s(c, map_entities) for c in controllers)
+    return slowdown() * (FIGURES_PLOT_S + record * (RECORD_CACHED_FACTOR if cached else 1.0))
 
 
 def replay_bytes(buffer_size: int, obs_size: int, n_lanes: int, labels: bool = False) -> int:

@@ -190,11 +190,11 @@ def estimate(spec: SweepSpec, policies: dict, devices: list, figures: bool,
 
     need, fly_s = sweep_spec.estimate(spec, len(devices))
     plan = program_plan(spec, policies, devices)
-    on_map = spec.scene is not None
-    compile_s = sizing.sweep_compile(plan, on_map)
-    kept = sum(k for _, k in plan)
-    recorded = len(spec.controllers) if on_map else 2
-    fig_s = sizing.sweep_figures(recorded, on_map, kept == len(plan)) if figures else 0.0
+    entities = sum(spec.fixed_counts) if spec.scene is not None else None
+    compile_s = sizing.sweep_compile(plan, entities or 0)
+    kept = sum(k for *_, k in plan)
+    names = [split_controller(c)[0] for c in spec.controllers]
+    fig_s = sizing.sweep_figures(names, entities, kept == len(plan)) if figures else 0.0
     f = sizing.format_duration
     words = (f"compile {f(compile_s)}, {kept} of {len(plan)} programs kept from an earlier run; "
              f"fly {f(fly_s)}" + (f"; figures {f(fig_s)}" if figures else ""))
@@ -310,6 +310,7 @@ def run(args: argparse.Namespace, folder: OutputFolder, spec: SweepSpec | None =
     import jax
 
     from jaxuam.runtime.runio import write_csv, write_json
+    from jaxuam.runtime.speed import slowdown
     from jaxuam.sweep.run import peak_rss_bytes, run_batch
     from jaxuam.sweep.stats import capacity, cell_stats, flat_row
 
@@ -341,6 +342,7 @@ def run(args: argparse.Namespace, folder: OutputFolder, spec: SweepSpec | None =
                                                          *sweep_spec.DEFAULT_THRESHOLDS])}
     redone = timing.pop("grid_redone")
     programs, slices = timing.pop("programs"), timing.pop("slices")
+    timing["slowdown"] = slowdown()  # how loaded the machine was when estimating
     memory = {"estimated_bytes": need, "peak_rss_compiled_bytes": timing.pop("peak_rss_compiled"),
               "peak_rss_bytes": timing.pop("peak_rss")}
     timing["wall_including_compile"] = time.perf_counter() - t0

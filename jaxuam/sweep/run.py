@@ -223,22 +223,23 @@ def make_sweep(spec: SweepSpec, controllers: list[Controller], classes: tuple[Ua
 
 
 def program_plan(spec: SweepSpec, policies: dict[str, Any], devices: list,
-                 ) -> list[tuple[int, bool]]:
-    """Per program of the sweep, in compile order: (its loops, kept by an earlier run).
+                 ) -> list[tuple[str | None, int, bool]]:
+    """Per program of the sweep, in compile order: (controller, loops, kept by an earlier run).
 
-    A flight compiles one loop per stage it flies (``compaction``), a reset none. Nothing is
-    traced or compiled: for the estimate.
+    A flight compiles one loop per stage it flies (``compaction``); a class's reset has
+    controller ``None`` and no loop. Nothing is traced or compiled: for the estimate.
     """
     batch = build_batch(spec, len(devices))
     built = build_controllers(spec, policies)
     sweep = make_sweep(spec, [c for c, _ in built], batch.classes, devices)
     kept = sweep.kept(sweep.inputs(batch, tuple(w for _, w in built)))
-    loops = []
+    names = [split_controller(label)[0] for label in spec.controllers]
+    plan = []
     for uav_class in batch.classes:
         limits = spec.class_limits(uav_class.max_uavs)
         stages = 1 + len(sweep_factors(limits)) + len(sweep_uav_factors(limits))
-        loops += [0] + [stages] * len(built)
-    return list(zip(loops, kept, strict=True))
+        plan += [(None, 0)] + [(name, stages) for name in names]
+    return [(c, loops, k) for (c, loops), k in zip(plan, kept, strict=True)]
 
 
 def assemble(batch: Batch, outs: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
