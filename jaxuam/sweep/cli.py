@@ -1,4 +1,4 @@
-"""``sweep_capacity.py`` / ``jaxuam-sweep``: check the input, run the one batched call, write, print.
+"""``sweep_capacity.py`` / ``jaxuam-sweep``: check the input, run the batched programs, write, print.
 
 Everything that can be wrong with the input (including a size that cannot fit) is refused before
 anything compiles, with one line and exit status 2. The output folder holds one run's files: it is
