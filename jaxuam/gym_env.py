@@ -24,9 +24,12 @@ module first (gymnasium 1.x has no plugin entry points: a registered id needs it
 ``vectorization_mode="async"`` needs workers that start a fresh interpreter: pass
 ``vector_kwargs={"context": "spawn"}`` (or ``"forkserver"``). A worker *forked* from a process that
 imported JAX (gymnasium's default context on Linux) would hang on its first JAX call, since the
-JAX threads' locks are copied held; ``JaxUamEnv`` refuses to start in such a worker with one line
-that says so, and gymnasium raises it in the parent. For many airspaces at once the native path
-is ``jaxuam.AirspaceEnv`` under ``jax.vmap`` (README, "Benchmark").
+JAX threads' locks are copied held. ``gym.make_vec`` / ``AsyncVectorEnv`` build one environment in
+the parent first (for its spaces): that one refuses a forking context with one line that says so
+(``RuntimeError``), so the caller sees it before any worker is forked (``_check_not_forking``);
+an environment built in any other forked process refuses to start with the same line. For many
+airspaces at once the native path is ``jaxuam.AirspaceEnv`` under ``jax.vmap`` (README,
+"Benchmark").
 
 The id has no ``max_episode_steps``, so ``gym.make`` adds no ``TimeLimit``: the environment
 truncates by itself at ``max_steps`` (800), and an event on the last step stays a termination.
@@ -39,7 +42,9 @@ every instance (params are traced arguments, so both reward kinds share one prog
 from __future__ import annotations
 
 import functools
+import multiprocessing
 import os
+import sys
 from collections.abc import Callable
 from typing import Any
 
@@ -71,7 +76,33 @@ FORKED_WORKER = (
     "gym.make_vec(..., vectorization_mode='async', vector_kwargs={'context': 'spawn'}), or "
     "vectorization_mode='sync', or jaxuam.AirspaceEnv under jax.vmap for many airspaces at once"
 )
-"""The one line a forked worker raises."""
+"""The one line a forked worker raises (and the parent, for a vector env that would fork)."""
+
+CALLER_FRAMES = 16
+"""How far up the call stack ``_check_not_forking`` looks for an ``AsyncVectorEnv`` being built."""
+
+
+def _check_not_forking() -> None:
+    """``RuntimeError(FORKED_WORKER)`` when an ``AsyncVectorEnv`` that forks is building this env.
+
+    ``AsyncVectorEnv.__init__`` builds one environment in the parent (for the spaces) before it
+    starts its workers. Its workers build theirs outside any error handling: a forked worker's
+    refusal is printed by the worker, and the parent sees only a ``BrokenPipeError`` or
+    ``ConnectionResetError`` on the closed pipe. So the parent's environment refuses first.
+    """
+    from gymnasium.vector import AsyncVectorEnv
+
+    frame = sys._getframe(2)  # the caller of JaxUamEnv.__init__
+    for _ in range(CALLER_FRAMES):
+        if frame is None:
+            return
+        owner = frame.f_locals.get("self") if frame.f_code.co_name == "__init__" else None
+        if isinstance(owner, AsyncVectorEnv):
+            context = getattr(owner, "context", None)
+            if multiprocessing.get_context(context).get_start_method() == "fork":
+                raise RuntimeError(FORKED_WORKER)
+            return
+        frame = frame.f_back
 
 RENDER_WIDTH_PX = 400
 """Width of a rendered frame, pixels (the height follows the airspace's aspect)."""
@@ -188,9 +219,12 @@ class JaxUamEnv(gym.Env):
         Raises:
             ValueError: a multi-UAV stage or configuration, an unknown stage, reward or field, the
                 route reward, or an unknown render mode.
+            RuntimeError: built in a forked process, or by an ``AsyncVectorEnv`` that forks its
+                workers (``FORKED_WORKER``).
         """
         if os.getpid() != IMPORT_PID:
             raise RuntimeError(FORKED_WORKER)
+        _check_not_forking()
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode {render_mode!r} is not supported; choose one of "
                              f"{', '.join(self.metadata['render_modes'])} or None")

@@ -313,19 +313,29 @@ envs.close()
 """
 
 
-@pytest.mark.parametrize("context", ["fork", "spawn"])
-def test_async_vectorisation_works_with_spawn_and_is_refused_forked_never_hangs(context):
-    import subprocess
-    import sys
+def test_async_vectorisation_works_with_spawn():
+    done = subprocess.run([sys.executable, "-c", _VEC_SCRIPT, "spawn"],
+                          capture_output=True, text=True, timeout=240, env=subprocess_env())
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "stepped (2, 8) (2,)" in done.stdout
 
-    if context == "fork" and "fork" not in __import__("multiprocessing").get_all_start_methods():
+
+@pytest.mark.parametrize("context", [None, "fork"])
+def test_async_vectorisation_that_forks_raises_the_message_in_the_caller(context):
+    # The parent's own environment (gymnasium builds one for the spaces) refuses before any
+    # worker is forked: the caller gets the message, not a BrokenPipeError from a dead worker.
+    if "fork" not in __import__("multiprocessing").get_all_start_methods():
         pytest.skip("no fork on this platform")
-    done = subprocess.run([sys.executable, "-c", _VEC_SCRIPT, context],
-                          capture_output=True, text=True, timeout=240,
-                          env={**__import__("os").environ, "JAX_PLATFORMS": "cpu"})
-    if context == "spawn":
-        assert done.returncode == 0, done.stderr[-2000:]
-        assert "stepped (2, 8) (2,)" in done.stdout
-    else:
-        assert done.returncode != 0
-        assert "cannot run in a forked process" in done.stderr
+    if context is None and __import__("multiprocessing").get_start_method() != "fork":
+        pytest.skip("the default context does not fork here")
+    kwargs = {} if context is None else {"vector_kwargs": {"context": context}}
+    with pytest.raises(RuntimeError, match="cannot run in a forked process"):
+        gym.make_vec(ENV_ID, num_envs=2, vectorization_mode="async", **kwargs)
+
+
+def test_an_env_built_in_a_forked_process_refuses(monkeypatch):
+    import jaxuam.gym_env as gym_env
+
+    monkeypatch.setattr(gym_env, "IMPORT_PID", -1)
+    with pytest.raises(RuntimeError, match="cannot run in a forked process"):
+        JaxUamEnv("free")
