@@ -112,12 +112,45 @@ def test_the_plate_carree_error_is_what_the_projection_avoids():
                  _dynamic([1, 1], [2, 2], speed=-3)), "speed_mps must be a positive number"),
     (_metres_map(_point("vertiport", "a", 1), _point("vertiport", 2, 2), _point("vertiport", 3, 3)),
      "a position is [x, y]"),
+    (_metres_map(_point("vertiport", 1, 1), _point("vertiport", 2, 2),
+                 _dynamic([1, 1], [2, 2], speed=1e308)), "speed_mps must be at most 340"),
+    (_metres_map(_point("vertiport", 1, 1, weight=1e308), _point("vertiport", 2, 2, weight=1e308)),
+     "weights sum to inf"),
+    (_metres_map(_point("vertiport", 1, 1), _point("vertiport", 2, 2),
+                 _point("obstacle", 5, 5, radius_m=1e308)), "radius_m must be at most 200,000"),
+    ({"type": "FeatureCollection", "features": [
+        _point("vertiport", 1e308, 50.0), _point("vertiport", 8.7, 50.1),
+        _point("vertiport", 8.6, 50.0)]}, "feature 0: longitude 1e+308 is outside [-180, 180]"),
+    ({"type": "FeatureCollection", "bbox": [8.5, 50.0, 1e308, 50.2], "features": [
+        _point("vertiport", 8.6, 50.05), _point("vertiport", 8.7, 50.1)]},
+     "bbox: longitude 1e+308 is outside [-180, 180]"),
+    ({"type": "FeatureCollection", "features": [
+        _point("vertiport", 500.0, 50.0), _point("vertiport", 500.1, 50.05)]},
+     "feature 0: longitude 500 is outside [-180, 180]"),
+    ({"type": "FeatureCollection", "features": [
+        _point("vertiport", 8.6, 95.0), _point("vertiport", 8.7, 95.05)]},
+     "feature 0: latitude 95 is outside [-90, 90]"),
+    ({"type": "FeatureCollection", "features": [
+        _boundary(8.6, 50.0, 8.7, 100.0), _point("vertiport", 8.6, 50.05),
+        _point("vertiport", 8.7, 50.1)]}, "feature 0: latitude 100 is outside [-90, 90]"),
 ])
 def test_a_malformed_map_is_refused_with_one_line_per_problem(tmp_path, data, message):
     with pytest.raises(MapError) as err:
         read_map(_write(tmp_path, data))
     assert message in str(err.value)
     assert all(line.startswith(str(tmp_path)) for line in err.value.problems)
+
+
+def test_a_map_file_that_is_not_a_regular_file_or_too_large_is_refused_unread(tmp_path,
+                                                                               monkeypatch):
+    import jaxuam.maps.geojson as geojson
+
+    for path in ("/dev/zero", str(tmp_path)):  # /dev/zero would be read for ever
+        with pytest.raises(MapError, match="not a regular file"):
+            read_map(path)
+    monkeypatch.setattr(geojson, "MAX_MAP_BYTES", 100)
+    with pytest.raises(MapError, match="larger than"):
+        read_map(_write(tmp_path, GOOD))
 
 
 def test_every_problem_of_a_map_is_listed(tmp_path):

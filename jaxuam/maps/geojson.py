@@ -11,9 +11,10 @@ A map is a ``FeatureCollection``. Each feature's ``properties.kind`` says what i
 * ``"boundary"``: an optional ``Polygon`` whose bounding box is the airspace (else the bounding
   box of every feature, or the collection's ``"bbox"``).
 
-Coordinates are longitude / latitude (WGS 84, RFC 7946), projected about the map's centre
-(``projection``), or metres when the collection's top-level ``"crs"`` property is
-``"local-metres"``. The airspace's south-west corner is the origin of the metric frame.
+Coordinates are longitude / latitude (WGS 84, RFC 7946; longitudes in [-180, 180], latitudes in
+[-90, 90]), projected about the map's centre (``projection``), or metres when the collection's
+top-level ``"crs"`` property is ``"local-metres"``. The airspace's south-west corner is the origin
+of the metric frame. A map file is a regular file of at most ``MAX_MAP_BYTES``.
 
 ``read_map(path)`` returns an ``AirspaceMap`` or raises ``MapError`` listing every problem found,
 one line each (the command-line tools print them and exit with status 2).
@@ -23,6 +24,8 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import stat
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -46,7 +49,20 @@ with (a PPZ costs the planner's route graph 12 vertices, an obstacle 4; the grap
 the cube of its vertices)."""
 
 MAX_SIDE_M = 200_000.0
-"""The longest side of a map's airspace, metres (a larger one is refused)."""
+"""The longest side of a map's airspace, metres (a larger one is refused); also the largest
+``radius_m`` of a zone."""
+
+MAX_SPEED_MPS = 340.0
+"""The fastest a dynamic obstacle may move, m/s: the speed of sound (nothing that shares an
+urban airspace is faster; a larger ``speed_mps`` is a typo, and 1e308 is infinite in float32)."""
+
+MAX_MAP_BYTES = 64 * 2**20
+"""The largest map file read, bytes (the example city is 40 kB; a map holds at most a few hundred
+features, ``MAX_STATIC`` and the others)."""
+
+LONGITUDE_RANGE = (-180.0, 180.0)
+LATITUDE_RANGE = (-90.0, 90.0)
+"""The longitudes and latitudes of a map in degrees (WGS 84)."""
 
 
 class MapError(ValueError):
@@ -103,33 +119,76 @@ class AirspaceMap:
             dyn_b=pts(self.dyn_b), dyn_speed_mps=vals(self.dyn_speed_mps))
 
 
-def _number(value, name: str, where: str, problems: list[str], positive: bool = True):
-    """``value`` as a float, or ``None`` with a problem noted."""
+def _number(value, name: str, where: str, problems: list[str], positive: bool = True,
+            most: float = math.inf):
+    """``value`` as a float, or ``None`` with a problem noted (above ``most`` too)."""
     ok = isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
     if not ok or (positive and value <= 0):
         problems.append(f"{where}: {name} must be a {'positive ' if positive else ''}number, "
                         f"got {value!r}")
         return None
+    if value > most:
+        problems.append(f"{where}: {name} must be at most {most:,g}, got {value!r}")
+        return None
     return float(value)
 
 
-def _position(coords, where: str, problems: list[str]):
-    """A ``[x, y]`` (or ``[x, y, z]``) position as a float pair, or ``None``."""
+def _position(coords, where: str, problems: list[str], degrees: bool):
+    """A ``[x, y]`` (or ``[x, y, z]``) position as a float pair, or ``None``.
+
+    ``degrees``: the position is (longitude, latitude), each in its range.
+    """
     if (not isinstance(coords, list) or len(coords) not in (2, 3)
             or not all(isinstance(c, int | float) and not isinstance(c, bool)
                        and math.isfinite(c) for c in coords)):
         problems.append(f"{where}: a position is [x, y], got {coords!r}")
         return None
-    return float(coords[0]), float(coords[1])
+    x, y = float(coords[0]), float(coords[1])
+    if degrees and not _in_degrees(x, y, where, problems):
+        return None
+    return x, y
+
+
+def _in_degrees(lon: float, lat: float, where: str, problems: list[str]) -> bool:
+    """Whether (``lon``, ``lat``) are a longitude and a latitude; a problem noted if not."""
+    ok = True
+    for name, value, (lo, hi) in (("longitude", lon, LONGITUDE_RANGE),
+                                  ("latitude", lat, LATITUDE_RANGE)):
+        if not lo <= value <= hi:
+            problems.append(f"{where}: {name} {value:g} is outside [{lo:g}, {hi:g}] (a map in "
+                            f"metres says \"crs\": \"{LOCAL_METRES}\")")
+            ok = False
+    return ok
+
+
+def _read_bytes(path: Path) -> bytes:
+    """The file's bytes: a regular file of at most ``MAX_MAP_BYTES``, else ``MapError``.
+
+    Checked before it is opened (a FIFO would block the open, ``/dev/zero`` never ends), and
+    read no further than one byte past the limit.
+    """
+    try:
+        if not stat.S_ISREG(os.stat(path).st_mode):
+            raise MapError(str(path), ["not a regular file; a map is a GeoJSON file"])
+        with open(path, "rb") as f:
+            if not stat.S_ISREG(os.fstat(f.fileno()).st_mode):  # replaced since
+                raise MapError(str(path), ["not a regular file; a map is a GeoJSON file"])
+            raw = f.read(MAX_MAP_BYTES + 1)
+    except OSError as e:
+        raise MapError(str(path), [f"cannot read the file: {e.strerror}"]) from None
+    if len(raw) > MAX_MAP_BYTES:
+        raise MapError(str(path), [f"larger than {MAX_MAP_BYTES // 2**20} MiB; a map holds at most "
+                                   f"{MAX_VERTIPORTS + MAX_PPZ + MAX_STATIC + MAX_DYNAMIC + 1} "
+                                   "features"])
+    return raw
 
 
 def _load(path: Path) -> dict:
     """The file's JSON object; ``MapError`` if it cannot be read or is not a FeatureCollection."""
+    raw = _read_bytes(path)
     try:
-        data = json.loads(path.read_text())
-    except OSError as e:
-        raise MapError(str(path), [f"cannot read the file: {e.strerror}"]) from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        data = json.loads(raw.decode("utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as e:
         raise MapError(str(path), [f"not JSON: {e}"]) from None
     if not isinstance(data, dict) or data.get("type") != "FeatureCollection":
         raise MapError(str(path), ["a map is a GeoJSON FeatureCollection (\"type\": "
@@ -161,8 +220,11 @@ def _feature(f, i: int, problems: list[str]) -> tuple[str, dict, str, object] | 
     return kind, props, where, geom.get("coordinates")
 
 
-def _collect(data: dict, problems: list[str]) -> dict:
-    """Every feature's positions (file coordinates) and properties, by kind."""
+def _collect(data: dict, problems: list[str], degrees: bool) -> dict:
+    """Every feature's positions (file coordinates) and properties, by kind.
+
+    ``degrees``: positions are longitudes and latitudes (else metres).
+    """
     out = {k: [] for k in KINDS}
     for i, f in enumerate(data["features"]):
         got = _feature(f, i, problems)
@@ -174,27 +236,30 @@ def _collect(data: dict, problems: list[str]) -> dict:
                 problems.append(f"{where}: a dynamic obstacle's path is a LineString of two "
                                 "positions (it shuttles along a straight segment)")
                 continue
-            ends = [_position(c, where, problems) for c in coords]
-            speed = _number(props.get("speed_mps"), "speed_mps", where, problems)
+            ends = [_position(c, where, problems, degrees) for c in coords]
+            speed = _number(props.get("speed_mps"), "speed_mps", where, problems,
+                            most=MAX_SPEED_MPS)
             if None not in ends and speed is not None:
                 out[kind].append((ends, speed, where))
         elif kind == "boundary":
             ring = coords[0] if isinstance(coords, list) and coords else None
-            pts = [_position(c, where, problems) for c in ring] if isinstance(ring, list) else []
-            if len(pts) < 4 or None in pts:
+            pts = ([_position(c, where, problems, degrees) for c in ring]
+                   if isinstance(ring, list) else [])
+            if len(pts) < 4:
                 problems.append(f"{where}: a boundary Polygon needs a closed ring of positions")
+            if len(pts) < 4 or None in pts:  # a bad position is its own problem
                 continue
             out[kind].append((pts, where))
         else:
-            p = _position(coords, where, problems)
+            p = _position(coords, where, problems, degrees)
             if p is None:
                 continue
             if kind == "ppz":
-                r = _number(props.get("radius_m"), "radius_m", where, problems)
+                r = _number(props.get("radius_m"), "radius_m", where, problems, most=MAX_SIDE_M)
             elif kind == "obstacle":
                 given = props.get("radius_m")
                 r = (Physics().obstacle_safety_m if given is None
-                     else _number(given, "radius_m", where, problems))
+                     else _number(given, "radius_m", where, problems, most=MAX_SIDE_M))
             else:
                 r = _number(props.get("weight", 1.0), "weight", where, problems)
             if r is not None:
@@ -203,7 +268,8 @@ def _collect(data: dict, problems: list[str]) -> dict:
     return out
 
 
-def _bounds(data: dict, found: dict, problems: list[str]) -> tuple[float, ...] | None:
+def _bounds(data: dict, found: dict, problems: list[str],
+            degrees: bool) -> tuple[float, ...] | None:
     """(west, south, east, north) in file coordinates: the boundary's, the bbox's or the features'."""
     if found["boundary"]:
         if len(found["boundary"]) > 1:
@@ -212,7 +278,14 @@ def _bounds(data: dict, found: dict, problems: list[str]) -> tuple[float, ...] |
         return min(xs), min(ys), max(xs), max(ys)
     box = data.get("bbox")
     if isinstance(box, list) and len(box) == 4 and all(isinstance(b, int | float) for b in box):
-        return tuple(float(b) for b in box)
+        ok = all(math.isfinite(b) for b in box)
+        if not ok:
+            problems.append(f"bbox: its values must be finite numbers, got {box!r}")
+        elif degrees:  # both corners checked, each problem noted
+            ok = all([_in_degrees(box[0], box[1], "bbox", problems),
+                      _in_degrees(box[2], box[3], "bbox", problems)])
+        if ok:
+            return tuple(float(b) for b in box)  # else the features' bounds, the map refused
     pts = ([p for p, *_ in found["vertiport"] + found["ppz"] + found["obstacle"]]
            + [e for ends, *_ in found["dynamic"] for e in ends])
     if not pts:
@@ -226,16 +299,20 @@ def read_map(path: str | Path) -> AirspaceMap:
     path = Path(path)
     data = _load(path)
     problems: list[str] = []
-    found = _collect(data, problems)
-    bounds = _bounds(data, found, problems)
+    props = data.get("properties")
+    metres = (data.get("crs") == LOCAL_METRES
+              or (isinstance(props, dict) and props.get("crs") == LOCAL_METRES))
+    found = _collect(data, problems, degrees=not metres)
+    bounds = _bounds(data, found, problems, degrees=not metres)
     if bounds is None:
         raise MapError(str(path), [*problems, "the map holds no positions"])
-    metres = (data.get("crs") == LOCAL_METRES
-              or (data.get("properties") or {}).get("crs") == LOCAL_METRES)
-    proj = local_projection(bounds, metres)
     problems += _check_counts(found)
     if problems:
         raise MapError(str(path), problems)
+    try:
+        proj = local_projection(bounds, metres)
+    except (ValueError, OverflowError, ZeroDivisionError) as e:  # degenerate bounds
+        raise MapError(str(path), [f"its bounds {bounds} cannot be projected ({e})"]) from None
     name = data.get("name") if isinstance(data.get("name"), str) else path.stem
     m = _to_metres(found, proj, name)
     problems += check_map(m, found, bounds)
@@ -249,6 +326,10 @@ def _check_counts(found: dict) -> list[str]:
     out = []
     if len(found["vertiport"]) < 2:
         out.append(f"a map needs at least two vertiports, it has {len(found['vertiport'])}")
+    total = sum(w for _, w, *_ in found["vertiport"])
+    if not math.isfinite(total):
+        out.append(f"the vertiports' weights sum to {total} (more than a float holds); only their "
+                   "ratios matter: give smaller ones")
     for kind, most in (("vertiport", MAX_VERTIPORTS), ("ppz", MAX_PPZ),
                        ("obstacle", MAX_STATIC), ("dynamic", MAX_DYNAMIC)):
         if len(found[kind]) > most:
