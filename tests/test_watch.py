@@ -180,3 +180,28 @@ def test_replay_refuses_an_unreadable_area_in_one_line(tmp_path, capsys):
     assert replay.main(["--area", "3x5", "--out", str(tmp_path / "a.gif")]) == 2
     err = capsys.readouterr().err
     assert "only square airspaces" in err and len(err.strip().splitlines()) == 1
+
+
+def test_a_density_that_cannot_fit_a_map_is_refused_before_placement_is_measured(
+        tmp_path, capsys, monkeypatch):
+    from jaxuam.runtime import sizing
+
+    # The zones of 100,000 obstacles cover the city many times over: refused by their share,
+    # before the placement measurement (which would allocate 108 GB) runs.
+    city = str(ROOT / "examples" / "city.geojson")
+    assert sweep_cli.main(["--map", city, "--static", "100000", "--out", str(tmp_path / "a")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "density 100000s0d0p cannot be placed" in err[0], err
+    # On a 200 km x 200 km map they pass that share; the measurement's memory is checked first.
+    side = 200_000
+    big = tmp_path / "big.geojson"
+    big.write_text(json.dumps({**SQUARE, "features": [
+        {**SQUARE["features"][0], "geometry": {"type": "Polygon", "coordinates": [
+            [[0, 0], [side, 0], [side, side], [0, side], [0, 0]]]}},
+        *SQUARE["features"][1:3]]}))
+    monkeypatch.setattr(sizing, "available_memory_bytes", lambda: 16 * 2**30)
+    assert sweep_cli.main(["--map", str(big), "--static", "100000", "--n", "2",
+                           "--out", str(tmp_path / "b")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "can be placed (256 resets) needs at least 90.8 GiB" in err[0], err
+    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()

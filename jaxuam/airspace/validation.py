@@ -44,6 +44,12 @@ PLACEMENT_RESETS = 256
 PLACEMENT_SEED = 0
 """The measuring resets' seed."""
 
+MEASURE_BYTES_PER_CANDIDATE = 28
+"""Bytes the placement measurement holds at least per (reset, drawn entity slot, candidate)
+(``measure_bytes_at_least``). XLA's temporaries of the measurement (``memory_analysis``) for
+100,000 static obstacles on a 200 km map over 256 resets: 108.1 GB among 2 UAVs (31 bytes each),
+167.5 GB among 20 (48 bytes)."""
+
 
 def _check_int(name: str, value: object, lo: int, hi: int | None) -> None:
     """Raise ``ValueError`` unless ``value`` is an integer in ``[lo, hi]`` (``hi=None``: no cap)."""
@@ -228,6 +234,8 @@ def _check_placeable(limits: EnvLimits, params: EnvParams) -> None:
         # measured.
         doubtful = [k for k in ENTITY_KINDS
                     if MEASURE_ABOVE < expected.get(k, 0.0) <= MAX_UNPLACED_SHARE]
+    if doubtful:  # sure not to fit: refused before the measurement compiles
+        _check_measure_fits(measure_bytes_at_least(limits, params), "at least ")
     measured = measured_unplaced(limits, params) if doubtful else {}
     for kind, share in {**expected, **measured}.items():
         if share > MAX_UNPLACED_SHARE:
@@ -258,6 +266,35 @@ def measured_unplaced(limits: EnvLimits, params: EnvParams,
     return dict(_MEASURED[key])
 
 
+def measure_bytes_at_least(limits: EnvLimits, params: EnvParams,
+                           resets: int = PLACEMENT_RESETS) -> float:
+    """The least memory ``measured_unplaced``'s draws hold, bytes (``MEASURE_BYTES_PER_CANDIDATE``).
+
+    Every reset of every row of ``params``, each drawn entity slot (a map's own are not drawn)
+    and each of its candidates. More UAVs add to it (their endpoints); the measurement checks
+    XLA's own figure once compiled.
+    """
+    leaves = jax.tree_util.tree_leaves(params)
+    rows = math.prod(np.broadcast_shapes(*(np.shape(x) for x in leaves)))
+    scene = limits.scene
+    fixed = 0 if scene is None else len(scene.static) + len(scene.dyn_a) + len(scene.ppz)
+    drawn = limits.max_static + limits.max_dynamic + limits.max_ppz - fixed
+    candidates = limits.placement_candidates + limits.uniform_candidates
+    return float(MEASURE_BYTES_PER_CANDIDATE) * resets * rows * drawn * candidates
+
+
+def _check_measure_fits(need_bytes: float, about: str = "") -> None:
+    """``TooLargeError`` (a ``ValueError``) for a placement measurement that cannot fit in memory."""
+    from jaxuam.runtime.sizing import MEMORY_SHARE, TooLargeError, available_memory_bytes
+
+    have = available_memory_bytes()
+    if need_bytes > MEMORY_SHARE * have:
+        raise TooLargeError(
+            f"checking where the obstacles and PPZs asked for can be placed ({PLACEMENT_RESETS} "
+            f"resets) needs {about}{need_bytes / 2**30:,.1f} GiB of memory but "
+            f"{have / 2**30:.1f} GiB is available; ask for fewer, or fewer UAVs")
+
+
 _MEASURED: dict[tuple, dict[str, float]] = {}
 """``measured_unplaced``'s answers in this process, by limits, resets and params."""
 
@@ -278,7 +315,12 @@ def _measure(limits: EnvLimits, params: EnvParams, resets: int) -> dict[str, flo
                           jnp.sum(state.dyn_active) - fixed[1] * resets,
                           jnp.sum(state.ppz_active) - fixed[2] * resets]).astype(jnp.float32)
 
-    got = np.asarray(jax.jit(jax.vmap(placed))(rows))  # (rows, 3)
+    compiled = jax.jit(jax.vmap(placed)).lower(rows).compile()
+    use = compiled.memory_analysis()  # None where the backend does not say
+    if use is not None:
+        _check_measure_fits(use.temp_size_in_bytes + use.argument_size_in_bytes
+                            + use.output_size_in_bytes)
+    got = np.asarray(compiled(rows))  # (rows, 3)
     sc = rows.scenario
     asked = np.stack([sc.n_static, sc.n_dynamic, sc.n_ppz], axis=-1).astype(np.float64) * resets
     short = np.where(asked > 0, 1.0 - got / np.maximum(asked, 1.0), 0.0).max(axis=0)

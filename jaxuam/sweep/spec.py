@@ -12,9 +12,9 @@ import math
 import re
 from dataclasses import dataclass
 
-from jaxuam.airspace.stages import make_stage
+from jaxuam.airspace.stages import get_stage, make_stage
 from jaxuam.airspace.validation import validate
-from jaxuam.config import EnvLimits, EnvParams, FixedScene, check_seed, limits_fields
+from jaxuam.config import EnvLimits, EnvParams, FixedScene, Physics, Scenario, check_seed, limits_fields
 from jaxuam.control import REGISTRY, controller_names
 from jaxuam.control.planner import graph_bytes
 from jaxuam.evaluation.compaction import sweep_uav_factors
@@ -330,12 +330,21 @@ def check_spec(spec: SweepSpec) -> None:
     if spec.flights is not None and spec.flights < 1:
         raise ValueError(f"--flights must be >= 1, got {spec.flights}")
     check_seed(spec.seed)
-    params = base_params(spec)
-    validate(spec.limits, params)
-    ph, sc = params.physics, params.scenario
+    _check_zone_share(spec)  # before base_params validates: its placement check measures resets
+    validate(spec.limits, base_params(spec))
+
+
+def _check_zone_share(spec: SweepSpec) -> None:
+    """``ValueError`` for a density whose safety zones would cover too much (``MAX_ZONE_SHARE``).
+
+    With the zones of ``base_params``'s stage, before it is built (and validated).
+    """
+    ph, sc = Physics(), Scenario(**dict(get_stage("swarm").scenario))
     w, h = spec.limits.extent_m
     m = spec.limits.edge_margin_m
     usable_m2 = (w - 2 * m) * (h - 2 * m)
+    if not usable_m2 > 0:  # no usable airspace: validate says why
+        return
     for d in spec.densities:
         zones_m2 = math.pi * (
             (d.static + d.dynamic) * (float(ph.obstacle_safety_m) + float(sc.endpoint_clearance_m)) ** 2
