@@ -52,6 +52,21 @@ def test_bad_cluster_is_refused(clean_env, kw, match):
         distributed.cluster_from(_args(**kw))
 
 
+@pytest.mark.parametrize("timeout_s", ["1e300", "1e12", "nan", "0"])
+def test_a_join_timeout_out_of_range_is_one_line_in_both_commands(clean_env, tmp_path, capsys,
+                                                                   timeout_s):
+    from jaxuam.sweep import cli as sweep_cli
+    from jaxuam.training import cli as train_cli
+
+    cluster = ["--coordinator", "localhost:1", "--num-processes", "2", "--process-id", "0",
+               "--join-timeout-s", timeout_s]
+    for main in (sweep_cli.main, train_cli.main):
+        assert main(["--out", str(tmp_path / "x"), *cluster]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "--join-timeout-s must be in (0, 86,400] seconds" in err[0], err
+    assert not (tmp_path / "x").exists()
+
+
 def test_bad_cluster_flags_exit_2_before_compiling(tmp_path):
     proc = subprocess.run([sys.executable, str(ROOT / "sweep_capacity.py"), *ARGS, "--out",
                            str(tmp_path / "x"), "--process-id", "1"],

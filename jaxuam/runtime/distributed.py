@@ -34,6 +34,10 @@ AUTO = "auto"
 INIT_TIMEOUT_S = 120
 """How long a process waits for the others to join, seconds."""
 
+MAX_JOIN_TIMEOUT_S = 86_400.0
+"""The longest ``--join-timeout-s``, seconds (a day: the processes of one run start together;
+sockets and JAX's service cannot wait for ever, 1e12 s overflows a timestamp)."""
+
 
 @dataclass(frozen=True)
 class Cluster:
@@ -55,7 +59,8 @@ def add_flags(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--process-id", type=int, default=None, metavar="I",
                    help=f"this process, 0..N-1 (default: ${ENV_PROCESS_ID})")
     g.add_argument("--join-timeout-s", type=float, default=INIT_TIMEOUT_S, metavar="S",
-                   help="how long the processes wait for each other to start")
+                   help="how long the processes wait for each other to start (at most "
+                   f"{MAX_JOIN_TIMEOUT_S:,.0f})")
 
 
 def _env_int(name: str) -> int | None:
@@ -130,8 +135,9 @@ def join(args: argparse.Namespace) -> None:
     except ValueError as err:
         raise JoinError(str(err)) from err
     timeout_s = getattr(args, "join_timeout_s", INIT_TIMEOUT_S)
-    if not timeout_s > 0:
-        raise JoinError(f"--join-timeout-s must be > 0, got {timeout_s}")
+    if not 0 < timeout_s <= MAX_JOIN_TIMEOUT_S:
+        raise JoinError(f"--join-timeout-s must be in (0, {MAX_JOIN_TIMEOUT_S:,.0f}] seconds, "
+                        f"got {timeout_s:g}")
     try:
         initialize(cluster, timeout_s)
     except rendezvous.RendezvousError as err:
