@@ -2,7 +2,9 @@
 
 The episode is a sweep cell's: the same airspace that ``sweep_capacity.py`` flies for the same
 map (or area), density, N, seed and episode number (``sweep.batch.episode_key``), so a cell of a
-finished sweep can be replayed with ``--sweep RUN`` (its spec is read from ``RUN/sweep.json``).
+finished sweep can be replayed with ``--sweep RUN`` (its spec is read from ``RUN/sweep.json``:
+its airspace, seed and placement; ``--n``, ``--density``, ``--episode`` and ``--controllers``
+must name what it flew).
 Every controller flies the same episode. Written: the animation (``.gif`` with matplotlib's
 Pillow writer, ``.mp4`` with ffmpeg when it is on the PATH or ``imageio-ffmpeg`` is installed)
 and, next to it, a map with every flown track (``<out stem>_tracks.png``). What is drawn:
@@ -15,10 +17,12 @@ and, next to it, a map with every flown track (``<out stem>_tracks.png``). What 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import re
 import sys
+import tempfile
 from pathlib import Path
 
 from jaxuam.runtime import cli
@@ -32,6 +36,19 @@ MAX_FRAMES = 240
 FORMATS = (".gif", ".mp4")
 """The animation formats ``--out`` may name."""
 
+MAX_WIDTH_PX = 4000
+"""The widest panel ``--width-px`` may ask for, pixels."""
+
+MAX_FRAME_SIDE_PX = 2**16
+"""The longest side of a frame matplotlib's Agg renderer draws, pixels."""
+
+DEFAULT_SEED = 0
+DEFAULT_PLACEMENT = "uniform"
+"""``--seed`` and ``--placement`` without ``--sweep`` (with it: the sweep's)."""
+
+DPI = 100
+"""Pixels per inch of the animation's figure."""
+
 
 def parser() -> argparse.ArgumentParser:
     """The command-line interface."""
@@ -44,9 +61,13 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--n", type=int, default=10, help="UAVs in the airspace")
     p.add_argument("--density", default="0s0d0p",
                    help="obstacles drawn at random (on top of a map's): e.g. 15s2d0p")
-    p.add_argument("--placement", default="uniform", choices=sweep_spec.PLACEMENTS)
+    p.add_argument("--placement", default=None, choices=sweep_spec.PLACEMENTS,
+                   help=f"where obstacles are drawn (default {DEFAULT_PLACEMENT}; with --sweep "
+                   "the sweep's)")
     p.add_argument("--episode", type=int, default=0, help="episode number within the cell")
-    p.add_argument("--seed", type=int, default=0, help="PRNG seed of the episodes (as the sweep's)")
+    p.add_argument("--seed", type=int, default=None,
+                   help=f"PRNG seed of the episodes, as the sweep's (default {DEFAULT_SEED}; with "
+                   "--sweep the sweep's)")
     p.add_argument("--controllers", default="ddpg,mvp",
                    help="comma list of controllers, each flown on the same episode")
     p.add_argument("--policy", default=None, metavar="RUN",
@@ -55,7 +76,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--fps", type=int, default=12, help="frames per second")
     p.add_argument("--every", type=int, default=None,
                    help=f"steps per frame (default: at most {MAX_FRAMES} frames)")
-    p.add_argument("--width-px", type=int, default=480, help="width of each controller's panel")
+    p.add_argument("--width-px", type=int, default=480,
+                   help=f"width of each controller's panel (100 to {MAX_WIDTH_PX})")
     return p
 
 
@@ -68,21 +90,25 @@ def parse_density(label: str) -> sweep_spec.Density:
 
 
 def spec_of(args: argparse.Namespace) -> tuple[sweep_spec.SweepSpec, sweep_spec.Density]:
-    """The one-cell-per-controller ``SweepSpec`` of the episode, and its density."""
+    """The one-cell-per-controller ``SweepSpec`` of the episode, and its density.
+
+    With ``--sweep``: a cell the sweep flew (``sweep_cell``), in its airspace.
+    """
     controllers = tuple(c.strip() for c in args.controllers.split(",") if c.strip())
     density = parse_density(args.density)
-    seed, placement, where = args.seed, args.placement, {}
-    if args.sweep is not None:
-        saved = _sweep_spec(Path(args.sweep))
-        seed, placement = saved["seed"], saved["placement"]
-        if saved.get("map"):
-            args.map = saved["map"]
-        else:
-            where = {"area_m": float(saved["area_m"])}
-    on_map = cli.read_map_arg(args.map, args.area, "--area")
-    cli.check_seed(seed)
+    seed = DEFAULT_SEED if args.seed is None else args.seed
+    placement, where = args.placement or DEFAULT_PLACEMENT, {}
     if args.episode < 0 or args.n < 1:
         raise cli.InputError("--episode must be >= 0 and --n >= 1")
+    if args.sweep is not None:
+        saved = sweep_cell(args, controllers, density)
+        seed, placement = saved.seed, saved.placement
+        if saved.map_path:
+            args.map = saved.map_path
+        else:
+            where = {"area_m": saved.area_m}
+    on_map = cli.read_map_arg(args.map, args.area, "--area")
+    cli.check_seed(seed)
     try:
         if on_map is not None or not where:
             where = sweep_spec.airspace_fields(on_map, args.map, args.area)
@@ -95,12 +121,108 @@ def spec_of(args: argparse.Namespace) -> tuple[sweep_spec.SweepSpec, sweep_spec.
     return spec, density
 
 
-def _sweep_spec(run: Path) -> dict:
-    """The ``spec`` of a finished sweep's ``sweep.json``; ``InputError`` if there is none."""
+def sweep_cell(args: argparse.Namespace, controllers: tuple[str, ...],
+               density: sweep_spec.Density) -> sweep_spec.SweepSpec:
+    """The ``SweepSpec`` of ``--sweep``, once the cell, episode and controllers are among its own.
+
+    ``InputError`` (saying what the sweep had) for one that is not, and for a flag the sweep
+    decides: ``--map`` and ``--area``, a ``--seed`` or ``--placement`` other than its own.
+    """
+    run = Path(args.sweep)
+    saved = _sweep_spec(run)
+    for flag in ("map", "area"):
+        if getattr(args, flag) is not None:
+            raise cli.InputError(f"--{flag} and --sweep: the sweep gives the airspace ("
+                                 f"{_airspace(saved)}); give one of them")
+    for flag, own in (("seed", saved.seed), ("placement", saved.placement)):
+        given = getattr(args, flag)
+        if given is not None and given != own:
+            raise cli.InputError(f"--{flag} {given}: the sweep {run} flew {flag} {own}; leave "
+                                 f"--{flag} out to replay it")
+    if args.n not in saved.ns:
+        raise cli.InputError(f"--n {args.n}: the sweep {run} flew N = "
+                             f"{', '.join(map(str, saved.ns))}")
+    if density not in saved.densities:
+        raise cli.InputError(f"--density {density.label}: the sweep {run} flew "
+                             f"{', '.join(d.label for d in saved.densities)}")
+    episodes = saved.episodes_of(args.n)
+    if args.episode >= episodes:
+        raise cli.InputError(f"--episode {args.episode}: the sweep {run} flew episodes "
+                             f"0..{episodes - 1} of N = {args.n}")
+    missing = [c for c in controllers if c not in saved.controllers]
+    if missing:
+        raise cli.InputError(f"--controllers {','.join(missing)}: the sweep {run} flew "
+                             f"{','.join(saved.controllers)}")
+    return saved
+
+
+def _airspace(spec: sweep_spec.SweepSpec) -> str:
+    """``the map M`` or ``10 km x 10 km``."""
+    if spec.map_path:
+        return f"the map {spec.map_path}"
+    return f"{spec.area_m / 1000:g} km x {spec.area_m / 1000:g} km"
+
+
+def _sweep_spec(run: Path) -> sweep_spec.SweepSpec:
+    """The ``SweepSpec`` a finished sweep's ``sweep.json`` records (without a map's scene).
+
+    ``InputError`` if there is none, or if it does not say what the sweep flew.
+    """
     try:
-        return json.loads((run / "sweep.json").read_text())["spec"]
-    except (OSError, KeyError, json.JSONDecodeError) as err:
+        data = json.loads((run / "sweep.json").read_text())
+    except (OSError, json.JSONDecodeError, UnicodeDecodeError) as err:
         raise cli.InputError(f"--sweep {run}: no finished sweep there ({err})") from None
+    saved = data.get("spec") if isinstance(data, dict) else None
+    try:
+        return _saved_spec(saved)
+    except ValueError as err:
+        raise cli.InputError(f"--sweep {run}: {run / 'sweep.json'} does not record a sweep's spec "
+                             f"({err})") from None
+
+
+def _saved_spec(saved) -> sweep_spec.SweepSpec:
+    """``sweep.json``'s ``spec`` as a ``SweepSpec``; ``ValueError`` naming what is malformed."""
+    def field(name: str, kind, optional: bool = False):
+        if not isinstance(saved, dict):
+            raise ValueError("no 'spec' object")
+        if name not in saved:
+            if optional:
+                return None
+            raise ValueError(f"no {name!r}")
+        value = saved[name]
+        if (value is None and optional) or (isinstance(value, kind)
+                                            and not isinstance(value, bool)):
+            return value
+        raise ValueError(f"{name!r} is {value!r}")
+
+    def ints(values, name: str, lo: int) -> tuple[int, ...]:
+        if not values or not all(isinstance(v, int) and not isinstance(v, bool) and v >= lo
+                                 for v in values):
+            raise ValueError(f"{name!r} is {values!r}")
+        return tuple(values)
+
+    ns = ints(field("ns", list), "ns", 1)
+    densities = []
+    for d in field("densities", list):
+        if not isinstance(d, dict):
+            raise ValueError(f"a density is {d!r}")
+        densities.append(sweep_spec.Density(*ints([d.get(k) for k in ("static", "dynamic", "ppz")],
+                                                  "densities", 0)))
+    controllers = field("controllers", list)
+    if not controllers or not all(isinstance(c, str) for c in controllers):
+        raise ValueError(f"'controllers' is {controllers!r}")
+    placement = field("placement", str)
+    if placement not in sweep_spec.PLACEMENTS:
+        raise ValueError(f"'placement' is {placement!r}")
+    flights, episodes = field("flights", int, True), field("episodes", int, True)
+    if flights is None and episodes is None:
+        raise ValueError("no 'episodes' or 'flights'")
+    return sweep_spec.SweepSpec(
+        ns=ns, densities=tuple(densities), controllers=tuple(controllers),
+        episodes=episodes or 1, flights=flights,
+        min_episodes=field("min_episodes", int, True) or sweep_spec.MIN_EPISODES,
+        area_m=float(field("area_m", int | float)), seed=field("seed", int), placement=placement,
+        map_path=field("map", str, True))
 
 
 def last_step(traj: dict) -> int:
@@ -163,10 +285,13 @@ def animate(trajs: dict[str, dict], out: Path, fps: int, every: int | None,
         writer = animation.FFMpegWriter(fps=fps)
     else:
         writer = animation.PillowWriter(fps=fps)
-    tmp = out.with_name(out.stem + ".partial" + out.suffix)
-    anim.save(tmp, writer=writer)
-    tmp.replace(out)
-    plt.close(fig)
+    tmp = partial_path(out)
+    try:
+        anim.save(tmp, writer=writer)
+        tmp.replace(out)
+    finally:
+        tmp.unlink(missing_ok=True)
+        plt.close(fig)
     return len(steps)
 
 
@@ -188,8 +313,22 @@ def use_bundled_ffmpeg() -> None:
     matplotlib.rcParams["animation.ffmpeg_path"] = imageio_ffmpeg.get_ffmpeg_exe()
 
 
+def tracks_path(out: Path) -> Path:
+    """The map of the flown tracks written beside the animation ``out``."""
+    return out.with_name(out.stem + "_tracks.png")
+
+
+def partial_path(out: Path) -> Path:
+    """Where the animation is written before it is renamed to ``out``."""
+    return out.with_name(out.stem + ".partial" + out.suffix)
+
+
 def check_out(out: Path) -> None:
-    """``InputError`` for an animation format that cannot be written here."""
+    """``InputError`` for an animation that cannot be written here, before anything flies.
+
+    Its format, its folder (there, and writable: a file is made and removed in it), and its
+    files (the animation, its partial file, the tracks), none of which may be a folder.
+    """
     from matplotlib import animation
 
     if out.suffix not in FORMATS:
@@ -199,8 +338,48 @@ def check_out(out: Path) -> None:
     if out.suffix == ".mp4" and not animation.writers.is_available("ffmpeg"):
         raise cli.InputError(f"--out {out}: an .mp4 needs ffmpeg on the PATH (or pip install "
                              "imageio-ffmpeg); write a .gif")
-    if not out.parent.exists():
+    if not out.parent.is_dir():
         raise cli.InputError(f"--out {out}: no folder {out.parent}")
+    for path in (out, partial_path(out), tracks_path(out)):
+        if path.is_dir():
+            raise cli.InputError(f"--out {out}: {path} is a folder")
+    try:
+        with tempfile.NamedTemporaryFile(dir=out.parent, prefix=".replay-"):
+            pass
+    except OSError as err:
+        raise cli.InputError(f"--out {out}: cannot write in {out.parent} ({err.strerror})") from None
+
+
+def frame_px(spec: sweep_spec.SweepSpec, panels: int, width_px: int) -> tuple[int, int]:
+    """(width, height) of an animation frame, pixels (as ``animate`` lays it out)."""
+    east, north = spec.limits.extent_m
+    panel_in = width_px / DPI
+    return round(panel_in * panels * DPI), round((panel_in * north / east + 0.5) * DPI)
+
+
+def check_size(spec: sweep_spec.SweepSpec, args: argparse.Namespace) -> None:
+    """``TooLargeError`` / ``InputError`` for a replay that cannot fit, before anything compiles.
+
+    The sweep's estimate of flying its one episode per controller (``sweep_spec.estimate``),
+    and what the replay holds beside it: every controller's recorded trajectory and, for a
+    ``.gif``, every frame (matplotlib's Pillow writer keeps them until the end).
+    """
+    from jaxuam.runtime import sizing
+
+    panels = len(spec.controllers)
+    width, height = frame_px(spec, panels, args.width_px)
+    if max(width, height) > MAX_FRAME_SIDE_PX:
+        raise cli.InputError(f"--width-px {args.width_px}: a frame of {panels} panels would be "
+                             f"{width:,} x {height:,} px; matplotlib draws at most "
+                             f"{MAX_FRAME_SIDE_PX:,} px a side")
+    one = dataclasses.replace(spec, episodes=1, flights=None)
+    need, seconds = sweep_spec.estimate(one, 1)
+    limits = spec.class_limits(spec.uav_class(args.n))
+    steps = int(sweep_spec.base_params(spec).physics.max_steps) + 1
+    need += panels * steps * 4 * (7 * limits.max_uavs + 2 * limits.max_dynamic)  # the traces
+    frames = (MAX_FRAMES if args.every is None else math.ceil(steps / args.every)) + 1
+    need += (frames if args.out.endswith(".gif") else 1) * width * height * 4  # RGBA
+    sizing.check_fits("this replay", need, seconds, accept_long=False)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -211,13 +390,16 @@ def run(args: argparse.Namespace) -> int:
 
     out = Path(args.out)
     check_out(out)
-    if args.fps < 1 or args.width_px < 100 or (args.every is not None and args.every < 1):
-        raise cli.InputError("--fps and --every must be >= 1 and --width-px >= 100")
+    if args.fps < 1 or (args.every is not None and args.every < 1):
+        raise cli.InputError("--fps and --every must be >= 1")
+    if not 100 <= args.width_px <= MAX_WIDTH_PX:
+        raise cli.InputError(f"--width-px must be in [100, {MAX_WIDTH_PX}], got {args.width_px}")
     spec, density = spec_of(args)
     policies = load_policies(spec, args.policy)
+    check_size(spec, args)
     trajs = record_cell(spec, density, args.n, args.episode, policies)
     frames = animate(trajs, out, args.fps, args.every, args.width_px)
-    tracks = plot_map_tracks(trajs, out.with_name(out.stem + "_tracks.png"),
+    tracks = plot_map_tracks(trajs, tracks_path(out),
                              f"N = {args.n}, {density.label}, episode {args.episode}")
     for label, traj in trajs.items():
         print(f"{label}: {_tally(traj['status'][-1])}")

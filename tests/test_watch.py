@@ -4,6 +4,7 @@ the map commands' refusals (one line, exit 2, before anything compiles)."""
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -205,3 +206,75 @@ def test_a_density_that_cannot_fit_a_map_is_refused_before_placement_is_measured
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "can be placed (256 resets) needs at least 90.8 GiB" in err[0], err
     assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+
+
+def _replay_refuses(argv: list[str], capsys) -> str:
+    assert replay.main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("python -m jaxuam.replay: error: "), err
+    return err[0]
+
+
+SWEEP_SPEC = {"ns": [1, 2], "densities": [{"static": 0, "dynamic": 0, "ppz": 0}],
+              "controllers": ["straight"], "episodes": 2, "flights": None, "min_episodes": 20,
+              "episodes_per_n": {"1": 2, "2": 2}, "area_m": 10_000.0, "height_m": None,
+              "map": None, "seed": 3, "placement": "uniform"}
+"""The ``spec`` of a finished sweep's ``sweep.json`` (as ``sweep.cli.summary`` writes it)."""
+
+
+@pytest.mark.parametrize("saved, message", [
+    ([], "does not record a sweep's spec (no 'spec' object)"),
+    ({"spec": {k: v for k, v in SWEEP_SPEC.items() if k != "seed"}}, "(no 'seed')"),
+    ({"spec": {**SWEEP_SPEC, "ns": "1..2"}}, "('ns' is '1..2')"),
+])
+def test_replay_of_a_sweep_whose_record_is_malformed_is_one_line(tmp_path, capsys, saved, message):
+    (tmp_path / "sweep.json").write_text(json.dumps(saved))
+    line = _replay_refuses(["--sweep", str(tmp_path), "--controllers", "straight", "--n", "1",
+                            "--out", str(tmp_path / "a.gif")], capsys)
+    assert message in line
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--n", "7"], "--n 7: the sweep {run} flew N = 1, 2"),
+    (["--density", "1s0d0p"], "--density 1s0d0p: the sweep {run} flew 0s0d0p"),
+    (["--episode", "2"], "--episode 2: the sweep {run} flew episodes 0..1 of N = 1"),
+    (["--controllers", "straight,mvp"], "--controllers mvp: the sweep {run} flew straight"),
+    (["--area", "10x10"], "--area and --sweep: the sweep gives the airspace (10 km x 10 km)"),
+    (["--map", "x.geojson"], "--map and --sweep: the sweep gives the airspace"),
+    (["--seed", "4"], "--seed 4: the sweep {run} flew seed 3"),
+    (["--placement", "trip"], "--placement trip: the sweep {run} flew placement uniform"),
+])
+def test_replay_of_a_sweep_flies_only_what_the_sweep_flew(tmp_path, capsys, argv, message):
+    (tmp_path / "sweep.json").write_text(json.dumps({"spec": SWEEP_SPEC}))
+    base = {"--n": "1", "--controllers": "straight", "--out": str(tmp_path / "a.gif")}
+    base.update(dict(zip(argv[::2], argv[1::2], strict=True)))
+    line = _replay_refuses(["--sweep", str(tmp_path), *(x for kv in base.items() for x in kv)],
+                           capsys)
+    assert message.format(run=tmp_path) in line
+
+
+def test_replay_checks_where_it_writes_before_flying(square, tmp_path, capsys):
+    folder = tmp_path / "taken.gif"
+    folder.mkdir()
+    line = _replay_refuses(["--map", square, "--out", str(folder)], capsys)
+    assert line.endswith(f"--out {folder}: {folder} is a folder")
+    assert list(folder.iterdir()) == [] and len(list(tmp_path.iterdir())) == 1
+    if Path("/proc/self").is_dir():  # a folder nobody can write in, root included
+        assert "cannot write in /proc" in _replay_refuses(["--map", square, "--out",
+                                                          "/proc/a.gif"], capsys)
+
+
+def test_replay_sizes_are_refused_before_flying(square, tmp_path, capsys, monkeypatch):
+    from jaxuam.runtime import sizing
+
+    out = ["--out", str(tmp_path / "a.gif")]
+    assert "--width-px must be in [100, 4000], got 100000" in _replay_refuses(
+        ["--map", square, "--width-px", "100000", *out], capsys)
+    monkeypatch.setattr(sizing, "available_memory_bytes", lambda: 16 * 2**30)
+    assert "this replay needs about" in _replay_refuses(["--map", square, "--n", "100000", *out],
+                                                        capsys)
+    # Every frame of a .gif is held until the end: 1,087 frames of two 4,000 px panels.
+    city = str(ROOT / "examples" / "city.geojson")
+    assert "this replay needs about" in _replay_refuses(
+        ["--map", city, "--every", "1", "--width-px", "4000", *out], capsys)
+    assert list(tmp_path.iterdir()) == []
