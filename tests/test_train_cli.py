@@ -167,6 +167,7 @@ def test_ddpg_overrides_layout_and_evaluation_flags():
 @pytest.mark.parametrize(("value", "fragment"), [
     ("twin=true", "KEY one of"), ("n_step", "KEY=VALUE"), ("n_step=three", "cannot read"),
     ("obs_norm=maybe", "cannot read"), ("n_step=0", "n_step must be an integer >= 1"),
+    ("bc_weight=1,bc_weight=2", "--ddpg bc_weight is given twice"),
 ])
 def test_bad_ddpg_overrides_are_refused(capsys, value, fragment):
     rc, _, err = run_main(capsys, "--ddpg", value)
@@ -221,6 +222,72 @@ def test_exclusive_modes(capsys, tmp_path):
     assert_bad_input(rc, err, "--init-from has no effect with --evaluate")
     rc, _, err = run_main(capsys, "--resume", tmp_path, "--compare-rewards")
     assert_bad_input(rc, err, "--compare-rewards has no effect with --resume")
+
+
+def test_flags_a_resumed_run_would_not_use_are_refused(capsys, tmp_path):
+    run = _resumable_folder(tmp_path / "run", None)
+    rc, _, err = run_main(capsys, "--resume", run, "--steps", 250, "--envs", 8, "--reward",
+                          "distance", "--preset", "paper")
+    assert_bad_input(rc, err, "--reward, --preset, --steps, --envs: --resume continues",
+                     "with the settings it was started with")
+    # A flag given at its default value would be dropped as silently.
+    rc, _, err = run_main(capsys, "--resume", run, "--seed", 0)
+    assert_bad_input(rc, err, "--seed: --resume continues")
+
+
+def test_a_resumed_run_applies_this_calls_time_limit_and_checkpoints(capsys, tmp_path,
+                                                                     monkeypatch):
+    run = _resumable_folder(tmp_path / "run", None)
+    got = {}
+
+    def train(config, out, **kw):
+        got.update(kw, checkpoint_every_s=config.checkpoint_every_s, steps=config.steps)
+        return {"lanes": []}
+
+    monkeypatch.setattr(driver, "train", train)
+    rc, _, err = run_main(capsys, "--resume", run, "--max-minutes", 2, "--checkpoint-every-s", 5,
+                          "--no-progress")
+    assert rc == 0, err
+    assert got["max_train_s"] == 120 and got["checkpoint_every_s"] == 5.0
+    assert got["resume"] and got["steps"] == small_config().steps
+
+
+@pytest.mark.parametrize("argv, fragment", [
+    (["--obs-layout", "route"], "--obs-layout: --evaluate trains nothing"),
+    (["--steps", "100", "--max-minutes", "1"], "--steps, --max-minutes: --evaluate trains"),
+])
+def test_training_flags_with_evaluate_are_refused(capsys, tmp_path, argv, fragment):
+    from jaxuam.runtime.runio import PRETRAINED_DIR
+
+    rc, _, err = run_main(capsys, "--evaluate", PRETRAINED_DIR, *argv, "--out", tmp_path / "e")
+    assert_bad_input(rc, err, fragment, "its own observation layout")
+    assert not (tmp_path / "e").exists()
+
+
+def test_uavs_without_a_map_and_a_map_with_a_curriculum_are_refused(capsys, tmp_path):
+    rc, _, err = run_main(capsys, "--uavs", 0, "--out", tmp_path / "a")
+    assert_bad_input(rc, err, "--uavs sets the UAVs per airspace of --map")
+    city = Path(__file__).resolve().parents[1] / "examples" / "city.geojson"
+    rc, _, err = run_main(capsys, "--map", city, "--curriculum", "free,ppz", "--out", tmp_path / "b")
+    assert_bad_input(rc, err, "--curriculum and --map")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_an_evaluation_says_what_its_mean_return_sums(monkeypatch):
+    from jaxuam.evaluation.tally import OUTCOME_METRICS
+    from jaxuam.runtime.runio import PRETRAINED_DIR, load_policy_dir
+    from jaxuam.training import evaluate
+
+    row = {m.key: {"count": 1 if m.key == "success" else 0} for m in OUTCOME_METRICS}
+    row.update(uav_flights=1, mean_return=10.0)
+    row["success"].update(ci95=[0.0, 1.0], deff=1.0)
+    monkeypatch.setattr(evaluate, "fly_policy", lambda *args: row)
+    net = load_policy_dir(PRETRAINED_DIR).net
+    route = evaluate.evaluate(None, net, "free", 1, reward="route")
+    assert route["reward"] == "route" and "without the progress along the planner's route" in (
+        route["mean_return_of"])
+    assert evaluate.evaluate(None, net, "free", 1, reward="dot")["mean_return_of"] == (
+        "the dot reward, as the environment pays it in training")
 
 
 @pytest.mark.parametrize("mode", ["--resume", "--evaluate", "--init-from"])

@@ -126,6 +126,62 @@ def _target(text: str) -> float | str | None:
     return value
 
 
+def given_flags(argv: list[str] | None) -> set[str]:
+    """The flags (``dest`` names) that the command line ``argv`` gives, defaults left out."""
+    p = parser()
+    for action in p._actions:
+        action.default = argparse.SUPPRESS
+    return set(vars(p.parse_known_args(argv)[0]))
+
+
+def _given(args: argparse.Namespace) -> set[str]:
+    """``args.given`` (``main`` sets it), else the flags whose values are not the defaults."""
+    given = getattr(args, "given", None)
+    if given is not None:
+        return given
+    defaults = vars(parser().parse_args([]))
+    return {k for k, v in vars(args).items() if k in defaults and v != defaults[k]}
+
+
+def _flags(names) -> str:
+    return ", ".join(f"--{n.replace('_', '-')}" for n in names)
+
+
+TRAINING_FLAGS = ("steps", "envs", "seeds", "obs_layout", "ddpg", "eval_every", "eval_during",
+                  "target", "updates_per_step", "chunk_steps", "checkpoint_every_s",
+                  "max_minutes")
+"""Flags of how a run trains: none applies to ``--evaluate``."""
+
+RESUME_KEEPS = ("stage", "map", "uavs", "reward", "preset", "seed", "eval_episodes", "out",
+                "overwrite", *(f for f in TRAINING_FLAGS
+                               if f not in ("checkpoint_every_s", "max_minutes")))
+"""Flags a resumed run takes from its ``config.json`` (its folder is ``--resume``'s): refused.
+``--checkpoint-every-s`` and ``--max-minutes`` say what this call does, and apply."""
+
+
+def check_mode_flags(args: argparse.Namespace) -> None:
+    """``InputError`` for a flag that ``--resume`` or ``--evaluate`` would not use.
+
+    A resumed run continues with the settings it was started with; an evaluation flies the
+    policy as trained (its own observation layout and network) on ``--stage`` or ``--map``.
+    """
+    given = _given(args)
+    if args.resume:
+        dropped = [f for f in RESUME_KEEPS if f in given]
+        if dropped:
+            raise cli.InputError(
+                f"{_flags(dropped)}: --resume continues {args.resume} with the settings it was "
+                f"started with ({Path(args.resume) / 'config.json'}); to change them start a new "
+                f"run (--init-from {args.resume} starts from its agent)")
+    if args.evaluate:
+        dropped = [f for f in TRAINING_FLAGS if f in given]
+        if dropped:
+            raise cli.InputError(
+                f"{_flags(dropped)}: --evaluate trains nothing; it flies the policy of "
+                f"{args.evaluate} as trained (its own observation layout and network) on --stage "
+                "or --map, with --eval-episodes, --seed and --reward")
+
+
 class _Given(argparse.Action):
     """Store the value and note that the flag was given (``--stage`` with ``--map`` is refused)."""
 
@@ -139,6 +195,8 @@ def use_map(args: argparse.Namespace) -> None:
 
     ``MapError`` for a bad map file; ``InputError`` for ``--stage`` with ``--map``.
     """
+    if args.map is None and "uavs" in _given(args):
+        raise cli.InputError("--uavs sets the UAVs per airspace of --map; a stage has its own")
     if args.map is None or getattr(args, "map_stage", None) is not None:  # none, or done
         return
     if getattr(args, "stage_given", False):
@@ -186,6 +244,11 @@ def check_args(args: argparse.Namespace) -> None:
     for name in ("init_from", "compare_rewards"):
         if mode and getattr(args, name):
             raise cli.InputError(f"--{name.replace('_', '-')} has no effect with {mode}")
+    check_mode_flags(args)
+    if args.map is not None and args.curriculum:
+        raise cli.InputError("--curriculum and --map: a curriculum trains stages one after "
+                             "another, --map trains the map's airspace; give one of them (a "
+                             "map's run may start from a stage's with --init-from)")
     cli.check_seed(args.seed, args.seeds)  # the reward lanes of --compare-rewards share the seeds
 
 
@@ -200,6 +263,8 @@ def ddpg_overrides(text: str | None) -> dict:
         if not eq or name not in fields:
             raise cli.InputError(f"--ddpg {item!r}: expected KEY=VALUE with KEY one of "
                                  f"{', '.join(sorted(fields))}")
+        if name in out:
+            raise cli.InputError(f"--ddpg {name} is given twice; give each key once")
         default = getattr(DDPGConfig(), name)
         try:
             if isinstance(default, bool):
@@ -298,6 +363,8 @@ def run_evaluate(args: argparse.Namespace, session: Session) -> int:
     write_json(out / name, result)
     folder.finish()
     print(f"wrote {out / name}")
+    if result["reward"] == "route":
+        print(f"note: its mean_return is {result['mean_return_of']}")
     return 0
 
 
@@ -310,9 +377,12 @@ def run_resume(args: argparse.Namespace, session: Session) -> int:
     if not run.is_dir():
         raise RunError(f"no run folder {run}")
     config = read_config(run)
+    if "checkpoint_every_s" in _given(args):  # this call's checkpoints: the numbers are the same
+        config = config.replace(checkpoint_every_s=args.checkpoint_every_s)
     summary = train(config, run, resume=True, rewards=read_json(run / "config.json").get("rewards"),
                     progress=cli.Progress(not args.no_progress),
                     accept_long_run=args.accept_long_run,
+                    max_train_s=None if args.max_minutes is None else 60 * args.max_minutes,
                     status=session.run)
     if distributed.is_writer():
         print_summary(summary)
@@ -412,6 +482,7 @@ def main(argv: list[str] | None = None) -> int:
     from jaxuam.runtime.hostdevices import set_cpu_devices
 
     args = parser().parse_args(argv)
+    args.given = given_flags(argv)
     set_cpu_devices()
     session = Session()
 

@@ -39,6 +39,20 @@ def fly_policy(actor_params: Any, net: PolicyNet, limits: EnvLimits, params: Env
     return tally_flown(rollout(keys, params, actor_params), params)
 
 
+def return_of(reward: str) -> str:
+    """What an evaluation's ``mean_return`` sums for ``reward``: the environment's reward.
+
+    For ``route`` that is not what the trainer pays: its progress along the planner's route is
+    added by the trainer alone (``jaxuam.training.shaping``), which carries the routes; a greedy
+    evaluation flies without them.
+    """
+    if reward == "route":
+        return ("the environment's part of the route reward only: the terminal rewards and the "
+                "time cost per step, without the progress along the planner's route that the "
+                "trainer adds (jaxuam.training.shaping; metrics.csv's mean_return has it)")
+    return f"the {reward} reward, as the environment pays it in training"
+
+
 def estimate(stage: str, episodes: int, runs: int = 1) -> tuple[float, float]:
     """(bytes, seconds) of ``runs`` evaluations of ``episodes`` airspaces of ``stage`` (sizing)."""
     return sizing.evaluation(make_stage(stage)[0], episodes, runs)
@@ -53,7 +67,8 @@ def evaluate(actor_params: Any, net: PolicyNet, stage: str, episodes: int = 1000
     Returns a JSON-ready dict: per-outcome ``counts`` and ``rates``, ``success_rate`` with its
     95% interval by airspace ``success_ci95`` (``evaluation.intervals``: Wilson's on the flights
     the airspaces are worth) and its design effect ``success_deff``, the mean episode return, and
-    the whole ``tally``.
+    the whole ``tally``. ``reward`` is the reward the returns are summed in; ``mean_return_of``
+    says what that is (``return_of``: for ``route``, not the return the trainer pays).
     """
     limits, params = make_stage(stage, reward=reward,
                                 limits_overrides={"obs_layout": net.obs_layout})
@@ -71,6 +86,8 @@ def evaluate(actor_params: Any, net: PolicyNet, stage: str, episodes: int = 1000
         "success_ci95": row["success"]["ci95"],
         "success_deff": row["success"]["deff"],
         "mean_return": row["mean_return"],
+        "reward": reward,
+        "mean_return_of": return_of(reward),
         "eval_seed": seed,
         "tally": row,
     }
