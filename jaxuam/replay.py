@@ -140,8 +140,7 @@ def sweep_cell(args: argparse.Namespace, controllers: tuple[str, ...],
             raise cli.InputError(f"--{flag} {given}: the sweep {run} flew {flag} {own}; leave "
                                  f"--{flag} out to replay it")
     if args.n not in saved.ns:
-        raise cli.InputError(f"--n {args.n}: the sweep {run} flew N = "
-                             f"{', '.join(map(str, saved.ns))}")
+        raise cli.InputError(f"--n {args.n}: the sweep {run} flew N = {_ranges(saved.ns)}")
     if density not in saved.densities:
         raise cli.InputError(f"--density {density.label}: the sweep {run} flew "
                              f"{', '.join(d.label for d in saved.densities)}")
@@ -154,6 +153,17 @@ def sweep_cell(args: argparse.Namespace, controllers: tuple[str, ...],
         raise cli.InputError(f"--controllers {','.join(missing)}: the sweep {run} flew "
                              f"{','.join(saved.controllers)}")
     return saved
+
+
+def _ranges(values: tuple[int, ...]) -> str:
+    """Sorted ints as ``--n`` writes them: ``1..20, 25, 30..32``."""
+    parts, start = [], None
+    for i, v in enumerate(values):
+        start = v if start is None else start
+        if i + 1 == len(values) or values[i + 1] != v + 1:
+            parts.append(str(v) if v == start else f"{start}..{v}")
+            start = None
+    return ", ".join(parts)
 
 
 def _airspace(spec: sweep_spec.SweepSpec) -> str:

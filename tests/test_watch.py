@@ -215,9 +215,9 @@ def _replay_refuses(argv: list[str], capsys) -> str:
     return err[0]
 
 
-SWEEP_SPEC = {"ns": [1, 2], "densities": [{"static": 0, "dynamic": 0, "ppz": 0}],
+SWEEP_SPEC = {"ns": [1, 2, 5], "densities": [{"static": 0, "dynamic": 0, "ppz": 0}],
               "controllers": ["straight"], "episodes": 2, "flights": None, "min_episodes": 20,
-              "episodes_per_n": {"1": 2, "2": 2}, "area_m": 10_000.0, "height_m": None,
+              "episodes_per_n": {"1": 2, "2": 2, "5": 2}, "area_m": 10_000.0, "height_m": None,
               "map": None, "seed": 3, "placement": "uniform"}
 """The ``spec`` of a finished sweep's ``sweep.json`` (as ``sweep.cli.summary`` writes it)."""
 
@@ -235,7 +235,7 @@ def test_replay_of_a_sweep_whose_record_is_malformed_is_one_line(tmp_path, capsy
 
 
 @pytest.mark.parametrize("argv, message", [
-    (["--n", "7"], "--n 7: the sweep {run} flew N = 1, 2"),
+    (["--n", "7"], "--n 7: the sweep {run} flew N = 1..2, 5"),
     (["--density", "1s0d0p"], "--density 1s0d0p: the sweep {run} flew 0s0d0p"),
     (["--episode", "2"], "--episode 2: the sweep {run} flew episodes 0..1 of N = 1"),
     (["--controllers", "straight,mvp"], "--controllers mvp: the sweep {run} flew straight"),
