@@ -11,7 +11,7 @@ and, next to it, a map with every flown track (``<out stem>_tracks.png``). What 
 ``jaxuam.render``; a legend under the panels says what each mark is.
 
     python -m jaxuam.replay --map examples/city.geojson --n 40 --controllers ddpg,mvp --out a.gif
-    python -m jaxuam.replay --sweep runs/sweep-city --n 40 --density 0s0d0p --episode 3
+    python -m jaxuam.replay --sweep runs/sweep-city --n 40 --density 180s6d5p --episode 3
 """
 
 from __future__ import annotations
@@ -62,8 +62,10 @@ def parser() -> argparse.ArgumentParser:
                    help="replay a cell of this finished sweep (its map, area, seed, placement)")
     p.add_argument("--area", default=None, help="airspace size in km without a map (10x10)")
     p.add_argument("--n", type=int, default=10, help="UAVs in the airspace")
-    p.add_argument("--density", default="0s0d0p",
-                   help="obstacles drawn at random (on top of a map's): e.g. 15s2d0p")
+    p.add_argument("--density", default=None,
+                   help="the airspace's obstacles and PPZs, as the sweep labels them: e.g. "
+                   "15s2d0p (drawn at random); on a map its own are counted in, the rest drawn "
+                   "on top (default: none drawn)")
     p.add_argument("--placement", default=None, choices=sweep_spec.PLACEMENTS,
                    help="where the random obstacles and PPZs of --density go: anywhere in the "
                    f"airspace, or along the UAVs' trips (as the sweep's --placement; default "
@@ -87,33 +89,50 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
-def parse_density(label: str) -> sweep_spec.Density:
-    """``"15s2d0p"`` -> ``Density(15, 2, 0)``; ``InputError`` otherwise."""
+def parse_density(label: str | None, fixed: tuple[int, int, int] = (0, 0, 0),
+                  ) -> sweep_spec.Density:
+    """``--density`` as the random entities drawn: ``"15s2d0p"`` -> ``Density(15, 2, 0)``.
+
+    The label counts the airspace's entities as the sweep labels them: on a map (``fixed``, its
+    own static, dynamic obstacles and PPZs) the map's included, so ``"180s6d5p"`` on a map of
+    180, 6 and 5 draws none. ``None``: none drawn. ``InputError`` otherwise.
+    """
+    if label is None:
+        return sweep_spec.Density(0, 0, 0)
     m = re.fullmatch(r"(\d+)s(\d+)d(\d+)p", label.strip())
     if not m:
         raise cli.InputError(f"--density: cannot read {label!r}; give e.g. 0s0d0p or 15s2d0p")
-    return sweep_spec.Density(*(int(g) for g in m.groups()))
+    extra = [int(g) - f for g, f in zip(m.groups(), fixed, strict=True)]
+    if min(extra) < 0:
+        own = sweep_spec.Density(*fixed).label
+        raise cli.InputError(f"--density {label}: the map holds {own} of its own, and a density "
+                             f"on a map counts them (as the sweep's labels do): give at least {own}")
+    return sweep_spec.Density(*extra)
 
 
 def spec_of(args: argparse.Namespace) -> tuple[sweep_spec.SweepSpec, sweep_spec.Density]:
-    """The one-cell-per-controller ``SweepSpec`` of the episode, and its density.
+    """The one-cell-per-controller ``SweepSpec`` of the episode, and its random density.
 
     With ``--sweep``: a cell the sweep flew (``sweep_cell``), in its airspace.
     """
     controllers = tuple(c.strip() for c in args.controllers.split(",") if c.strip())
-    density = parse_density(args.density)
     seed = DEFAULT_SEED if args.seed is None else args.seed
-    placement, where = args.placement or DEFAULT_PLACEMENT, {}
+    placement, where, saved = args.placement or DEFAULT_PLACEMENT, {}, None
     if args.episode < 0 or args.n < 1:
         raise cli.InputError("--episode must be >= 0 and --n >= 1")
     if args.sweep is not None:
-        saved = sweep_cell(args, controllers, density)
+        saved = sweep_of(args)
         seed, placement = saved.seed, saved.placement
         if saved.map_path:
             args.map = saved.map_path
         else:
             where = {"area_m": saved.area_m}
     on_map = cli.read_map_arg(args.map, args.area, "--area")
+    fixed = (0, 0, 0) if on_map is None else (len(on_map.static), len(on_map.dyn_a),
+                                              len(on_map.ppz))
+    density = parse_density(args.density, fixed)
+    if saved is not None:
+        check_cell(saved, args, controllers, density, fixed)
     cli.check_seed(seed)
     try:
         if on_map is not None or not where:
@@ -127,12 +146,10 @@ def spec_of(args: argparse.Namespace) -> tuple[sweep_spec.SweepSpec, sweep_spec.
     return spec, density
 
 
-def sweep_cell(args: argparse.Namespace, controllers: tuple[str, ...],
-               density: sweep_spec.Density) -> sweep_spec.SweepSpec:
-    """The ``SweepSpec`` of ``--sweep``, once the cell, episode and controllers are among its own.
+def sweep_of(args: argparse.Namespace) -> sweep_spec.SweepSpec:
+    """The ``SweepSpec`` of ``--sweep``; ``InputError`` for a flag the sweep decides.
 
-    ``InputError`` (saying what the sweep had) for one that is not, and for a flag the sweep
-    decides: ``--map`` and ``--area``, a ``--seed`` or ``--placement`` other than its own.
+    Those are ``--map`` and ``--area``, and a ``--seed`` or ``--placement`` other than its own.
     """
     run = Path(args.sweep)
     saved = _sweep_spec(run)
@@ -145,11 +162,27 @@ def sweep_cell(args: argparse.Namespace, controllers: tuple[str, ...],
         if given is not None and given != own:
             raise cli.InputError(f"--{flag} {given}: the sweep {run} flew {flag} {own}; leave "
                                  f"--{flag} out to replay it")
+    return saved
+
+
+def check_cell(saved: sweep_spec.SweepSpec, args: argparse.Namespace,
+               controllers: tuple[str, ...], density: sweep_spec.Density,
+               fixed: tuple[int, int, int]) -> None:
+    """``InputError`` for a cell, episode or controller of ``--sweep`` that it did not fly.
+
+    The message says what the sweep had (densities labelled with the map's ``fixed`` counts).
+    """
+    run = Path(args.sweep)
+
+    def label(d: sweep_spec.Density) -> str:
+        return sweep_spec.Density(*(a + b for a, b in zip(
+            (d.static, d.dynamic, d.ppz), fixed, strict=True))).label
+
     if args.n not in saved.ns:
         raise cli.InputError(f"--n {args.n}: the sweep {run} flew N = {_ranges(saved.ns)}")
     if density not in saved.densities:
-        raise cli.InputError(f"--density {density.label}: the sweep {run} flew "
-                             f"{', '.join(d.label for d in saved.densities)}")
+        raise cli.InputError(f"--density {args.density}: the sweep {run} flew "
+                             f"{', '.join(label(d) for d in saved.densities)}")
     episodes = saved.episodes_of(args.n)
     if args.episode >= episodes:
         raise cli.InputError(f"--episode {args.episode}: the sweep {run} flew episodes "
@@ -158,7 +191,6 @@ def sweep_cell(args: argparse.Namespace, controllers: tuple[str, ...],
     if missing:
         raise cli.InputError(f"--controllers {','.join(missing)}: the sweep {run} flew "
                              f"{','.join(saved.controllers)}")
-    return saved
 
 
 def _ranges(values: tuple[int, ...]) -> str:
@@ -436,7 +468,7 @@ def run(args: argparse.Namespace) -> int:
     trajs = record_cell(spec, density, args.n, args.episode, policies)
     frames = animate(trajs, out, args.fps, args.every, args.width_px)
     tracks = plot_map_tracks(trajs, tracks_path(out),
-                             f"N = {args.n}, {density.label}, episode {args.episode}")
+                             f"N = {args.n}, {spec.label(density)}, episode {args.episode}")
     for label, traj in trajs.items():
         print(f"{label}: {_tally(traj['status'][-1])}")
     print(f"wrote {out} ({frames} frames) and {tracks}")

@@ -20,6 +20,7 @@ from jaxuam.maps import read_map
 from jaxuam.maps.stage import map_stage
 from jaxuam.render import COLOURS, frame_of_state, render_rgb
 from jaxuam.sweep import cli as sweep_cli
+from jaxuam.sweep import spec as sweep_spec
 from jaxuam.training import cli as train_cli
 
 SQUARE = {"type": "FeatureCollection", "crs": "local-metres", "features": [
@@ -125,6 +126,7 @@ def test_replay_writes_an_animation_and_the_tracks(square, tmp_path, capsys):
 @pytest.mark.parametrize("argv, message", [
     (["--out", "x.avi"], "write a .gif or .mp4"),
     (["--density", "lots"], "--density: cannot read"),
+    (["--density", "0s0d0p"], "--density 0s0d0p: the map holds 1s0d1p of its own"),
     (["--sweep", "/nonexistent"], "no finished sweep"),
     (["--area", "3x5"], "--area and --map"),
 ])
@@ -135,6 +137,14 @@ def test_replay_refuses_bad_input_in_one_line(square, tmp_path, capsys, argv, me
     assert replay.main(argv) == 2
     err = capsys.readouterr().err
     assert message in err and len(err.strip().splitlines()) == 1
+
+
+def test_a_density_on_a_map_counts_the_maps_own_entities_as_the_sweep_labels_them():
+    own = (1, 0, 1)  # SQUARE's obstacle and PPZ
+    assert replay.parse_density("1s0d1p", own) == sweep_spec.Density(0, 0, 0)
+    assert replay.parse_density("4s2d1p", own) == sweep_spec.Density(3, 2, 0)
+    assert replay.parse_density(None, own) == sweep_spec.Density(0, 0, 0)
+    assert replay.parse_density("15s2d0p") == sweep_spec.Density(15, 2, 0)  # no map
 
 
 def test_bad_maps_exit_2_before_compiling_in_both_commands(tmp_path, capsys):
