@@ -4,6 +4,7 @@ spaced, per-zone radii in every rule, a rectangular airspace, and the commands t
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -250,3 +251,59 @@ def test_a_map_trains_as_a_stage_and_a_saved_run_finds_it_again(town):
         assert TrainConfig.from_json(config.to_json()) == config and config.stage in STAGE_REGISTRY
     finally:  # the built-in registry stays as other tests (of this worker) expect it
         STAGE_REGISTRY.pop("map-town-4", None)
+
+
+def _map_run(tmp_path, path: str, uavs: int):
+    """A run folder as the trainer starts it on ``path`` (its config.json only), and its config."""
+    from jaxuam.training import cli as train_cli
+
+    args = train_cli.parser().parse_args(["--map", path, "--uavs", str(uavs)])
+    train_cli.check_args(args)
+    config = train_cli.config_from_args(args, args.stage)
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "config.json").write_text(json.dumps({"train": config.to_json()}))
+    return run, config
+
+
+def test_a_map_run_records_its_map_and_resume_refuses_an_edited_one(town, tmp_path, capsys):
+    import hashlib
+
+    from jaxuam.airspace.stages import STAGE_REGISTRY
+    from jaxuam.training import cli as train_cli
+
+    src, _ = town
+    path = tmp_path / "town.geojson"  # a copy this test may edit
+    path.write_text(Path(src).read_text())
+    try:
+        run, config = _map_run(tmp_path, str(path), 4)
+        assert config.map_sha256 == hashlib.sha256(path.read_bytes()).hexdigest()
+        assert config.map_projection_error_m == 0.0  # local metres
+        moved = json.loads(path.read_text())
+        moved["features"][1]["geometry"]["coordinates"] = [5_000, 2_000]  # a vertiport moved 3 km
+        path.write_text(json.dumps(moved))
+        STAGE_REGISTRY.pop(config.stage, None)  # as in a fresh process
+        assert train_cli.main(["--resume", str(run)]) == 2
+        err = capsys.readouterr().err
+        assert "the file has changed since" in err and config.map_sha256[:12] in err
+        assert len(err.strip().splitlines()) == 1
+    finally:
+        STAGE_REGISTRY.pop("map-town-4", None)
+
+
+def test_evaluating_a_map_run_flies_its_own_uav_count_unless_told(town, tmp_path):
+    from jaxuam.airspace.stages import STAGE_REGISTRY
+    from jaxuam.training import cli as train_cli
+
+    path, _ = town
+    try:
+        run, _ = _map_run(tmp_path, path, 5)
+        args = train_cli.parser().parse_args(["--evaluate", str(run), "--map", path])
+        train_cli.check_args(args)
+        assert args.uavs == 5 and args.stage == "map-town-5"
+        args = train_cli.parser().parse_args(["--evaluate", str(run), "--map", path, "--uavs", "3"])
+        train_cli.check_args(args)
+        assert args.uavs == 3 and args.stage == "map-town-3"
+    finally:
+        for n in (3, 5):
+            STAGE_REGISTRY.pop(f"map-town-{n}", None)

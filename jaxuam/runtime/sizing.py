@@ -119,9 +119,17 @@ def flying(limits: EnvLimits, n_airspaces: float, at_once: float, work: float | 
 
 
 def evaluation(limits: EnvLimits, episodes: int, runs: int = 1) -> tuple[float, float]:
-    """(bytes, seconds) of ``runs`` greedy evaluations of ``episodes`` airspaces each, compiled once."""
+    """(bytes, seconds) of ``runs`` greedy evaluations of ``episodes`` airspaces each, compiled once.
+
+    On a map the compilation is a sweep slice's (its reset and one loop of the pilot).
+    """
     need, fly_s = flying(limits, episodes, episodes)
-    return need, slowdown() * EVAL_COMPILE_S + runs * fly_s
+    compile_s = EVAL_COMPILE_S
+    if limits.scene is not None:
+        sc = limits.scene
+        compile_s = SWEEP_RESET_COMPILE_S + sweep_loop_compile_s(
+            "ddpg", len(sc.static) + len(sc.dyn_a) + len(sc.ppz))
+    return need, slowdown() * compile_s + runs * fly_s
 
 
 def uav_stage_copies(uav_factors: Sequence[int]) -> float:

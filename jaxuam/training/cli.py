@@ -16,7 +16,7 @@ from jaxuam.agents.ddpg import DDPGConfig
 from jaxuam.airspace.stages import STAGE_REGISTRY, stage_names
 from jaxuam.config import PAPER_REWARDS, REWARD_KINDS
 from jaxuam.layouts import OBS_LAYOUTS
-from jaxuam.maps.geojson import MapError
+from jaxuam.maps.geojson import MapError, read_map
 from jaxuam.maps.stage import register_map_stage
 from jaxuam.runtime import cli, compile_cache, distributed, sizing
 from jaxuam.runtime.folder import INCOMPLETE, OutputFolder
@@ -202,6 +202,8 @@ def use_map(args: argparse.Namespace) -> None:
         return
     if getattr(args, "stage_given", False):
         raise cli.InputError("--stage and --map: the map is the airspace; give one of them")
+    if args.evaluate and "uavs" not in _given(args):
+        args.uavs = run_uavs(Path(args.evaluate), args.uavs)
     if args.uavs < 1:
         raise cli.InputError("--uavs must be >= 1")
     try:
@@ -210,6 +212,18 @@ def use_map(args: argparse.Namespace) -> None:
         if isinstance(err, MapError):
             raise
         raise cli.InputError(str(err)) from err
+
+
+def run_uavs(run: Path, default: int) -> int:
+    """The UAVs per airspace ``run`` was trained with on a map, else ``default``."""
+    from jaxuam.maps.stage import map_stage_uavs
+    from jaxuam.runtime.runio import RunError, read_json
+
+    try:
+        config = read_json(run / "config.json")["train"]
+        return map_stage_uavs(str(config["stage"])) if config.get("map_path") else default
+    except (RunError, OSError, ValueError, KeyError, TypeError):
+        return default  # not a run folder: load_policy_dir says so
 
 
 def check_args(args: argparse.Namespace) -> None:
@@ -307,10 +321,33 @@ def config_from_args(args: argparse.Namespace, stage: str) -> TrainConfig:
             seeds=args.seeds, seed=args.seed, eval_episodes=args.eval_episodes,
             obs_layout=args.obs_layout, eval_every=args.eval_every, target=args.target,
             eval_during=args.eval_during, checkpoint_every_s=args.checkpoint_every_s, ddpg=ddpg,
-            map_path=args.map,
+            **map_record(args.map),
         )
     except ValueError as err:
         raise cli.InputError(str(err)) from err
+
+
+def map_record(path: str | None) -> dict:
+    """``TrainConfig``'s map fields of ``--map``: its path, SHA-256 and projection error."""
+    if path is None:
+        return {}
+    m = read_map(path)
+    return {"map_path": path, "map_sha256": m.sha256,
+            "map_projection_error_m": m.projection_error_m}
+
+
+def check_map_unchanged(run: Path, config: TrainConfig) -> None:
+    """``RunError`` when the map file a run trained on is not the one it was started with."""
+    from jaxuam.runtime.runio import RunError
+
+    if not config.map_path or not config.map_sha256:
+        return
+    now = read_map(config.map_path).sha256
+    if now != config.map_sha256:
+        raise RunError(f"{run} trained on {config.map_path} as it was (sha256 "
+                       f"{config.map_sha256[:12]}...); the file has changed since (sha256 "
+                       f"{now[:12]}...): resuming would train on another airspace. Put the map "
+                       "back, or start a new run on it (--init-from keeps the agent)")
 
 
 def print_summary(summary: dict, log=print) -> None:
@@ -347,13 +384,20 @@ def run_evaluate(args: argparse.Namespace, session: Session) -> int:
         raise cli.InputError(f"--out {out} is the policy's own folder; evaluations go elsewhere")
     need, seconds = evaluate_estimate(args.stage, args.eval_episodes)
     sizing.check_fits(f"evaluating {args.eval_episodes:,} episodes", need, seconds, args.accept_long_run)
+    print(f"evaluating {run} on {args.stage} ({STAGE_REGISTRY[args.stage].doc}): "
+          f"{args.eval_episodes:,d} episodes, estimated {sizing.format_duration(seconds)}, "
+          f"{need / 2**30:.1f} GiB", flush=True)
     folder = OutputFolder(out, (name,))
     writer = distributed.is_writer()  # every process evaluates; process 0 writes
     if writer:
         folder.claim(overwrite=args.overwrite)
         session.run.folder = folder
-    result = evaluate(policy.params, policy.net, args.stage, args.eval_episodes, seed=args.seed,
-                      reward=chosen_reward(args))
+    bar = cli.Progress(writer and not args.no_progress)
+    try:
+        result = evaluate(policy.params, policy.net, args.stage, args.eval_episodes,
+                          seed=args.seed, reward=chosen_reward(args), progress=bar)
+    finally:
+        bar.close()
     if not writer:
         return 0
     result["policy"] = str(run)
@@ -378,6 +422,7 @@ def run_resume(args: argparse.Namespace, session: Session) -> int:
     if not run.is_dir():
         raise RunError(f"no run folder {run}")
     config = read_config(run)
+    check_map_unchanged(run, config)
     if "checkpoint_every_s" in _given(args):  # this call's checkpoints: the numbers are the same
         config = config.replace(checkpoint_every_s=args.checkpoint_every_s)
     summary = train(config, run, resume=True, rewards=read_json(run / "config.json").get("rewards"),

@@ -44,6 +44,9 @@ class TrainConfig:
             on its stage's default budget the stage's ``target_success``.
         map_path: the map file of a map's stage (``jaxuam.maps.stage.register_map_stage``),
             so that a resumed run registers it again; ``None`` for a built-in stage.
+            ``map_sha256``: the SHA-256 of its bytes when the run started (a resumed run refuses
+            a changed file); ``map_projection_error_m``: its projection's largest distance error,
+            metres.
     """
 
     stage: str = "free"
@@ -63,6 +66,8 @@ class TrainConfig:
     ddpg: DDPGConfig = field(default_factory=lambda: PRESETS["default"])
     target: float | None = get_stage("free").target_success
     map_path: str | None = None
+    map_sha256: str | None = None
+    map_projection_error_m: float | None = None
 
     def __post_init__(self) -> None:
         choices = {"stage": stage_names(trainable=True), "reward": tuple(REWARD_KINDS),

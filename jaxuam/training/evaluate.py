@@ -27,16 +27,22 @@ def _runner(limits: EnvLimits, controller: PolicyController):
 
 
 def fly_policy(actor_params: Any, net: PolicyNet, limits: EnvLimits, params: EnvParams,
-               keys: jax.Array) -> dict:
+               keys: jax.Array, progress=None) -> dict:
     """The greedy policy in the airspaces drawn from ``keys``: the ``tally`` of their outcomes.
 
-    ``limits`` must use the policy's layout ``net.obs_layout``.
+    ``limits`` must use the policy's layout ``net.obs_layout``. ``progress`` (a
+    ``jaxuam.runtime.cli.Progress``, optional) is told when compiling and flying start.
     """
     if limits.obs_layout != net.obs_layout:
         raise ValueError(f"the policy reads layout {net.obs_layout!r}, the limits give "
                          f"{limits.obs_layout!r}")
     rollout = _runner(limits, PolicyController(net))
-    return tally_flown(rollout(keys, params, actor_params), params)
+    if progress is None:
+        return tally_flown(rollout(keys, params, actor_params), params)
+    progress.phase(f"compiling the evaluation ({keys.shape[0]:,d} airspaces)")
+    compiled = rollout.lower(keys, params, actor_params).compile()
+    progress.phase(f"flying {keys.shape[0]:,d} airspaces")
+    return tally_flown(compiled(keys, params, actor_params), params)
 
 
 def return_of(reward: str) -> str:
@@ -59,7 +65,7 @@ def estimate(stage: str, episodes: int, runs: int = 1) -> tuple[float, float]:
 
 
 def evaluate(actor_params: Any, net: PolicyNet, stage: str, episodes: int = 1000,
-             seed: int = 0, reward: str = "dot") -> dict:
+             seed: int = 0, reward: str = "dot", progress=None) -> dict:
     """Greedy policy on ``episodes`` fresh airspaces of ``stage``: outcome shares and a 95% CI.
 
     The policy sees observations in its own layout ``net.obs_layout``.
@@ -69,11 +75,12 @@ def evaluate(actor_params: Any, net: PolicyNet, stage: str, episodes: int = 1000
     the airspaces are worth) and its design effect ``success_deff``, the mean episode return, and
     the whole ``tally``. ``reward`` is the reward the returns are summed in; ``mean_return_of``
     says what that is (``return_of``: for ``route``, not the return the trainer pays).
+    ``progress``: as ``fly_policy``'s.
     """
     limits, params = make_stage(stage, reward=reward,
                                 limits_overrides={"obs_layout": net.obs_layout})
     keys = jax.random.split(jax.random.PRNGKey(seed), episodes)
-    row = fly_policy(actor_params, net, limits, params, keys)
+    row = fly_policy(actor_params, net, limits, params, keys, progress)
     n = row["uav_flights"]
     counts = outcome_counts(row)
     return {
