@@ -38,28 +38,26 @@ from jaxuam.control import controller_names  # noqa: E402
 from jaxuam.runtime.runio import PRETRAINED_DIR, load_policy_dir  # noqa: E402
 from jaxuam.sweep import spec as sweep_spec  # noqa: E402
 from jaxuam.sweep.batch import build_batch  # noqa: E402
-from jaxuam.sweep.run import build_controllers, make_sweep  # noqa: E402
+from jaxuam.sweep.run import assemble, build_controllers, make_sweep  # noqa: E402
 
 
 def _timed_sweep(spec: sweep_spec.SweepSpec, policies: dict, repeats: int,
                  max_steps: int | None = None) -> tuple[float, float, dict]:
-    """(compile s, median run s, outcome) of one sweep call (``max_steps``: cut episodes short)."""
+    """(compile s, median run s, outcome) of one sweep's programs (``max_steps``: cut short)."""
     batch = build_batch(spec, len(jax.devices()))
     built = build_controllers(spec, policies)
-    fn, sharding = make_sweep(spec, [c for c, _ in built], batch.classes, jax.devices(),
-                              max_steps=max_steps)
-    weights = tuple(w for _, w in built)
-    keys = jax.device_put(batch.keys, sharding)
-    counts = jax.device_put(batch.counts, sharding)
+    sweep = make_sweep(spec, [c for c, _ in built], batch.classes, jax.devices(),
+                       max_steps=max_steps)
+    inputs = sweep.inputs(batch, tuple(w for _, w in built))
     t0 = time.perf_counter()
-    compiled = fn.lower(keys, counts, weights).compile()
+    compiled, _ = sweep.compile(inputs)
     compile_s = time.perf_counter() - t0
-    times, out = [], None
+    times, outs = [], None
     for _ in range(repeats):
         t0 = time.perf_counter()
-        out = jax.block_until_ready(compiled(keys, counts, weights))
+        outs = compiled(inputs)  # gathered to the host: every slice has ended
         times.append(time.perf_counter() - t0)
-    return compile_s, statistics.median(times), {k: jax.device_get(v) for k, v in out.items()}
+    return compile_s, statistics.median(times), assemble(batch, outs)
 
 
 def main() -> int:
