@@ -309,10 +309,8 @@ def run(args: argparse.Namespace, folder: OutputFolder, spec: SweepSpec | None =
     policies = policies if policies is not None else load_policies(spec, args.policy)
     import jax
 
-    from jaxuam.runtime.runio import write_csv, write_json
     from jaxuam.runtime.speed import slowdown
-    from jaxuam.sweep.run import peak_rss_bytes, run_batch
-    from jaxuam.sweep.stats import capacity, cell_stats, flat_row
+    from jaxuam.sweep.run import run_batch
 
     devices = jax.devices()
     writer = distributed.is_writer()
@@ -320,16 +318,8 @@ def run(args: argparse.Namespace, folder: OutputFolder, spec: SweepSpec | None =
     sizing.check_fits("this sweep", need, seconds, args.accept_long_run)
     if writer:
         folder.claim(overwrite=args.overwrite)
-    n_cells = len(spec.cells())
-    print(f"sweep: {n_cells} cells ({len(spec.ns)} N x {len(spec.densities)} densities x "
-          f"{len(spec.controllers)} controllers) x {describe_evidence(spec)} = "
-          f"{spec.airspaces:,d} airspaces, {spec.uav_flights:,d} UAV flights, on "
-          f"{len(devices)} device(s) in {jax.process_count()} process(es); estimated "
-          f"{sizing.format_duration(seconds)} ({parts}), {need / 2**30:.1f} GiB", flush=True)
-    if spec.scene is not None:
-        print(describe_map(spec), flush=True)
-    for label, policy in policies.items():
-        print(f"{label} policy: {describe_policy(policy)}", flush=True)
+    announce(spec, policies, devices, f"{sizing.format_duration(seconds)} ({parts}), "
+             f"{need / 2**30:.1f} GiB")
     bar = cli.Progress(writer and not args.no_progress)
     t0 = time.perf_counter()
     try:
@@ -337,29 +327,59 @@ def run(args: argparse.Namespace, folder: OutputFolder, spec: SweepSpec | None =
                                            SweepProgress(bar, spec, len(devices)))
     finally:
         bar.close()
-    rows = cell_stats(spec, batch, outcome)
-    caps = {t: capacity(rows, t) for t in dict.fromkeys([args.threshold,
-                                                         *sweep_spec.DEFAULT_THRESHOLDS])}
-    redone = timing.pop("grid_redone")
-    programs, slices = timing.pop("programs"), timing.pop("slices")
     timing["slowdown"] = slowdown()  # how loaded the machine was when estimating
-    memory = {"estimated_bytes": need, "peak_rss_compiled_bytes": timing.pop("peak_rss_compiled"),
-              "peak_rss_bytes": timing.pop("peak_rss")}
     timing["wall_including_compile"] = time.perf_counter() - t0
     if not writer:  # only process 0 writes
         return 0
+    write_run(args, folder, spec, policies, devices, (batch, outcome, timing),
+              {"estimated_bytes": need, "estimated_s": seconds}, t0)
+    folder.finish()
+    return 0
+
+
+def announce(spec: SweepSpec, policies: dict, devices: list, estimated: str) -> None:
+    """The lines a sweep prints before it starts: its size, the map, the policies."""
+    import jax
+
+    print(f"sweep: {len(spec.cells())} cells ({len(spec.ns)} N x {len(spec.densities)} "
+          f"densities x {len(spec.controllers)} controllers) x {describe_evidence(spec)} = "
+          f"{spec.airspaces:,d} airspaces, {spec.uav_flights:,d} UAV flights, on "
+          f"{len(devices)} device(s) in {jax.process_count()} process(es); estimated "
+          f"{estimated}", flush=True)
+    if spec.scene is not None:
+        print(describe_map(spec), flush=True)
+    for label, policy in policies.items():
+        print(f"{label} policy: {describe_policy(policy)}", flush=True)
+
+
+def write_run(args: argparse.Namespace, folder: OutputFolder, spec: SweepSpec, policies: dict,
+              devices: list, flown: tuple, estimated: dict, t0: float) -> None:
+    """Write and print a flown sweep's tables, figures and times (``flown``: ``run_batch``'s)."""
+    from jaxuam.runtime.runio import write_csv, write_json
+    from jaxuam.sweep.run import peak_rss_bytes
+    from jaxuam.sweep.stats import capacity, cell_stats, flat_row
+
+    batch, outcome, timing = flown
+    rows = cell_stats(spec, batch, outcome)
+    caps = {t: capacity(rows, t) for t in dict.fromkeys([args.threshold,
+                                                         *sweep_spec.DEFAULT_THRESHOLDS])}
+    redone, programs, slices = (timing.pop(k) for k in ("grid_redone", "programs", "slices"))
+    memory = {"estimated_bytes": estimated["estimated_bytes"],
+              "peak_rss_compiled_bytes": timing.pop("peak_rss_compiled"),
+              "peak_rss_bytes": timing.pop("peak_rss")}
     write_csv(folder.path / "cells.csv", [flat_row(r) for r in rows])
     record = {**summary(spec, rows, caps, outcome, timing, policies, devices, redone),
               "programs": programs, "slices": slices, "memory": memory}
+    record["timing_s"]["estimated_s"] = estimated["estimated_s"]
     write_json(folder.path / "sweep.json", record)
     print(format_table(spec, rows, caps))
     for line in undecidable(rows, caps):
         print(line)
     loaded = sum(p["loaded"] for p in programs)
     print(f"compile {timing['compile_s']:.1f} s ({loaded} of {len(programs)} programs loaded from "
-          f"the cache), run {timing['run_s']:.1f} s ({1000 * timing['run_s'] / n_cells:.0f} ms per "
-          f"cell), wall {timing['wall_including_compile']:.1f} s; wrote cells.csv and sweep.json "
-          f"in {folder.path}", flush=True)
+          f"the cache), run {timing['run_s']:.1f} s ({1000 * timing['run_s'] / len(rows):.0f} ms "
+          f"per cell), wall {timing['wall_including_compile']:.1f} s; wrote cells.csv and "
+          f"sweep.json in {folder.path}", flush=True)
     if not args.no_figures:
         t_fig = time.perf_counter()
         paths = write_figures(spec, rows, folder.path, policies, args.threshold,
@@ -370,10 +390,9 @@ def run(args: argparse.Namespace, folder: OutputFolder, spec: SweepSpec | None =
     memory["peak_rss_bytes"] = peak_rss_bytes()
     write_json(folder.path / "sweep.json", record)
     print(f"wall {sizing.format_duration(record['timing_s']['wall_s'])} (estimated "
-          f"{sizing.format_duration(seconds)}), peak memory {memory['peak_rss_bytes'] / 2**30:.1f} "
-          f"GiB (estimated {need / 2**30:.1f} GiB)")
-    folder.finish()
-    return 0
+          f"{sizing.format_duration(estimated['estimated_s'])}), peak memory "
+          f"{memory['peak_rss_bytes'] / 2**30:.1f} GiB (estimated "
+          f"{memory['estimated_bytes'] / 2**30:.1f} GiB)")
 
 
 def write_figures(spec: SweepSpec, rows: list[dict], out: Path, policies: dict, threshold: float,
