@@ -85,3 +85,33 @@ def test_a_damaged_entry_is_compiled_again_and_rewritten():
     program, loaded = program_cache.compiled("test-damaged", key, _program(3.0), (x,))
     assert not loaded and np.allclose(program(x), _program(3.0)(x))
     assert program_cache.compiled("test-damaged", key, _program(3.0), (x,))[1]  # whole again
+
+
+def test_a_compiled_program_that_would_not_fit_is_refused_before_flying(monkeypatch):
+    from jaxuam.runtime import sizing
+    from jaxuam.sweep.run import check_programs_fit, xla_bytes
+
+    x = jnp.ones((1000, 100))
+    held = xla_bytes(jax.jit(lambda a: a @ a.T).lower(x).compile(), 2)
+    assert held >= 2 * (x.size + 1000 * 1000) * 4  # arguments and outputs, on both devices
+    monkeypatch.setattr(sizing, "available_memory_bytes", lambda: 2**30)
+    check_programs_fit([{"xla_bytes": held}, {"xla_bytes": None}])
+    with pytest.raises(sizing.TooLargeError, match=r"largest program holds 1\.0 GiB"):
+        check_programs_fit([{"xla_bytes": 2**30}])
+
+
+def test_the_estimate_leaves_out_the_compiler_when_every_program_is_kept():
+    from jaxuam.runtime import sizing
+    from jaxuam.sweep import spec as sweep_spec
+
+    spec = sweep_spec.SweepSpec(ns=(1, 4), densities=(sweep_spec.Density(0, 0, 0),),
+                                controllers=("straight", "mvp"), episodes=5)
+    first, fly_s = sweep_spec.estimate(spec, 2)
+    again, fly_again = sweep_spec.estimate(spec, 2, [True] * 6)
+    assert first - again == pytest.approx(sizing.SWEEP_COMPILE_BYTES) and fly_s == fly_again
+    assert sweep_spec.estimate(spec, 2, [True] * 5 + [False])[0] == first  # one still compiles
+    kept = sizing.sweep_compile([(None, 0, True), ("mvp", 2, True)], 0)
+    fresh = sizing.sweep_compile([(None, 0, False), ("mvp", 2, False)], 0)
+    assert kept < 0.1 * fresh
+    on_map = sizing.sweep_compile([(None, 0, False), ("planner", 2, False)], 191)
+    assert on_map > sizing.sweep_compile([(None, 0, False), ("planner", 2, False)], 0)

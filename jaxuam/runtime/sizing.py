@@ -137,15 +137,32 @@ def uav_stage_copies(uav_factors: Sequence[int]) -> float:
     return sum(1.0 / f for f in uav_factors)
 
 
+SWEEP_RUNTIME_BYTES = 0.45e9
+"""Resident memory of a sweep's process beside its programs and arrays: Python, JAX, numpy,
+matplotlib. With ``SWEEP_PROGRAM_BYTES`` and ``SWEEP_COMPILE_BYTES``, calibrated so that the
+estimate bounds the measured peak from above on the default sweep (first run 1.40 GB, second
+1.10 GB) and the small city sweep (1.07 GB, 0.69 GB), at 1.06-1.30 times it."""
+
+SWEEP_PROGRAM_BYTES = 25e6
+"""Resident memory of one loaded sweep program: 14 programs after loading held 0.71 GB, 7 held
+0.53 GB (before flying)."""
+
+SWEEP_COMPILE_BYTES = 0.45e9
+"""The compiler's memory beyond that while a sweep compiles (its first run; nothing when every
+program is loaded): 1.02 GB after compiling the default sweep's 14 programs, 0.71 GB after
+loading them."""
+
+
 def sweep(classes: Sequence[tuple[EnvLimits, int, float, float, Sequence[int]]], n_devices: int,
-          ) -> tuple[float, float]:
+          n_programs: int = 0, compiling: bool = True) -> tuple[float, float]:
     """(bytes, seconds) of a sweep whose UAV classes fly one after the other.
 
     ``classes``: per UAV class, (its limits, its airspaces, airspaces per step of one device,
     the ``step_checks`` of one step over its airspaces, its UAV stages' factors). Every class's
     airspaces are held at once, ``HELD_COPIES`` times and ``uav_stage_copies`` more; the step
     temporaries are those of the largest class's step; a class with UAV stages does
-    ``UAV_STAGE_WORK`` of its work.
+    ``UAV_STAGE_WORK`` of its work. Beside them: the process (``SWEEP_RUNTIME_BYTES``), its
+    ``n_programs`` programs, and the compiler when ``compiling``.
     """
     need, seconds, temporaries = 0.0, 0.0, 0.0
     for limits, n_airspaces, at_once, work, uav_factors in classes:
@@ -153,8 +170,10 @@ def sweep(classes: Sequence[tuple[EnvLimits, int, float, float, Sequence[int]]],
         copies = HELD_COPIES + uav_stage_copies(uav_factors)
         need += copies * (held - JAX_BASE_BYTES)
         seconds += s * (UAV_STAGE_WORK if uav_factors else 1.0)
-        temporaries = max(temporaries, flying(limits, 0, at_once, 0)[0])
-    return need + temporaries, seconds / n_devices
+        temporaries = max(temporaries, flying(limits, 0, at_once, 0)[0] - JAX_BASE_BYTES)
+    process = (SWEEP_RUNTIME_BYTES + SWEEP_PROGRAM_BYTES * n_programs
+               + (SWEEP_COMPILE_BYTES if compiling else 0.0))
+    return need + temporaries + process, seconds / n_devices
 
 
 SWEEP_LOOP_COMPILE_S = {"ddpg": 4.0, "straight": 2.0, "apf": 2.5, "mvp": 2.8, "mvp_radar": 3.0,

@@ -180,16 +180,18 @@ class SweepProgress:
 
 
 def estimate(spec: SweepSpec, policies: dict, devices: list, figures: bool,
-             ) -> tuple[float, float, str]:
+             accept_long_run: bool = False) -> tuple[float, float, str]:
     """(bytes, seconds, the seconds' parts in words) of the whole command on ``devices``.
 
     Compiling (or loading the programs an earlier run kept), flying, and the figures
-    (``jaxuam.runtime.sizing``).
+    (``jaxuam.runtime.sizing``). A sweep whose flying alone cannot fit is refused
+    (``TooLargeError``) before its batch is built to find the programs kept.
     """
     from jaxuam.sweep.run import program_plan
 
-    need, fly_s = sweep_spec.estimate(spec, len(devices))
+    sizing.check_fits("this sweep", *sweep_spec.estimate(spec, len(devices)), accept_long_run)
     plan = program_plan(spec, policies, devices)
+    need, fly_s = sweep_spec.estimate(spec, len(devices), [k for *_, k in plan])
     entities = sum(spec.fixed_counts) if spec.scene is not None else None
     compile_s = sizing.sweep_compile(plan, entities or 0)
     kept = sum(k for *_, k in plan)
@@ -314,7 +316,8 @@ def run(args: argparse.Namespace, folder: OutputFolder, spec: SweepSpec | None =
 
     devices = jax.devices()
     writer = distributed.is_writer()
-    need, seconds, parts = estimate(spec, policies, devices, not args.no_figures)
+    need, seconds, parts = estimate(spec, policies, devices, not args.no_figures,
+                                    args.accept_long_run)
     sizing.check_fits("this sweep", need, seconds, args.accept_long_run)
     if writer:
         folder.claim(overwrite=args.overwrite)

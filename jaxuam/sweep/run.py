@@ -104,7 +104,8 @@ class Sweep:
 
         A record: ``program`` (the controller's index, -1 for the class's reset), ``uav_class``
         (its index), ``s`` (seconds to compile or load), ``loaded`` (kept from an earlier run,
-        ``program_cache``) and ``peak_rss`` (the process's peak memory so far, bytes).
+        ``program_cache``), ``peak_rss`` (the process's peak memory so far, bytes) and
+        ``xla_bytes`` (what XLA says the program holds while it runs, ``xla_bytes``).
         ``progress`` is told after each program.
         """
         total = len(self.resets) + len(self.flights)
@@ -115,7 +116,8 @@ class Sweep:
             t0 = time.perf_counter()
             program, loaded = program_cache.compiled(kind, keys_of[len(log)][1], fn, args)
             log.append({"program": what, "uav_class": g, "s": time.perf_counter() - t0,
-                        "loaded": loaded, "peak_rss": peak_rss_bytes()})
+                        "loaded": loaded, "peak_rss": peak_rss_bytes(),
+                        "xla_bytes": xla_bytes(program, len(self.sharding.mesh.devices.flat))})
             if progress is not None:
                 progress(len(log), total, g * self.n_controllers + max(what, 0), "compiling")
             return program
@@ -308,12 +310,47 @@ def _run_once(spec: SweepSpec, policies: dict[str, Any], devices: list,
     t0 = time.perf_counter()
     compiled, programs = sweep.compile(inputs, progress)
     t1 = time.perf_counter()
+    check_programs_fit(programs)
     compile_rss, slices = peak_rss_bytes(), []
     out = assemble(batch, compiled(inputs, progress, slices))
     t2 = time.perf_counter()
     return batch, out, {"compile_s": t1 - t0, "run_s": t2 - t1, "programs": programs,
                         "slices": slices, "peak_rss_compiled": compile_rss,
                         "peak_rss": peak_rss_bytes()}
+
+
+def xla_bytes(program, n_devices: int) -> int | None:
+    """Bytes ``program`` holds while it runs on all its devices, by XLA's memory analysis.
+
+    Its arguments, outputs and temporaries on one device, times the devices (the CPU devices
+    share the machine's memory); ``None`` where the backend does not say.
+    """
+    try:
+        use = program.memory_analysis()
+    except (NotImplementedError, RuntimeError, AttributeError):
+        return None
+    if use is None:
+        return None
+    return n_devices * int(use.temp_size_in_bytes + use.argument_size_in_bytes
+                           + use.output_size_in_bytes)
+
+
+def check_programs_fit(programs: list[dict]) -> None:
+    """``TooLargeError`` before flying when a program would not fit beside what the process holds.
+
+    The estimate (``sizing``) is made from shapes before anything compiles; once compiled, XLA
+    says what each program holds (``xla_bytes``): the largest of them, beside this process's
+    resident memory now, must fit in ``sizing.MEMORY_SHARE`` of the memory available.
+    """
+    from jaxuam.runtime import sizing
+
+    largest = max((p["xla_bytes"] or 0 for p in programs), default=0)
+    have = sizing.available_memory_bytes()
+    if largest > sizing.MEMORY_SHARE * have:
+        raise sizing.TooLargeError(
+            f"this sweep's largest program holds {largest / 2**30:,.1f} GiB while it runs "
+            f"(XLA's memory analysis, once compiled) but {have / 2**30:.1f} GiB is available; "
+            "make it smaller (fewer --flights, --episodes or N)")
 
 
 def peak_rss_bytes() -> int:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import re
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 from jaxuam.airspace.stages import get_stage, make_stage
@@ -373,11 +374,14 @@ def _check_zone_share(spec: SweepSpec) -> None:
             )
 
 
-def estimate(spec: SweepSpec, n_devices: int) -> tuple[float, float]:
-    """(bytes of memory, seconds) the sweep will take (``jaxuam.runtime.sizing.sweep``).
+def estimate(spec: SweepSpec, n_devices: int, kept: Sequence[bool] | None = None,
+             ) -> tuple[float, float]:
+    """(bytes of memory, seconds of flying) the sweep will take (``jaxuam.runtime.sizing.sweep``).
 
     Per UAV class: a padded UAV slot costs as much as a flying UAV; the class's airspaces are
     shared among the controllers' slices, which fly one after the other on every device.
+    ``kept``: per program, whether an earlier run kept it (``jaxuam.sweep.run.program_plan``;
+    ``None``: every program compiles).
     """
     classes = []
     fixed = sum(spec.fixed_counts)
@@ -389,7 +393,9 @@ def estimate(spec: SweepSpec, n_devices: int) -> tuple[float, float]:
         work = sum(spec.episodes_of(n) * sizing.step_checks(u, sizing.checked_entities(
             limits, u + fixed + d.static + d.dynamic + d.ppz)) for d, n in cells)
         classes.append((limits, n_airspaces, at_once, work, sweep_uav_factors(limits)))
-    need, seconds = sizing.sweep(classes, n_devices)
+    n_programs = len(classes) * (1 + len(spec.controllers))
+    compiling = kept is None or not all(kept)
+    need, seconds = sizing.sweep(classes, n_devices, n_programs, compiling)
     if "planner" in {split_controller(c)[0] for c in spec.controllers}:  # its route graphs
         need += max(at_once for _, _, at_once, _, _ in classes) * n_devices * graph_bytes(spec.limits)
     return need, seconds
