@@ -271,6 +271,9 @@ def test_uavs_without_a_map_and_a_map_with_a_curriculum_are_refused(capsys, tmp_
     rc, _, err = run_main(capsys, "--map", city, "--curriculum", "free,ppz", "--out", tmp_path / "b")
     assert_bad_input(rc, err, "--curriculum and --map")
     assert list(tmp_path.iterdir()) == []
+    from jaxuam.airspace.stages import STAGE_REGISTRY
+
+    assert "map-city-10" not in STAGE_REGISTRY  # refused before the map's stage is registered
 
 
 def test_an_evaluation_says_what_its_mean_return_sums(monkeypatch):

@@ -228,6 +228,10 @@ def run_uavs(run: Path, default: int) -> int:
 
 def check_args(args: argparse.Namespace) -> None:
     """Refuse malformed arguments (``InputError``) before anything is built."""
+    if args.map is not None and args.curriculum:  # before the map's stage is registered
+        raise cli.InputError("--curriculum and --map: a curriculum trains stages one after "
+                             "another, --map trains the map's airspace; give one of them (a "
+                             "map's run may start from a stage's with --init-from)")
     use_map(args)
     if args.stage not in STAGE_REGISTRY:
         raise cli.InputError(f"unknown stage {args.stage!r}; choose one of "
@@ -260,10 +264,6 @@ def check_args(args: argparse.Namespace) -> None:
         if mode and getattr(args, name):
             raise cli.InputError(f"--{name.replace('_', '-')} has no effect with {mode}")
     check_mode_flags(args)
-    if args.map is not None and args.curriculum:
-        raise cli.InputError("--curriculum and --map: a curriculum trains stages one after "
-                             "another, --map trains the map's airspace; give one of them (a "
-                             "map's run may start from a stage's with --init-from)")
     cli.check_seed(args.seed, args.seeds)  # the reward lanes of --compare-rewards share the seeds
 
 
