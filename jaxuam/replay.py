@@ -174,15 +174,12 @@ def check_cell(saved: sweep_spec.SweepSpec, args: argparse.Namespace,
     """
     run = Path(args.sweep)
 
-    def label(d: sweep_spec.Density) -> str:
-        return sweep_spec.Density(*(a + b for a, b in zip(
-            (d.static, d.dynamic, d.ppz), fixed, strict=True))).label
 
     if args.n not in saved.ns:
         raise cli.InputError(f"--n {args.n}: the sweep {run} flew N = {_ranges(saved.ns)}")
     if density not in saved.densities:
         raise cli.InputError(f"--density {args.density}: the sweep {run} flew "
-                             f"{', '.join(label(d) for d in saved.densities)}")
+                             f"{', '.join(d.plus(fixed).label for d in saved.densities)}")
     episodes = saved.episodes_of(args.n)
     if args.episode >= episodes:
         raise cli.InputError(f"--episode {args.episode}: the sweep {run} flew episodes "

@@ -152,6 +152,11 @@ class Density:
         """Short name, e.g. ``9s1d0p``."""
         return f"{self.static}s{self.dynamic}d{self.ppz}p"
 
+    def plus(self, fixed: tuple[int, int, int]) -> Density:
+        """These counts with a map's own ``fixed`` (static, dynamic, PPZs) added."""
+        s, d, p = fixed
+        return Density(self.static + s, self.dynamic + d, self.ppz + p)
+
 
 def zip_densities(static: tuple[int, ...], dynamic: tuple[int, ...],
                   ppz: tuple[int, ...]) -> tuple[Density, ...]:
@@ -246,8 +251,7 @@ class SweepSpec:
         ``45s2d2p`` for a map of 45 static, 2 dynamic obstacles and 2 PPZs with nothing drawn on
         top; without a map ``density.label``.
         """
-        s, d, p = self.fixed_counts
-        return Density(density.static + s, density.dynamic + d, density.ppz + p).label
+        return density.plus(self.fixed_counts).label
 
     @property
     def area_m2(self) -> float:

@@ -27,12 +27,11 @@ def cell_stats(spec: SweepSpec, batch: Batch, out: dict[str, np.ndarray]) -> lis
         sel = sel[np.argsort(batch.episode[sel], kind="stable")]
         counted = tally({k: out[k][sel] for k in TALLY_FIELDS}, physics)
         placed = out["placed"][sel]
+        held = dens.plus(spec.fixed_counts)
         rows.append({
             # On a map the counts are the airspace's: the map's own and the random ones on top.
             "controller": ctrl, "density": spec.label(dens),
-            **dict(zip(("n_static", "n_dynamic", "n_ppz"), (
-                f + x for f, x in zip(spec.fixed_counts, (dens.static, dens.dynamic, dens.ppz),
-                                      strict=True)), strict=True)),
+            "n_static": held.static, "n_dynamic": held.dynamic, "n_ppz": held.ppz,
             "n_uavs": n,
             **traffic_density(n, spec.area_m2),
             **counted,
