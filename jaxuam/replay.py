@@ -474,7 +474,6 @@ def run(args: argparse.Namespace) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """Parse and run; bad input is one line and exit status 2."""
-    compile_cache.quiet_xla_log()
     args = parser().parse_args(argv)
 
     def go() -> int:

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import jax
@@ -44,6 +47,19 @@ def test_xla_log_is_quiet_unless_the_user_set_it(monkeypatch):
     monkeypatch.setenv("TF_CPP_MIN_LOG_LEVEL", "0")
     compile_cache.quiet_xla_log()
     assert compile_cache.os.environ["TF_CPP_MIN_LOG_LEVEL"] == "0"
+
+
+def test_importing_jaxuam_quietens_xla_before_jax_reads_its_log_level():
+    """XLA reads the level when jax is imported (jax sets 1 if unset): jaxuam must come first."""
+    env = {k: v for k, v in os.environ.items() if k != "TF_CPP_MIN_LOG_LEVEL"}
+    probe = ("import os, sys; import jaxuam; assert 'TF_CPP_MIN_LOG_LEVEL' in os.environ; "
+             "print(os.environ['TF_CPP_MIN_LOG_LEVEL'])")
+    out = subprocess.run([sys.executable, "-c", probe], env=env, capture_output=True, text=True,
+                         check=True)
+    assert out.stdout.strip() == "3"
+    out = subprocess.run([sys.executable, "-c", probe], env={**env, "TF_CPP_MIN_LOG_LEVEL": "0"},
+                         capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "0"
 
 
 def _program(scale: float):

@@ -15,6 +15,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import jax
+import numpy as np
 import pytest
 from conftest import (
     SMALL_CLI_ARGS,
@@ -642,3 +644,32 @@ def test_input_is_checked_before_joining_other_processes(capsys):
     assert_bad_input(*run_main(capsys, "--num-processes", "0", "--process-id", "0",
                                "--coordinator", "localhost:1")[::2],
                      "--num-processes must be >= 1, got 0")
+
+
+def test_init_from_a_policy_folder_starts_from_its_actor(capsys, tmp_path):
+    """No update before ``learning_starts``: the run's last actor is the shipped one, unchanged."""
+    from jaxuam.runtime.runio import PRETRAINED_DIR, load_policy_dir
+
+    out = tmp_path / "tuned"
+    rc, out_text, err = run_main(capsys, "--stage", "free", "--init-from", PRETRAINED_DIR,
+                                 "--steps", "50", "--chunk-steps", "50", "--envs", "2",
+                                 "--eval-every", "0", "--eval-episodes", "20", "--target", "none",
+                                 "--out", out, "--no-progress")
+    assert rc == 0, err
+    assert "starting from the policy (fresh critics)" in out_text
+    shipped, last = load_policy_dir(PRETRAINED_DIR), load_policy_dir(out / "last")
+    for a, b in zip(jax.tree_util.tree_leaves(shipped.params),
+                    jax.tree_util.tree_leaves(last.params), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+def test_init_from_a_policy_of_another_network_is_refused(capsys, tmp_path):
+    from jaxuam.runtime.runio import PRETRAINED_DIR
+
+    out = tmp_path / "next"
+    rc, _, err = run_main(capsys, "--stage", "free", "--init-from", PRETRAINED_DIR,
+                          "--ddpg", "encoder_features=16", "--out", out)
+    assert_bad_input(rc, err, "cannot transfer")
+    assert not out.exists()
+    rc, _, err = run_main(capsys, "--stage", "free", "--init-from", tmp_path, "--out", out)
+    assert_bad_input(rc, err, "no trained run there", "no policy")

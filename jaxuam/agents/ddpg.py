@@ -28,6 +28,9 @@ from jaxuam.agents.normalizer import Stats, as_variables, init_stats, update_sta
 from jaxuam.agents.replay import Transition
 from jaxuam.config import ACTION_SIZE
 
+TEACHER_TRAFFIC = ("full", "radar")
+"""What the teacher's MVP may know of other UAVs (``DDPGConfig.teacher_traffic``)."""
+
 
 @dataclass(frozen=True)
 class DDPGConfig:
@@ -67,6 +70,11 @@ class DDPGConfig:
             action (the Q-filter of Nair et al. 2018), so that what the student cannot imitate
             from what it sees is not averaged in (needs ``bc_weight > 0``).
         teacher_decay_steps: environment steps over which cloning and roll-in shrink to 0.
+        bc_floor: the cloning weight never shrinks below this (0: it shrinks to nothing; at most
+            ``bc_weight``): the teacher keeps teaching after ``teacher_decay_steps``.
+        teacher_traffic: what the teacher's MVP resolves against other UAVs: ``"full"`` (every
+            UAV, the ``planner``'s full knowledge) or ``"radar"`` (only what the pilot's radar
+            shows, ``control.mvp_radar``'s view: the ``planner_radar`` controller).
     """
 
     hidden: tuple[int, ...] = (300, 400)
@@ -97,6 +105,8 @@ class DDPGConfig:
     critic_warmup_steps: int = 0
     teacher_decay_steps: int = 20_000
     bc_q_filter: bool = False
+    bc_floor: float = 0.0
+    teacher_traffic: str = "full"
 
     def __post_init__(self) -> None:
         for name in ("obs_norm", "critic_layernorm", "twin_critics", "bc_q_filter"):
@@ -106,7 +116,7 @@ class DDPGConfig:
                           "encoder_features", "policy_delay", "n_step", "teacher_decay_steps"), 1)
         for name in ("gamma", "tau", "lr_actor", "lr_critic", "max_grad_norm", "noise_std",
                      "eps_start", "eps_end", "target_noise", "target_noise_clip", "bc_weight",
-                     "teacher_share"):
+                     "teacher_share", "bc_floor"):
             value = getattr(self, name)
             number = isinstance(value, (int, float)) and not isinstance(value, bool)
             if not number or not math.isfinite(value):
@@ -140,6 +150,12 @@ class DDPGConfig:
                              "learns by cloning alone")
         if self.bc_q_filter and not self.bc_weight:
             raise ValueError("bc_q_filter needs bc_weight > 0: it filters the cloning term")
+        if not 0.0 <= self.bc_floor <= self.bc_weight:
+            raise ValueError(f"bc_floor must be in [0, bc_weight = {self.bc_weight}], got "
+                             f"{self.bc_floor}")
+        if self.teacher_traffic not in TEACHER_TRAFFIC:
+            raise ValueError(f"teacher_traffic must be one of {', '.join(TEACHER_TRAFFIC)}, got "
+                             f"{self.teacher_traffic!r}")
 
     @property
     def clones(self) -> bool:

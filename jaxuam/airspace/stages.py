@@ -218,6 +218,12 @@ register_stage(Stage(
     limits=(("max_uavs", 10), ("max_static", 9), ("max_dynamic", 1)),
     scenario=(("n_uavs", 10), ("n_static", 9), ("n_dynamic", 1)), train_steps=10_000,
     target_success=0.98))
+register_stage(Stage(
+    "traffic40", "40 UAVs among 15 static and 2 dynamic obstacles placed uniformly: the capacity "
+    "sweep's middle density at the traffic the learned pilot must keep its separation in",
+    limits=(("max_uavs", 40), ("max_static", 15), ("max_dynamic", 2)),
+    scenario=(("n_uavs", 40), ("n_static", 15), ("n_dynamic", 2), ("uniform_placement", 1)),
+    train_steps=10_000, target_success=0.97))
 SOLO_CELLS = (Cell("free", 0.5), Cell("ppz", 1.5), Cell("dense", 1.5), Cell("crossing", 0.5))
 """The single-UAV cells of both mixtures."""
 
@@ -258,6 +264,22 @@ register_stage(Stage(
             ), share=0.03125, area_m=15_000.0),
         ),
         eval_stages=EVAL_STAGES,
+    )))
+
+register_stage(Stage(
+    "separation", "the generalist's mixture with an eighth of its airspaces in traffic of 40 and "
+    "64 UAVs at the capacity sweep's three densities (and the traffic40 stage), where the pilot "
+    "must keep its separation; evaluated on traffic40 too",
+    train_steps=60_000,
+    mixture=Mixture(
+        groups=(
+            CellGroup("solo", SOLO_CELLS, share=0.625),
+            CellGroup("traffic", TRAFFIC_CELLS, share=0.25),
+            CellGroup("dense_traffic", tuple(
+                _traffic(n, s, d, 1.0) for n in (40, 64) for s, d in ((0, 0), (15, 2), (30, 4))
+            ) + (Cell("traffic40", 1.0),), share=0.125),
+        ),
+        eval_stages=(*EVAL_STAGES, "traffic40"),
     )))
 
 STAGES = stage_names(mixture=False)

@@ -29,6 +29,7 @@ from jaxuam.config import EnvLimits, EnvParams
 from jaxuam.control.base import Entry, Memory, register
 from jaxuam.control.guidance import BRAKE_FRACTION, EPS_M, intruders, track
 from jaxuam.control.mvp import resolve
+from jaxuam.control.mvp_radar import radar_intruders
 from jaxuam.control.routes import PAIR_TESTS_AT_ONCE, PAIR_TESTS_PER_PIECE, graph, plan
 
 RING_PPZ = 12
@@ -171,13 +172,33 @@ def route_to_go_m(waypoints: jax.Array, nxt: jax.Array, pos: jax.Array) -> jax.A
     return norm(here - pos) + jnp.sum(jnp.where(beyond, legs, 0.0), axis=1)
 
 
+TRAFFIC_VIEWS = ("full", "radar")
+"""What the planner's MVP resolves against (``Planner.traffic``)."""
+
+
 @dataclass(frozen=True)
 class Planner:
-    """The route planner; ``limits`` (the airspace's size) is bound by the rollout engine."""
+    """The route planner; ``limits`` (the airspace's size) is bound by the rollout engine.
+
+    ``traffic``: ``"full"`` resolves every other UAV (and the fixed zones close ahead) by MVP;
+    ``"radar"`` only those the pilot's radar shows (``mvp_radar.radar_intruders``), the learned
+    pilot's information (the trainer's teacher with ``DDPGConfig.teacher_traffic``).
+    """
 
     name: str = "planner"
     obs_layout: str | None = None
     limits: EnvLimits | None = None
+    traffic: str = "full"
+
+    def __post_init__(self) -> None:
+        if self.traffic not in TRAFFIC_VIEWS:
+            raise ValueError(f"traffic must be one of {', '.join(TRAFFIC_VIEWS)}, got "
+                             f"{self.traffic!r}")
+
+    @property
+    def far_grid(self) -> bool:
+        """Whether it reads the far neighbour grid: not with the radar's view."""
+        return self.traffic == "full"
 
     def _bounds(self) -> tuple[float, np.ndarray]:
         if self.limits is None:
@@ -221,7 +242,8 @@ class Planner:
         # route's business, not a conflict of this leg; dynamic obstacles' paths are zones of
         # the route, so only other UAVs (and zones close ahead) are resolved tactically.
         horizon = to_go / jnp.maximum(speed, EPS_M)
-        it = intruders(state, params, self.limits)
+        it = (intruders(state, params, self.limits) if self.traffic == "full"
+              else radar_intruders(state, params, self.limits))
         it = it._replace(mask=it.mask & (it.fixed | it.is_uav))
         vx, vy = resolve(params, heading[:, 0] * scale, heading[:, 1] * scale, it, horizon)
         return track(state, params, vx, vy), (waypoints, nxt)

@@ -28,10 +28,21 @@ def record_episode(limits: EnvLimits, params: EnvParams, controller: Controller,
     ``dyn_half_path``); ``extent_m`` (east, north) and ``vertiports``
     (V, 2) m (a map's; none otherwise) and the map's ``name``.
     """
+    return record_episodes(limits, params, controller, key[None], weights)[0]
+
+
+def record_episodes(limits: EnvLimits, params: EnvParams, controller: Controller,
+                    keys: jax.Array, weights: Any = None) -> list[dict[str, np.ndarray]]:
+    """``record_episode`` of every airspace of ``keys`` (E, 2), flown in one batched call."""
     rollout = make_rollout(limits, controller, max_steps=int(params.physics.max_steps), record=True)
-    flown = jax.device_get(rollout(key[None], params, weights))
-    s0 = jax.tree_util.tree_map(lambda x: x[0], flown.state)
-    trace = {k: v[:, 0] for k, v in flown.trace.items()}
+    flown = jax.device_get(rollout(keys, params, weights))
+    return [_episode(limits, params, flown, e) for e in range(keys.shape[0])]
+
+
+def _episode(limits: EnvLimits, params: EnvParams, flown: Any, e: int) -> dict[str, np.ndarray]:
+    """Airspace ``e`` of a recorded batched rollout, as ``record_episode`` returns it."""
+    s0 = jax.tree_util.tree_map(lambda x: x[e], flown.state)
+    trace = {k: v[:, e] for k, v in flown.trace.items()}
     return {
         **trace,
         "origin": s0.origin, "dest": s0.dest,

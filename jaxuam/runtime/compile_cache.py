@@ -14,7 +14,9 @@ JAX then warns and compiles the program again. Programs that call back into Pyth
 for that reason (``jaxuam.sweep.run``).
 
 The module also quietens XLA's C++ log (``quiet_xla_log``): its "Very slow compile? If you want to
-file a bug..." message reads as a crash; ``TF_CPP_MIN_LOG_LEVEL`` set by the user wins.
+file a bug..." message reads as a crash; ``TF_CPP_MIN_LOG_LEVEL`` set by the user wins. XLA reads
+the level once, when jax is imported (and jax itself sets it to 1 unless it is set), so the
+package calls it on import, before anything imports jax (``jaxuam/__init__.py``).
 """
 
 from __future__ import annotations
@@ -85,6 +87,7 @@ def help_text() -> str:
 def quiet_xla_log() -> None:
     """Hide XLA's C++ log below FATAL unless the user set ``TF_CPP_MIN_LOG_LEVEL``.
 
-    Call before JAX starts a backend. Errors that matter reach Python as exceptions.
+    Has an effect only before jax is imported (``jaxuam/__init__.py`` calls it). Errors that
+    matter reach Python as exceptions.
     """
     os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "3")

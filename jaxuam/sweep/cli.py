@@ -457,7 +457,6 @@ def main(argv: list[str] | None = None) -> int:
     from jaxuam.runtime.hostdevices import set_cpu_devices
 
     set_cpu_devices()
-    compile_cache.quiet_xla_log()
     args = parser().parse_args(argv)
     from jaxuam.plots import MAP_FIGURE, METRIC_FIGURES, SWEEP_FIGURES
 

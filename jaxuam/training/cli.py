@@ -65,6 +65,12 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--ddpg", default=None, metavar="KEY=VALUE,...",
                    help="change learner hyper-parameters of the preset, e.g. "
                    "twin_critics=true,n_step=3 (fields of DDPGConfig)")
+    p.add_argument("--los-cost", type=float, default=d.los_cost, metavar="REWARD",
+                   help="charge per step for each other UAV inside the 150 m protected zone, "
+                   "times its depth (default %(default)s: none; needs a radar layout)")
+    p.add_argument("--conflict-cost", type=float, default=d.conflict_cost, metavar="REWARD",
+                   help="charge per step for each predicted conflict (closest approach under "
+                   "150 m within 30 s), times its depth (default %(default)s: none)")
     p.add_argument("--eval-every", type=int, default=d.eval_every,
                    help="chunks between evaluations inside training (0: none); the best policy "
                    "is kept (policy.*) beside the last (last/policy.*)")
@@ -150,7 +156,7 @@ def _flags(names) -> str:
 
 TRAINING_FLAGS = ("steps", "envs", "seeds", "obs_layout", "ddpg", "eval_every", "eval_during",
                   "target", "updates_per_step", "chunk_steps", "checkpoint_every_s",
-                  "max_minutes")
+                  "max_minutes", "los_cost", "conflict_cost")
 """Flags of how a run trains: none applies to ``--evaluate``."""
 
 RESUME_KEEPS = ("stage", "map", "uavs", "reward", "preset", "seed", "eval_episodes", "out",
@@ -321,7 +327,7 @@ def config_from_args(args: argparse.Namespace, stage: str) -> TrainConfig:
             seeds=args.seeds, seed=args.seed, eval_episodes=args.eval_episodes,
             obs_layout=args.obs_layout, eval_every=args.eval_every, target=args.target,
             eval_during=args.eval_during, checkpoint_every_s=args.checkpoint_every_s, ddpg=ddpg,
-            **map_record(args.map),
+            los_cost=args.los_cost, conflict_cost=args.conflict_cost, **map_record(args.map),
         )
     except ValueError as err:
         raise cli.InputError(str(err)) from err
@@ -530,7 +536,6 @@ def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     args.given = given_flags(argv)
     set_cpu_devices()
-    compile_cache.quiet_xla_log()
     session = Session()
 
     def go() -> int:

@@ -10,6 +10,7 @@ from jaxuam.airspace.stages import get_stage, stage_names
 from jaxuam.config import REWARD_KINDS
 from jaxuam.layouts import get_layout
 from jaxuam.training.presets import PRESET_LAYOUTS, PRESET_REWARDS, PRESETS
+from jaxuam.training.separation_cost import has_uav_slots
 
 
 @dataclass(frozen=True)
@@ -68,6 +69,8 @@ class TrainConfig:
     map_path: str | None = None
     map_sha256: str | None = None
     map_projection_error_m: float | None = None
+    los_cost: float = 0.0
+    conflict_cost: float = 0.0
 
     def __post_init__(self) -> None:
         choices = {"stage": stage_names(trainable=True), "reward": tuple(REWARD_KINDS),
@@ -83,14 +86,25 @@ class TrainConfig:
         value = self.checkpoint_every_s
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not value >= 0:
             raise ValueError(f"checkpoint_every_s must be a number >= 0, got {value!r}")
-        get_layout(self.obs_layout)
+        layout = get_layout(self.obs_layout)
         _check_int("seed", self.seed, 0)
+        self._check_separation(layout)
         t = self.target
         if t is not None and (isinstance(t, bool) or not isinstance(t, (int, float))
                               or not 0.0 <= t <= 1.0):
             raise ValueError(f"target must be a success rate in [0, 1] or None, got {t!r}")
         if not isinstance(self.ddpg, DDPGConfig):
             raise ValueError(f"ddpg must be a DDPGConfig, got {type(self.ddpg).__name__}")
+
+    def _check_separation(self, layout) -> None:
+        for name in ("los_cost", "conflict_cost"):
+            value = getattr(self, name)
+            if (isinstance(value, bool) or not isinstance(value, (int, float))
+                    or not 0.0 <= value < float("inf")):
+                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+        if (self.los_cost or self.conflict_cost) and not has_uav_slots(layout):
+            raise ValueError(f"the separation cost reads other UAVs from the radar's slots; the "
+                             f"{self.obs_layout!r} layout has none (use radar or route)")
 
     @staticmethod
     def for_stage(stage: str, steps: int | None = None, target: float | None | str = "stage",

@@ -28,6 +28,7 @@ from jaxuam.runtime.folder import INCOMPLETE, OutputFolder
 from jaxuam.runtime.runio import (
     RunError,
     load_checkpoint,
+    load_policy_dir,
     read_json,
     save_checkpoint,
     save_policy,
@@ -225,11 +226,9 @@ def start(config: TrainConfig, s: Setup, out_dir: Path, resumed: tuple | None, s
         write_json(out_dir / "config.json", {"train": config.to_json(), "rewards": rewards})
     if source is not None:
         src, agent = source
-        n_src = jax.tree_util.tree_leaves(agent)[0].shape[0]
-        idx = np.arange(len(s.lanes)) % n_src
-        ts = ts.replace(agent=put(jax.tree_util.tree_map(lambda x: np.asarray(x)[idx], agent),
-                                  s.sharding))
-        log(f"transfer learning: starting from the agent of {src}")
+        ts = with_source(ts, agent, len(s.lanes), s.sharding)
+        what = "agent" if isinstance(agent, AgentState) else "policy (fresh critics)"
+        log(f"transfer learning: starting from the {what} of {src}")
     return ts, [], 0
 
 
@@ -501,14 +500,21 @@ def _quiet(*_args) -> None:
     """The log of a process other than 0: it prints nothing."""
 
 
-def check_transfer_source(src: Path, config: TrainConfig) -> tuple[TrainConfig, int]:
+def check_transfer_source(src: Path, config: TrainConfig) -> tuple[TrainConfig | None, int]:
     """The config and lane count of transfer source ``src``; ``RunError`` if it cannot be used.
 
-    Reads only ``config.json`` (and sees that a checkpoint is there): the CLI runs it before
-    anything else; ``read_transfer_source`` reads the checkpoint itself.
+    ``src`` is a run folder (its checkpoint: the whole agent of every lane) or a policy folder
+    (``policy.json`` and ``policy.msgpack`` only, such as ``jaxuam/pretrained``: its actor; the
+    critics start fresh), whose config is then ``None``. Reads only the JSON files (and sees that
+    the checkpoint is there): the CLI runs it before anything else; ``read_transfer_source``
+    reads the weights themselves.
     """
     if not (src / "checkpoint.msgpack").is_file():
-        raise RunError(f"--init-from {src}: no trained run there (checkpoint.msgpack missing)")
+        if (src / "policy.json").is_file():
+            check_policy_source(src, config)
+            return None, 1
+        raise RunError(f"--init-from {src}: no trained run there (checkpoint.msgpack missing) "
+                       "and no policy (policy.json missing)")
     src_cfg = read_config(src)
     if src_cfg.ddpg.hidden != config.ddpg.hidden:
         raise RunError(
@@ -521,12 +527,27 @@ def check_transfer_source(src: Path, config: TrainConfig) -> tuple[TrainConfig, 
     return src_cfg, src_cfg.seeds * len(rewards)
 
 
-def read_transfer_source(src: Path, config: TrainConfig) -> AgentState:
-    """The final agent of every lane of run ``src`` (transfer learning); ``RunError`` if unusable.
+def check_policy_source(src: Path, config: TrainConfig) -> None:
+    """``RunError`` unless the policy folder ``src`` holds the actor a run of ``config`` trains."""
+    net = load_policy_dir(src).net
+    if net != policy_net(config):
+        raise RunError(f"--init-from {src}: its policy is the network {net}, this run trains "
+                       f"{policy_net(config)}: cannot transfer")
+    if net.normalize:
+        raise RunError(f"--init-from {src}: a policy with observation standardisation keeps no "
+                       "running counts; start from its run folder instead")
 
-    Numpy arrays with the lanes first, read and checked without compiling anything.
+
+def read_transfer_source(src: Path, config: TrainConfig) -> AgentState | dict:
+    """What run ``src`` passes on (transfer learning); ``RunError`` if unusable.
+
+    A run folder: the final agent of every lane, numpy arrays with the lanes first. A policy
+    folder: its actor's variables (``check_transfer_source``). Read and checked without
+    compiling anything.
     """
     src_cfg, n_src = check_transfer_source(src, config)
+    if src_cfg is None:
+        return load_policy_dir(src).params
     src_groups = build_groups(src_cfg)
     src_init, _, _ = make_program(src_cfg, src_groups)
     template = jax.eval_shape(jax.vmap(src_init, in_axes=(0, None)),
@@ -534,6 +555,24 @@ def read_transfer_source(src: Path, config: TrainConfig) -> AgentState:
                               tuple(g.table for g in src_groups))
     src_ts, _ = load_checkpoint(src / "checkpoint.msgpack", template)
     return src_ts.agent
+
+
+def with_source(ts: TrainState, source: AgentState | dict, n_lanes: int, sharding) -> TrainState:
+    """``ts`` (every lane) starting from a transfer source (``read_transfer_source``).
+
+    An agent: lane ``k`` takes the source's lane ``k mod n``. An actor: every lane's actor and
+    target actor become it; the critics, optimisers and statistics stay fresh.
+    """
+    if isinstance(source, AgentState):
+        n_src = jax.tree_util.tree_leaves(source)[0].shape[0]
+        idx = np.arange(n_lanes) % n_src
+        return ts.replace(agent=put(jax.tree_util.tree_map(lambda x: np.asarray(x)[idx], source),
+                                    sharding))
+    actor = {"params": jax.tree_util.tree_map(
+        lambda x: np.broadcast_to(np.asarray(x), (n_lanes,) + np.shape(x)), source["params"])}
+    # Two puts: the actor and its target are separate buffers (the chunk donates both).
+    return ts.replace(agent=ts.agent.replace(actor=put(actor, sharding),
+                                             target_actor=put(actor, sharding)))
 
 
 def read_config(run: Path) -> TrainConfig:

@@ -32,6 +32,7 @@ from jaxuam.training import teacher
 from jaxuam.training.config import TrainConfig
 from jaxuam.training.inloop_eval import EvalSet, evaluate_greedy
 from jaxuam.training.mixture import BuiltGroup, draw_rows, pick
+from jaxuam.training.separation_cost import separation_cost
 from jaxuam.training.shaping import shaping
 from jaxuam.training.teacher import TeacherState, init_teacher, make_teacher
 
@@ -141,7 +142,8 @@ def _teach(cfg: DDPGConfig, g: BuiltGroup, base, t: TeacherState, state: Airspac
     """
     if not cfg.teaches:  # the route's potential or the plan only
         return teacher.follow(t, state), None, action
-    label, t = teacher.act(make_teacher(g.limits), g.limits.obs_layout, t, state, base)
+    label, t = teacher.act(make_teacher(g.limits, cfg.teacher_traffic), g.limits.obs_layout, t,
+                           state, base)
     roll_in = teacher.schedule(cfg, env_steps)[2]
     flies = teacher.teacher_flies(cfg, t, state, roll_in)
     noisy = jnp.clip(label + cfg.noise_std * jax.random.normal(key, label.shape), -1.0, 1.0)
@@ -188,6 +190,10 @@ def _step_group(learner: DDPG, config: TrainConfig, g: BuiltGroup, env: AutoRese
         pushed = shaping(t, gs.env_state.pos, info["final_pos"], gamma, base)
         paid = valid & (base.reward.kind == REWARD_KINDS["route"])
         reward = reward + jnp.where(paid, pushed, 0.0)
+    if config.los_cost or config.conflict_cost:  # other UAVs too close, as the radar shows them
+        cost = separation_cost(g.limits.layout, info["final_obs"], base, config.los_cost,
+                               config.conflict_cost)
+        reward = reward - jnp.where(valid, cost, 0.0)
     ended = valid & (term | trunc)
     ep_return = gs.ep_return + jnp.where(valid, reward, 0.0)
     if not config.ddpg.clones:  # the buffer keeps labels only for the cloning term

@@ -43,9 +43,13 @@ class TeacherState:
     pending: jax.Array
 
 
-def make_teacher(limits: EnvLimits) -> Planner:
-    """The teacher of a group with static ``limits``: the planner bound to them."""
-    return Planner(limits=limits)
+def make_teacher(limits: EnvLimits, traffic: str = "full") -> Planner:
+    """The teacher of a group with static ``limits``: the planner bound to them.
+
+    ``traffic`` (``DDPGConfig.teacher_traffic``): ``"radar"`` resolves other UAVs only as the
+    pilot's radar shows them.
+    """
+    return Planner(limits=limits, traffic=traffic)
 
 
 def init_teacher(planner: Planner, state: AirspaceState, params: EnvParams) -> TeacherState:
@@ -91,13 +95,15 @@ def mark_resets(teacher: TeacherState, new_state: AirspaceState) -> TeacherState
 def schedule(config: DDPGConfig, env_steps: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
     """``(bc, q_weight, roll_in)`` at ``env_steps`` parallel steps.
 
-    ``bc``: the cloning weight, ``bc_weight`` shrinking linearly to 0 over ``teacher_decay_steps``;
+    ``bc``: the cloning weight, ``bc_weight`` shrinking linearly to ``bc_floor`` over
+    ``teacher_decay_steps``;
     ``q_weight``: 0 during the critic's warm-up, then 1; ``roll_in``: the steps of an episode the
     teacher flies, ``roll_in_steps`` shrinking the same way.
     """
     left = jnp.clip(1.0 - env_steps / config.teacher_decay_steps, 0.0, 1.0)
     q_weight = jnp.where(env_steps < config.critic_warmup_steps, 0.0, 1.0)
-    return config.bc_weight * left, q_weight, config.roll_in_steps * left
+    bc = config.bc_floor + (config.bc_weight - config.bc_floor) * left
+    return bc, q_weight, config.roll_in_steps * left
 
 
 def teacher_flies(config: DDPGConfig, teacher: TeacherState, state: AirspaceState,

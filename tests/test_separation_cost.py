@@ -1,0 +1,107 @@
+"""The trainer's separation cost (``training.separation_cost``) and the levers beside it."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxuam.agents.ddpg import DDPGConfig
+from jaxuam.airspace.env import AirspaceEnv
+from jaxuam.airspace.stages import get_stage, make_stage
+from jaxuam.config import LOS_SEPARATION_M
+from jaxuam.control.planner import Planner
+from jaxuam.layouts import get_layout
+from jaxuam.training import teacher
+from jaxuam.training.config import TrainConfig
+from jaxuam.training.mixture import build
+from jaxuam.training.separation_cost import pair_costs, separation_cost, uav_neighbours
+
+
+def test_pair_costs_los_depth_and_predicted_conflict():
+    rel = jnp.array([[75.0, 0.0], [1000.0, 0.0], [1000.0, 0.0], [1000.0, 500.0]])
+    vel = jnp.array([[0.0, 0.0], [-100.0, 0.0], [100.0, 0.0], [-100.0, 0.0]])
+    los, conflict = pair_costs(rel, vel)
+    np.testing.assert_allclose(np.asarray(los), [0.5, 0.0, 0.0, 0.0], atol=1e-6)
+    # Head-on in 10 s: a conflict of full depth; moving apart: none; passing 500 m abeam: none.
+    np.testing.assert_allclose(np.asarray(conflict), [0.5, 1.0, 0.0, 0.0], atol=1e-6)
+    far = pair_costs(jnp.array([[4000.0, 0.0]]), jnp.array([[-100.0, 0.0]]))[1]
+    assert float(far[0]) == 0.0  # closest approach 40 s away: beyond the 30 s look-ahead
+
+
+def _two_uavs(gap_m: float, closing_mps: float):
+    """A radar airspace of two UAVs ``gap_m`` apart flying at each other, its observations."""
+    limits, params = make_stage("swarm", limits_overrides={"obs_layout": "radar", "max_uavs": 2},
+                                scenario_overrides={"n_uavs": 2})
+    env = AirspaceEnv(limits)
+    _, state = env.reset(jax.random.PRNGKey(0), params)
+    pos = jnp.array([[4000.0, 5000.0], [4000.0 + gap_m, 5000.0]])
+    v = closing_mps / 2
+    state = state.replace(pos=pos, vel=jnp.array([[v, 0.0], [-v, 0.0]]),
+                          dest=jnp.array([[9000.0, 5000.0], [500.0, 5000.0]]))
+    return limits, params, env.observe(state, params)
+
+
+def test_both_uavs_of_a_pair_pay_the_same():
+    limits, params, obs = _two_uavs(100.0, 40.0)
+    pos, vel, is_uav = uav_neighbours(limits.layout, obs, params)
+    assert bool(is_uav[0, 0]) and bool(is_uav[1, 0])
+    np.testing.assert_allclose(np.linalg.norm(np.asarray(pos[:, 0]), axis=-1), [100.0, 100.0],
+                               rtol=1e-4)
+    cost = separation_cost(limits.layout, obs, params, los_cost=1.0, conflict_cost=0.5)
+    los = 1.0 - 100.0 / LOS_SEPARATION_M  # and head-on: a conflict of full depth
+    np.testing.assert_allclose(np.asarray(cost), [los + 0.5, los + 0.5], rtol=1e-4)
+    _, _, apart = _two_uavs(1900.0, -40.0)  # far and separating
+    assert np.all(np.asarray(separation_cost(limits.layout, apart, params, 1.0, 0.5)) == 0.0)
+
+
+def test_the_cost_needs_a_layout_that_shows_uavs():
+    with pytest.raises(ValueError, match="radar's slots"):
+        TrainConfig(obs_layout="paper", los_cost=1.0)
+    with pytest.raises(ValueError, match="conflict_cost"):
+        TrainConfig(conflict_cost=-1.0)
+    assert TrainConfig(los_cost=1.0).to_json()["los_cost"] == 1.0
+    assert TrainConfig.from_json(TrainConfig(conflict_cost=0.3).to_json()).conflict_cost == 0.3
+
+
+def test_the_cloning_weight_shrinks_to_its_floor():
+    cfg = DDPGConfig(bc_weight=0.5, bc_floor=0.2, teacher_decay_steps=100)
+    assert float(teacher.schedule(cfg, jnp.asarray(0))[0]) == pytest.approx(0.5)
+    assert float(teacher.schedule(cfg, jnp.asarray(50))[0]) == pytest.approx(0.35)
+    assert float(teacher.schedule(cfg, jnp.asarray(10_000))[0]) == pytest.approx(0.2)
+    with pytest.raises(ValueError, match="bc_floor"):
+        DDPGConfig(bc_weight=0.1, bc_floor=0.2)
+    with pytest.raises(ValueError, match="teacher_traffic"):
+        DDPGConfig(teacher_traffic="psychic")
+
+
+def test_the_radar_teacher_ignores_a_uav_its_radar_does_not_show():
+    """Two UAVs 3 km apart on a collision course: full knowledge resolves, the radar's view not."""
+    limits, params = make_stage("swarm", limits_overrides={"obs_layout": "radar", "max_uavs": 2},
+                                scenario_overrides={"n_uavs": 2})
+    _, state = AirspaceEnv(limits).reset(jax.random.PRNGKey(0), params)
+    state = state.replace(pos=jnp.array([[3500.0, 5000.0], [6500.0, 5000.0]]),
+                          origin=jnp.array([[3500.0, 5000.0], [6500.0, 5000.0]]),
+                          vel=jnp.array([[70.0, 0.0], [-70.0, 0.0]]),
+                          dest=jnp.array([[9500.0, 5000.0], [500.0, 5000.0]]))
+    acts = {}
+    for traffic in ("full", "radar"):
+        planner = Planner(limits=limits, traffic=traffic)
+        memory = planner.init(state, params)
+        acts[traffic] = np.asarray(planner.act(None, memory, state, None, params)[0])
+    assert np.abs(acts["full"][:, 1]).max() > 0.1  # full knowledge turns already
+    np.testing.assert_allclose(acts["radar"][:, 1], 0.0, atol=1e-5)  # the radar sees nobody yet
+    with pytest.raises(ValueError, match="traffic"):
+        Planner(traffic="psychic")
+    assert Planner(traffic="radar").far_grid is False and Planner().far_grid is True
+
+
+def test_the_separation_mixture_trains_dense_traffic_and_evaluates_it():
+    groups = build("separation", "radar", 64, reward="route")
+    assert [g.limits.max_uavs for g in groups] == [1, 20, 64]
+    assert [g.n_envs for g in groups] == [40, 16, 8]
+    assert "traffic40" in get_stage("separation").mixture.eval_stages
+    limits, params = make_stage("traffic40")
+    assert limits.max_uavs == 40 and int(params.scenario.n_static) == 15
+    assert get_layout("radar").sets[0].field == "obstacles"
