@@ -28,6 +28,7 @@ import time
 from pathlib import Path
 
 from jaxuam.runtime.folder import OutputFolder
+from jaxuam.runtime.runio import PRETRAINED_DIR
 from jaxuam.training.config import TrainConfig
 from jaxuam.training.driver import (
     RUN_FILES,
@@ -55,6 +56,20 @@ VANILLA = {"obs_norm": False, "critic_layernorm": False, "twin_critics": False,
 TEACHER_ALL = {"bc_weight": 0.5, "critic_warmup_steps": 2_000, "roll_in_steps": 100,
                "teacher_share": 0.25}
 """Every way of the planner as teacher at once (``training.teacher``)."""
+
+FINE_TUNE = {"obs_layout": "radar", "reward": "route", "stage": "separation",
+             "init_from": str(PRETRAINED_DIR)}
+"""Rows 21-24 start from the shipped pilot (its actor; fresh critics) on the separation mixture."""
+
+FROZEN = {"actor_freeze_steps": 3_000}
+"""The fine-tuning rows' actor stands still while the fresh critics learn its returns."""
+
+SEPARATION_COST = {"los_cost": 1.0, "conflict_cost": 0.3}
+"""The separation cost of ``training.separation_cost``, reward units per step."""
+
+RADAR_TEACHER = {"bc_weight": 0.25, "bc_floor": 0.25, "bc_q_filter": True,
+                 "teacher_traffic": "radar"}
+"""The teacher at the pilot's information, cloned where its critic rates it higher, never fading."""
 
 ROWS = {
     "paper obs, default learner": ({"obs_layout": "paper"}, {}),
@@ -85,11 +100,20 @@ ROWS = {
         {"obs_layout": "radar", "reward": "route"}, {"bc_weight": 0.5}),
     "+ route reward, + teacher: cloning, on the pilot mixture": (
         {"obs_layout": "radar", "reward": "route", "stage": "pilot"}, {"bc_weight": 0.5}),
+    "fine-tune the shipped pilot on the separation mixture (route reward, actor frozen 3,000 "
+    "steps)": (FINE_TUNE, FROZEN),
+    "fine-tune + separation cost (LoS 1, conflict 0.3)": ({**FINE_TUNE, **SEPARATION_COST}, FROZEN),
+    "fine-tune + radar-view teacher, Q-filtered cloning at a floor of 0.25": (
+        FINE_TUNE, {**FROZEN, **RADAR_TEACHER}),
+    "fine-tune + separation cost + radar-view teacher (the release recipe)": (
+        {**FINE_TUNE, **SEPARATION_COST}, {**FROZEN, **RADAR_TEACHER}),
 }
 """Row name -> (TrainConfig changes, DDPGConfig changes) on top of the default preset with Eq. 7
 and ``BASE_DDPG`` (rows name the route reward and the teacher where they use them). A "staged"
 row trains ``STAGED`` one after the other (each from the last: the paper's transfer learning),
-a third of the budget each, instead of ``--stage``."""
+a third of the budget each, instead of ``--stage``. ``init_from`` starts a row from a policy or
+run folder (rows 21-24: the shipped pilot, ``docs/training.md``, "A pilot that keeps its
+separation")."""
 
 STAGED = ("ppz", "dense", "traffic")
 
@@ -144,6 +168,7 @@ def run_one(args: argparse.Namespace, row: int, seed: int) -> dict:
     # on its own mixture.
     train_changes = {"stage": args.stage, "reward": "dot", **train_changes}
     ddpg = PRESETS["default"].replace(**{**BASE_DDPG, **ddpg_changes})
+    init_from = train_changes.pop("init_from", None)
     config = TrainConfig.for_stage(train_changes.pop("stage"), steps=10**7, n_envs=args.envs, ddpg=ddpg,
                                    eval_every=args.eval_every, eval_during=args.eval_during,
                                    checkpoint_every_s=args.budget_s, seed=seed, **train_changes)
@@ -155,7 +180,8 @@ def run_one(args: argparse.Namespace, row: int, seed: int) -> dict:
             best, t, n = train_for(cfg, args.budget_s / len(STAGED), folder / stage, source)
             used, steps, source = used + t, steps + n, folder / stage
     else:
-        best, used, steps = train_for(config, args.budget_s, folder)
+        best, used, steps = train_for(config, args.budget_s, folder,
+                                      None if init_from is None else Path(init_from))
     net = policy_net(config)
     evals = {st: evaluate(best, net, st, args.episodes, seed=10_000)
              for st in mixture_of(args.stage).eval_stages}

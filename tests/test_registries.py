@@ -46,10 +46,10 @@ def test_stage_lookups_refuse_what_is_not_there(registry):
 
 
 def test_the_builtin_stages():
-    assert stages.STAGES == ("free", "ppz", "dense", "crossing", "swarm", "traffic")
-    assert stage_names(trainable=True) == ("free", "ppz", "dense", "swarm", "traffic", "generalist",
-                                           "pilot")
-    assert stage_names(mixture=True) == ("generalist", "pilot")
+    assert stages.STAGES == ("free", "ppz", "dense", "crossing", "swarm", "traffic", "traffic40")
+    assert stage_names(trainable=True) == ("free", "ppz", "dense", "swarm", "traffic", "traffic40",
+                                           "generalist", "pilot", "separation")
+    assert stage_names(mixture=True) == ("generalist", "pilot", "separation")
     mix = get_stage("generalist").mixture
     assert all(c.stage in stages.STAGES for g in mix.groups for c in g.cells)
 

@@ -70,10 +70,36 @@ def test_the_cloning_weight_shrinks_to_its_floor():
     assert float(teacher.schedule(cfg, jnp.asarray(0))[0]) == pytest.approx(0.5)
     assert float(teacher.schedule(cfg, jnp.asarray(50))[0]) == pytest.approx(0.35)
     assert float(teacher.schedule(cfg, jnp.asarray(10_000))[0]) == pytest.approx(0.2)
+    frozen = DDPGConfig(bc_weight=0.5, actor_freeze_steps=10)
+    assert [float(x) for x in teacher.schedule(frozen, jnp.asarray(9))[:2]] == [0.0, 0.0]
+    assert float(teacher.schedule(frozen, jnp.asarray(10))[1]) == 1.0
     with pytest.raises(ValueError, match="bc_floor"):
         DDPGConfig(bc_weight=0.1, bc_floor=0.2)
     with pytest.raises(ValueError, match="teacher_traffic"):
         DDPGConfig(teacher_traffic="psychic")
+
+
+def test_a_frozen_actor_does_not_move_while_the_critic_learns():
+    from conftest import small_ddpg
+
+    from jaxuam.agents.ddpg import DDPG
+    from jaxuam.agents.replay import Transition
+
+    cfg = small_ddpg().replace(policy_delay=1)
+    learner = DDPG(cfg, 8)
+    agent = learner.init(jax.random.PRNGKey(0))
+    n = 32
+    k = jax.random.split(jax.random.PRNGKey(1), 3)
+    batch = Transition(obs=jax.random.normal(k[0], (n, 8)), action=jnp.zeros((n, 2)),
+                       reward=jax.random.normal(k[1], (n,)),
+                       next_obs=jax.random.normal(k[2], (n, 8)), discount=jnp.full((n,), 0.9))
+    moved, _ = learner.update(agent, batch, jax.random.PRNGKey(2), 0.0, 0.0)
+    for a, b in zip(jax.tree_util.tree_leaves(agent.actor), jax.tree_util.tree_leaves(moved.actor),
+                    strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    changed = jax.tree_util.tree_leaves(jax.tree_util.tree_map(
+        lambda a, b: bool(np.any(np.asarray(a) != np.asarray(b))), agent.critic, moved.critic))
+    assert any(changed)
 
 
 def test_the_radar_teacher_ignores_a_uav_its_radar_does_not_show():

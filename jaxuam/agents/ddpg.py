@@ -70,6 +70,10 @@ class DDPGConfig:
             action (the Q-filter of Nair et al. 2018), so that what the student cannot imitate
             from what it sees is not averaged in (needs ``bc_weight > 0``).
         teacher_decay_steps: environment steps over which cloning and roll-in shrink to 0.
+        actor_freeze_steps: environment steps in which the actor does not move (both its loss
+            terms weighted 0) while the critics learn its returns: for a run that starts from a
+            trained policy with fresh critics (``train.py --init-from`` a policy folder), whose
+            first updates would otherwise follow an untrained critic.
         bc_floor: the cloning weight never shrinks below this (0: it shrinks to nothing; at most
             ``bc_weight``): the teacher keeps teaching after ``teacher_decay_steps``.
         teacher_traffic: what the teacher's MVP resolves against other UAVs: ``"full"`` (every
@@ -107,6 +111,7 @@ class DDPGConfig:
     bc_q_filter: bool = False
     bc_floor: float = 0.0
     teacher_traffic: str = "full"
+    actor_freeze_steps: int = 0
 
     def __post_init__(self) -> None:
         for name in ("obs_norm", "critic_layernorm", "twin_critics", "bc_q_filter"):
@@ -140,7 +145,7 @@ class DDPGConfig:
                 raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
 
     def _check_teacher(self) -> None:
-        self._check_ints(("roll_in_steps", "critic_warmup_steps"), 0)
+        self._check_ints(("roll_in_steps", "critic_warmup_steps", "actor_freeze_steps"), 0)
         if self.bc_weight < 0:
             raise ValueError(f"bc_weight must be >= 0, got {self.bc_weight}")
         if not 0.0 <= self.teacher_share < 1.0:
@@ -298,7 +303,7 @@ class DDPG:
             a = self.actor.apply(self._vars(actor, state.obs_stats), batch.obs)
             q = self.critic.apply(self._vars(first, state.obs_stats), batch.obs, a)
             if not self.config.clones:
-                return -jnp.mean(q)
+                return q_weight * -jnp.mean(q)
             keep = None
             if self.config.bc_q_filter:
                 q_label = self.critic.apply(self._vars(first, state.obs_stats), batch.obs,

@@ -98,12 +98,14 @@ def schedule(config: DDPGConfig, env_steps: jax.Array) -> tuple[jax.Array, jax.A
     ``bc``: the cloning weight, ``bc_weight`` shrinking linearly to ``bc_floor`` over
     ``teacher_decay_steps``;
     ``q_weight``: 0 during the critic's warm-up, then 1; ``roll_in``: the steps of an episode the
-    teacher flies, ``roll_in_steps`` shrinking the same way.
+    teacher flies, ``roll_in_steps`` shrinking the same way. While the actor is frozen
+    (``actor_freeze_steps``) ``bc`` and ``q_weight`` are both 0.
     """
     left = jnp.clip(1.0 - env_steps / config.teacher_decay_steps, 0.0, 1.0)
     q_weight = jnp.where(env_steps < config.critic_warmup_steps, 0.0, 1.0)
     bc = config.bc_floor + (config.bc_weight - config.bc_floor) * left
-    return bc, q_weight, config.roll_in_steps * left
+    moving = jnp.where(env_steps < config.actor_freeze_steps, 0.0, 1.0)
+    return bc * moving, q_weight * moving, config.roll_in_steps * left
 
 
 def teacher_flies(config: DDPGConfig, teacher: TeacherState, state: AirspaceState,
