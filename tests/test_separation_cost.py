@@ -131,3 +131,30 @@ def test_the_separation_mixture_trains_dense_traffic_and_evaluates_it():
     limits, params = make_stage("traffic40")
     assert limits.max_uavs == 40 and int(params.scenario.n_static) == 15
     assert get_layout("radar").sets[0].field == "obstacles"
+
+
+def test_the_anchor_pulls_the_actor_toward_the_start_policy():
+    """The actor loss grows by ``anchor_weight x mean |mu(s) - mu_0(s)|^2``."""
+    from conftest import small_ddpg
+
+    from jaxuam.agents.ddpg import DDPG
+    from jaxuam.agents.replay import Transition
+
+    n = 32
+    k = jax.random.split(jax.random.PRNGKey(1), 4)
+    batch = Transition(obs=jax.random.normal(k[0], (n, 8)), action=jnp.zeros((n, 2)),
+                       reward=jax.random.normal(k[1], (n,)),
+                       next_obs=jax.random.normal(k[2], (n, 8)), discount=jnp.full((n,), 0.9))
+    losses = {}
+    for weight in (0.0, 3.0):
+        learner = DDPG(small_ddpg().replace(policy_delay=1, anchor_weight=weight), 8)
+        agent = learner.init(jax.random.PRNGKey(0))
+        start = learner.init(k[3]).actor  # another policy: the one the run "started from"
+        _, m = learner.update(agent, batch, jax.random.PRNGKey(2), 0.0, 1.0, start)
+        losses[weight] = float(m["actor_loss"])
+        gap = jnp.mean(jnp.sum((learner.act(agent.actor, batch.obs)
+                                - learner.act(start, batch.obs)) ** 2, axis=-1))
+    assert float(gap) > 0
+    assert losses[3.0] - losses[0.0] == pytest.approx(3.0 * float(gap), rel=1e-4)
+    with pytest.raises(ValueError, match="anchor_weight"):
+        DDPGConfig(anchor_weight=-1.0)

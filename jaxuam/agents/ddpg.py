@@ -74,6 +74,10 @@ class DDPGConfig:
             terms weighted 0) while the critics learn its returns: for a run that starts from a
             trained policy with fresh critics (``train.py --init-from`` a policy folder), whose
             first updates would otherwise follow an untrained critic.
+        anchor_weight: weight of a term ``mean |mu(s) - mu_0(s)|^2`` that holds the actor near the
+            policy ``mu_0`` the run started from (``train.py --init-from``), beside ``-Q /
+            mean|Q|``: the critic moves the actor only where its gradient outweighs the pull
+            (TD3+BC's form, with the start policy as the behaviour; 0: none).
         bc_floor: the cloning weight never shrinks below this (0: it shrinks to nothing; at most
             ``bc_weight``): the teacher keeps teaching after ``teacher_decay_steps``.
         teacher_traffic: what the teacher's MVP resolves against other UAVs: ``"full"`` (every
@@ -112,6 +116,7 @@ class DDPGConfig:
     bc_floor: float = 0.0
     teacher_traffic: str = "full"
     actor_freeze_steps: int = 0
+    anchor_weight: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("obs_norm", "critic_layernorm", "twin_critics", "bc_q_filter"):
@@ -121,7 +126,7 @@ class DDPGConfig:
                           "encoder_features", "policy_delay", "n_step", "teacher_decay_steps"), 1)
         for name in ("gamma", "tau", "lr_actor", "lr_critic", "max_grad_norm", "noise_std",
                      "eps_start", "eps_end", "target_noise", "target_noise_clip", "bc_weight",
-                     "teacher_share", "bc_floor"):
+                     "teacher_share", "bc_floor", "anchor_weight"):
             value = getattr(self, name)
             number = isinstance(value, (int, float)) and not isinstance(value, bool)
             if not number or not math.isfinite(value):
@@ -155,6 +160,8 @@ class DDPGConfig:
                              "learns by cloning alone")
         if self.bc_q_filter and not self.bc_weight:
             raise ValueError("bc_q_filter needs bc_weight > 0: it filters the cloning term")
+        if self.anchor_weight < 0:
+            raise ValueError(f"anchor_weight must be >= 0, got {self.anchor_weight}")
         if not 0.0 <= self.bc_floor <= self.bc_weight:
             raise ValueError(f"bc_floor must be in [0, bc_weight = {self.bc_weight}], got "
                              f"{self.bc_floor}")
@@ -296,34 +303,47 @@ class DDPG:
         return optax.apply_updates(state.critic, upd), opt, c_loss, jnp.mean(q[0])
 
     def _actor_step(self, state: AgentState, critic: dict, batch: Transition, bc: jax.Array,
-                    q_weight: jax.Array):
+                    q_weight: jax.Array, anchor: dict | None = None):
         first = jax.tree_util.tree_map(lambda x: x[0], critic)
+        held = None
+        if self.config.anchor_weight > 0:
+            held = jax.lax.stop_gradient(
+                self.actor.apply(self._vars(anchor, state.obs_stats), batch.obs))
 
         def loss(actor):
             a = self.actor.apply(self._vars(actor, state.obs_stats), batch.obs)
-            q = self.critic.apply(self._vars(first, state.obs_stats), batch.obs, a)
-            if not self.config.clones:
-                return q_weight * -jnp.mean(q)
-            keep = None
-            if self.config.bc_q_filter:
-                q_label = self.critic.apply(self._vars(first, state.obs_stats), batch.obs,
-                                            batch.label)
-                keep = jax.lax.stop_gradient((q_label > q).astype(jnp.float32))
-            return q_weight * -jnp.mean(q) / jax.lax.stop_gradient(
-                jnp.mean(jnp.abs(q)) + 1e-6) + bc * cloning_loss(a, batch, keep)
+            pull = (0.0 if held is None else q_weight * self.config.anchor_weight
+                    * jnp.mean(jnp.sum((a - held) ** 2, axis=-1)))
+            return self._actor_loss(first, state, batch, a, bc, q_weight) + pull
 
         a_loss, grad = jax.value_and_grad(loss)(state.actor)
         upd, opt = self.actor_tx.update(grad, state.actor_opt, state.actor)
         return optax.apply_updates(state.actor, upd), opt, a_loss
 
+    def _actor_loss(self, first: dict, state: AgentState, batch: Transition, a: jax.Array,
+                    bc: jax.Array, q_weight: jax.Array) -> jax.Array:
+        """The critic's term and, with cloning, the cloning term of the actions ``a``."""
+        q = self.critic.apply(self._vars(first, state.obs_stats), batch.obs, a)
+        if not self.config.clones:
+            return q_weight * -jnp.mean(q)
+        keep = None
+        if self.config.bc_q_filter:
+            q_label = self.critic.apply(self._vars(first, state.obs_stats), batch.obs,
+                                        batch.label)
+            keep = jax.lax.stop_gradient((q_label > q).astype(jnp.float32))
+        return q_weight * -jnp.mean(q) / jax.lax.stop_gradient(
+            jnp.mean(jnp.abs(q)) + 1e-6) + bc * cloning_loss(a, batch, keep)
+
     def update(self, state: AgentState, batch: Transition, key: jax.Array | None = None,
                bc: jax.Array | float = 0.0,
-               q_weight: jax.Array | float = 1.0) -> tuple[AgentState, dict]:
+               q_weight: jax.Array | float = 1.0,
+               anchor: dict | None = None) -> tuple[AgentState, dict]:
         """One critic step; every ``policy_delay``-th call also an actor step and the targets.
 
         ``key`` draws the target-smoothing noise (needed when ``target_noise > 0``). With
         cloning (``config.clones``) the actor loss is ``q_weight * -Q / mean|Q| + bc * cloning``
-        (``training.teacher.schedule`` gives both). Returns (new state, metrics: critic_loss,
+        (``training.teacher.schedule`` gives both); with ``anchor_weight`` it adds the pull toward
+        ``anchor``, the start policy's actor parameters. Returns (new state, metrics: critic_loss,
         actor_loss, q_mean).
         """
         cfg = self.config
@@ -331,7 +351,8 @@ class DDPG:
         critic, critic_opt, c_loss, q_mean = self._critic_step(state, batch, key)
 
         def move_actor(_):
-            actor, actor_opt, a_loss = self._actor_step(state, critic, batch, bc, q_weight)
+            actor, actor_opt, a_loss = self._actor_step(state, critic, batch, bc, q_weight,
+                                                        anchor)
             targets = (soft_update(state.target_actor, actor, cfg.tau),
                        soft_update(state.target_critic, critic, cfg.tau))
             return actor, actor_opt, targets, a_loss

@@ -502,6 +502,9 @@ def check_inputs(args: argparse.Namespace) -> None:
             configs = [config_from_args(args, stage) for stage in training_stages(args)]
             if args.init_from:
                 check_transfer_source(Path(args.init_from), configs[0])
+            elif configs[0].ddpg.anchor_weight > 0:
+                raise cli.InputError("--ddpg anchor_weight holds the actor near the policy the "
+                                     "run starts from: give that policy with --init-from")
     except RunError as err:
         raise cli.InputError(str(err)) from err
 

@@ -561,18 +561,23 @@ def with_source(ts: TrainState, source: AgentState | dict, n_lanes: int, shardin
     """``ts`` (every lane) starting from a transfer source (``read_transfer_source``).
 
     An agent: lane ``k`` takes the source's lane ``k mod n``. An actor: every lane's actor and
-    target actor become it; the critics, optimisers and statistics stay fresh.
+    target actor become it; the critics, optimisers and statistics stay fresh. A run with an
+    anchor (``DDPGConfig.anchor_weight``) is anchored to that actor.
     """
     if isinstance(source, AgentState):
         n_src = jax.tree_util.tree_leaves(source)[0].shape[0]
         idx = np.arange(n_lanes) % n_src
-        return ts.replace(agent=put(jax.tree_util.tree_map(lambda x: np.asarray(x)[idx], source),
-                                    sharding))
-    actor = {"params": jax.tree_util.tree_map(
-        lambda x: np.broadcast_to(np.asarray(x), (n_lanes,) + np.shape(x)), source["params"])}
-    # Two puts: the actor and its target are separate buffers (the chunk donates both).
-    return ts.replace(agent=ts.agent.replace(actor=put(actor, sharding),
-                                             target_actor=put(actor, sharding)))
+        agent = jax.tree_util.tree_map(lambda x: np.asarray(x)[idx], source)
+        ts = ts.replace(agent=put(agent, sharding))
+        actor = agent.actor
+    else:
+        actor = {"params": jax.tree_util.tree_map(
+            lambda x: np.broadcast_to(np.asarray(x), (n_lanes,) + np.shape(x)), source["params"])}
+        # Separate puts: the actor, its target and the anchor are separate buffers (the chunk
+        # donates them).
+        ts = ts.replace(agent=ts.agent.replace(actor=put(actor, sharding),
+                                               target_actor=put(actor, sharding)))
+    return ts if ts.anchor is None else ts.replace(anchor=put(actor, sharding))
 
 
 def read_config(run: Path) -> TrainConfig:

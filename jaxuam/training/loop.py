@@ -64,6 +64,8 @@ class TrainState:
 
     ``best`` is the policy (actor variables) with the best in-loop evaluation so far and
     ``best_score`` its score (-1 before the first evaluation); ``chunks`` counts chunks done.
+    ``anchor``: the actor the run started from, which ``DDPGConfig.anchor_weight`` pulls toward
+    (``None`` without it; a transfer source replaces the fresh actor it starts as).
     """
 
     agent: AgentState
@@ -75,6 +77,7 @@ class TrainState:
     best: dict
     best_score: jax.Array
     chunks: jax.Array
+    anchor: dict | None = None
 
 
 def transitions(obs: jax.Array, action: jax.Array, reward: jax.Array, info: dict,
@@ -209,7 +212,8 @@ def _step_group(learner: DDPG, config: TrainConfig, g: BuiltGroup, env: AutoRese
 
 
 def _learn(learner: DDPG, config: TrainConfig, agent: AgentState, buffer: ReplayBuffer,
-           key: jax.Array, env_steps: jax.Array) -> tuple[AgentState, dict]:
+           key: jax.Array, env_steps: jax.Array,
+           anchor: dict | None = None) -> tuple[AgentState, dict]:
     """``updates_per_step`` sampled updates once the buffer holds ``learning_starts``.
 
     The cloning weight and the critic's warm-up follow ``teacher.schedule`` at ``env_steps``.
@@ -221,7 +225,7 @@ def _learn(learner: DDPG, config: TrainConfig, agent: AgentState, buffer: Replay
         def one(agent, k):
             k_batch, k_noise = jax.random.split(k)
             batch = sample(buffer, k_batch, config.ddpg.batch_size)
-            return learner.update(agent, batch, k_noise, bc, q_weight)
+            return learner.update(agent, batch, k_noise, bc, q_weight, anchor)
 
         agent, m = jax.lax.scan(one, agent, jax.random.split(key, n_updates))
         return agent, jax.tree_util.tree_map(jnp.sum, m)
@@ -270,6 +274,7 @@ def make_train(config: TrainConfig, groups: tuple[BuiltGroup, ...], evals: EvalS
             groups=states, window=window, env_steps=jnp.zeros((), jnp.int32), key=k_run,
             best=learner.policy_variables(agent), best_score=jnp.full((), -1.0),
             chunks=jnp.zeros((), jnp.int32),
+            anchor=agent.actor if config.ddpg.anchor_weight > 0 else None,
         )
 
     def iteration(ts: TrainState, tables: tuple) -> tuple[TrainState, dict]:
@@ -284,7 +289,7 @@ def make_train(config: TrainConfig, groups: tuple[BuiltGroup, ...], evals: EvalS
             window, batch_n, valid_n = push(window, batch, valid, ended)
         agent = learner.update_obs_stats(ts.agent, batch.obs, valid)
         buffer = add(ts.buffer, batch_n, valid_n)
-        agent, m = _learn(learner, config, agent, buffer, k_upd, ts.env_steps)
+        agent, m = _learn(learner, config, agent, buffer, k_upd, ts.env_steps, ts.anchor)
         new = ts.replace(agent=agent, buffer=buffer, groups=tuple(o[0] for o in out),
                          window=window, env_steps=ts.env_steps + 1, key=key)
         return new, {**_sum_dicts([o[4] for o in out]), **m}
