@@ -247,6 +247,19 @@ register_stage(Stage(
         eval_stages=EVAL_STAGES,
     )))
 
+def _solo_and_traffic() -> tuple[CellGroup, CellGroup]:
+    """The generalist's groups at the denser mixtures' shares: 0.625 solo, 0.25 traffic."""
+    return CellGroup("solo", SOLO_CELLS, share=0.625), CellGroup("traffic", TRAFFIC_CELLS,
+                                                                 share=0.25)
+
+
+def _dense_traffic(densities: tuple[tuple[int, int], ...], share: float,
+                   extra: tuple[Cell, ...] = ()) -> CellGroup:
+    """Self-play traffic of 40 and 64 UAVs at ``densities`` ((static, dynamic) obstacles)."""
+    return CellGroup("dense_traffic", tuple(
+        _traffic(n, st, dy, 1.0) for n in (40, 64) for st, dy in densities) + extra, share=share)
+
+
 register_stage(Stage(
     "pilot", "the generalist's mixture with traffic denser than the capacity sweep's (self-play up "
     "to 64 UAVs in 10 km x 10 km and 100 in 15 km x 15 km, training denser than testing: Groot, "
@@ -254,11 +267,8 @@ register_stage(Stage(
     train_steps=60_000,
     mixture=Mixture(
         groups=(
-            CellGroup("solo", SOLO_CELLS, share=0.625),
-            CellGroup("traffic", TRAFFIC_CELLS, share=0.25),
-            CellGroup("dense_traffic", tuple(
-                _traffic(n, s, d, 1.0) for n in (40, 64) for s, d in ((15, 2), (30, 4), (45, 6))
-            ), share=0.09375),
+            *_solo_and_traffic(),
+            _dense_traffic(((15, 2), (30, 4), (45, 6)), share=0.09375),
             CellGroup("city", tuple(
                 _traffic(100, s, d, 1.0) for s, d in ((34, 4), (68, 9))
             ), share=0.03125, area_m=15_000.0),
@@ -273,11 +283,9 @@ register_stage(Stage(
     train_steps=60_000,
     mixture=Mixture(
         groups=(
-            CellGroup("solo", SOLO_CELLS, share=0.625),
-            CellGroup("traffic", TRAFFIC_CELLS, share=0.25),
-            CellGroup("dense_traffic", tuple(
-                _traffic(n, s, d, 1.0) for n in (40, 64) for s, d in ((0, 0), (15, 2), (30, 4))
-            ) + (Cell("traffic40", 1.0),), share=0.125),
+            *_solo_and_traffic(),
+            _dense_traffic(((0, 0), (15, 2), (30, 4)), share=0.125,
+                           extra=(Cell("traffic40", 1.0),)),
         ),
         eval_stages=(*EVAL_STAGES, "traffic40"),
     )))

@@ -100,7 +100,8 @@ def add_run_flags(p: argparse.ArgumentParser, d: TrainConfig) -> None:
                    "with --evaluate: runs/eval-<stage>-seed<seed>)")
     p.add_argument("--overwrite", action="store_true", help="replace the run in --out")
     p.add_argument("--init-from", default=None, metavar="RUN",
-                   help="start from the trained agent of run folder RUN (transfer learning)")
+                   help="start from the trained agent of run folder RUN (transfer learning), or "
+                   "from the actor of a policy folder such as jaxuam/pretrained (fresh critics)")
     p.add_argument("--curriculum", default=None, metavar="S1,S2",
                    help="train stages one after another, each from the last (e.g. ppz,dense)")
     p.add_argument("--resume", default=None, metavar="RUN", help="continue the stopped run RUN")
