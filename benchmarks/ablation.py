@@ -61,8 +61,10 @@ FINE_TUNE = {"obs_layout": "radar", "reward": "route", "stage": "separation",
              "init_from": str(PRETRAINED_DIR)}
 """Rows 21-24 start from the shipped pilot (its actor; fresh critics) on the separation mixture."""
 
-FROZEN = {"actor_freeze_steps": 3_000}
-"""The fine-tuning rows' actor stands still while the fresh critics learn its returns."""
+FROZEN = {"actor_freeze_steps": 4_000, "lr_actor": 3e-4, "anchor_weight": 1.0}
+"""The fine-tuning rows' actor stands still while the fresh critics learn its returns, then moves
+held near the shipped pilot (without the anchor it collapsed within 2,000 steps;
+``docs/training.md``, "Why the anchor")."""
 
 SEPARATION_COST = {"los_cost": 1.0, "conflict_cost": 0.3}
 """The separation cost of ``training.separation_cost``, reward units per step."""
@@ -100,8 +102,8 @@ ROWS = {
         {"obs_layout": "radar", "reward": "route"}, {"bc_weight": 0.5}),
     "+ route reward, + teacher: cloning, on the pilot mixture": (
         {"obs_layout": "radar", "reward": "route", "stage": "pilot"}, {"bc_weight": 0.5}),
-    "fine-tune the shipped pilot on the separation mixture (route reward, actor frozen 3,000 "
-    "steps)": (FINE_TUNE, FROZEN),
+    "fine-tune the shipped pilot on the separation mixture (route reward, anchored)": (
+        FINE_TUNE, FROZEN),
     "fine-tune + separation cost (LoS 1, conflict 0.3)": ({**FINE_TUNE, **SEPARATION_COST}, FROZEN),
     "fine-tune + radar-view teacher, Q-filtered cloning at a floor of 0.25": (
         FINE_TUNE, {**FROZEN, **RADAR_TEACHER}),
