@@ -81,6 +81,7 @@ CASES = [
     ("swarm", 9, "distance", {"n_uavs": 10}, "random"),
     ("traffic", 0, "dot", None, "random"),
     ("traffic", 4, "dot", None, "S"),
+    ("traffic40", 1, "dot", None, "random"),
 ]
 # The radar layout over whole episodes: many obstacles, moving ones (velocities), many UAVs.
 RADAR_CASES = [

@@ -65,12 +65,11 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--ddpg", default=None, metavar="KEY=VALUE,...",
                    help="change learner hyper-parameters of the preset, e.g. "
                    "twin_critics=true,n_step=3 (fields of DDPGConfig)")
-    p.add_argument("--los-cost", type=float, default=d.los_cost, metavar="REWARD",
-                   help="charge per step for each other UAV inside the 150 m protected zone, "
-                   "times its depth (default %(default)s: none; needs a radar layout)")
-    p.add_argument("--conflict-cost", type=float, default=d.conflict_cost, metavar="REWARD",
-                   help="charge per step for each predicted conflict (closest approach under "
-                   "150 m within 30 s), times its depth (default %(default)s: none)")
+    for flag, what in (("los", "other UAV inside the 150 m protected zone"),
+                       ("conflict", "predicted conflict (closest approach < 150 m within 30 s)")):
+        p.add_argument(f"--{flag}-cost", type=float, default=getattr(d, f"{flag}_cost"),
+                       metavar="REWARD", help=f"charge per step for each {what}, times its depth "
+                       "(default %(default)s: none; a radar layout)")
     p.add_argument("--eval-every", type=int, default=d.eval_every,
                    help="chunks between evaluations inside training (0: none); the best policy "
                    "is kept (policy.*) beside the last (last/policy.*)")
