@@ -32,6 +32,7 @@ from jaxuam.evaluation.trajectory import record_episodes
 from jaxuam.runtime import compile_cache
 from jaxuam.sweep.batch import episode_keys
 from jaxuam.sweep.cli import load_policies
+from jaxuam.sweep.record import cell_setup
 from jaxuam.sweep.spec import (
     DEFAULT_DYNAMIC,
     DEFAULT_STATIC,
@@ -69,13 +70,10 @@ def spec_of(args: argparse.Namespace) -> SweepSpec:
 
 def fly_cell(spec: SweepSpec, label: str, density, n: int, policies: dict) -> list[dict]:
     """Every recorded episode of one cell for one controller."""
-    limits = spec.class_limits(spec.uav_class(n))
-    params = base_params(spec)
-    sc = params.scenario.replace(n_uavs=np.int32(n), n_static=np.int32(density.static),
-                                 n_dynamic=np.int32(density.dynamic), n_ppz=np.int32(density.ppz))
+    limits, params = cell_setup(spec, density, n)
     keys = episode_keys(spec.seed, n, density, spec.episodes_of(n))
     controller, weights = make_controller(split_controller(label)[0], policies.get(label))
-    return record_episodes(limits, params.replace(scenario=sc), controller, keys, weights)
+    return record_episodes(limits, params, controller, keys, weights)
 
 
 def main(argv: list[str] | None = None) -> int:
