@@ -43,6 +43,10 @@ CONFLICT_LOOKAHEAD_S = 30.0
 2 x 70 m/s cover 4.2 km in it, five braking distances; BlueSky's 300 s is sized for airliners at
 5 NM."""
 
+TRAFFIC_VIEWS = ("full", "radar")
+"""What the planner's MVP resolves other UAVs against: every UAV, or only what the learned
+pilot's radar shows (``control.planner.Planner.traffic``, ``DDPGConfig.teacher_traffic``)."""
+
 REWARD_KINDS = {"dot": 0, "distance": 1, "progress": 2, "route": 3}
 """Destination term of the reward: the dot-product term (Eq. 7), the distance term (Eq. 6), the
 progress term (beyond the paper: distance gained per longest step) or the route term (beyond the

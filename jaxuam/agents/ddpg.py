@@ -26,10 +26,7 @@ from flax import struct
 from jaxuam.agents.networks import Actor, Critic, NetSpec
 from jaxuam.agents.normalizer import Stats, as_variables, init_stats, update_stats
 from jaxuam.agents.replay import Transition
-from jaxuam.config import ACTION_SIZE
-
-TEACHER_TRAFFIC = ("full", "radar")
-"""What the teacher's MVP may know of other UAVs (``DDPGConfig.teacher_traffic``)."""
+from jaxuam.config import ACTION_SIZE, TRAFFIC_VIEWS
 
 
 @dataclass(frozen=True)
@@ -165,8 +162,8 @@ class DDPGConfig:
         if not 0.0 <= self.bc_floor <= self.bc_weight:
             raise ValueError(f"bc_floor must be in [0, bc_weight = {self.bc_weight}], got "
                              f"{self.bc_floor}")
-        if self.teacher_traffic not in TEACHER_TRAFFIC:
-            raise ValueError(f"teacher_traffic must be one of {', '.join(TEACHER_TRAFFIC)}, got "
+        if self.teacher_traffic not in TRAFFIC_VIEWS:
+            raise ValueError(f"teacher_traffic must be one of {', '.join(TRAFFIC_VIEWS)}, got "
                              f"{self.teacher_traffic!r}")
 
     @property

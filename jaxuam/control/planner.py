@@ -25,7 +25,7 @@ import numpy as np
 
 from jaxuam.airspace.geometry import norm
 from jaxuam.airspace.state import AirspaceState
-from jaxuam.config import EnvLimits, EnvParams
+from jaxuam.config import TRAFFIC_VIEWS, EnvLimits, EnvParams
 from jaxuam.control.base import Entry, Memory, register
 from jaxuam.control.guidance import BRAKE_FRACTION, EPS_M, intruders, track
 from jaxuam.control.mvp import resolve
@@ -170,10 +170,6 @@ def route_to_go_m(waypoints: jax.Array, nxt: jax.Array, pos: jax.Array) -> jax.A
     beyond = jnp.arange(legs.shape[1])[None, :] >= nxt[:, None]
     here = jnp.take_along_axis(waypoints, nxt[:, None, None], axis=1)[:, 0]
     return norm(here - pos) + jnp.sum(jnp.where(beyond, legs, 0.0), axis=1)
-
-
-TRAFFIC_VIEWS = ("full", "radar")
-"""What the planner's MVP resolves against (``Planner.traffic``)."""
 
 
 @dataclass(frozen=True)
