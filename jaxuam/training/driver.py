@@ -26,6 +26,7 @@ from jaxuam.runtime import sizing
 from jaxuam.runtime.distributed import gather, is_writer, put
 from jaxuam.runtime.folder import INCOMPLETE, OutputFolder
 from jaxuam.runtime.runio import (
+    Policy,
     RunError,
     load_checkpoint,
     load_policy_dir,
@@ -527,15 +528,17 @@ def check_transfer_source(src: Path, config: TrainConfig) -> tuple[TrainConfig |
     return src_cfg, src_cfg.seeds * len(rewards)
 
 
-def check_policy_source(src: Path, config: TrainConfig) -> None:
-    """``RunError`` unless the policy folder ``src`` holds the actor a run of ``config`` trains."""
-    net = load_policy_dir(src).net
+def check_policy_source(src: Path, config: TrainConfig) -> Policy:
+    """The policy of folder ``src``, checked: ``RunError`` unless it is the actor ``config`` trains."""
+    policy = load_policy_dir(src)
+    net = policy.net
     if net != policy_net(config):
         raise RunError(f"--init-from {src}: its policy is the network {net}, this run trains "
                        f"{policy_net(config)}: cannot transfer")
     if net.normalize:
         raise RunError(f"--init-from {src}: a policy with observation standardisation keeps no "
                        "running counts; start from its run folder instead")
+    return policy
 
 
 def read_transfer_source(src: Path, config: TrainConfig) -> AgentState | dict:
@@ -545,9 +548,9 @@ def read_transfer_source(src: Path, config: TrainConfig) -> AgentState | dict:
     folder: its actor's variables (``check_transfer_source``). Read and checked without
     compiling anything.
     """
+    if not (src / "checkpoint.msgpack").is_file() and (src / "policy.json").is_file():
+        return check_policy_source(src, config).params
     src_cfg, n_src = check_transfer_source(src, config)
-    if src_cfg is None:
-        return load_policy_dir(src).params
     src_groups = build_groups(src_cfg)
     src_init, _, _ = make_program(src_cfg, src_groups)
     template = jax.eval_shape(jax.vmap(src_init, in_axes=(0, None)),
