@@ -13,8 +13,9 @@ in-loop evaluation; then that policy flies ``--episodes`` greedy airspaces of ev
 stage (seed 10 000, the same episodes for every row). A finished (row, seed) leaves
 ``rowN-seedS.json`` under ``--out`` and is not run again (delete it to redo it). Prints one
 markdown table: per row the parallel steps each seed got, per stage the mean success over the
-seeds with every seed's in brackets, and the time efficiency of the arrivals (mean over stages
-and seeds; a stage without arrivals has none).
+seeds with every seed's in brackets, the same for the UAV-UAV collision rate of the stages with
+traffic, and the time efficiency of the arrivals (mean over stages and seeds; a stage without
+arrivals has none).
 """
 
 from __future__ import annotations
@@ -61,10 +62,10 @@ FINE_TUNE = {"obs_layout": "radar", "reward": "route", "stage": "separation",
              "init_from": str(PRETRAINED_DIR)}
 """Rows 21-24 start from the shipped pilot (its actor; fresh critics) on the separation mixture."""
 
-FROZEN = {"actor_freeze_steps": 4_000, "lr_actor": 3e-4, "anchor_weight": 1.0}
+FROZEN = {"actor_freeze_steps": 4_000, "lr_actor": 3e-4, "anchor_weight": 0.3}
 """The fine-tuning rows' actor stands still while the fresh critics learn its returns, then moves
-held near the shipped pilot (without the anchor it collapsed within 2,000 steps;
-``docs/training.md``, "Why the anchor")."""
+held near the shipped pilot (without the anchor it collapsed within 2,000 steps; at weight 1 it
+hardly moved, at 0.3 it moved without collapsing: ``docs/training.md``, "Why the anchor")."""
 
 SEPARATION_COST = {"los_cost": 1.0, "conflict_cost": 0.3}
 """The separation cost of ``training.separation_cost``, reward units per step."""
@@ -189,17 +190,26 @@ def run_one(args: argparse.Namespace, row: int, seed: int) -> dict:
              for st in mixture_of(args.stage).eval_stages}
     return {"row": row, "name": name, "seed": seed, "train_s": used, "parallel_steps": steps,
             "success": {st: e["success_rate"] for st, e in evals.items()},
+            "collision_uav": {st: e["tally"]["collision_uav"]["rate"] for st, e in evals.items()},
             "time_efficiency": {st: e["tally"]["time_efficiency"] for st, e in evals.items()}}
+
+
+def traffic_stages(stages: tuple[str, ...]) -> tuple[str, ...]:
+    """The evaluation stages with other UAVs, whose UAV-UAV collision rate the table shows."""
+    return tuple(st for st in stages if st.startswith("traffic"))
+
+
+def _mean_and_each(rates: list[float]) -> str:
+    return f"{sum(rates) / len(rates):.1%} (" + ", ".join(f"{x:.1%}" for x in rates) + ")"
 
 
 def _table_row(results: list[dict], stages: tuple[str, ...]) -> str:
     name = results[0]["name"]
     steps = " / ".join(f"{r['parallel_steps']:,}" for r in results)
-    cells = []
-    for st in stages:
-        rates = [r["success"][st] for r in results]
-        each = ", ".join(f"{x:.1%}" for x in rates)
-        cells.append(f"{sum(rates) / len(rates):.1%} ({each})")
+    cells = [_mean_and_each([r["success"][st] for r in results]) for st in stages]
+    for st in traffic_stages(stages):  # results kept before the rate was stored have none
+        kept = all("collision_uav" in r for r in results)
+        cells.append(_mean_and_each([r["collision_uav"][st] for r in results]) if kept else "-")
     speed = [x for r in results for x in r["time_efficiency"].values() if x == x]  # no NaN
     cells.append(f"{sum(speed) / len(speed):.2f}" if speed else "-")
     return f"| {results[0]['row']}. {name} | {steps} | " + " | ".join(cells) + " |"
@@ -220,8 +230,9 @@ def main() -> int:
     print(f"ablation on {args.stage}: {args.budget_s:.0f} s of training per row and seed "
           f"(compile included), seeds {args.seeds}, {args.episodes} greedy episodes per stage; "
           f"{sys.platform}, {os.cpu_count()} CPUs\n")
-    print("| row | parallel steps per seed | " + " | ".join(stages) + " | time eff. |")
-    print("|---|---:|" + "---:|" * (len(stages) + 1), flush=True)
+    columns = [*stages, *(f"{st} UAV-UAV coll." for st in traffic_stages(stages)), "time eff."]
+    print("| row | parallel steps per seed | " + " | ".join(columns) + " |")
+    print("|---|---:|" + "---:|" * len(columns), flush=True)
     for row in rows:
         for seed in seeds:
             if not (out / f"row{row}-seed{seed}.json").exists():
