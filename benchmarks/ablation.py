@@ -6,13 +6,17 @@ Rows (``ROWS``): the paper's observation against the radar; vanilla DDPG against
 alone and all together; the progress reward against Eq. 7; the staged transfer against the
 mixture; and (rows 10-20) the recipe shipped before them (Eq. 7) against the route reward and
 the planner as a teacher, each way and all together, all together on the ``pilot`` mixture, and
-the route reward with cloning, Q-filtered or not, and on the ``pilot`` mixture. Every (row, seed)
+the route reward with cloning, Q-filtered or not, and on the ``pilot`` mixture; rows 21-24
+fine-tune the shipped pilot on the ``separation`` mixture alone, with the separation cost, with
+the radar-view teacher and with both. Every (row, seed)
 trains in its own process, from its seed, with the default preset changed as the row says, for
 ``--budget-s`` seconds of wall-clock (compilation included), keeping the best policy of its
 in-loop evaluation; then that policy flies ``--episodes`` greedy airspaces of every evaluation
 stage (seed 10 000, the same episodes for every row). A finished (row, seed) leaves
-``rowN-seedS.json`` under ``--out`` and is not run again (delete it to redo it). Prints one
-markdown table: per row the parallel steps each seed got, per stage the mean success over the
+``rowN-seedS.json`` under ``--out`` and is not run again (delete it to redo it).
+``--side-by-side`` trains a row's seeds at once, each pinned to a core of its own, so every row
+shares the machine the same way (and a 2-core machine trains two seeds in the time of one).
+Prints one markdown table: per row the parallel steps each seed got, per stage the mean success over the
 seeds with every seed's in brackets, the same for the UAV-UAV collision rate of the stages with
 traffic, and the time efficiency of the arrivals (mean over stages and seeds; a stage without
 arrivals has none).
@@ -146,6 +150,9 @@ def _parse() -> argparse.Namespace:
     p.add_argument("--eval-every", type=int, default=8, help="chunks between in-loop evaluations")
     p.add_argument("--eval-during", type=int, default=16, help="episodes per cell in the loop")
     p.add_argument("--out", default="runs/ablation")
+    p.add_argument("--side-by-side", action="store_true",
+                   help="train a row's seeds at once, each process pinned to its own CPU core "
+                        "(Linux; one seed per core): every row shares the machine the same way")
     p.add_argument("--one", default=None, metavar="ROW:SEED", help=argparse.SUPPRESS)
     return p.parse_args()
 
@@ -215,6 +222,23 @@ def _table_row(results: list[dict], stages: tuple[str, ...]) -> str:
     return f"| {results[0]['row']}. {name} | {steps} | " + " | ".join(cells) + " |"
 
 
+def _train_row(row: int, seeds: list[int], side_by_side: bool) -> None:
+    """Train ``row`` from each of ``seeds`` in a process of its own: one after the other, or all
+    at once with process ``i`` pinned to CPU core ``i``."""
+    argv = [sys.executable, __file__, *sys.argv[1:]]
+    if not side_by_side:
+        for seed in seeds:
+            subprocess.run([*argv, "--one", f"{row}:{seed}"], check=True)
+        return
+    if len(seeds) > (os.cpu_count() or 1) or not hasattr(os, "sched_setaffinity"):
+        raise SystemExit(f"--side-by-side: {len(seeds)} seeds need as many cores and Linux")
+    procs = [subprocess.Popen([*argv, "--one", f"{row}:{seed}"],
+                              preexec_fn=lambda core=i: os.sched_setaffinity(0, {core}))
+             for i, seed in enumerate(seeds)]
+    if any([p.wait() != 0 for p in procs]):  # a list: wait for every process first
+        raise SystemExit(f"row {row}: a seed's process failed")
+
+
 def main() -> int:
     """Train every (row, seed) in its own process for the same budget; print the table."""
     args = _parse()
@@ -229,15 +253,14 @@ def main() -> int:
     stages = mixture_of(args.stage).eval_stages
     print(f"ablation on {args.stage}: {args.budget_s:.0f} s of training per row and seed "
           f"(compile included), seeds {args.seeds}, {args.episodes} greedy episodes per stage; "
-          f"{sys.platform}, {os.cpu_count()} CPUs\n")
+          f"{sys.platform}, {os.cpu_count()} CPUs"
+          f"{', the seeds of a row side by side, one core each' if args.side_by_side else ''}\n")
     columns = [*stages, *(f"{st} UAV-UAV coll." for st in traffic_stages(stages)), "time eff."]
     print("| row | parallel steps per seed | " + " | ".join(columns) + " |")
     print("|---|---:|" + "---:|" * len(columns), flush=True)
     for row in rows:
-        for seed in seeds:
-            if not (out / f"row{row}-seed{seed}.json").exists():
-                subprocess.run([sys.executable, __file__, *sys.argv[1:], "--one", f"{row}:{seed}"],
-                               check=True)
+        _train_row(row, [s for s in seeds if not (out / f"row{row}-seed{s}.json").exists()],
+                   args.side_by_side)
         results = [json.loads((out / f"row{row}-seed{seed}.json").read_text()) for seed in seeds]
         print(_table_row(results, stages), flush=True)
     return 0
