@@ -16,15 +16,17 @@ stage (seed 10 000, the same episodes for every row). A finished (row, seed) lea
 ``rowN-seedS.json`` under ``--out`` and is not run again (delete it to redo it).
 ``--side-by-side`` trains a row's seeds at once, each pinned to a core of its own, so every row
 shares the machine the same way (and a 2-core machine trains two seeds in the time of one).
-Prints one markdown table: per row the parallel steps each seed got, per stage the mean success over the
-seeds with every seed's in brackets, the same for the UAV-UAV collision rate of the stages with
-traffic, and the time efficiency of the arrivals (mean over stages and seeds; a stage without
-arrivals has none).
+Prints one markdown table: per row the parallel steps each seed got (and the step of the policy
+it kept, that of its first highest in-loop score: a fine-tuning row whose actor never beat its
+start keeps the start's policy), per stage the mean success over the seeds with every seed's in
+brackets, the same for the UAV-UAV collision rate of the stages with traffic, and the time
+efficiency of the arrivals (mean over stages and seeds; a stage without arrivals has none).
 """
 
 from __future__ import annotations
 
 import argparse
+import csv
 import json
 import os
 import subprocess
@@ -206,13 +208,29 @@ def traffic_stages(stages: tuple[str, ...]) -> tuple[str, ...]:
     return tuple(st for st in stages if st.startswith("traffic"))
 
 
+def best_step(folder: Path) -> int | None:
+    """The parallel steps at which a run folder's kept policy was evaluated in the loop: its first
+    highest in-loop score (the trainer keeps a policy only when it scores higher), or None
+    without a ``metrics.csv`` (a staged row's folder holds one per stage)."""
+    path = folder / "metrics.csv"
+    if not path.is_file():
+        return None
+    evals = [r for r in csv.DictReader(path.open()) if r.get("eval_score")]
+    if not evals:
+        return None
+    top = max(float(r["eval_score"]) for r in evals)
+    return int(next(r for r in evals if float(r["eval_score"]) == top)["parallel_steps"])
+
+
 def _mean_and_each(rates: list[float]) -> str:
     return f"{sum(rates) / len(rates):.1%} (" + ", ".join(f"{x:.1%}" for x in rates) + ")"
 
 
-def _table_row(results: list[dict], stages: tuple[str, ...]) -> str:
+def _table_row(results: list[dict], stages: tuple[str, ...], out: Path) -> str:
     name = results[0]["name"]
     steps = " / ".join(f"{r['parallel_steps']:,}" for r in results)
+    kept = [best_step(out / f"row{r['row']}-seed{r['seed']}") for r in results]
+    steps += " (kept: " + " / ".join("-" if k is None else f"{k:,}" for k in kept) + ")"
     cells = [_mean_and_each([r["success"][st] for r in results]) for st in stages]
     for st in traffic_stages(stages):  # results kept before the rate was stored have none
         kept = all("collision_uav" in r for r in results)
@@ -256,13 +274,13 @@ def main() -> int:
           f"{sys.platform}, {os.cpu_count()} CPUs"
           f"{', the seeds of a row side by side, one core each' if args.side_by_side else ''}\n")
     columns = [*stages, *(f"{st} UAV-UAV coll." for st in traffic_stages(stages)), "time eff."]
-    print("| row | parallel steps per seed | " + " | ".join(columns) + " |")
+    print("| row | parallel steps per seed (kept policy's) | " + " | ".join(columns) + " |")
     print("|---|---:|" + "---:|" * len(columns), flush=True)
     for row in rows:
         _train_row(row, [s for s in seeds if not (out / f"row{row}-seed{s}.json").exists()],
                    args.side_by_side)
         results = [json.loads((out / f"row{row}-seed{seed}.json").read_text()) for seed in seeds]
-        print(_table_row(results, stages), flush=True)
+        print(_table_row(results, stages, out), flush=True)
     return 0
 
 

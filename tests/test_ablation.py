@@ -35,23 +35,36 @@ def test_rows_are_picked_by_number_and_range_and_out_of_range_is_refused():
         ab.picked_rows(f"{len(ab.ROWS) + 1}")
 
 
-def test_the_table_shows_the_uav_collisions_of_the_traffic_stages_per_seed():
+def test_the_table_shows_the_uav_collisions_of_the_traffic_stages_per_seed(tmp_path):
     ab = _ablation()
     assert ab.traffic_stages(STAGES) == ("traffic", "traffic40")
-    line = ab._table_row([_result(0, 0.9, 0.02), _result(1, 0.8, 0.04)], STAGES)
+    line = ab._table_row([_result(0, 0.9, 0.02), _result(1, 0.8, 0.04)], STAGES, tmp_path)
     cells = [c.strip() for c in line.strip("|").split("|")]
     # row, steps, 3 stages, 2 traffic collision columns, time efficiency
     assert len(cells) == 2 + len(STAGES) + 2 + 1
+    assert cells[1] == "1,000 / 1,000 (kept: - / -)"  # no run folders here
     assert cells[2] == "85.0% (90.0%, 80.0%)"
     assert cells[5] == "3.0% (2.0%, 4.0%)" and cells[6] == "6.0% (4.0%, 8.0%)"
     assert cells[7] == "0.85"  # the NaN of a stage without arrivals left out
 
 
-def test_results_kept_before_the_collision_rate_show_a_dash_in_its_columns():
+def test_results_kept_before_the_collision_rate_show_a_dash_in_its_columns(tmp_path):
     ab = _ablation()
-    cells = [c.strip() for c in
-             ab._table_row([_result(0, 0.9, None), _result(1, 0.8, 0.04)], STAGES).split("|")[1:-1]]
+    line = ab._table_row([_result(0, 0.9, None), _result(1, 0.8, 0.04)], STAGES, tmp_path)
+    cells = [c.strip() for c in line.split("|")[1:-1]]
     assert cells[5] == cells[6] == "-"
+
+
+def test_the_kept_step_is_the_first_highest_in_loop_score(tmp_path):
+    ab = _ablation()
+    folder = tmp_path / "row22-seed0"
+    folder.mkdir()
+    (folder / "metrics.csv").write_text(
+        "parallel_steps,eval_score\n250,\n2000,0.9\n2250,\n4000,0.95\n6000,0.95\n8000,0.7\n")
+    assert ab.best_step(folder) == 4000
+    assert ab.best_step(tmp_path / "row22-seed1") is None
+    line = ab._table_row([_result(0, 0.9, 0.02)], STAGES, tmp_path)
+    assert "(kept: 4,000)" in line
 
 
 def test_side_by_side_refuses_more_seeds_than_cores():
