@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import functools
 import json
 import os
 import subprocess
@@ -34,6 +35,7 @@ import sys
 import time
 from pathlib import Path
 
+from jaxuam.airspace.stages import make_stage
 from jaxuam.runtime.folder import OutputFolder
 from jaxuam.runtime.runio import PRETRAINED_DIR
 from jaxuam.training.config import TrainConfig
@@ -203,9 +205,11 @@ def run_one(args: argparse.Namespace, row: int, seed: int) -> dict:
             "time_efficiency": {st: e["tally"]["time_efficiency"] for st, e in evals.items()}}
 
 
+@functools.cache
 def traffic_stages(stages: tuple[str, ...]) -> tuple[str, ...]:
-    """The evaluation stages with other UAVs, whose UAV-UAV collision rate the table shows."""
-    return tuple(st for st in stages if st.startswith("traffic"))
+    """The evaluation stages with more than one UAV, whose UAV-UAV collision rate the table
+    shows."""
+    return tuple(st for st in stages if int(make_stage(st)[1].scenario.n_uavs) > 1)
 
 
 def best_step(folder: Path) -> int | None:
@@ -232,9 +236,9 @@ def _table_row(results: list[dict], stages: tuple[str, ...], out: Path) -> str:
     kept = [best_step(out / f"row{r['row']}-seed{r['seed']}") for r in results]
     steps += " (kept: " + " / ".join("-" if k is None else f"{k:,}" for k in kept) + ")"
     cells = [_mean_and_each([r["success"][st] for r in results]) for st in stages]
-    for st in traffic_stages(stages):  # results kept before the rate was stored have none
-        kept = all("collision_uav" in r for r in results)
-        cells.append(_mean_and_each([r["collision_uav"][st] for r in results]) if kept else "-")
+    has_rate = all("collision_uav" in r for r in results)  # results kept before it have none
+    for st in traffic_stages(stages):
+        cells.append(_mean_and_each([r["collision_uav"][st] for r in results]) if has_rate else "-")
     speed = [x for r in results for x in r["time_efficiency"].values() if x == x]  # no NaN
     cells.append(f"{sum(speed) / len(speed):.2f}" if speed else "-")
     return f"| {results[0]['row']}. {name} | {steps} | " + " | ".join(cells) + " |"
