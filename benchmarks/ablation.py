@@ -158,7 +158,11 @@ def _parse() -> argparse.Namespace:
                    help="train a row's seeds at once, each process pinned to its own CPU core "
                         "(Linux; one seed per core): every row shares the machine the same way")
     p.add_argument("--one", default=None, metavar="ROW:SEED", help=argparse.SUPPRESS)
-    return p.parse_args()
+    args = p.parse_args()
+    if args.side_by_side and len(args.seeds.split(",")) > (os.cpu_count() or 1):
+        p.error(f"--side-by-side: {args.seeds.count(',') + 1} seeds, {os.cpu_count()} cores: "
+                "one seed per core")
+    return args
 
 
 def picked_rows(text: str) -> list[int]:
