@@ -92,7 +92,7 @@ def test_a_key_changes_with_every_input_but_not_with_memory_addresses():
     assert b" at 0x" not in program_cache.describe(f) and b"function" in program_cache.describe(f)
 
 
-def test_a_damaged_entry_is_compiled_again_and_rewritten():
+def test_a_damaged_entry_is_removed_and_compiled_again():
     x = jnp.arange(5.0)
     key = program_cache.program_key("test-damaged", (), (x,))
     program_cache.compiled("test-damaged", key, _program(3.0), (x,))
@@ -100,7 +100,24 @@ def test_a_damaged_entry_is_compiled_again_and_rewritten():
     path.write_bytes(path.read_bytes()[:100])  # as if read while another process wrote it
     program, loaded = program_cache.compiled("test-damaged", key, _program(3.0), (x,))
     assert not loaded and np.allclose(program(x), _program(3.0)(x))
-    assert program_cache.compiled("test-damaged", key, _program(3.0), (x,))[1]  # whole again
+    # JAX's compilation cache served that compilation (the test session's cache is on), so it is
+    # not rewritten from it; the damaged entry is gone, not loaded again.
+    assert not program_cache.is_kept("test-damaged", key)
+
+
+def test_a_program_the_compilation_cache_served_is_run_but_not_kept():
+    # The same XLA program under a second key, as after a change to the package's source: JAX's
+    # compilation cache serves it, and serialised again it would lack its kernels (loading it
+    # would fail with "Function ... not found" when it runs).
+    x = jnp.arange(6.0)
+    first = program_cache.program_key("test-served", ("before",), (x,))
+    program_cache.compiled("test-served", first, _program(5.0), (x,))
+    second = program_cache.program_key("test-served", ("after",), (x,))
+    program, loaded = program_cache.compiled("test-served", second, _program(5.0), (x,))
+    assert not loaded and np.allclose(program(x), _program(5.0)(x))
+    assert not program_cache.is_kept("test-served", second)
+    kept, loaded = program_cache.compiled("test-served", first, _program(5.0), (x,))
+    assert loaded and np.allclose(kept(x), _program(5.0)(x))  # the one compiled here runs whole
 
 
 def test_a_compiled_program_that_would_not_fit_is_refused_before_flying(monkeypatch):

@@ -9,9 +9,17 @@ of the ``jaxuam`` package, the jax and jaxlib versions, the backend and its devi
 name and its Python-level inputs (``describe``), and its arguments' shapes, dtypes and shardings.
 A run that finds its key loads the program instead of tracing, lowering and compiling it. Used
 only where the compilation cache is on and in a single process; an entry that cannot be loaded is
-compiled again and rewritten. Entries are written to a temporary file and renamed, so several
-processes may share the folder. Loading an entry unpickles it: the folder is as trusted as the
-code (it is the user's own cache folder).
+removed and compiled again. Entries are written to a temporary file and renamed, so several
+processes may share the folder.
+
+Only a program XLA compiled in this process is kept. One that JAX's compilation cache served
+(the same XLA program kept by an earlier run under another key, say before a change to the
+package's source) runs, but serialised again it lacks its compiled kernels, and loading it later
+fails with "Function ... not found". ``compiled`` watches JAX's cache-hit event for that;
+``FORMAT`` is in every key, so entries an earlier version kept that way are never loaded.
+
+Loading an entry unpickles it: the folder is as trusted as the code (it is the user's own cache
+folder).
 """
 
 from __future__ import annotations
@@ -34,6 +42,27 @@ FOLDER_NAME = "programs"
 
 SUFFIX = ".jaxprogram"
 """The file suffix of one compiled program."""
+
+FORMAT = "2"
+"""Version of what an entry holds, in every key: 2 keeps only programs compiled in the process."""
+
+CACHE_HIT_EVENT = "/jax/compilation_cache/cache_hits"
+"""The ``jax.monitoring`` event JAX records when its compilation cache serves a compilation."""
+
+_cache_hits = [0]
+"""Compilations JAX's compilation cache served in this process (``_count_cache_hits``)."""
+
+
+def _on_event(event: str, **_: object) -> None:
+    """``jax.monitoring`` listener: count the compilation cache's hits."""
+    if event == CACHE_HIT_EVENT:
+        _cache_hits[0] += 1
+
+
+@functools.cache
+def _count_cache_hits() -> None:
+    """Register ``_on_event`` once per process."""
+    jax.monitoring.register_event_listener(_on_event)
 
 
 @functools.cache
@@ -88,7 +117,7 @@ def program_key(name: str, parts: Sequence[Any], args: Sequence[Any]) -> str:
 
     h = hashlib.sha256()
     devices = ",".join(f"{d.platform}:{d.id}" for d in jax.devices())
-    for item in (source_digest(), jax.__version__, jaxlib.__version__, devices,
+    for item in (FORMAT, source_digest(), jax.__version__, jaxlib.__version__, devices,
                  str(jax.config.jax_enable_x64), os.environ.get("XLA_FLAGS", ""), name):
         h.update(item.encode() + b"\x00")
     for part in parts:
@@ -144,7 +173,8 @@ def compiled(name: str, key: str, fn: Callable, args: Sequence[Any]):
     """``(program, loaded)``: ``fn`` (a ``jax.jit`` function) compiled for ``args``.
 
     Loaded (``loaded`` true) when kept under ``key`` (``program_key``: of every Python-level input
-    ``fn`` was built from, and of ``args``), else compiled and kept. Without a program folder
+    ``fn`` was built from, and of ``args``), else compiled and kept, unless JAX's compilation
+    cache served the compilation (not whole: the module's docstring). Without a program folder
     (``folder``) this is ``fn.lower(*args).compile()``.
     """
     path = path_of(name, key)
@@ -153,6 +183,10 @@ def compiled(name: str, key: str, fn: Callable, args: Sequence[Any]):
     program = _load(path) if path.exists() else None
     if program is not None:
         return program, True
+    path.unlink(missing_ok=True)  # an entry that did not load is not tried again
+    _count_cache_hits()
+    hits = _cache_hits[0]
     program = fn.lower(*args).compile()
-    _store(path, program)
+    if _cache_hits[0] == hits:
+        _store(path, program)
     return program, False
