@@ -1,11 +1,14 @@
 """The in-loop evaluation of training runs against their training time: where a run levels off.
 
     python benchmarks/training_curve.py runs/a runs/b --stages score,ppz,traffic40 --out curve.png
+    python benchmarks/training_curve.py runs/a runs/b --x steps --out curve.png
 
 Reads each run's ``metrics.csv``: a chunk's seconds are its environment steps over its rate
 (``steps_per_s``; the first chunk's include the compilation; checkpoint writes are not counted),
-summed over the chunks. Draws one panel per ``--stages`` column (``eval_<stage>``, ``score`` for
-the mean) with one line per run, and prints a markdown table of every in-loop evaluation.
+summed over the chunks. ``--x steps`` draws against parallel steps instead (for runs whose chunks
+ran on different machines or core counts, where minutes do not compare). Draws one panel per
+``--stages`` column (``eval_<stage>``, ``score`` for the mean) with one line per run, and prints
+a markdown table of every in-loop evaluation.
 """
 
 from __future__ import annotations
@@ -34,20 +37,26 @@ def curve(run: Path) -> list[dict]:
     return out
 
 
-def plot(curves: dict[str, list[dict]], stages: list[str], out: Path) -> None:
-    """One panel per stage, one line per run, in-loop success against training minutes."""
+X_AXES = {"minutes": ("train_min", "training time (min, compilation included)"),
+          "steps": ("parallel_steps", "parallel steps (each steps every airspace once)")}
+"""``--x`` choices: the ``curve`` row key drawn on the horizontal axis, and its axis label."""
+
+
+def plot(curves: dict[str, list[dict]], stages: list[str], out: Path, x: str = "minutes") -> None:
+    """One panel per stage, one line per run, in-loop success against ``X_AXES[x]``."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    key, label = X_AXES[x]
     fig, axes = plt.subplots(1, len(stages), figsize=(4.2 * len(stages), 3.4), squeeze=False)
     for ax, stage in zip(axes[0], stages, strict=True):
         for name, rows in curves.items():
-            ax.plot([r["train_min"] for r in rows], [r.get(stage, float("nan")) for r in rows],
+            ax.plot([r[key] for r in rows], [r.get(stage, float("nan")) for r in rows],
                     marker=".", label=name)
         ax.set_title("in-loop score" if stage == "score" else f"in-loop success, {stage}")
-        ax.set_xlabel("training time (min, compilation included)")
+        ax.set_xlabel(label)
         ax.set_ylim(0.0, 1.02)
         ax.grid(alpha=0.3)
     axes[0][0].legend(fontsize=8, loc="lower right")
@@ -62,6 +71,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--stages", default="score,ppz,dense,traffic,traffic40",
                    help="eval columns to draw and print")
     p.add_argument("--names", default=None, help="line labels separated by ; (default: folders)")
+    p.add_argument("--x", choices=sorted(X_AXES), default="minutes",
+                   help="horizontal axis (default: minutes)")
     p.add_argument("--out", default=None, help="figure file (PNG); none: print only")
     args = p.parse_args(argv)
     runs = [Path(r) for r in args.runs]
@@ -77,7 +88,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"| {r['train_min']:.1f} | {r['parallel_steps']:,} | " + " | ".join(
                 f"{r[s]:.3f}" if s in r else "-" for s in stages) + " |")
     if args.out:
-        plot(curves, stages, Path(args.out))
+        plot(curves, stages, Path(args.out), args.x)
         print(f"\nwrote {args.out}")
     return 0
 

@@ -1,0 +1,53 @@
+"""The training-curve benchmark: minutes summed from each chunk's rate, the evaluations it reads."""
+
+from __future__ import annotations
+
+import csv
+import importlib.util
+
+import pytest
+from conftest import ROOT
+
+FIELDS = ["chunk", "parallel_steps", "env_steps", "steps_per_s", "eval_score", "eval_ppz"]
+
+
+def _curve_module():
+    path = ROOT / "benchmarks" / "training_curve.py"
+    spec = importlib.util.spec_from_file_location("training_curve", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _run(folder, rows):
+    folder.mkdir()
+    with open(folder / "metrics.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=FIELDS)
+        w.writeheader()
+        w.writerows(rows)
+    return folder
+
+
+def test_minutes_sum_each_chunks_steps_over_its_rate_and_only_evaluated_chunks_are_points(tmp_path):
+    # 4 airspaces; chunk 1 at 40 env steps/s (compilation), chunk 2 at 400: 60 s + 6 s.
+    run = _run(tmp_path / "a", [
+        {"chunk": 1, "parallel_steps": 600, "env_steps": 2400, "steps_per_s": 40,
+         "eval_score": "", "eval_ppz": ""},
+        {"chunk": 2, "parallel_steps": 1200, "env_steps": 4800, "steps_per_s": 400,
+         "eval_score": 0.5, "eval_ppz": 0.25}])
+    rows = _curve_module().curve(run)
+    assert len(rows) == 1
+    assert rows[0]["train_min"] == pytest.approx(66.0 / 60.0)
+    assert rows[0]["parallel_steps"] == 1200 and rows[0]["ppz"] == 0.25
+
+
+def test_the_figure_draws_against_steps_and_an_unknown_axis_is_refused(tmp_path, capsys):
+    module = _curve_module()
+    run = _run(tmp_path / "a", [{"chunk": 1, "parallel_steps": 250, "env_steps": 1000,
+                                 "steps_per_s": 100, "eval_score": 0.75, "eval_ppz": 1.0}])
+    out = tmp_path / "curve.png"
+    assert module.main([str(run), "--stages", "score,ppz", "--x", "steps", "--out", str(out)]) == 0
+    assert out.stat().st_size > 0
+    assert "| 0.2 | 250 | 0.750 | 1.000 |" in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        module.main([str(run), "--x", "hours"])
