@@ -159,9 +159,9 @@ def _parse() -> argparse.Namespace:
                         "(Linux; one seed per core): every row shares the machine the same way")
     p.add_argument("--one", default=None, metavar="ROW:SEED", help=argparse.SUPPRESS)
     args = p.parse_args()
-    if args.side_by_side and len(args.seeds.split(",")) > (os.cpu_count() or 1):
-        p.error(f"--side-by-side: {args.seeds.count(',') + 1} seeds, {os.cpu_count()} cores: "
-                "one seed per core")
+    n_seeds = len(args.seeds.split(","))
+    if args.side_by_side and n_seeds > (os.cpu_count() or 1):
+        p.error(f"--side-by-side: {n_seeds} seeds, {os.cpu_count()} cores: one seed per core")
     return args
 
 

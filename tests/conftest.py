@@ -366,6 +366,16 @@ def _session_compilation_cache():
 # --------------------------------------------------------------------------------------------
 ROOT = Path(__file__).resolve().parents[1]
 
+
+def benchmark_module(name: str):
+    """The script ``benchmarks/<name>.py`` imported as a module (the folder is not a package)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(name, ROOT / "benchmarks" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
 SMALL_SWEEP_ARGS = ["--n", "1,4", "--static", "0,3", "--dynamic", "0,1", "--ppz", "0,1",
                     "--flights", "20", "--seed", "3", "--no-progress"]
 """``sweep_capacity.py`` flags of the small end-to-end sweep (every controller unless given)."""

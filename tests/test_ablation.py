@@ -2,20 +2,16 @@
 
 from __future__ import annotations
 
-import importlib.util
 import os
 
 import pytest
-from conftest import ROOT
+from conftest import benchmark_module
 
 STAGES = ("free", "traffic", "traffic40")
 
 
 def _ablation():
-    spec = importlib.util.spec_from_file_location("ablation", ROOT / "benchmarks" / "ablation.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return benchmark_module("ablation")
 
 
 def _result(seed: int, success: float, uav: float | None) -> dict:

@@ -3,20 +3,15 @@
 from __future__ import annotations
 
 import csv
-import importlib.util
 
 import pytest
-from conftest import ROOT
+from conftest import benchmark_module
 
 FIELDS = ["chunk", "parallel_steps", "env_steps", "steps_per_s", "eval_score", "eval_ppz"]
 
 
 def _curve_module():
-    path = ROOT / "benchmarks" / "training_curve.py"
-    spec = importlib.util.spec_from_file_location("training_curve", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return benchmark_module("training_curve")
 
 
 def _run(folder, rows):
