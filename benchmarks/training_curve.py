@@ -78,7 +78,10 @@ def main(argv: list[str] | None = None) -> int:
     runs = [Path(r) for r in args.runs]
     names = args.names.split(";") if args.names else [r.name for r in runs]
     if len(names) != len(runs):
-        raise SystemExit(f"--names: {len(names)} labels for {len(runs)} runs")
+        p.error(f"--names: {len(names)} labels for {len(runs)} runs")
+    missing = [str(r / "metrics.csv") for r in runs if not (r / "metrics.csv").is_file()]
+    if missing:
+        p.error(f"no metrics.csv: {', '.join(missing)}")
     stages = args.stages.split(",")
     curves = {n: curve(r) for n, r in zip(names, runs, strict=True)}
     for name, rows in curves.items():

@@ -44,5 +44,9 @@ def test_the_figure_draws_against_steps_and_an_unknown_axis_is_refused(tmp_path,
     assert module.main([str(run), "--stages", "score,ppz", "--x", "steps", "--out", str(out)]) == 0
     assert out.stat().st_size > 0
     assert "| 0.2 | 250 | 0.750 | 1.000 |" in capsys.readouterr().out
-    with pytest.raises(SystemExit):
+    with pytest.raises(SystemExit) as bad:
         module.main([str(run), "--x", "hours"])
+    assert bad.value.code == 2
+    with pytest.raises(SystemExit) as missing:
+        module.main([str(tmp_path / "no-run")])
+    assert missing.value.code == 2 and "no metrics.csv" in capsys.readouterr().err
