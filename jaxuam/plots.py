@@ -39,7 +39,8 @@ TRAINING_PANELS = (
 )
 
 
-def _save(fig, path: Path) -> None:
+def save_figure(fig, path: Path) -> None:
+    """Write ``fig`` to ``path`` as a PNG (atomically) and close it."""
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=120, bbox_inches="tight")
     plt.close(fig)
@@ -105,7 +106,7 @@ def plot_training(history: list[dict], out_dir: Path, stage: str) -> list[Path]:
     axes[0, 0].legend(fontsize=8)
     fig.suptitle(training_title(stage))
     paths = [out_dir / TRAINING_FIGURES[0]]
-    _save(fig, paths[0])
+    save_figure(fig, paths[0])
     if len({r["reward"] for r in history}) > 1:
         paths.append(plot_reward_comparison(history, out_dir / TRAINING_FIGURES[1], stage))
     return paths
@@ -158,7 +159,7 @@ def plot_reward_comparison(history: list[dict], path: Path, stage: str) -> Path:
     ax.grid(alpha=0.3)
     ax.legend()
     ax.set_title(f"dot-product vs distance reward (paper Fig. 3), {training_title(stage)}")
-    _save(fig, path)
+    save_figure(fig, path)
     return path
 
 
@@ -198,11 +199,12 @@ def plot_rate_vs_n(rows: list[dict], key: str, ylabel: str, path: Path) -> Path:
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, ncol=2, title="controller, density (static s, dynamic d, PPZ p)",
               title_fontsize=7)
-    _save(fig, path)
+    save_figure(fig, path)
     return path
 
 
-def _controller_colour(label: str) -> str | None:
+def controller_colour(label: str) -> str | None:
+    """A registered controller's colour (``None`` for a labelled policy, ``ddpg=RUN``)."""
     base = label.partition("=")[0]
     return REGISTRY[base].colour if base in REGISTRY and base == label else None
 
@@ -246,7 +248,7 @@ def plot_metric(rows: list[dict], key: str, ylabel: str, path: Path,
                 continue
             x = np.array([r["uavs_per_100km2"] for r in cell])
             y, lo, hi = _metric_series(cell, key)
-            colour = _controller_colour(ctrl)
+            colour = controller_colour(ctrl)
             line, = ax.plot(x, y, marker=".", color=colour, label=ctrl)
             if lo is not None:
                 ax.fill_between(x, lo, hi, where=np.isfinite(y), color=line.get_color(),
@@ -274,7 +276,7 @@ def plot_metric(rows: list[dict], key: str, ylabel: str, path: Path,
     for ax in axes[0]:
         ax.grid(alpha=0.3)
     fig.suptitle(f"{ylabel} against traffic density{note}", y=1.06 + 0.07 * bool(note))
-    _save(fig, path)
+    save_figure(fig, path)
     return path
 
 
@@ -321,7 +323,7 @@ def _finish(fig, axes, title: str, path: Path) -> Path:
     for ax in np.ravel(axes):
         ax.grid(alpha=0.3)
     fig.suptitle(title)
-    _save(fig, path)
+    save_figure(fig, path)
     return path
 
 
@@ -407,7 +409,7 @@ def plot_swarm(traj: dict, out_dir: Path, title: str, n_show: int = 5) -> list[P
     _draw_map(ax, traj, present)
     ax.set_title(title)
     p12 = out_dir / SWEEP_FIGURES[4]
-    _save(fig, p12)
+    save_figure(fig, p12)
     live = _flight_mask(traj)
     nearest = np.full(live.shape, np.inf)
     for i in present:

@@ -40,7 +40,7 @@ def map_max_steps(scene: FixedScene, physics: Physics) -> int:
     return max(int(physics.max_steps), math.ceil(MAP_TIME_FACTOR * longest_s / float(physics.dt_s)))
 
 
-def _endpoints(key: jax.Array, scene: FixedScene, n_slots: int) -> tuple[jax.Array, jax.Array]:
+def vertiport_endpoints(key: jax.Array, scene: FixedScene, n_slots: int) -> tuple[jax.Array, jax.Array]:
     """(origins, destinations) (U, 2) m: two different vertiports per UAV, drawn by weight."""
     ports = jnp.asarray(np.asarray(scene.vertiports, np.float32))
     logw = jnp.log(jnp.asarray(np.asarray(scene.weights, np.float32)))
@@ -81,7 +81,7 @@ def reset_on_map(key: jax.Array, limits: EnvLimits, params: EnvParams) -> Airspa
     keys = jax.random.split(key, 8)
     u = limits.max_uavs
     uav_active = jnp.arange(u) < sc.n_uavs
-    origins, dests = _endpoints(keys[0], scene, u)
+    origins, dests = vertiport_endpoints(keys[0], scene, u)
     n_s, n_d, n_p = len(scene.static), len(scene.dyn_a), len(scene.ppz)
     extra = place_entities(keys[2:], limits, params, origins, dests, uav_active,
                            (limits.max_static - n_s, limits.max_dynamic - n_d,

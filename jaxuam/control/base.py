@@ -20,6 +20,12 @@ the neighbour grids) declares a field ``limits``; the rollout engine fills it in
 "far")``) for an overflow at every step, unless the controller declares ``far_grid = False``: it
 never reads that grid (``reads_far_grid``).
 
+A sustained-demand run (``jaxuam.evaluation.demand``) gives each new flight of a slot the memory
+``flight_memory`` computes for it: ``init_flights(state, params, origin, dest)`` where the
+controller has one (the planner: one route graph for every flight), else ``init`` of the airspace
+with those flights as its UAVs. Either way a UAV's memory may depend only on its own flight and
+the map, not on the other UAVs.
+
 ``register`` adds a controller to ``REGISTRY`` under its name; ``make_controller`` builds one.
 Every module of the ``jaxuam.control`` package is imported when the package is, so a new
 controller is one file that calls ``register`` (plus its test).
@@ -33,6 +39,7 @@ from dataclasses import dataclass
 from typing import Any, Protocol
 
 import jax
+import jax.numpy as jnp
 
 from jaxuam import registry
 from jaxuam.airspace.state import AirspaceState
@@ -134,6 +141,20 @@ def bind_limits(controller: Controller, limits: Any) -> Controller:
             f.name == "limits" for f in dataclasses.fields(controller)):
         return dataclasses.replace(controller, limits=limits)
     return controller
+
+
+def flight_memory(controller: Controller, state: AirspaceState, params: EnvParams,
+                  origin: jax.Array, dest: jax.Array) -> Memory:
+    """Memory (F-leading) of F flights from ``origin`` to ``dest`` (F, 2) m in airspace ``state``.
+
+    ``controller.init_flights`` if it has one, else ``init`` of ``state`` with those F flights
+    as its UAVs (flying from their origins, at rest).
+    """
+    if hasattr(controller, "init_flights"):
+        return controller.init_flights(state, params, origin, dest)
+    flights = state.replace(pos=origin, vel=jnp.zeros_like(origin), origin=origin, dest=dest,
+                            status=jnp.zeros(origin.shape[:1], jnp.int32))  # FLYING
+    return controller.init(flights, params)
 
 
 def controller_names() -> tuple[str, ...]:

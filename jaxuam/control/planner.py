@@ -73,6 +73,9 @@ def graph_bytes(limits: EnvLimits) -> int:
     return 8 * v * v + PAIR_TESTS_PER_PIECE
 
 
+FLIGHTS_AT_ONCE = 32
+"""Routes planned at once by ``init_flights`` (a sustained-demand stream's thousands of flights)."""
+
 PURSUIT_M = 150.0
 """The UAV steers for the point this far ahead along its current leg (pure pursuit), metres, so
 that after a tactical manoeuvre or a corner it returns to the leg, which is clear of every zone."""
@@ -202,16 +205,32 @@ class Planner:
                              "(jaxuam.evaluation.rollout binds them)")
         return BORDER_M, np.asarray(self.limits.extent_m, np.float32) - BORDER_M
 
-    def init(self, state: AirspaceState, params: EnvParams) -> Memory:
-        """Plan every UAV's route: ``(waypoints (U, W, 2), next waypoint (U,))``."""
+    def _graph(self, state: AirspaceState, params: EnvParams):
+        """The map's route graph and its zones (centres, radii, active)."""
         lo, hi = self._bounds()
         centres, radii, active = _zones(state, params)
         n_ppz = state.ppz_pos.shape[0]
         rings = (RING_PPZ,) * n_ppz + (RING_OBSTACLE,) * (centres.shape[0] - n_ppz)
-        g = graph(centres, radii, active, rings, lo, hi)  # one map: one graph for every UAV
-        waypoints = jax.vmap(lambda o, d: plan(g, o, d, centres, radii, active).waypoints)(
+        return graph(centres, radii, active, rings, lo, hi), (centres, radii, active)
+
+    def init(self, state: AirspaceState, params: EnvParams) -> Memory:
+        """Plan every UAV's route: ``(waypoints (U, W, 2), next waypoint (U,))``."""
+        g, zones = self._graph(state, params)  # one map: one graph for every UAV
+        waypoints = jax.vmap(lambda o, d: plan(g, o, d, *zones).waypoints)(
             state.origin, state.dest)
         return waypoints, jnp.zeros(state.pos.shape[:1], jnp.int32)
+
+    def init_flights(self, state: AirspaceState, params: EnvParams, origin: jax.Array,
+                     dest: jax.Array) -> Memory:
+        """``init``'s memory for F flights (F, 2) m, planned ``FLIGHTS_AT_ONCE`` at a time.
+
+        A route's search holds (V, V) numbers while it runs, so thousands of flights at once
+        would not fit; the routes are the ones ``init`` plans.
+        """
+        g, zones = self._graph(state, params)
+        waypoints = jax.lax.map(lambda od: plan(g, od[0], od[1], *zones).waypoints,
+                                (origin, dest), batch_size=FLIGHTS_AT_ONCE)
+        return waypoints, jnp.zeros(origin.shape[:1], jnp.int32)
 
     def act(self, weights, memory: Memory, state: AirspaceState, obs: jax.Array,
             params: EnvParams) -> tuple[jax.Array, Memory]:

@@ -72,6 +72,13 @@ class PolicyController:
             return ()
         return Planner(limits=self.limits).init(state, params)
 
+    def init_flights(self, state: AirspaceState, params: EnvParams, origin: jax.Array,
+                     dest: jax.Array) -> Memory:
+        """``init``'s memory for F flights (F, 2) m (``control.base.flight_memory``)."""
+        if not get_layout(self.obs_layout).needs_plan:
+            return ()
+        return Planner(limits=self.limits).init_flights(state, params, origin, dest)
+
     def observe(self, memory: Memory, state: AirspaceState, obs: jax.Array,
                 params: EnvParams) -> tuple[jax.Array, Memory]:
         """(what the network reads, the memory moved on).

@@ -198,7 +198,7 @@ def _separation(out: dict, hours: np.ndarray) -> dict:
     return row
 
 
-def tally(out: dict[str, np.ndarray], physics) -> dict:
+def tally(out: dict[str, np.ndarray], physics, exposure_h: np.ndarray | None = None) -> dict:
     """Rates, safety and efficiency figures of a set of airspaces (``outcome_arrays``).
 
     ``physics`` gives the time step, arrival radius and limits (``jaxuam.config.Physics``).
@@ -212,7 +212,8 @@ def tally(out: dict[str, np.ndarray], physics) -> dict:
     severity; ``path_efficiency`` (straight-line distance less the arrival radius over the
     distance flown) and ``time_efficiency`` (``min_flight_time_s`` over the flight time), both
     means over arrivals; ``mean_flight_time_s`` of arrivals; ``mean_return`` per flight when the
-    returns are given.
+    returns are given. ``exposure_h`` (K,): the flight hours each airspace's conflicts and LoS
+    are counted over (default: its flights' own; the demand sweep's: its measurement window's).
     """
     dt_s = float(physics.dt_s)
     status = np.asarray(out["status"])
@@ -239,7 +240,7 @@ def tally(out: dict[str, np.ndarray], physics) -> dict:
         "collision_obstacle": share(collided & ~hit_uav),
         "all_arrived": rate(np.all(arrived | ~present, axis=1), np.ones(len(status))),
         "flight_hours": flight_h,
-        **_separation(out, hours),
+        **_separation(out, hours if exposure_h is None else np.asarray(exposure_h, np.float64)),
         "path_efficiency": _mean(straight_m[arrived] / np.maximum(flown[arrived], 1e-6),
                                  EFFICIENCY_DIGITS),
         "time_efficiency": _mean(min_flight_time_s(trip, physics)[arrived]

@@ -17,6 +17,7 @@ from jaxuam.control import REGISTRY, controller_names
 from jaxuam.runtime import cli, compile_cache, distributed, sizing
 from jaxuam.runtime.folder import OutputFolder
 from jaxuam.sweep import spec as sweep_spec
+from jaxuam.sweep.demand import spec as demand_spec
 from jaxuam.sweep.spec import SweepSpec, split_controller
 
 TABLES = ("cells.csv", "sweep.json")
@@ -33,8 +34,19 @@ def parser() -> argparse.ArgumentParser:
         description="Estimate airspace capacity: success and collision rates of N UAVs flying at "
         "once, for several obstacle densities and controllers, in one batched jitted call.",
     )
-    p.add_argument("--n", default=sweep_spec.DEFAULT_NS,
-                   help="UAV counts: a..b, a..b:step or comma lists (1,2,5..10)")
+    p.add_argument("--n", default=None,
+                   help="UAV counts: a..b, a..b:step or comma lists (1,2,5..10) (default "
+                   f"{sweep_spec.DEFAULT_NS})")
+    p.add_argument("--demand", default=None, metavar="R1,R2,...",
+                   help="sustained demand instead of a burst: flights per hour per 100 km^2 "
+                   "(Poisson departures; on a map spread over its vertiports by weight), e.g. "
+                   f"{demand_spec.DEFAULT_DEMANDS} (docs/demand.md)")
+    p.add_argument("--hours", type=float, default=None,
+                   help=f"with --demand: measured hours per airspace (default "
+                   f"{demand_spec.DEFAULT_HOURS:g})")
+    p.add_argument("--warmup", type=float, default=None, metavar="HOURS",
+                   help=f"with --demand: warm-up hours discarded (default "
+                   f"{demand_spec.DEFAULT_WARMUP_H:g})")
     p.add_argument("--static", default=None,
                    help="static obstacles per airspace, one per density (default "
                    f"{sweep_spec.DEFAULT_STATIC}; on a map, drawn on top of its own: 0)")
@@ -55,7 +67,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--episodes", type=int, default=None,
                    help="airspaces (episodes) per cell, the same for every N (instead of --flights)")
     names = controller_names()
-    p.add_argument("--controllers", default=",".join(names), help="comma list of: " + "; ".join(
+    p.add_argument("--controllers", default=None, help="comma list (default: all; with "
+                   f"--demand {','.join(demand_spec.DEFAULT_CONTROLLERS)}) of: " + "; ".join(
         f"{n} ({REGISTRY[n].description})" for n in names) + "; a policy controller may name "
         "its run folder, e.g. ddpg,ddpg=runs/new/traffic, to compare policies on the same episodes")
     p.add_argument("--area", default=None,
@@ -70,7 +83,9 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--policy", default=None, metavar="RUN",
                    help="run folder of the ddpg policy (default: the policy shipped in the package)")
     p.add_argument("--seed", type=int, default=d.seed, help="PRNG seed of the episodes")
-    p.add_argument("--out", default="runs/sweep", help="output folder (CSV, JSON, figures)")
+    p.add_argument("--out", default=None,
+                   help="output folder (CSV, JSON, figures; default runs/sweep, with --demand "
+                   "runs/demand)")
     p.add_argument("--overwrite", action="store_true", help="replace the run in --out")
     p.add_argument("--accept-long-run", action="store_true",
                    help=cli.LONG_RUN_HELP)
@@ -88,13 +103,18 @@ def spec_from_args(args: argparse.Namespace) -> SweepSpec:
     defaults = {"static": sweep_spec.DEFAULT_STATIC, "dynamic": sweep_spec.DEFAULT_DYNAMIC,
                 "ppz": sweep_spec.DEFAULT_PPZ}
     try:
-        ns = sweep_spec.parse_int_list(args.n, "--n", lo=1)
+        ns = (1,) if args.demand is not None else sweep_spec.parse_int_list(
+            args.n or sweep_spec.DEFAULT_NS, "--n", lo=1)
         lists = [sweep_spec.parse_int_list(
             getattr(args, name) or ("0" if on_map else defaults[name]), f"--{name}", lo=0,
             keep_order=True) for name in ("static", "dynamic", "ppz")]
         dens = sweep_spec.zip_densities(*lists)
-        controllers = tuple(c.strip() for c in args.controllers.split(",") if c.strip())
-        spec = SweepSpec(ns=ns, densities=dens, controllers=controllers, **evidence(args),
+        default = (demand_spec.DEFAULT_CONTROLLERS if args.demand is not None
+                   else controller_names())
+        controllers = tuple(c.strip() for c in (args.controllers or ",".join(default)).split(",")
+                            if c.strip())
+        sizes = {} if args.demand is not None else evidence(args)
+        spec = SweepSpec(ns=ns, densities=dens, controllers=controllers, **sizes,
                          seed=args.seed, placement=args.placement,
                          **sweep_spec.airspace_fields(on_map, args.map, args.area))
         sweep_spec.check_spec(spec)
@@ -460,14 +480,23 @@ def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     from jaxuam.plots import MAP_FIGURE, METRIC_FIGURES, SWEEP_FIGURES
 
-    folder = OutputFolder(Path(args.out), TABLES + METRIC_FIGURES + SWEEP_FIGURES + (MAP_FIGURE,))
+    folder = OutputFolder(Path(args.out or "runs/sweep"),
+                          TABLES + METRIC_FIGURES + SWEEP_FIGURES + (MAP_FIGURE,))
 
     def go() -> int:
         spec = spec_from_args(args)  # every input check before joining other processes
+        demand = None
+        if args.demand is not None:
+            from jaxuam.sweep.demand import cli as demand_cli
+
+            demand = demand_cli.spec_from_args(args, spec)
+        elif args.hours is not None or args.warmup is not None:
+            raise cli.InputError("--hours and --warmup size a demand sweep: give --demand too")
         policies = load_policies(spec, args.policy)
         compile_cache.enable(args.no_compile_cache)
         distributed.join(args)
-        code = run(args, folder, spec, policies)
+        code = (run(args, folder, spec, policies) if demand is None
+                else demand_cli.run(args, demand, policies))
         distributed.leave()
         return code
 
