@@ -98,6 +98,8 @@ class FixedScene:
         static, static_radius_m: static obstacles (metres) and their safety radii (metres).
         dyn_a, dyn_b, dyn_speed_mps: the ends of each dynamic obstacle's path (metres) and its
             speed along it (m/s).
+        sequenced: each vertiport is one pad that sequences its landings and take-offs
+            (``jaxuam.airspace.pads``); ``False``: UAVs land on arrival, however many at once.
     """
 
     name: str
@@ -110,6 +112,7 @@ class FixedScene:
     dyn_a: tuple[tuple[float, float], ...] = ()
     dyn_b: tuple[tuple[float, float], ...] = ()
     dyn_speed_mps: tuple[float, ...] = ()
+    sequenced: bool = False
 
     @property
     def longest_trip_m(self) -> float:

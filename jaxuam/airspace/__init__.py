@@ -15,6 +15,7 @@ from jaxuam.airspace.state import (
     ENTERED_PPZ,
     EXITED,
     FLYING,
+    HOLDING,
     STATUS_NAMES,
     TIMED_OUT,
     WAITING,
@@ -23,6 +24,6 @@ from jaxuam.airspace.state import (
 
 __all__ = [
     "ABSENT", "ARRIVED", "COLLIDED", "END_STATES", "ENTERED_PPZ", "EXITED", "FLYING", "OBS_SLICES",
-    "SENTINEL", "STATUS_NAMES", "TIMED_OUT", "WAITING", "ActionSpace", "AirspaceEnv",
+    "HOLDING", "SENTINEL", "STATUS_NAMES", "TIMED_OUT", "WAITING", "ActionSpace", "AirspaceEnv",
     "AirspaceState", "AutoResetEnv", "ObsSpace", "observe",
 ]

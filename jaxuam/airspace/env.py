@@ -26,6 +26,7 @@ from jaxuam.airspace.dynamics import integrate_uavs, move_dynamic, sanitize_acti
 from jaxuam.airspace.events import detect
 from jaxuam.airspace.geometry import unit
 from jaxuam.airspace.mapped import draw_airspace
+from jaxuam.airspace.pads import port_points, sequence
 from jaxuam.airspace.reward import destination_term, reward_eq8
 from jaxuam.airspace.sensing import sense
 from jaxuam.airspace.state import FLYING, AirspaceState
@@ -111,8 +112,11 @@ class AirspaceEnv:
             time1, self.limits.extent_m, params, self.limits.neighbours,
         )
         new_state = moved.replace(status=ev.status)
-        if self.limits.scene is not None:  # a map's UAVs wait at their vertiports
-            new_state = release(new_state)
+        scene = self.limits.scene
+        if scene is not None and scene.sequenced:  # its pads sequence landings and take-offs
+            new_state = sequence(new_state, port_points(scene), ph.dt_s)
+        if scene is not None:  # a map's UAVs wait at their vertiports
+            new_state = release(new_state, scene, ph.dt_s)
         sensed = sense(new_state, params, self.limits)
         # The step's direction from the integrated displacement, not pos1 - pos0: positions near
         # 10 km hold ~1e-3 m in float32, too coarse for the direction of a slow UAV.

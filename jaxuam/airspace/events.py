@@ -11,7 +11,8 @@ tunnel through a 50 m safety zone or skip over its 100 m arrival circle between 
 * exit: the end-of-step position is outside ``[0, width] x [0, height]`` (``extent_m``);
 * arrival: closest approach < ``arrival_radius_m`` to the destination;
 * time-out: the step count reaches ``max_steps`` (a truncation, not a termination); a UAV still
-  waiting to depart (``WAITING``, on a map) then ends ``TIMED_OUT`` too, with no event.
+  waiting to depart (``WAITING``, on a map) or holding to land (``HOLDING``) then ends
+  ``TIMED_OUT`` too, with no event.
 
 A dynamic obstacle that turns back during the step is checked on both legs: start -> path end and
 path end -> end position, each against the matching part of the UAV's step.
@@ -29,7 +30,16 @@ from flax import struct
 
 from jaxuam.airspace import neighbours as nb
 from jaxuam.airspace.geometry import closest_approach, closest_approach_sq
-from jaxuam.airspace.state import ARRIVED, COLLIDED, ENTERED_PPZ, EXITED, FLYING, TIMED_OUT, WAITING
+from jaxuam.airspace.state import (
+    ARRIVED,
+    COLLIDED,
+    ENTERED_PPZ,
+    EXITED,
+    FLYING,
+    HOLDING,
+    TIMED_OUT,
+    WAITING,
+)
 from jaxuam.config import EnvParams, NeighbourLimits
 
 
@@ -204,7 +214,7 @@ def _first_event(status, flying, hit_static, hit_dyn, hit_uav, ppz, out, arrived
     out = flying & ~collided & ~ppz & out
     arrived = flying & ~collided & ~ppz & ~out & arrived
     timed_out = flying & ~collided & ~ppz & ~out & ~arrived & timed_out_at
-    never_left = (status == WAITING) & timed_out_at
+    never_left = ((status == WAITING) | (status == HOLDING)) & timed_out_at
     new_status = jnp.select(
         [collided, ppz, out, arrived, timed_out | never_left],
         [COLLIDED, ENTERED_PPZ, EXITED, ARRIVED, TIMED_OUT],

@@ -6,7 +6,8 @@ after them take the random entities ``params.scenario`` asks for, drawn as on an
 (``scenario.place_entities``, clear of the vertiports the UAVs use). Each UAV's origin is a
 vertiport drawn by the map's demand weights, its destination another one drawn by the same
 weights among the rest. Every UAV starts ``WAITING`` at its origin and leaves as
-``departures.release`` allows (the first of each vertiport at once). A dynamic obstacle starts
+``departures.release`` allows (the first of each vertiport at once). A scene whose pads sequence
+(``FixedScene.sequenced``) gets its ``pads.Pads``. A dynamic obstacle starts
 at a uniform point of its path, going either way.
 
 An episode on a map lasts ``map_max_steps``: ``MAP_TIME_FACTOR`` times the longest trip between
@@ -26,6 +27,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxuam.airspace.departures import release
+from jaxuam.airspace.pads import empty_pads
 from jaxuam.airspace.scenario import place_entities, reset_state
 from jaxuam.airspace.state import ABSENT, WAITING, AirspaceState
 from jaxuam.config import EnvLimits, EnvParams, FixedScene, Physics
@@ -115,8 +117,9 @@ def reset_on_map(key: jax.Array, limits: EnvLimits, params: EnvParams) -> Airspa
         ppz_active=cat(on(n_p), extra.ppz_active, bool),
         ppz_radius_m=cat(_radii(scene.ppz_radius_m),
                          jnp.full((limits.max_ppz - n_p,), ph.ppz_safety_m)),
+        pads=empty_pads(len(scene.vertiports), u) if scene.sequenced else None,
     )
-    return release(state)
+    return release(state, scene, ph.dt_s)
 
 
 def draw_airspace(key: jax.Array, limits: EnvLimits, params: EnvParams) -> AirspaceState:

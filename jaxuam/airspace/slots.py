@@ -9,9 +9,12 @@ A flight is **due** from its ``Stream.depart_step`` until it takes off. Each ste
   when no traffic is about to pass over the pad; 150 m clear alone let 3 of 6 UAV-UAV
   collisions of a test stream happen in the first 6 s of the flight), nor within
   ``LOS_SEPARATION_M`` of the origin of an earlier flight of the window (so the flights of one
-  origin leave in their order, at most one per step), and
-* a UAV slot is **free**: not flying before this step nor after it (a slot ended at step t is
-  free from step t + 1 on, so the pair log closes its events before a new UAV takes the slot).
+  origin leave in their order, at most one per step),
+* on a map whose pads sequence (``airspace.pads``), its pad is free (and its take-off then
+  occupies it), and
+* a UAV slot is **free**: not in the air (``airborne``) before this step nor after it (a slot
+  ended at step t is free from step t + 1 on, so the pair log closes its events before a new
+  UAV takes the slot).
 
 A flight that may take off but finds no free slot waits (it is not dropped) and is marked
 ``no_slot``: the sweep reports it as slot overflow. The ``i``-th flight that takes off takes the
@@ -24,9 +27,10 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from jaxuam.airspace.state import FLYING, AirspaceState
+from jaxuam.airspace import pads
+from jaxuam.airspace.state import FLYING, HOLDING, PAD_UAV_FIELDS, AirspaceState
 from jaxuam.airspace.stream import Stream
-from jaxuam.config import CONFLICT_LOOKAHEAD_S, LOS_SEPARATION_M
+from jaxuam.config import LOS_SEPARATION_M, FixedScene
 
 DEPARTURE_WINDOW = 16
 """Due flights considered per step: at the sweep's highest demand about one flight is due per
@@ -54,35 +58,40 @@ class Takeoffs:
 
 def _clear_origins(origin: jax.Array, state: AirspaceState, ok: jax.Array) -> jax.Array:
     """(K,) bool: which of the candidates ``ok`` (K,) at ``origin`` (K, 2) m may take off."""
-    flying = state.status == FLYING
-    r = state.pos[None, :, :] - origin[:, None, :]  # (K, U, 2): each UAV from each origin
-    v = state.vel[None, :, :]
-    v2 = jnp.sum(v * v, -1)
-    t_cpa = jnp.clip(-jnp.sum(r * v, -1) / jnp.maximum(v2, 1e-9), 0.0, CONFLICT_LOOKAHEAD_S)
-    c = r + v * t_cpa[..., None]
-    near_uav = jnp.any(flying[None, :] & (jnp.sum(c * c, -1) < LOS_SEPARATION_M**2), axis=-1)
     e = origin[:, None, :] - origin[None, :, :]
     k = origin.shape[0]
     earlier = jnp.tril(jnp.ones((k, k), bool), k=-1)  # [i, j]: j before i
     near_earlier = jnp.any(earlier & ok[None, :] & (jnp.sum(e * e, -1) < LOS_SEPARATION_M**2),
                            axis=-1)
-    return ok & ~near_uav & ~near_earlier
+    return ok & pads.point_clear(origin, state) & ~near_earlier
+
+
+def airborne(status: jax.Array) -> jax.Array:
+    """(U,) bool: UAVs in the air, flying or holding (their slots are taken)."""
+    return (status == FLYING) | (status == HOLDING)
 
 
 def take_off(state: AirspaceState, flying_before: jax.Array, slot_flight: jax.Array,
-             stream: Stream, departed: jax.Array) -> Takeoffs:
+             stream: Stream, departed: jax.Array, scene: FixedScene | None = None,
+             dt_s=1.0) -> Takeoffs:
     """The due flights that take off after a step into ``state`` (module docstring).
 
-    ``flying_before`` (U,): the slots flying at the start of the step; ``departed`` (F,): the
-    flights that took off before.
+    ``flying_before`` (U,): the slots in the air (``airborne``) at the start of the step;
+    ``departed`` (F,): the flights that took off before. Where ``state`` has pads (``scene``'s,
+    ``airspace.pads``), a flight also needs its pad free and occupies it (``dt_s``: the step, s).
     """
     n_flights = stream.depart_step.shape[0]
     due = stream.placed & ~departed & (stream.depart_step <= state.time)
     (idx,) = jnp.nonzero(due, size=DEPARTURE_WINDOW, fill_value=n_flights)
     valid = idx < n_flights
     at = jnp.minimum(idx, n_flights - 1)
+    if state.pads is not None:
+        ports = pads.port_points(scene)
+        free_pad = pads.free_for_takeoff(state.pads, state.status,
+                                         pads.port_of(state.dest, ports), state.time)
+        valid = valid & free_pad[pads.port_of(stream.origin[at], ports)]
     go = _clear_origins(stream.origin[at], state, valid)
-    free = ~flying_before & (state.status != FLYING)
+    free = ~flying_before & ~airborne(state.status)
     rank = jnp.cumsum(go) - 1  # the order of each flight that may go
     n_free = jnp.sum(free)
     goes = go & (rank < n_free)
@@ -98,6 +107,12 @@ def take_off(state: AirspaceState, flying_before: jax.Array, slot_flight: jax.Ar
         origin=jnp.where(new2, origin, state.origin), dest=jnp.where(new2, dest, state.dest),
         status=jnp.where(new, FLYING, state.status).astype(jnp.int32),
     )
+    if state.pads is not None:
+        fresh = pads.empty_pads(ports.shape[0], new.shape[0])
+        kept = state.pads.replace(**{f: jnp.where(new, getattr(fresh, f), getattr(state.pads, f))
+                                     for f in PAD_UAV_FIELDS})
+        state = state.replace(pads=pads.took_off(kept, new, pads.port_of(state.origin, ports),
+                                                 state.time, dt_s))
     drop = jnp.where(goes, idx, n_flights)
     taken = jnp.zeros((n_flights,), bool).at[drop].set(True, mode="drop")
     waits = jnp.where(go & ~goes, idx, n_flights)

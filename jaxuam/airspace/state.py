@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import jax
 import jax.numpy as jnp
 from flax import struct
 
 # Per-UAV status (docs/design.md, "Per-UAV status"). A UAV starts FLYING (on a map, WAITING at its
 # vertiport until it may depart: ``airspace.departures``); its first event moves it to one end state
-# for good. Slots beyond the airspace's UAV count are ABSENT.
+# for good. Slots beyond the airspace's UAV count are ABSENT. On a map with sequenced pads a UAV
+# HOLDING at its destination's approach fix waits there to land (``airspace.pads``).
 FLYING = 0
 ARRIVED = 1
 COLLIDED = 2
@@ -17,8 +20,9 @@ EXITED = 4
 TIMED_OUT = 5
 ABSENT = 6
 WAITING = 7
+HOLDING = 8
 STATUS_NAMES = ("flying", "arrived", "collided", "entered_ppz", "exited", "timed_out", "absent",
-                "waiting")
+                "waiting", "holding")
 END_STATES = (ARRIVED, COLLIDED, ENTERED_PPZ, EXITED, TIMED_OUT)
 
 
@@ -46,6 +50,7 @@ class AirspaceState:
         dyn_active: (D,) bool.
         ppz_pos: (P, 2) PPZ centres (m); ``ppz_active`` (P,) bool; ``ppz_radius_m`` (P,) their
             safety radii (m; ``Physics.ppz_safety_m`` unless a map says otherwise).
+        pads: on a map with sequenced pads its ``airspace.pads.Pads``, else ``None``.
     """
 
     time: jax.Array
@@ -67,6 +72,7 @@ class AirspaceState:
     ppz_pos: jax.Array
     ppz_active: jax.Array
     ppz_radius_m: jax.Array
+    pads: Any = None
 
     @property
     def dyn_pos(self) -> jax.Array:
@@ -90,8 +96,8 @@ class AirspaceState:
 
     @property
     def in_play(self) -> jax.Array:
-        """(U,) bool: UAVs flying or waiting to depart (the episode is not over for them)."""
-        return (self.status == FLYING) | (self.status == WAITING)
+        """(U,) bool: UAVs flying, holding or waiting to depart (the episode is not over for them)."""
+        return (self.status == FLYING) | (self.status == WAITING) | (self.status == HOLDING)
 
     @property
     def done(self) -> jax.Array:
@@ -104,9 +110,16 @@ UAV_FIELDS = ("pos", "vel", "origin", "dest", "status")
 per obstacle."""
 
 
+PAD_UAV_FIELDS = ("hold_since", "cleared", "held_steps", "takeoff_step")
+"""The fields of ``airspace.pads.Pads`` with a UAV axis (the pads' own are per vertiport)."""
+
+
 def take_uavs(state: AirspaceState, idx: jax.Array) -> AirspaceState:
     """``state`` with only the UAV slots ``idx`` (u,), in that order (one airspace)."""
-    return state.replace(**{f: getattr(state, f)[idx] for f in UAV_FIELDS})
+    pads = state.pads
+    if pads is not None:
+        pads = pads.replace(**{f: getattr(pads, f)[idx] for f in PAD_UAV_FIELDS})
+    return state.replace(pads=pads, **{f: getattr(state, f)[idx] for f in UAV_FIELDS})
 
 
 def put_uavs(full: AirspaceState, idx: jax.Array, small: AirspaceState) -> AirspaceState:
@@ -114,4 +127,9 @@ def put_uavs(full: AirspaceState, idx: jax.Array, small: AirspaceState) -> Airsp
 
     The slots not in ``idx`` keep their values in ``full``.
     """
-    return small.replace(**{f: getattr(full, f).at[idx].set(getattr(small, f)) for f in UAV_FIELDS})
+    pads = small.pads
+    if pads is not None:
+        pads = pads.replace(**{f: getattr(full.pads, f).at[idx].set(getattr(pads, f))
+                               for f in PAD_UAV_FIELDS})
+    return small.replace(pads=pads, **{f: getattr(full, f).at[idx].set(getattr(small, f))
+                                       for f in UAV_FIELDS})

@@ -5,7 +5,8 @@ engine keeps the airspace in steady state: every airspace has a Poisson stream o
 (``airspace.stream``) and U UAV slots; a flight takes off when it is due, its origin is clear and
 a slot is free (``airspace.slots``), and its slot is free again once it has ended. The steps are
 the burst's (``rollout``'s engine: act, ``AirspaceEnv.step``, ``flightlog.update_log``); a flight
-times out after ``max_steps`` of its own flight (the burst's episode length), not of the run.
+times out after ``max_steps`` of its own flight, holding included (the burst's episode length),
+not of the run.
 
 Time is cut into a warm-up ``[0, W0)``, discarded, and the measurement window ``[W0, W1)``. The
 **measured flights** are those due in the window; the run goes on past ``W1`` (the stream too,
@@ -25,8 +26,8 @@ import jax.numpy as jnp
 from flax import struct
 
 from jaxuam.airspace.env import AirspaceEnv
-from jaxuam.airspace.slots import take_off
-from jaxuam.airspace.state import ABSENT, FLYING, TIMED_OUT, AirspaceState
+from jaxuam.airspace.slots import airborne, take_off
+from jaxuam.airspace.state import ABSENT, FLYING, HOLDING, TIMED_OUT, AirspaceState
 from jaxuam.airspace.stream import Stream, draw_stream
 from jaxuam.config import EnvLimits, EnvParams
 from jaxuam.control.base import Controller, bind_limits, flight_memory, reads_far_grid
@@ -66,6 +67,7 @@ class Flights:
         status: how it ended (``ABSENT`` until then).
         flown_m, flight_steps, collided_uav, collided_obstacle: its flight's log
             (``flightlog.FlightLog``), metres and steps.
+        held_steps: steps it held at its destination's approach fix (``airspace.pads``).
         no_slot: it could take off at some step but found no free slot (slot overflow).
     """
 
@@ -77,6 +79,7 @@ class Flights:
     flight_steps: jax.Array
     collided_uav: jax.Array
     collided_obstacle: jax.Array
+    held_steps: jax.Array
     no_slot: jax.Array
 
 
@@ -85,7 +88,8 @@ class Window:
     """One airspace's counts of the measurement window (int32 scalars unless noted).
 
     Attributes:
-        uav_steps: UAV-steps flown in the window (the time-averaged density's numerator).
+        uav_steps: UAV-steps flown in the window (the time-averaged density's numerator);
+            ``held_uav_steps`` UAV-steps held in a holding stack.
         conflicts, los_events: pair-events that began in the window; ``los_severity_sum``
             (float32) their summed severity (``separation``).
         started, ended, airborne: flights that had taken off, had ended, and were flying at
@@ -94,6 +98,7 @@ class Window:
     """
 
     uav_steps: jax.Array
+    held_uav_steps: jax.Array
     conflicts: jax.Array
     los_events: jax.Array
     los_severity_sum: jax.Array
@@ -130,9 +135,9 @@ class DemandFlown:
 def _no_flights(n: int) -> Flights:
     minus = jnp.full((n,), -1, jnp.int32)
     zb = jnp.zeros((n,), bool)
+    zi = jnp.zeros((n,), jnp.int32)
     return Flights(minus, minus, minus, jnp.full((n,), ABSENT, jnp.int32),
-                   jnp.zeros((n,), jnp.float32),
-                   jnp.zeros((n,), jnp.int32), zb, zb, zb)
+                   jnp.zeros((n,), jnp.float32), zi, zb, zb, zi, zb)
 
 
 def _pair_counts(log: FlightLog) -> tuple[jax.Array, jax.Array, jax.Array]:
@@ -141,7 +146,7 @@ def _pair_counts(log: FlightLog) -> tuple[jax.Array, jax.Array, jax.Array]:
 
 def _empty_window() -> Window:
     z, zf = jnp.zeros((), jnp.int32), jnp.zeros((), jnp.float32)
-    return Window(z, z, z, zf, z, z, z, (z, z, zf))
+    return Window(z, z, z, z, zf, z, z, z, (z, z, zf))
 
 
 def _record_ends(flights: Flights, ended: jax.Array, slot_flight: jax.Array,
@@ -157,7 +162,15 @@ def _record_ends(flights: Flights, ended: jax.Array, slot_flight: jax.Array,
         status=put(flights.status, state.status), flown_m=put(flights.flown_m, log.flown_m),
         flight_steps=put(flights.flight_steps, log.flight_steps),
         collided_uav=put(flights.collided_uav, log.collided_uav),
-        collided_obstacle=put(flights.collided_obstacle, log.collided_obstacle))
+        collided_obstacle=put(flights.collided_obstacle, log.collided_obstacle),
+        held_steps=put(flights.held_steps, _held(state)))
+
+
+def _held(state: AirspaceState) -> jax.Array:
+    """(U,) steps each UAV has held (0 without pads)."""
+    if state.pads is None:
+        return jnp.zeros(state.status.shape, jnp.int32)
+    return state.pads.held_steps
 
 
 def _window_step(w: Window, t: jax.Array, times: DemandTimes, flying: jax.Array,
@@ -175,12 +188,14 @@ def _window_step(w: Window, t: jax.Array, times: DemandTimes, flying: jax.Array,
 
     return Window(
         uav_steps=w.uav_steps + jnp.where(inside, jnp.sum(flying, dtype=jnp.int32), 0),
+        held_uav_steps=w.held_uav_steps + jnp.where(
+            inside, jnp.sum(state.status == HOLDING, dtype=jnp.int32), 0),
         conflicts=at_horizon(w.conflicts, now[0] - base[0]),
         los_events=at_horizon(w.los_events, now[1] - base[1]),
         los_severity_sum=at_horizon(w.los_severity_sum, now[2] - base[2]),
         started=at_horizon(w.started, jnp.sum(departed, dtype=jnp.int32)),
         ended=at_horizon(w.ended, jnp.sum(flights.ended_step >= 0, dtype=jnp.int32)),
-        airborne=at_horizon(w.airborne, jnp.sum(state.status == FLYING, dtype=jnp.int32)),
+        airborne=at_horizon(w.airborne, jnp.sum(airborne(state.status), dtype=jnp.int32)),
         base=base,
     )
 
@@ -228,7 +243,8 @@ class _DemandEngine:
 
     def _take_off(self, c: _Carry, flying_before: jax.Array, stream: Stream, fmem: Any,
                   params: EnvParams, obs: jax.Array) -> _Carry:
-        to = take_off(c.state, flying_before, c.slot_flight, stream, c.departed)
+        to = take_off(c.state, flying_before, c.slot_flight, stream, c.departed,
+                      self.env.limits.scene, params.physics.dt_s)
         fresh = empty_log(to.new.shape[0], self.env.limits)
         log = c.log.replace(**{f: jnp.where(to.new, getattr(fresh, f), getattr(c.log, f))
                                for f in PER_UAV})
@@ -253,12 +269,14 @@ class _DemandEngine:
         action = jnp.where(flying[:, None], jnp.clip(action, -1.0, 1.0), 0.0)
         obs, state2, reward, _, _, info = self.env.step(None, state, action, p)
         log = update_log(c.log, state, state2, reward, info, self.env.limits, self.far_grid)
-        late = (state2.status == FLYING) & (log.flight_steps >= self.times.max_flight_steps)
+        up = airborne(state.status)
+        late = airborne(state2.status) & (log.flight_steps + _held(state2)
+                                          >= self.times.max_flight_steps)
         state2 = state2.replace(status=jnp.where(late, TIMED_OUT, state2.status))
-        ended = flying & (state2.status != FLYING)
+        ended = up & ~airborne(state2.status)
         flights = _record_ends(c.flights, ended, c.slot_flight, state2, log)
         c = c.replace(state=state2, memory=memory, log=log, flights=flights, window=window)
-        return self._take_off(c, flying, stream, fmem, params, obs)
+        return self._take_off(c, up, stream, fmem, params, obs)
 
 
 def _streams(env: AirspaceEnv, controller: Controller, keys: jax.Array, state: AirspaceState,

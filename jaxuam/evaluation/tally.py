@@ -99,15 +99,17 @@ differently with its structure, so distances flown can differ in the last bit be
 def outcome_arrays(flown: Flown) -> dict[str, jax.Array]:
     """Per-airspace results of a rollout, airspaces first.
 
-    ``status``, the log's per-UAV fields, ``origin`` and ``dest`` (U, 2), ``placed`` (3,): the
+    ``status``, the log's per-UAV fields, ``origin``, ``dest`` and ``final_pos`` (U, 2; a UAV's
+    position when it ended: where it collided, for one that did), ``placed`` (3,): the
     static, dynamic and PPZ entities actually placed, and the pair log's counts: ``conflicts``,
     ``los_events``, ``los_severity_sum`` and ``los_severity_max`` (``jaxuam.evaluation.separation``),
     and ``neighbour_overflow`` (a neighbour grid overflowed: the episode must be flown again
-    with more slots, ``jaxuam.evaluation.neighbourhood``).
+    with more slots, ``jaxuam.evaluation.neighbourhood``); with sequenced pads also per UAV
+    ``held_steps`` and ``takeoff_step`` (``airspace.pads.Pads``).
     """
     s, log = flown.state, flown.log
     out = {
-        "status": s.status, "origin": s.origin, "dest": s.dest,
+        "status": s.status, "origin": s.origin, "dest": s.dest, "final_pos": s.pos,
         "placed": jnp.stack([jnp.sum(s.static_active, axis=-1), jnp.sum(s.dyn_active, axis=-1),
                              jnp.sum(s.ppz_active, axis=-1)], axis=-1),
     }
@@ -116,6 +118,8 @@ def outcome_arrays(flown: Flown) -> dict[str, jax.Array]:
     out.update(conflicts=log.pairs.conflicts, los_events=log.pairs.los_events,
                los_severity_sum=total_severity(log.pairs), los_severity_max=log.pairs.severity_max,
                neighbour_overflow=log.neighbour_overflow)
+    if s.pads is not None:  # a map whose pads sequence: holding and take-off times
+        out.update(held_steps=s.pads.held_steps, takeoff_step=s.pads.takeoff_step)
     return out
 
 
@@ -123,9 +127,13 @@ TALLY_FIELDS = ("status", "collided_uav", "collided_obstacle", "flight_steps", "
                 "dest", "conflicts", "los_events", "los_severity_sum", "los_severity_max")
 """The ``outcome_arrays`` that ``tally`` reads (``episode_return`` too, when given)."""
 
-PER_UAV_OUTCOMES = ("status", "origin", "dest", "flown_m", "flight_steps", "collided_uav",
+PER_UAV_OUTCOMES = ("status", "origin", "dest", "final_pos", "flown_m", "flight_steps", "collided_uav",
                     "collided_obstacle", "episode_return")
 """The ``outcome_arrays`` with a UAV axis (second, after the airspaces)."""
+
+
+PAD_OUTCOMES = ("held_steps", "takeoff_step")
+"""The per-UAV ``outcome_arrays`` of an airspace with sequenced pads."""
 
 
 def pad_uavs(out: dict[str, jax.Array], n_uavs: int) -> dict[str, jax.Array]:
@@ -134,7 +142,7 @@ def pad_uavs(out: dict[str, jax.Array], n_uavs: int) -> dict[str, jax.Array]:
     The padding reads as absent UAVs: status ``ABSENT``, every other value 0.
     """
     padded = dict(out)
-    for name in PER_UAV_OUTCOMES:
+    for name in PER_UAV_OUTCOMES + tuple(k for k in PAD_OUTCOMES if k in out):
         x = out[name]
         width = [(0, 0)] * x.ndim
         width[1] = (0, n_uavs - x.shape[1])

@@ -59,6 +59,10 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--map", default=None, metavar="GEOJSON",
                    help="fly a map's airspace (its vertiports, PPZs and obstacles; "
                    "jaxuam.maps): UAVs between its vertiports, random densities on top")
+    p.add_argument("--vertiports", default="free", choices=("free", "sequenced"),
+                   help="on a map: UAVs land on arrival however many at once (free), or each "
+                   "vertiport is one pad that sequences landings and take-offs, arrivals holding "
+                   "at an approach fix (sequenced; jaxuam.airspace.pads)")
     p.add_argument("--flights", type=int, default=None,
                    help="UAV flights per cell: a cell of N UAVs flies ceil(FLIGHTS / N) airspaces "
                    f"(at least {sweep_spec.MIN_EPISODES}), so every N carries the same evidence "
@@ -114,9 +118,14 @@ def spec_from_args(args: argparse.Namespace) -> SweepSpec:
         controllers = tuple(c.strip() for c in (args.controllers or ",".join(default)).split(",")
                             if c.strip())
         sizes = {} if args.demand is not None else evidence(args)
+        fields = sweep_spec.airspace_fields(on_map, args.map, args.area)
+        if args.vertiports == "sequenced":
+            if on_map is None:
+                raise ValueError("--vertiports sequenced needs a map (--map): a random airspace "
+                                 "has no vertiports")
+            fields["scene"] = dataclasses.replace(fields["scene"], sequenced=True)
         spec = SweepSpec(ns=ns, densities=dens, controllers=controllers, **sizes,
-                         seed=args.seed, placement=args.placement,
-                         **sweep_spec.airspace_fields(on_map, args.map, args.area))
+                         seed=args.seed, placement=args.placement, **fields)
         sweep_spec.check_spec(spec)
     except ValueError as err:
         raise cli.InputError(str(err)) from err
@@ -275,7 +284,9 @@ def summary(spec: SweepSpec, rows: list[dict], caps: dict, outcome: dict, timing
                  "area_m": spec.area_m, "height_m": spec.height_m, "map": spec.map_path,
                  "map_sha256": spec.map_sha256,
                  "map_projection_error_m": spec.map_projection_error_m,
-                 "seed": spec.seed, "placement": spec.placement},
+                 "seed": spec.seed, "placement": spec.placement,
+                 "vertiports": None if spec.scene is None else (
+                     "sequenced" if spec.scene.sequenced else "free")},
         "policies": {label: describe_policy(p) for label, p in policies.items()},
         "los_separation_m": LOS_SEPARATION_M,
         "interval": INTERVAL_METHOD,

@@ -40,9 +40,49 @@ def cell_stats(spec: SweepSpec, batch: Batch, out: dict[str, np.ndarray]) -> lis
             "placed_static": float(placed[:, 0].mean()),
             "placed_dynamic": float(placed[:, 1].mean()),
             "placed_ppz": float(placed[:, 2].mean()),
+            **(map_stats(spec, {k: out[k][sel] for k in MAP_FIELDS if k in out})
+               if spec.scene is not None else {}),
         })
     add_domino_effect(rows)
     return rows
+
+
+MAP_FIELDS = ("status", "collided_uav", "final_pos", "held_steps", "takeoff_step")
+"""The outcome arrays ``map_stats`` reads (the last two only where the pads sequence)."""
+
+NEAR_PORT_M = 1000.0
+"""A UAV-UAV collision this close to a vertiport counts as one at the vertiport (``map_stats``)."""
+
+
+def map_stats(spec: SweepSpec, out: dict[str, np.ndarray]) -> dict:
+    """A map cell's extra columns: where its UAV-UAV collisions were, holding and ground delay.
+
+    ``collision_uav_near_port_share``: of the UAV-UAV collisions, the share within
+    ``NEAR_PORT_M`` of a vertiport; with sequenced pads (``airspace.pads``) ``held_share`` (the
+    flights that held, by airspace), ``holding_mean_s`` (of those), and the ground delay of the
+    flights that took off (mean and 95th percentile, s: all are due at step 0).
+    """
+    from jaxuam.airspace.state import ABSENT, COLLIDED
+    from jaxuam.evaluation.tally import rate
+
+    dt_s = float(base_params(spec).physics.dt_s)
+    ports = np.asarray(spec.scene.vertiports, np.float64)
+    hit = (out["status"] == COLLIDED) & out["collided_uav"]
+    gap = np.linalg.norm(out["final_pos"][hit][:, None, :] - ports[None], axis=-1).min(-1)
+    row = {"collision_uav_near_port_share": float(np.mean(gap < NEAR_PORT_M)) if gap.size
+           else float("nan")}
+    if "held_steps" in out:
+        present = out["status"] != ABSENT
+        held = out["held_steps"] * present
+        took = present & (out["takeoff_step"] >= 0)
+        delay = out["takeoff_step"][took] * dt_s
+        row.update(held_share=rate((held > 0).sum(axis=1), present.sum(axis=1)),
+                   holding_mean_s=float(held[held > 0].mean() * dt_s) if (held > 0).any()
+                   else 0.0,
+                   ground_delay_mean_s=float(delay.mean()) if delay.size else float("nan"),
+                   ground_delay_p95_s=float(np.quantile(delay, 0.95)) if delay.size
+                   else float("nan"))
+    return row
 
 
 def traffic_density(n_uavs: int, area_m2: float) -> dict[str, float]:
