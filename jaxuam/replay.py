@@ -271,12 +271,12 @@ def _saved_spec(saved) -> sweep_spec.SweepSpec:
 
 
 def last_step(traj: dict) -> int:
-    """The first step at which no UAV flies or waits any more (the episode's end)."""
+    """The first step at which no UAV flies, holds or waits any more (the episode's end)."""
     import numpy as np
 
-    from jaxuam.airspace.state import FLYING, WAITING
+    from jaxuam.airspace.state import FLYING, HOLDING, WAITING
 
-    in_play = np.isin(traj["status"], (FLYING, WAITING)).any(axis=1)
+    in_play = np.isin(traj["status"], (FLYING, WAITING, HOLDING)).any(axis=1)
     return int(np.flatnonzero(in_play)[-1]) + 1 if in_play.any() else 0
 
 

@@ -126,3 +126,23 @@ def test_a_demand_stream_on_sequenced_pads_holds_and_accounts_for_every_flight()
     ended = f.ended_step >= 0
     span = f.ended_step - f.released_step
     np.testing.assert_array_equal(span[took & ended], (f.flight_steps + f.held_steps)[took & ended])
+
+
+def test_a_map_cell_says_where_uavs_collided_who_held_and_who_never_left():
+    from jaxuam.airspace.state import ABSENT, COLLIDED, TIMED_OUT
+    from jaxuam.sweep.spec import Density, SweepSpec
+    from jaxuam.sweep.stats import map_stats
+
+    spec = SweepSpec(ns=(3,), densities=(Density(0, 0, 0),), controllers=("straight",),
+                     scene=SCENE)
+    status = np.array([[COLLIDED, COLLIDED, ARRIVED], [TIMED_OUT, ARRIVED, ABSENT]])
+    out = {"status": status, "collided_uav": np.array([[True, True, False], [False] * 3]),
+           "final_pos": np.array([[[2500.0, 5000.0], [5000.0, 5000.0], [8000.0, 5000.0]],
+                                  [[0.0, 0.0]] * 3]),
+           "held_steps": np.array([[0, 0, 40], [0, 20, 7]]),
+           "takeoff_step": np.array([[0, 20, 40], [-1, 60, -1]])}
+    row = map_stats(spec, out)
+    assert row["collision_uav_near_port_share"] == 0.5  # 500 m from a pad, and 3 km
+    assert row["held_share"]["count"] == 2 and row["holding_mean_s"] == 30.0  # absent: not counted
+    assert row["not_departed"]["count"] == 1
+    assert row["ground_delay_mean_s"] == 30.0  # (0 + 20 + 40 + 60) / 4

@@ -59,8 +59,9 @@ def map_stats(spec: SweepSpec, out: dict[str, np.ndarray]) -> dict:
 
     ``collision_uav_near_port_share``: of the UAV-UAV collisions, the share within
     ``NEAR_PORT_M`` of a vertiport; with sequenced pads (``airspace.pads``) ``held_share`` (the
-    flights that held, by airspace), ``holding_mean_s`` (of those), and the ground delay of the
-    flights that took off (mean and 95th percentile, s: all are due at step 0).
+    flights that held, by airspace), ``holding_mean_s`` (of those), ``not_departed`` (the
+    flights still on the ground at the time-out) and the ground delay of the flights that took
+    off (mean and 95th percentile, s: all are due at step 0).
     """
     from jaxuam.airspace.state import ABSENT, COLLIDED
     from jaxuam.evaluation.tally import rate
@@ -77,6 +78,8 @@ def map_stats(spec: SweepSpec, out: dict[str, np.ndarray]) -> dict:
         took = present & (out["takeoff_step"] >= 0)
         delay = out["takeoff_step"][took] * dt_s
         row.update(held_share=rate((held > 0).sum(axis=1), present.sum(axis=1)),
+                   not_departed=rate((present & (out["takeoff_step"] < 0)).sum(axis=1),
+                                     present.sum(axis=1)),
                    holding_mean_s=float(held[held > 0].mean() * dt_s) if (held > 0).any()
                    else 0.0,
                    ground_delay_mean_s=float(delay.mean()) if delay.size else float("nan"),
