@@ -142,7 +142,8 @@ def test_a_map_cell_says_where_uavs_collided_who_held_and_who_never_left():
            "held_steps": np.array([[0, 0, 40], [0, 20, 7]]),
            "takeoff_step": np.array([[0, 20, 40], [-1, 60, -1]])}
     row = map_stats(spec, out)
-    assert row["collision_uav_near_port_share"] == 0.5  # 500 m from a pad, and 3 km
+    assert row["collision_uav_within_1000m_of_port_share"] == 0.5  # 500 m from a pad, and 3 km
+    assert row["collision_uav_within_500m_of_port_share"] == 0.0
     assert row["held_share"]["count"] == 2 and row["holding_mean_s"] == 30.0  # absent: not counted
     assert row["not_departed"]["count"] == 1
     assert row["ground_delay_mean_s"] == 30.0  # (0 + 20 + 40 + 60) / 4

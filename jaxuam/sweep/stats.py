@@ -50,18 +50,20 @@ def cell_stats(spec: SweepSpec, batch: Batch, out: dict[str, np.ndarray]) -> lis
 MAP_FIELDS = ("status", "collided_uav", "final_pos", "held_steps", "takeoff_step")
 """The outcome arrays ``map_stats`` reads (the last two only where the pads sequence)."""
 
-NEAR_PORT_M = 1000.0
-"""A UAV-UAV collision this close to a vertiport counts as one at the vertiport (``map_stats``)."""
+NEAR_PORT_M = (500.0, 1000.0)
+"""Distances from a vertiport a map cell counts its UAV-UAV collisions within (``map_stats``):
+about the approach ring (400 m, ``airspace.pads``) and the airspace it funnels into."""
 
 
 def map_stats(spec: SweepSpec, out: dict[str, np.ndarray]) -> dict:
     """A map cell's extra columns: where its UAV-UAV collisions were, holding and ground delay.
 
-    ``collision_uav_near_port_share``: of the UAV-UAV collisions, the share within
-    ``NEAR_PORT_M`` of a vertiport; with sequenced pads (``airspace.pads``) ``held_share`` (the
-    flights that held, by airspace), ``holding_mean_s`` (of those), ``not_departed`` (the
-    flights still on the ground at the time-out) and the ground delay of the flights that took
-    off (mean and 95th percentile, s: all are due at step 0).
+    ``collision_uav_within_<r>m_of_port_share``: of the UAV-UAV collisions, the share within
+    each ``NEAR_PORT_M`` of a vertiport (from where the UAVs ended); with sequenced pads
+    (``airspace.pads``) ``held_share`` (the flights that held, by airspace), ``holding_mean_s``
+    (of those), ``not_departed`` (the flights still on the ground at the time-out) and the
+    ground delay of the flights that took off (mean and 95th percentile, s: all are due at
+    step 0).
     """
     from jaxuam.airspace.state import ABSENT, COLLIDED
     from jaxuam.evaluation.tally import rate
@@ -70,8 +72,8 @@ def map_stats(spec: SweepSpec, out: dict[str, np.ndarray]) -> dict:
     ports = np.asarray(spec.scene.vertiports, np.float64)
     hit = (out["status"] == COLLIDED) & out["collided_uav"]
     gap = np.linalg.norm(out["final_pos"][hit][:, None, :] - ports[None], axis=-1).min(-1)
-    row = {"collision_uav_near_port_share": float(np.mean(gap < NEAR_PORT_M)) if gap.size
-           else float("nan")}
+    row = {f"collision_uav_within_{round(r)}m_of_port_share":
+           float(np.mean(gap < r)) if gap.size else float("nan") for r in NEAR_PORT_M}
     if "held_steps" in out:
         present = out["status"] != ABSENT
         held = out["held_steps"] * present

@@ -24,9 +24,10 @@ from jaxuam.evaluation.tally import min_flight_time_s
 from jaxuam.runtime import sizing
 from jaxuam.sweep.spec import Density, SweepSpec, base_params, split_controller
 
-DEFAULT_DEMANDS = "250,500,1000,2000"
-"""Flights per hour per 100 km² of the default demand sweep: about 7, 13, 26 and 53 UAVs airborne
-at once in 10 km x 10 km (mean trips of ~95 s), around the burst sweep's 0.95 capacities."""
+DEFAULT_DEMANDS = "250,500,1000,2000,4000"
+"""Flights per hour per 100 km² of the default demand sweep: about 7, 14, 28, 56 and 107 UAVs
+airborne at once in 10 km x 10 km (mean flights of ~104 s); MVP's success first falls below 0.95
+between 2000 and 4000 (measured), so the range holds every default cell's capacity."""
 
 DEFAULT_HOURS = 0.5
 """Measured hours of flight per airspace (after the warm-up)."""
@@ -53,9 +54,10 @@ FLIGHT_SIGMAS = 6.0
 FLIGHT_MARGIN = 16
 """Stream slots above the expected flights of a run (``stream.Stream.short`` if too few)."""
 
-TRIP_TIME_FACTOR = 1.4
+TRIP_TIME_FACTOR = 1.2
 """Mean flight time over the straight trip's least flight time, for sizing only (detours and
-avoidance; measured ~1.1 for MVP on the default densities)."""
+avoidance): measured 1.06-1.10 for MVP and the planner at every default density and demand
+(104-107 s against 97 s); the rest is room."""
 
 MAX_SLOTS = 512
 """Most UAV slots of one airspace: the pairs are dense, (U, U) per step."""
