@@ -106,6 +106,8 @@ def summary(spec: DemandSpec, rows: list[dict], caps: dict, timing: dict, polici
                  "controllers": sw.controllers, "area_m": sw.area_m, "height_m": sw.height_m,
                  "map": sw.map_path, "map_sha256": sw.map_sha256, "seed": sw.seed,
                  "placement": sw.placement,
+                 "vertiports": None if sw.scene is None else (
+                     "sequenced" if sw.scene.sequenced else "free"),
                  "steps": {"warmup": times.warmup_steps, "horizon": times.horizon_steps,
                            "cap": times.cap_steps, "flight_time_out": times.max_flight_steps},
                  "uav_slots": {f"{d:g}": spec.slots(d) for d in spec.demands},
@@ -120,6 +122,24 @@ def summary(spec: DemandSpec, rows: list[dict], caps: dict, timing: dict, polici
                                 for (c, d), v in caps[t].items()] for t in caps},
         "cells": rows,
     }
+
+
+def announce(spec: DemandSpec, devices: list, estimated: str) -> None:
+    """The line a demand sweep prints before it starts: its size, slots, devices, estimate."""
+    sw, times = spec.sweep, spec.times
+    print(f"demand sweep: {len(spec.cells())} cells ({len(spec.demands)} demands x "
+          f"{len(sw.densities)} densities x {len(sw.controllers)} controllers) x {spec.episodes} "
+          f"airspaces = {spec.airspaces:,d} airspaces of {spec.warmup_h:g} h warm-up + "
+          f"{spec.hours:g} h measured ({times.horizon_steps:,d} steps, at most "
+          f"{times.cap_steps:,d}); UAV slots "
+          + ", ".join(f"{spec.slots(d)} at {d:g}" for d in spec.demands)
+          + f" flights/h per 100 km²; on {len(devices)} device(s); estimated {estimated}",
+          flush=True)
+    if sw.scene is not None:
+        from jaxuam.sweep.cli import describe_map
+
+        print(describe_map(sw) + ("; vertiports sequenced" if sw.scene.sequenced else ""),
+              flush=True)
 
 
 def run(args: argparse.Namespace, spec: DemandSpec, policies: dict) -> int:
@@ -143,15 +163,7 @@ def run(args: argparse.Namespace, spec: DemandSpec, policies: dict) -> int:
     writer = distributed.is_writer()
     if writer:
         folder.claim(overwrite=args.overwrite)
-    sw, times = spec.sweep, spec.times
-    print(f"demand sweep: {len(spec.cells())} cells ({len(spec.demands)} demands x "
-          f"{len(sw.densities)} densities x {len(sw.controllers)} controllers) x {spec.episodes} "
-          f"airspaces = {spec.airspaces:,d} airspaces of {spec.warmup_h:g} h warm-up + "
-          f"{spec.hours:g} h measured ({times.horizon_steps:,d} steps, at most "
-          f"{times.cap_steps:,d}); UAV slots "
-          + ", ".join(f"{spec.slots(d)} at {d:g}" for d in spec.demands)
-          + f" flights/h per 100 km²; on {len(devices)} device(s); estimated "
-          f"{sizing.format_duration(seconds)}, {need / 2**30:.1f} GiB", flush=True)
+    announce(spec, devices, f"{sizing.format_duration(seconds)}, {need / 2**30:.1f} GiB")
     bar = cli.Progress(writer and not args.no_progress)
     t0 = time.perf_counter()
     bar.phase("compiling and flying")
