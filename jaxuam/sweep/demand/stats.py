@@ -79,12 +79,27 @@ def cell_row(spec: DemandSpec, out: dict[str, np.ndarray]) -> dict:
         "density_held_per_100km2_ci95": _mean_interval(held),
         "throughput_per_h_100km2": float(arrived.sum() / (len(arrived) * spec.hours
                                                            * spec.area_100km2)),
+        **_holding(out, m, dt_s, window_s),
         "window_flight_hours": float(window_h.sum()),
         "horizon_started": int(out["window_started"].sum()),
         "horizon_ended": int(out["window_ended"].sum()),
         "horizon_airborne": int(out["window_airborne"].sum()),
         "loop_steps": int(out["steps"].max()),
     }
+
+
+def _holding(out: dict[str, np.ndarray], m: np.ndarray, dt_s: float, window_s: float) -> dict:
+    """Holding at the approach fixes (``airspace.pads``; zeros where the pads do not sequence).
+
+    ``held_share``: the measured flights that held (by airspace); ``holding_mean_s``: their mean
+    time held; ``holding_uavs_mean``: the UAVs in the holding stacks, averaged over the window.
+    """
+    from jaxuam.evaluation.tally import rate
+
+    held = np.where(m, out["held_steps"], 0)
+    return {"held_share": rate((held > 0).sum(axis=1), m.sum(axis=1)),
+            "holding_mean_s": float(held[held > 0].mean() * dt_s) if (held > 0).any() else 0.0,
+            "holding_uavs_mean": float(out["window_held_uav_steps"].mean() * dt_s / window_s)}
 
 
 def cell_stats(spec: DemandSpec, rows: Rows, outs: dict[tuple[str, float], dict]) -> list[dict]:
