@@ -7,10 +7,15 @@ on the ``dense`` limits (``SHARED_LIMITS``) with their own params.
 
 The helpers are plain functions; test modules import them with ``from conftest import ...``.
 
-The tests compile with LLVM's optimisation level 0 (``TEST_XLA_FLAGS``, here and in every
-subprocess): XLA's own passes (fusion, simplification) run as always, only the machine code is less
-optimised, and compiling, which dominates the suite, takes about 30% less time. Commands and
-benchmarks keep XLA's defaults.
+The tests compile with LLVM's optimisation level 0 and XLA CPU's loop emitters in place of its
+newer MLIR fusion emitters (``TEST_XLA_FLAGS``, here and in every subprocess): XLA's own passes
+(fusion, simplification) run as always, only the machine code is made differently and is less
+optimised, and compiling, which dominates the suite, takes about half the time (the emitters alone
+more than halve XLA's backend compile of a traffic rollout). Commands and benchmarks keep XLA's
+defaults. Sharded and unsharded programs agree to the bit only with the fusion emitters (a sweep on
+two devices or in two processes differs from one in the last bits of its float columns without
+them), so the subprocesses that compare such runs keep them: the sweeps at level 0 only
+(``SHARD_EQUAL_XLA_FLAGS``), the training runs with all of XLA's defaults (``xla_defaults``).
 """
 
 from __future__ import annotations
@@ -37,8 +42,12 @@ from jaxuam.airspace import ABSENT, FLYING, AirspaceEnv, AirspaceState
 from jaxuam.airspace.stages import make_stage
 from jaxuam.config import EnvLimits, EnvParams, Physics, as_float32
 
-TEST_XLA_FLAGS = "--xla_backend_optimization_level=0"
+TEST_XLA_FLAGS = "--xla_backend_optimization_level=0 --xla_cpu_use_fusion_emitters=false"
 """XLA flags of the test session and its subprocesses (set here, before JAX starts a backend)."""
+
+SHARD_EQUAL_XLA_FLAGS = "--xla_backend_optimization_level=0"
+"""XLA flags of the sweep subprocesses whose cells are compared, bit for bit, with those of a sweep
+on another number of devices or processes (``subprocess_env(shard_equal=True)``)."""
 
 os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {TEST_XLA_FLAGS}".strip()
 
@@ -262,11 +271,12 @@ def compilation_cache_dir() -> str:
 
 
 def subprocess_env(n_devices: int | None = None, share_cache: bool = True,
-                   xla_defaults: bool = False) -> dict:
+                   xla_defaults: bool = False, shard_equal: bool = False) -> dict:
     """Environment for a Python subprocess: CPU backend, the session's compilation cache (unless
     ``share_cache`` is false: for a process that runs while this one compiles, as the cache does
     not lock its files), ``TEST_XLA_FLAGS`` (unless ``xla_defaults``: a program compiled as the
-    commands compile it) and, if given, ``n_devices`` host devices."""
+    commands compile it, or ``shard_equal``: ``SHARD_EQUAL_XLA_FLAGS``, for a run compared bit for
+    bit with one on another number of devices) and, if given, ``n_devices`` host devices."""
     env = dict(os.environ)
     for name in ("XLA_FLAGS", "JAX_COMPILATION_CACHE_DIR"):
         env.pop(name, None)
@@ -274,7 +284,7 @@ def subprocess_env(n_devices: int | None = None, share_cache: bool = True,
     if share_cache:
         env["JAX_COMPILATION_CACHE_DIR"] = compilation_cache_dir()
         env["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0"
-    flags = [] if xla_defaults else [TEST_XLA_FLAGS]
+    flags = [] if xla_defaults else [SHARD_EQUAL_XLA_FLAGS if shard_equal else TEST_XLA_FLAGS]
     if n_devices is not None:
         flags.append(f"--xla_force_host_platform_device_count={n_devices}")
     env["XLA_FLAGS"] = " ".join(flags)
@@ -382,11 +392,14 @@ SMALL_SWEEP_ARGS = ["--n", "1,4", "--static", "0,3", "--dynamic", "0,1", "--ppz"
 
 
 def sweep_script(out: Path, n_devices: int, *extra: str):
-    """``sweep_capacity.py SMALL_SWEEP_ARGS --out out *extra`` in a subprocess; it must succeed."""
+    """``sweep_capacity.py SMALL_SWEEP_ARGS --out out *extra`` in a subprocess; it must succeed.
+
+    Compiled with ``SHARD_EQUAL_XLA_FLAGS``: the tests compare its cells across device and
+    process counts."""
     proc = subprocess.run(
         [sys.executable, str(ROOT / "sweep_capacity.py"), *SMALL_SWEEP_ARGS, "--out", str(out),
-         *extra], env=subprocess_env(n_devices), capture_output=True, text=True, timeout=600,
-        cwd=ROOT)
+         *extra], env=subprocess_env(n_devices, shard_equal=True), capture_output=True, text=True,
+        timeout=600, cwd=ROOT)
     assert proc.returncode == 0, proc.stderr
     return proc
 

@@ -126,9 +126,16 @@ def airspaces():
     return limits, params, start
 
 
+# The rollouts compared here compile with XLA CPU's fusion emitters, as the commands compile them:
+# the tests' loop emitters (conftest.TEST_XLA_FLAGS) round a few sums differently at another
+# width, and the compacted rollout's exact results would then differ from the full width's.
+FUSION_EMITTERS = {"xla_cpu_use_fusion_emitters": True}
+
+
 def _outcomes(limits, params, start, controller, weights, compact_uavs):
     flown = jax.jit(lambda s: fly(limits, controller, weights, None, params, start=s,
-                                  compact=(2,), compact_uavs=compact_uavs))(start)
+                                  compact=(2,), compact_uavs=compact_uavs),
+                    compiler_options=FUSION_EMITTERS)(start)
     return flown, jax.tree_util.tree_map(np.asarray, outcome_arrays(flown))
 
 

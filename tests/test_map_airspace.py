@@ -200,8 +200,8 @@ def test_a_map_sweep_gives_the_same_cells_on_one_and_two_devices(town, tmp_path)
     for devices in (1, 2):
         out = tmp_path / f"d{devices}"
         proc = subprocess.run([sys.executable, str(ROOT / "sweep_capacity.py"), *args, "--out",
-                               str(out)], env=subprocess_env(devices), capture_output=True,
-                              text=True, timeout=600, cwd=ROOT)
+                               str(out)], env=subprocess_env(devices, shard_equal=True),
+                              capture_output=True, text=True, timeout=600, cwd=ROOT)
         assert proc.returncode == 0, proc.stderr
         assert f"on {devices} device(s)" in proc.stdout
         runs[devices] = read_cells(out)

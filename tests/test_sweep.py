@@ -502,8 +502,8 @@ def test_two_processes_write_the_cells_of_one(tmp_path, small_sweep_one_device):
         [sys.executable, str(ROOT / "sweep_capacity.py"), *TWO_PROCESS_ARGS, "--out",
          str(tmp_path / "two"),
          "--coordinator", f"localhost:{port}", "--num-processes", "2", "--process-id", str(i)],
-        env=subprocess_env(1, share_cache=False), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-        text=True) for i in range(2)]
+        env=subprocess_env(1, share_cache=False, shard_equal=True), stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE, text=True) for i in range(2)]
     outs = [p.communicate(timeout=600) for p in procs]
     assert [p.returncode for p in procs] == [0, 0], [o[1][-2000:] for o in outs]
     assert "2 device(s) in 2 process(es)" in outs[0][0]
