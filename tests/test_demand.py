@@ -227,9 +227,8 @@ def test_every_controller_flies_the_same_streams(demand_sweep_one_device):
     assert not np.array_equal(a["ended_step"], b["ended_step"])  # they flew them differently
 
 
-def test_a_demand_sweep_writes_its_cells_and_two_devices_give_the_same(demand_sweep_one_device,
-                                                                    tmp_path):
-    one_dir, spec, _, _ = demand_sweep_one_device
+def test_a_demand_sweep_writes_sound_cells(demand_sweep_one_device):
+    one_dir, _, _, _ = demand_sweep_one_device
     rows = read_cells(one_dir)
     assert len(rows) == 2
     for r in rows:
@@ -238,11 +237,18 @@ def test_a_demand_sweep_writes_its_cells_and_two_devices_give_the_same(demand_sw
         assert float(r["ground_delay_mean_s"]) >= 0 and int(r["unfinished"]) == 0
         assert int(r["horizon_started"]) == int(r["horizon_ended"]) + int(r["horizon_airborne"])
         assert float(r["density_held_per_100km2"]) > 0
-    two = tmp_path / "two"
+
+
+def _demand_script(out, n_devices: int):
     proc = subprocess.run([sys.executable, str(ROOT / "sweep_capacity.py"), *DEMAND_ARGS,
-                           "--controllers", "mvp", "--out", str(two)],
-                          env=subprocess_env(2), capture_output=True, text=True, timeout=600,
-                          cwd=ROOT)
+                           "--controllers", "mvp", "--out", str(out)],
+                          env=subprocess_env(n_devices, shard_equal=True), capture_output=True,
+                          text=True, timeout=600, cwd=ROOT)
     assert proc.returncode == 0, proc.stderr
-    assert "on 2 device(s)" in proc.stdout and (two / "demand.json").exists()
-    assert read_cells(two) == [r for r in rows if r["controller"] == "mvp"]
+    assert f"on {n_devices} device(s)" in proc.stdout and (out / "demand.json").exists()
+    return read_cells(out)
+
+
+def test_one_and_two_devices_give_the_same_cells(tmp_path):
+    # The commands' path end to end, compiled as the sweeps compared across devices are.
+    assert _demand_script(tmp_path / "one", 1) == _demand_script(tmp_path / "two", 2)
