@@ -108,15 +108,15 @@ def spec_from_args(args: argparse.Namespace) -> SweepSpec:
                 "ppz": sweep_spec.DEFAULT_PPZ}
     try:
         ns = (1,) if args.demand is not None else sweep_spec.parse_int_list(
-            args.n or sweep_spec.DEFAULT_NS, "--n", lo=1)
+            sweep_spec.DEFAULT_NS if args.n is None else args.n, "--n", lo=1)
         lists = [sweep_spec.parse_int_list(
             getattr(args, name) or ("0" if on_map else defaults[name]), f"--{name}", lo=0,
             keep_order=True) for name in ("static", "dynamic", "ppz")]
         dens = sweep_spec.zip_densities(*lists)
         default = (demand_spec.DEFAULT_CONTROLLERS if args.demand is not None
                    else controller_names())
-        controllers = tuple(c.strip() for c in (args.controllers or ",".join(default)).split(",")
-                            if c.strip())
+        given = ",".join(default) if args.controllers is None else args.controllers
+        controllers = tuple(c.strip() for c in given.split(",") if c.strip())
         sizes = {} if args.demand is not None else evidence(args)
         fields = sweep_spec.airspace_fields(on_map, args.map, args.area)
         if args.vertiports == "sequenced":
