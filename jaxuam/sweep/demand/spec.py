@@ -63,11 +63,12 @@ MAX_SLOTS = 512
 """Most UAV slots of one airspace: the pairs are dense, (U, U) per step."""
 
 SLOT_STEP_S = 2.5e-6
-"""Seconds per UAV slot-step on one device of this 2-core machine (for the estimate; measured
-on the default demand sweep)."""
+"""Seconds per UAV slot-step (to the cap) on one device of this 2-core machine, for the estimate:
+the default demand sweep's 157 million on two devices ran 200 s (estimated 196 s)."""
 
-COMPILE_S_PER_PROGRAM = 25.0
-"""Seconds to compile one (demand, controller) program (for the estimate)."""
+COMPILE_S_PER_PROGRAM = 10.0
+"""Seconds to compile one program (a demand's reset, or its flight of one controller), for the
+estimate: the default demand sweep's 15 compiled in 144 s."""
 
 
 @dataclass(frozen=True)
