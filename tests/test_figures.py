@@ -25,7 +25,7 @@ from jaxuam.sweep.stats import traffic_density  # noqa: E402
 def figures(monkeypatch):
     """The figures the plotting functions would save, kept open (nothing is written)."""
     kept = []
-    monkeypatch.setattr(plots, "_save", lambda fig, path: kept.append(fig))
+    monkeypatch.setattr(plots, "save_figure", lambda fig, path: kept.append(fig))
     yield kept
     for fig in kept:
         plt.close(fig)

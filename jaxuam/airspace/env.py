@@ -81,6 +81,15 @@ class AirspaceEnv:
         """(U, size) observation of ``state`` in this environment's layout."""
         return sense(state, params, self.limits).obs
 
+    def _vertiports(self, state: AirspaceState, dt_s: float) -> AirspaceState:
+        """A map's vertiports after a step: pads sequenced (if so), waiting UAVs released."""
+        scene = self.limits.scene
+        if scene is None:
+            return state
+        if scene.sequenced:  # its pads sequence landings and take-offs
+            state = sequence(state, port_points(scene), dt_s)
+        return release(state, scene, dt_s)  # a map's UAVs wait at their vertiports
+
     def step(self, key: jax.Array, state: AirspaceState, action: jax.Array,
              params: EnvParams) -> StepResult:
         """Advance one ``dt_s`` step. ``key`` is unused here (the auto-reset wrapper uses it).
@@ -111,12 +120,7 @@ class AirspaceEnv:
             state.dyn_active, state.ppz_pos, state.ppz_active, state.ppz_radius_m,
             time1, self.limits.extent_m, params, self.limits.neighbours,
         )
-        new_state = moved.replace(status=ev.status)
-        scene = self.limits.scene
-        if scene is not None and scene.sequenced:  # its pads sequence landings and take-offs
-            new_state = sequence(new_state, port_points(scene), ph.dt_s)
-        if scene is not None:  # a map's UAVs wait at their vertiports
-            new_state = release(new_state, scene, ph.dt_s)
+        new_state = self._vertiports(moved.replace(status=ev.status), ph.dt_s)
         sensed = sense(new_state, params, self.limits)
         # The step's direction from the integrated displacement, not pos1 - pos0: positions near
         # 10 km hold ~1e-3 m in float32, too coarse for the direction of a slow UAV.

@@ -17,7 +17,9 @@ from jaxuam.control import REGISTRY, controller_names
 from jaxuam.runtime import cli, compile_cache, distributed, sizing
 from jaxuam.runtime.folder import OutputFolder
 from jaxuam.sweep import spec as sweep_spec
+from jaxuam.sweep.demand import cli as demand_cli
 from jaxuam.sweep.demand import spec as demand_spec
+from jaxuam.sweep.describe import describe_map, describe_policy
 from jaxuam.sweep.spec import SweepSpec, split_controller
 
 TABLES = ("cells.csv", "sweep.json")
@@ -26,27 +28,8 @@ TABLES = ("cells.csv", "sweep.json")
 PROG = cli.prog_name("sweep_capacity.py")
 
 
-def parser() -> argparse.ArgumentParser:
-    """The command-line interface; defaults come from ``SweepSpec`` and the controller registry."""
-    d = SweepSpec(ns=(1,), densities=(), controllers=())
-    p = argparse.ArgumentParser(
-        prog=PROG, formatter_class=cli.HelpFormatter,
-        description="Estimate airspace capacity: success and collision rates of N UAVs flying at "
-        "once, for several obstacle densities and controllers, in one batched jitted call.",
-    )
-    p.add_argument("--n", default=None,
-                   help="UAV counts: a..b, a..b:step or comma lists (1,2,5..10) (default "
-                   f"{sweep_spec.DEFAULT_NS})")
-    p.add_argument("--demand", default=None, metavar="R1,R2,...",
-                   help="sustained demand instead of a burst: flights per hour per 100 km^2 "
-                   "(Poisson departures; on a map spread over its vertiports by weight), e.g. "
-                   f"{demand_spec.DEFAULT_DEMANDS} (docs/demand.md)")
-    p.add_argument("--hours", type=float, default=None,
-                   help=f"with --demand: measured hours per airspace (default "
-                   f"{demand_spec.DEFAULT_HOURS:g})")
-    p.add_argument("--warmup", type=float, default=None, metavar="HOURS",
-                   help=f"with --demand: warm-up hours discarded (default "
-                   f"{demand_spec.DEFAULT_WARMUP_H:g})")
+def _add_airspace_flags(p: argparse.ArgumentParser, d: SweepSpec) -> None:
+    """The flags that describe the airspace flown: densities, map, vertiports, size, placement."""
     p.add_argument("--static", default=None,
                    help="static obstacles per airspace, one per density (default "
                    f"{sweep_spec.DEFAULT_STATIC}; on a map, drawn on top of its own: 0)")
@@ -63,6 +46,27 @@ def parser() -> argparse.ArgumentParser:
                    help="on a map: UAVs land on arrival however many at once (free), or each "
                    "vertiport is one pad that sequences landings and take-offs, arrivals holding "
                    "at an approach fix (sequenced; jaxuam.airspace.pads)")
+    p.add_argument("--area", default=None,
+                   help=f"airspace size in km, square (default {d.area_m / 1000:g}x"
+                   f"{d.area_m / 1000:g}; a map gives its own)")
+    p.add_argument("--placement", default=d.placement, choices=sweep_spec.PLACEMENTS,
+                   help="obstacles and PPZs anywhere in the airspace, or along the UAVs' trips "
+                   "(as in training)")
+
+
+def parser() -> argparse.ArgumentParser:
+    """The command-line interface; defaults come from ``SweepSpec`` and the controller registry."""
+    d = SweepSpec(ns=(1,), densities=(), controllers=())
+    p = argparse.ArgumentParser(
+        prog=PROG, formatter_class=cli.HelpFormatter,
+        description="Estimate airspace capacity: success and collision rates of N UAVs flying at "
+        "once, for several obstacle densities and controllers, in one batched jitted call.",
+    )
+    p.add_argument("--n", default=None,
+                   help="UAV counts: a..b, a..b:step or comma lists (1,2,5..10) (default "
+                   f"{sweep_spec.DEFAULT_NS})")
+    demand_cli.add_flags(p)
+    _add_airspace_flags(p, d)
     p.add_argument("--flights", type=int, default=None,
                    help="UAV flights per cell: a cell of N UAVs flies ceil(FLIGHTS / N) airspaces "
                    f"(at least {sweep_spec.MIN_EPISODES}), so every N carries the same evidence "
@@ -75,12 +79,6 @@ def parser() -> argparse.ArgumentParser:
                    f"--demand {','.join(demand_spec.DEFAULT_CONTROLLERS)}) of: " + "; ".join(
         f"{n} ({REGISTRY[n].description})" for n in names) + "; a policy controller may name "
         "its run folder, e.g. ddpg,ddpg=runs/new/traffic, to compare policies on the same episodes")
-    p.add_argument("--area", default=None,
-                   help=f"airspace size in km, square (default {d.area_m / 1000:g}x"
-                   f"{d.area_m / 1000:g}; a map gives its own)")
-    p.add_argument("--placement", default=d.placement, choices=sweep_spec.PLACEMENTS,
-                   help="obstacles and PPZs anywhere in the airspace, or along the UAVs' trips "
-                   "(as in training)")
     p.add_argument("--threshold", type=float, default=sweep_spec.DEFAULT_THRESHOLDS[0],
                    help="capacity threshold on the lower 95%% bound of UAV success (0.95 is always "
                    "reported too)")
@@ -316,22 +314,6 @@ def pair_paths(spec: SweepSpec) -> dict[str, object]:
     return out
 
 
-def describe_map(spec: SweepSpec) -> str:
-    """One line on the map a sweep flies: its file, contents, SHA-256 and projection error."""
-    sc = spec.scene
-    return (f"map {spec.map_path} ({sc.name}: {spec.area_m / 1000:,.1f} km x "
-            f"{spec.height_m / 1000:,.1f} km, {len(sc.vertiports)} vertiports, {len(sc.static)} "
-            f"obstacles, {len(sc.dyn_a)} dynamic, {len(sc.ppz)} PPZs; sha256 "
-            f"{spec.map_sha256[:12]}..., projection error {spec.map_projection_error_m:.2f} m)")
-
-
-def describe_policy(policy) -> str | None:
-    """``folder (trained on stage)`` of a loaded policy."""
-    if policy is None:
-        return None
-    return f"{policy.source} (trained on {policy.meta.get('stage', '?')})"
-
-
 def run(args: argparse.Namespace, folder: OutputFolder, spec: SweepSpec | None = None,
         policies: dict | None = None) -> int:
     """Run the sweep ``args`` describe into ``folder``; returns the exit status.
@@ -498,8 +480,6 @@ def main(argv: list[str] | None = None) -> int:
         spec = spec_from_args(args)  # every input check before joining other processes
         demand = None
         if args.demand is not None:
-            from jaxuam.sweep.demand import cli as demand_cli
-
             demand = demand_cli.spec_from_args(args, spec)
         elif args.hours is not None or args.warmup is not None:
             raise cli.InputError("--hours and --warmup size a demand sweep: give --demand too")

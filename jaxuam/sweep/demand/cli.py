@@ -15,12 +15,27 @@ from jaxuam.runtime import cli, sizing
 from jaxuam.runtime.folder import OutputFolder
 from jaxuam.sweep.demand import spec as demand_spec
 from jaxuam.sweep.demand.spec import DemandSpec
+from jaxuam.sweep.describe import describe_map, describe_policy
 
 TABLES = ("cells.csv", "demand.json")
 """The tables a demand sweep writes."""
 
 DEFAULT_OUT = "runs/demand"
 """Where a demand sweep writes unless ``--out`` says otherwise."""
+
+
+def add_flags(parser: argparse.ArgumentParser) -> None:
+    """The demand sweep's own flags (``--demand``, ``--hours``, ``--warmup``) on the sweep's parser."""
+    parser.add_argument("--demand", default=None, metavar="R1,R2,...",
+                        help="sustained demand instead of a burst: flights per hour per 100 km^2 "
+                        "(Poisson departures; on a map spread over its vertiports by weight), e.g. "
+                        f"{demand_spec.DEFAULT_DEMANDS} (docs/demand.md)")
+    parser.add_argument("--hours", type=float, default=None,
+                        help=f"with --demand: measured hours per airspace (default "
+                        f"{demand_spec.DEFAULT_HOURS:g})")
+    parser.add_argument("--warmup", type=float, default=None, metavar="HOURS",
+                        help=f"with --demand: warm-up hours discarded (default "
+                        f"{demand_spec.DEFAULT_WARMUP_H:g})")
 
 
 def parse_demands(text: str) -> tuple[float, ...]:
@@ -95,7 +110,6 @@ def summary(spec: DemandSpec, rows: list[dict], caps: dict, timing: dict, polici
             devices: list) -> dict:
     """The JSON record of a finished demand sweep."""
     from jaxuam.evaluation.intervals import INTERVAL_METHOD
-    from jaxuam.sweep.cli import describe_policy
 
     sw, times = spec.sweep, spec.times
     return {
@@ -136,8 +150,6 @@ def announce(spec: DemandSpec, devices: list, estimated: str) -> None:
           + f" flights/h per 100 km²; on {len(devices)} device(s); estimated {estimated}",
           flush=True)
     if sw.scene is not None:
-        from jaxuam.sweep.cli import describe_map
-
         print(describe_map(sw) + ("; vertiports sequenced" if sw.scene.sequenced else ""),
               flush=True)
 
