@@ -41,6 +41,7 @@ import pytest
 from jaxuam.airspace import ABSENT, FLYING, AirspaceEnv, AirspaceState
 from jaxuam.airspace.stages import make_stage
 from jaxuam.config import EnvLimits, EnvParams, Physics, as_float32
+from jaxuam.runtime.compile_cache import CACHE_ENV
 
 TEST_XLA_FLAGS = "--xla_backend_optimization_level=0 --xla_cpu_use_fusion_emitters=false"
 """XLA flags of the test session and its subprocesses (set here, before JAX starts a backend)."""
@@ -50,6 +51,7 @@ SHARD_EQUAL_XLA_FLAGS = "--xla_backend_optimization_level=0"
 on another number of devices or processes (``subprocess_env(shard_equal=True)``)."""
 
 os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {TEST_XLA_FLAGS}".strip()
+os.environ[CACHE_ENV] = "off"  # a command run in a test keeps out of the user's cache folder
 
 G = 9.80665
 MAX_ACCEL = 0.3 * G
@@ -274,16 +276,19 @@ def subprocess_env(n_devices: int | None = None, share_cache: bool = True,
                    xla_defaults: bool = False, shard_equal: bool = False) -> dict:
     """Environment for a Python subprocess: CPU backend, the session's compilation cache (unless
     ``share_cache`` is false: for a process that runs while this one compiles, as the cache does
-    not lock its files), ``TEST_XLA_FLAGS`` (unless ``xla_defaults``: a program compiled as the
-    commands compile it, or ``shard_equal``: ``SHARD_EQUAL_XLA_FLAGS``, for a run compared bit for
-    bit with one on another number of devices) and, if given, ``n_devices`` host devices."""
+    not lock its files; such a process uses no cache, the user's neither), ``TEST_XLA_FLAGS``
+    (unless ``xla_defaults``: a program compiled as the commands compile it, or ``shard_equal``:
+    ``SHARD_EQUAL_XLA_FLAGS``, for a run compared bit for bit with one on another number of
+    devices) and, if given, ``n_devices`` host devices."""
     env = dict(os.environ)
-    for name in ("XLA_FLAGS", "JAX_COMPILATION_CACHE_DIR"):
+    for name in ("XLA_FLAGS", "JAX_COMPILATION_CACHE_DIR", CACHE_ENV):
         env.pop(name, None)
     env["JAX_PLATFORMS"] = "cpu"
     if share_cache:
         env["JAX_COMPILATION_CACHE_DIR"] = compilation_cache_dir()
         env["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0"
+    else:  # no cache at all: not the user's either
+        env[CACHE_ENV] = "off"
     flags = [] if xla_defaults else [SHARD_EQUAL_XLA_FLAGS if shard_equal else TEST_XLA_FLAGS]
     if n_devices is not None:
         flags.append(f"--xla_force_host_platform_device_count={n_devices}")
