@@ -241,7 +241,7 @@ def test_a_demand_sweep_writes_sound_cells(demand_sweep_one_device):
 
 def _demand_script(out, n_devices: int):
     proc = subprocess.run([sys.executable, str(ROOT / "sweep_capacity.py"), *DEMAND_ARGS,
-                           "--controllers", "straight", "--out", str(out)],
+                           "--controllers", "mvp", "--out", str(out)],
                           env=subprocess_env(n_devices, shard_equal=True), capture_output=True,
                           text=True, timeout=600, cwd=ROOT)
     assert proc.returncode == 0, proc.stderr
