@@ -16,10 +16,11 @@ from conftest import (
     subprocess_env,
 )
 
-from jaxuam.airspace.slots import take_off
+from jaxuam.airspace.slots import DEPARTURE_WINDOW, take_off
 from jaxuam.airspace.stages import make_stage
 from jaxuam.airspace.state import ABSENT, ARRIVED, FLYING
 from jaxuam.airspace.stream import NEVER, Stream, departure_steps
+from jaxuam.config import FixedScene
 from jaxuam.control import make_controller
 from jaxuam.evaluation.demand import DemandTimes, fly_demand, measured
 from jaxuam.evaluation.rollout import reset_airspaces
@@ -96,6 +97,27 @@ def test_a_flight_without_a_free_slot_waits_and_is_counted_never_dropped():
     assert not bool(to.taken[0]) and not bool(to.no_slot[0])
 
 
+def test_a_busy_origin_holds_only_its_own_flights_on_a_map_and_is_counted_elsewhere():
+    # More flights due at a pad with traffic over it than the window holds, then one flight at
+    # a clear origin 6 km away, with free slots.
+    n = DEPARTURE_WINDOW + 1
+    busy = (2000.0, 5000.0)
+    stream = _stream([busy] * n + [(8000.0, 5000.0)], [0] * (n + 1), dest_x=5000.0)
+    traffic = make_state([{"pos": (2050.0, 5000.0), "vel": (0.0, 10.0)}], time=1)
+    args = (traffic, jnp.array([True, False, False]), jnp.array([n + 1, -1, -1]), stream,
+            jnp.zeros(n + 1, bool))
+    # On a map, each vertiport's first due flight is considered: the clear one leaves.
+    scene = FixedScene(name="two ports", vertiports=(busy, (8000.0, 5000.0)), weights=(0.5, 0.5))
+    to = jax.jit(take_off, static_argnums=5)(*args, scene)
+    assert np.asarray(to.taken).tolist() == [False] * n + [True]
+    assert not np.asarray(to.beyond_window).any()
+    # On a random airspace, the window is full of the busy origin's flights: the clear one
+    # waits, and the wait is counted, never silent.
+    to = _TAKE_OFF(*args)
+    assert not np.asarray(to.taken).any()
+    assert np.asarray(to.beyond_window).tolist() == [False] * DEPARTURE_WINDOW + [True, True]
+
+
 # ---------------------------------------------------------------------------- the engine ---
 
 _TIMES = DemandTimes(warmup_steps=30, horizon_steps=180, max_flight_steps=800)
@@ -162,7 +184,8 @@ def test_no_slot_ever_holds_two_flights_and_every_flight_is_accounted_for(engine
 
 def test_capacity_is_read_where_success_and_its_bounds_cross_the_threshold():
     d = np.array([100.0, 200.0, 400.0])
-    assert crossing(d, np.array([0.99, 0.97, 0.93]), 0.95) == pytest.approx(300.0)
+    # In log demand: halfway from 200 to 400 is 200 * sqrt(2).
+    assert crossing(d, np.array([0.99, 0.97, 0.93]), 0.95) == pytest.approx(200 * 2**0.5)
     assert crossing(d, np.array([0.99, 0.98, 0.96]), 0.95) is None
     assert crossing(d, np.array([0.90, 0.98, 0.96]), 0.95) == 100.0
 
@@ -172,8 +195,8 @@ def test_capacity_is_read_where_success_and_its_bounds_cross_the_threshold():
 
     rows = [row(100, 0.99, 0.97, 1.0), row(200, 0.97, 0.94, 0.99), row(400, 0.93, 0.90, 0.96)]
     cap = capacity(rows, 0.95)[("mvp", "0s0d0p")]
-    assert cap.point == pytest.approx(300.0) and cap.conservative == 100.0
-    assert cap.lo == pytest.approx(100 + (0.97 - 0.95) / (0.97 - 0.94) * 100)
+    assert cap.point == pytest.approx(200 * 2**0.5) and cap.conservative == 100.0
+    assert cap.lo == pytest.approx(100 * 2 ** ((0.97 - 0.95) / (0.97 - 0.94)))
     assert cap.hi is None and cap.label.endswith(">400]")
     assert DemandCapacity(None, None, None, 400.0, 400.0, 100.0).label == ">400"
 
@@ -187,7 +210,10 @@ DEMAND_ARGS = ["--demand", "600", "--hours", "0.04", "--warmup", "0.01", "--epis
 @pytest.mark.parametrize("args, fragment", [
     (["--demand", "abc"], "--demand: cannot read 'abc'"),
     (["--demand", "500,250"], "ascending"),
-    (["--demand", "-5"], ">= 0"),
+    (["--demand", "-5"], "> 0"),
+    (["--demand", "0,500"], "0 flies nothing"),
+    (["--demand", "10", "--map", str(ROOT / "examples" / "city.geojson"), "--static", "2"],
+     "flies the map's own zones"),
     (["--demand", "500", "--n", "1..4"], "--n and --flights size a burst sweep"),
     (["--demand", "500", "--hours", "0"], "--hours must be > 0"),
     (["--demand", "500", "--episodes", "1"], "--episodes must be >= 2"),

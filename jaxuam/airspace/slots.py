@@ -1,7 +1,11 @@
 """Taking off from a stream: due flights leave their origin, first come first served, into free slots.
 
-A flight is **due** from its ``Stream.depart_step`` until it takes off. Each step the first
-``DEPARTURE_WINDOW`` due flights (in departure order) are considered; one takes off when
+A flight is **due** from its ``Stream.depart_step`` until it takes off. Each step some of
+them are **considered**, in departure order: on a map, the first due flight of each vertiport
+(so a vertiport whose pad or sky is busy holds only its own flights); on a random airspace, whose
+origins are all different, the first ``DEPARTURE_WINDOW`` due flights (a due flight beyond them
+is marked ``beyond_window`` that step, and the sweep reports it). One considered flight takes
+off when
 
 * no flying UAV is within ``LOS_SEPARATION_M`` of its origin, nor will be within
   ``CONFLICT_LOOKAHEAD_S`` flying on at its velocity (a conflict with the UAV at rest on the
@@ -32,9 +36,12 @@ from jaxuam.airspace.state import FLYING, HOLDING, PAD_UAV_FIELDS, AirspaceState
 from jaxuam.airspace.stream import Stream
 from jaxuam.config import LOS_SEPARATION_M, FixedScene
 
-DEPARTURE_WINDOW = 16
-"""Due flights considered per step: at the sweep's highest demand about one flight is due per
-step, so 16 leaves room for flights held at a busy origin without holding those behind them."""
+DEPARTURE_WINDOW = 64
+"""Due flights considered per step on a random airspace. At the default sweep's highest demand
+(4,000 flights per hour per 100 km²) about one flight is due per second and a departure waits
+49 s on average for traffic over its pad, so some 50 flights are due at once (Little's law); a
+flight beyond the window waits although its own pad may be clear, and is counted
+(``beyond_window``)."""
 
 
 @struct.dataclass
@@ -47,6 +54,8 @@ class Takeoffs:
         new: (U,) bool, slots that took a new flight this step.
         taken: (F,) bool, flights that took off this step.
         no_slot: (F,) bool, due flights that could take off but found no free slot.
+        beyond_window: (F,) bool, due flights not considered this step (random airspaces only:
+            more than ``DEPARTURE_WINDOW`` were due).
     """
 
     state: AirspaceState
@@ -54,6 +63,7 @@ class Takeoffs:
     new: jax.Array
     taken: jax.Array
     no_slot: jax.Array
+    beyond_window: jax.Array
 
 
 def _clear_origins(origin: jax.Array, state: AirspaceState, ok: jax.Array) -> jax.Array:
@@ -64,6 +74,22 @@ def _clear_origins(origin: jax.Array, state: AirspaceState, ok: jax.Array) -> ja
     near_earlier = jnp.any(earlier & ok[None, :] & (jnp.sum(e * e, -1) < LOS_SEPARATION_M**2),
                            axis=-1)
     return ok & pads.point_clear(origin, state) & ~near_earlier
+
+
+def _considered(due: jax.Array, stream: Stream, scene: FixedScene | None) -> jax.Array:
+    """(K,) int: the due flights considered this step (module docstring), in departure order.
+
+    Stream indices; ``F`` (the stream's length) fills the places of the missing ones.
+    """
+    n_flights = due.shape[0]
+    if scene is None:
+        return jnp.nonzero(due, size=DEPARTURE_WINDOW, fill_value=n_flights)[0]
+    ports = pads.port_points(scene)
+    n_ports = ports.shape[0]
+    port = jnp.where(due, pads.port_of(stream.origin, ports), n_ports)  # flights leave from ports
+    order = jnp.where(due, jnp.arange(n_flights, dtype=jnp.int32), n_flights)
+    first = jnp.full((n_ports,), n_flights, jnp.int32).at[port].min(order, mode="drop")
+    return jnp.sort(first)
 
 
 def airborne(status: jax.Array) -> jax.Array:
@@ -82,11 +108,11 @@ def take_off(state: AirspaceState, flying_before: jax.Array, slot_flight: jax.Ar
     """
     n_flights = stream.depart_step.shape[0]
     due = stream.placed & ~departed & (stream.depart_step <= state.time)
-    (idx,) = jnp.nonzero(due, size=DEPARTURE_WINDOW, fill_value=n_flights)
+    idx = _considered(due, stream, scene)
     valid = idx < n_flights
     at = jnp.minimum(idx, n_flights - 1)
+    ports = None if scene is None else pads.port_points(scene)
     if state.pads is not None:
-        ports = pads.port_points(scene)
         free_pad = pads.free_for_takeoff(state.pads, state.status,
                                          pads.port_of(state.dest, ports), state.time)
         valid = valid & free_pad[pads.port_of(stream.origin[at], ports)]
@@ -117,4 +143,6 @@ def take_off(state: AirspaceState, flying_before: jax.Array, slot_flight: jax.Ar
     taken = jnp.zeros((n_flights,), bool).at[drop].set(True, mode="drop")
     waits = jnp.where(go & ~goes, idx, n_flights)
     no_slot = jnp.zeros((n_flights,), bool).at[waits].set(True, mode="drop")
-    return Takeoffs(state, jnp.where(new, flight, slot_flight), new, taken, no_slot)
+    seen = jnp.zeros((n_flights,), bool).at[idx].set(True, mode="drop")
+    return Takeoffs(state, jnp.where(new, flight, slot_flight), new, taken, no_slot,
+                    due & ~seen if scene is None else jnp.zeros_like(due))

@@ -69,6 +69,8 @@ class Flights:
             (``flightlog.FlightLog``), metres and steps.
         held_steps: steps it held at its destination's approach fix (``airspace.pads``).
         no_slot: it could take off at some step but found no free slot (slot overflow).
+        beyond_window: it was due at some step but not considered, more flights being due than
+            ``airspace.slots.DEPARTURE_WINDOW`` (window overflow; random airspaces only).
     """
 
     released_step: jax.Array
@@ -81,6 +83,7 @@ class Flights:
     collided_obstacle: jax.Array
     held_steps: jax.Array
     no_slot: jax.Array
+    beyond_window: jax.Array
 
 
 @struct.dataclass
@@ -137,7 +140,7 @@ def _no_flights(n: int) -> Flights:
     zb = jnp.zeros((n,), bool)
     zi = jnp.zeros((n,), jnp.int32)
     return Flights(minus, minus, minus, jnp.full((n,), ABSENT, jnp.int32),
-                   jnp.zeros((n,), jnp.float32), zi, zb, zb, zi, zb)
+                   jnp.zeros((n,), jnp.float32), zi, zb, zb, zi, zb, zb)
 
 
 def _pair_counts(log: FlightLog) -> tuple[jax.Array, jax.Array, jax.Array]:
@@ -252,7 +255,8 @@ class _DemandEngine:
         flights = c.flights.replace(
             released_step=jnp.where(to.taken, to.state.time, c.flights.released_step),
             slot=c.flights.slot.at[at].set(jnp.arange(at.shape[0], dtype=jnp.int32), mode="drop"),
-            no_slot=c.flights.no_slot | to.no_slot)
+            no_slot=c.flights.no_slot | to.no_slot,
+            beyond_window=c.flights.beyond_window | to.beyond_window)
         if self.reads_obs:
             obs = self.env.observe(to.state, params)
         return c.replace(obs=obs, state=to.state, log=log, slot_flight=to.slot_flight,

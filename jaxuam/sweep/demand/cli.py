@@ -95,6 +95,11 @@ def warnings(rows: list[dict]) -> list[str]:
     notes = []
     for key, what in (("no_slot", "measured flight(s) found no free UAV slot and waited (slot "
                        "overflow: their delay holds the wait)"),
+                      ("beyond_window", "measured flight(s) waited beyond the departure "
+                       "window (more flights due at once than airspace.slots.DEPARTURE_WINDOW: "
+                       "their delay holds the wait)"),
+                      ("not_released", "measured flight(s) never took off before the run's cap "
+                       "(the ground delay is of the flights that took off: a lower bound)"),
                       ("stream_short", "airspace(s) needed more stream slots than sized: their "
                        "streams end early"),
                       ("unfinished", "measured flight(s) had not ended at the run's cap (counted "

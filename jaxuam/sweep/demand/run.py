@@ -91,7 +91,8 @@ def _outputs(flown) -> dict[str, jax.Array]:
                                       jnp.sum(flown.state.dyn_active, -1),
                                       jnp.sum(flown.state.ppz_active, -1)], -1)}
     for name in ("released_step", "slot", "ended_step", "status", "flown_m", "flight_steps",
-                 "collided_uav", "collided_obstacle", "held_steps", "no_slot"):
+                 "collided_uav", "collided_obstacle", "held_steps", "no_slot",
+                 "beyond_window"):
         out[name] = getattr(f, name)
     for name in ("uav_steps", "held_uav_steps", "conflicts", "los_events", "los_severity_sum",
                  "started", "ended", "airborne"):

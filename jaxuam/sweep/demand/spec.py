@@ -162,9 +162,9 @@ class DemandSpec:
 
 def check_demand_spec(spec: DemandSpec) -> None:
     """``ValueError`` for a demand sweep that cannot run, before anything compiles."""
-    if not spec.demands or any(not math.isfinite(r) or r < 0 for r in spec.demands):
-        raise ValueError(f"--demand must be flights per hour per 100 km^2 >= 0, got "
-                         f"{list(spec.demands)}")
+    if not spec.demands or any(not math.isfinite(r) or r <= 0 for r in spec.demands):
+        raise ValueError(f"--demand must be flights per hour per 100 km^2 > 0 (0 flies nothing), "
+                         f"got {list(spec.demands)}")
     if list(spec.demands) != sorted(set(spec.demands)):
         raise ValueError(f"--demand must list each demand once, ascending, got {list(spec.demands)}")
     if not (math.isfinite(spec.hours) and spec.hours > 0):
@@ -179,6 +179,11 @@ def check_demand_spec(spec: DemandSpec) -> None:
     if spec.sweep.scene is None and spec.sweep.placement != "uniform":
         raise ValueError("a demand sweep places obstacles uniformly (--placement uniform): along "
                          "trips has no meaning when the trips come and go")
+    if spec.sweep.scene is not None and any(d.static or d.dynamic or d.ppz
+                                            for d in spec.sweep.densities):
+        raise ValueError("a demand sweep on a map flies the map's own zones: give --static, "
+                         "--dynamic and --ppz 0 (zones drawn on top are not kept clear of its "
+                         "vertiports)")
     top = spec.slots(max(spec.demands))
     if top > MAX_SLOTS:
         raise ValueError(f"--demand {max(spec.demands):g} needs {top} UAV slots per airspace, more "

@@ -7,8 +7,9 @@ flight that never ended (still on the ground or in the air at the run's cap) cou
 and as ``unfinished``.
 
 The **capacity** of a (controller, density) is where UAV success falls through the threshold as
-the demand grows, read off the swept demands by linear interpolation (``crossing``): the point
-estimate where the success rate crosses, the interval where its upper and lower 95% bounds
+the demand grows, read off the swept demands by interpolation in log demand (``crossing``: the
+demands double, and the figures draw them on a log axis, so the line drawn is the line read):
+the point estimate where the success rate crosses, the interval where its upper and lower 95% bounds
 cross (the demands at which the cell's interval holds the threshold; pointwise bounds inverted,
 as a calibration curve's inverse prediction interval is read). ``conservative`` is the burst
 sweep's rule: the highest swept demand up to which every lower bound stays at the threshold.
@@ -71,6 +72,8 @@ def cell_row(spec: DemandSpec, out: dict[str, np.ndarray]) -> dict:
         "unfinished": int((m & ~ended).sum()),
         "unplaced": int((in_window & ~out["placed"]).sum()),
         "no_slot": int((m & out["no_slot"]).sum()),
+        "beyond_window": int((m & out["beyond_window"]).sum()),
+        "not_released": int((m & (out["released_step"] < 0)).sum()),
         "stream_short": int(out["short"].sum()),
         "ground_delay_mean_s": float(delay_s.mean()) if delay_s.size else float("nan"),
         f"ground_delay_p{round(100 * DELAY_QUANTILE)}_s":
@@ -123,7 +126,7 @@ def cell_stats(spec: DemandSpec, rows: Rows, outs: dict[tuple[str, float], dict]
 
 
 def crossing(demands: np.ndarray, values: np.ndarray, threshold: float) -> float | None:
-    """The demand where ``values`` first fall below ``threshold``, linearly interpolated.
+    """The demand where ``values`` first fall below ``threshold``, interpolated in log demand.
 
     ``None``: they never do in the swept range; ``demands[0]`` when the first is already below
     (the crossing lies at or under the lowest demand).
@@ -135,7 +138,7 @@ def crossing(demands: np.ndarray, values: np.ndarray, threshold: float) -> float
     if i == 0:
         return float(demands[0])
     d0, d1, v0, v1 = demands[i - 1], demands[i], values[i - 1], values[i]
-    return float(d0 + (v0 - threshold) / (v0 - v1) * (d1 - d0))
+    return float(d0 * (d1 / d0) ** ((v0 - threshold) / (v0 - v1)))
 
 
 @dataclass(frozen=True)
