@@ -62,9 +62,10 @@ avoidance): measured 1.06-1.10 for MVP and the planner at every default density 
 MAX_SLOTS = 512
 """Most UAV slots of one airspace: the pairs are dense, (U, U) per step."""
 
-SLOT_STEP_S = 2.5e-6
+SLOT_STEP_S = 3.3e-6
 """Seconds per UAV slot-step (to the cap) on one device of this 2-core machine, for the estimate:
-the default demand sweep's 157 million on two devices ran 200 s (estimated 196 s)."""
+the default demand sweep's 157 million on two devices ran 261 s (with the 64-flight departure
+window of ``airspace.slots``; 200 s with 16)."""
 
 COMPILE_S_PER_PROGRAM = 10.0
 """Seconds to compile one program (a demand's reset, or its flight of one controller), for the
