@@ -283,3 +283,17 @@ def tally_flown(flown: Flown, params) -> dict:
 def outcome_counts(row: dict) -> dict[str, int]:
     """The five outcome counts of a ``tally`` row, by ``OUTCOMES`` name."""
     return {STATUS_NAMES[m.status]: row[m.key]["count"] for m in OUTCOME_METRICS}
+
+
+DELAY_QUANTILE = 0.95
+"""The upper ground-delay quantile a row reports (with the mean)."""
+
+
+def ground_delay(delay_s: np.ndarray) -> dict[str, float]:
+    """A row's ground-delay columns: the mean and the ``DELAY_QUANTILE`` of ``delay_s`` (s).
+
+    NaN where there are no delays (no flight took off).
+    """
+    return {"ground_delay_mean_s": float(delay_s.mean()) if delay_s.size else float("nan"),
+            f"ground_delay_p{round(100 * DELAY_QUANTILE)}_s":
+                float(np.quantile(delay_s, DELAY_QUANTILE)) if delay_s.size else float("nan")}

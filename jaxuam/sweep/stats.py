@@ -66,7 +66,7 @@ def map_stats(spec: SweepSpec, out: dict[str, np.ndarray]) -> dict:
     step 0).
     """
     from jaxuam.airspace.state import ABSENT, COLLIDED
-    from jaxuam.evaluation.tally import rate
+    from jaxuam.evaluation.tally import ground_delay, rate
 
     dt_s = float(base_params(spec).physics.dt_s)
     ports = np.asarray(spec.scene.vertiports, np.float64)
@@ -84,9 +84,7 @@ def map_stats(spec: SweepSpec, out: dict[str, np.ndarray]) -> dict:
                                      present.sum(axis=1)),
                    holding_mean_s=float(held[held > 0].mean() * dt_s) if (held > 0).any()
                    else 0.0,
-                   ground_delay_mean_s=float(delay.mean()) if delay.size else float("nan"),
-                   ground_delay_p95_s=float(np.quantile(delay, 0.95)) if delay.size
-                   else float("nan"))
+                   **ground_delay(delay))
     return row
 
 

@@ -23,12 +23,9 @@ import numpy as np
 
 from jaxuam.airspace.state import ABSENT, ARRIVED, TIMED_OUT
 from jaxuam.evaluation.demand import DemandTimes
-from jaxuam.evaluation.tally import tally
+from jaxuam.evaluation.tally import ground_delay, tally
 from jaxuam.sweep.demand.run import Rows
 from jaxuam.sweep.demand.spec import DemandSpec
-
-DELAY_QUANTILE = 0.95
-"""The upper ground-delay quantile a row reports (with the mean)."""
 
 
 def is_measured(out: dict[str, np.ndarray], times: DemandTimes) -> np.ndarray:
@@ -75,9 +72,7 @@ def cell_row(spec: DemandSpec, out: dict[str, np.ndarray]) -> dict:
         "beyond_window": int((m & out["beyond_window"]).sum()),
         "not_released": int((m & (out["released_step"] < 0)).sum()),
         "stream_short": int(out["short"].sum()),
-        "ground_delay_mean_s": float(delay_s.mean()) if delay_s.size else float("nan"),
-        f"ground_delay_p{round(100 * DELAY_QUANTILE)}_s":
-            float(np.quantile(delay_s, DELAY_QUANTILE)) if delay_s.size else float("nan"),
+        **ground_delay(delay_s),
         "density_held_per_100km2": float(held.mean()),
         "density_held_per_100km2_ci95": _mean_interval(held),
         "throughput_per_h_100km2": float(arrived.sum() / (len(arrived) * spec.hours
