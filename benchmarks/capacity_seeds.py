@@ -1,89 +1,107 @@
 """How much the capacity moves with the seed: several finished sweeps of the same cells, compared.
 
-Reads each run folder's ``sweep.json`` (the same N, densities and controllers, other seeds) and
-prints, per controller and density, the capacity at each threshold on every seed, twice: with the
-intervals the sweep holds (by airspace, ``jaxuam.evaluation.intervals``) and with Wilson's
-interval over the flights as if they were independent (the rule before issue 31), on the same
-episodes. ``resolution`` is how finely a crossing can be placed at all: the half-width of the
-success interval at the capacity over the success curve's slope there (a least-squares line over
-N within 10 of the capacity), in UAVs.
+Reads each run folder's ``sweep.json`` or ``demand.json`` (the same loads, densities and
+controllers, other seeds), reads every capacity again by the project's rule
+(``jaxuam.sweep.capacity``, from the airspaces the file records), and prints per threshold, per
+controller and density: each seed's capacity with its 95% interval; ``agree``, the pairs of seeds
+(a, b) where a's value lies inside b's interval, of all ordered pairs; the intervals' mean
+half-width; and ``resolution``, how finely the first-crossing rule of before could place a
+crossing at the same spot: the half-width of the cell's success interval there over the success
+curve's slope (a least-squares line over loads within ``SLOPE_WINDOW`` of it), in load units.
 
-    python benchmarks/capacity_seeds.py runs/sweep-64-s0 runs/sweep-64-s1 runs/sweep-64-s7919
+    python benchmarks/capacity_seeds.py runs/sweep-64-s0 runs/sweep-64-s1 runs/sweep-64-s2027
 """
 
 from __future__ import annotations
 
 import argparse
-import copy
 import json
+import math
 import sys
 from pathlib import Path
 
 import numpy as np
 
-from jaxuam.evaluation.intervals import wilson_interval
+from jaxuam.sweep.capacity import capacities, fit_curves
 from jaxuam.sweep.spec import DEFAULT_THRESHOLDS
-from jaxuam.sweep.stats import capacity
 
 SLOPE_WINDOW = 10
-"""N either side of the capacity over which the success curve's slope is fitted."""
+"""Loads either side of the capacity over which the success curve's slope is fitted (N)."""
 
 
-def flight_wilson(rows: list[dict]) -> list[dict]:
-    """``rows`` with every success interval replaced by Wilson's over the flights."""
-    out = copy.deepcopy(rows)
-    for r in out:
-        r["success"]["ci95"] = list(wilson_interval(r["success"]["count"], r["uav_flights"]))
-    return out
-
-
-def resolution(rows: list[dict], key: tuple[str, str], cap: int) -> float:
-    """Half-width of the success interval at ``cap`` over the curve's slope there, UAVs."""
+def resolution(rows: list[dict], key: tuple[str, str], load_key: str, at: float) -> float:
+    """Half-width of the success interval of the cell nearest ``at`` over the curve's slope there."""
     cell = sorted((r for r in rows if (r["controller"], r["density"]) == key),
-                  key=lambda r: r["n_uavs"])
-    ns = np.array([r["n_uavs"] for r in cell])
-    at = int(np.argmin(np.abs(ns - max(cap, ns[0]))))
-    near = np.abs(ns - ns[at]) <= SLOPE_WINDOW
+                  key=lambda r: r[load_key])
+    loads = np.array([r[load_key] for r in cell], np.float64)
+    i = int(np.argmin(np.abs(loads - at)))
+    near = np.abs(loads - loads[i]) <= SLOPE_WINDOW
     if near.sum() < 3:
         return float("nan")
     success = np.array([r["success"]["rate"] for r in cell])
-    slope = np.polyfit(ns[near], success[near], 1)[0]
-    lo, hi = cell[at]["success"]["ci95"]
+    slope = np.polyfit(loads[near], success[near], 1)[0]
+    lo, hi = cell[i]["success"]["ci95"]
     return float((hi - lo) / 2 / abs(slope)) if slope < 0 else float("inf")
 
 
+def read_run(folder: Path) -> tuple[dict, str, bool]:
+    """A run's JSON record, its load key and whether its capacity is read in log load."""
+    for name, key, log in (("sweep.json", "n_uavs", False),
+                           ("demand.json", "demand_per_h_100km2", True)):
+        path = folder / name
+        if path.is_file():
+            return json.loads(path.read_text()), key, log
+    raise FileNotFoundError(f"no sweep.json or demand.json in {folder}")
+
+
+def agreement(caps: list) -> tuple[int, int]:
+    """Ordered pairs of seeds (a, b), a != b, whose a's point lies in b's interval; and all pairs."""
+    pairs = [(a, b) for a in caps for b in caps if a is not b]
+    return sum(b.contains(a.point) for a, b in pairs), len(pairs)
+
+
+def half_width(cap) -> float:
+    """Half the interval's width inside the swept range (load units)."""
+    return (cap.inside(cap.hi) - cap.inside(cap.lo)) / 2
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Print the capacities of every run, per controller and density, as a markdown table."""
+    """Print, per threshold, a markdown table of every row's capacities on every seed."""
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("runs", nargs="+", type=Path, help="sweep run folders (their sweep.json)")
+    p.add_argument("runs", nargs="+", type=Path, help="run folders (their sweep.json or demand.json)")
     args = p.parse_args(argv)
-    runs = []
-    for folder in args.runs:
-        path = folder / "sweep.json"
-        if not path.is_file():
-            print(f"capacity_seeds.py: error: no sweep.json in {folder}", file=sys.stderr)
-            return 2
-        runs.append(json.loads(path.read_text()))
-    seeds = [r["spec"]["seed"] for r in runs]
-    keys = list(dict.fromkeys((c["controller"], c["density"]) for c in runs[0]["cells"]))
+    try:
+        runs = [read_run(folder) for folder in args.runs]
+    except FileNotFoundError as err:
+        print(f"capacity_seeds.py: error: {err}", file=sys.stderr)
+        return 2
+    seeds = [r["spec"]["seed"] for r, _, _ in runs]
+    keys = list(dict.fromkeys((c["controller"], c["density"]) for c in runs[0][0]["cells"]))
+    caps = [capacities(fit_curves(r["cells"], key, log), list(DEFAULT_THRESHOLDS))
+            for r, key, log in runs]
     for t in DEFAULT_THRESHOLDS:
-        by_airspace = [capacity(r["cells"], t) for r in runs]
-        by_flight = [capacity(flight_wilson(r["cells"]), t) for r in runs]
-        print(f"\ncapacity at {t:g} (by airspace / flights as independent) on seeds "
-              f"{', '.join(map(str, seeds))}; spread = largest - smallest; resolution in UAVs "
-              f"(by airspace, mean over seeds)\n")
+        print(f"\ncapacity at {t:g} [95% interval] on seeds {', '.join(map(str, seeds))}; agree: "
+              "ordered pairs of seeds whose value lies inside the other's interval; half-width "
+              "and resolution (the first-crossing rule's) in load units, mean over seeds\n")
         print("| controller | density | " + " | ".join(f"seed {s}" for s in seeds)
-              + " | spread | resolution |")
-        print("|---|---|" + "---|" * (len(seeds) + 2))
+              + " | in range | agree | half-width | resolution |")
+        print("|---|---|" + "---|" * (len(seeds) + 4))
+        inside_rows = consistent_rows = 0
         for key in keys:
-            caps = [c[key] for c in by_airspace]
-            olds = [c[key] for c in by_flight]
-            spread = max(c.n_uavs for c in caps) - min(c.n_uavs for c in caps)
-            spread_old = max(c.n_uavs for c in olds) - min(c.n_uavs for c in olds)
-            res = np.mean([resolution(r["cells"], key, c.n_uavs)
-                           for r, c in zip(runs, caps, strict=True)])
-            cells = " | ".join(f"{c.label} / {o.label}" for c, o in zip(caps, olds, strict=True))
-            print(f"| {key[0]} | {key[1]} | {cells} | {spread} / {spread_old} | {res:.1f} |")
+            row = [c[t][key] for c in caps]
+            in_range = all(not (c.above_range or c.below_range) for c in row)
+            hits, pairs = agreement(row)
+            inside_rows += in_range
+            consistent_rows += in_range and hits == pairs
+            res = np.nanmean([resolution(r["cells"], key, k, c.value)
+                              for (r, k, _), c in zip(runs, row, strict=True)])
+            width = np.mean([half_width(c) for c in row])
+            cells = " | ".join(c.label for c in row)
+            res_s = "inf" if math.isinf(res) else f"{res:.1f}"
+            print(f"| {key[0]} | {key[1]} | {cells} | {'yes' if in_range else 'no'} | "
+                  f"{hits}/{pairs} | {width:.1f} | {res_s} |")
+        print(f"\nat {t:g}: {consistent_rows} of the {inside_rows} rows inside the range on every "
+              "seed have every seed's value inside every other seed's interval")
     return 0
 
 

@@ -224,21 +224,47 @@ def _metric_series(cell: list[dict], key: str) -> tuple[np.ndarray, np.ndarray |
     return y, None, None
 
 
+def mark_capacity(ax, cap, colour, scale: float = 1.0, curve=None) -> None:
+    """Draw a ``sweep.capacity.Capacity`` on ``ax`` (in the colour ``colour``).
+
+    A dotted line at its value (a triangle on the top edge when above the range), and with its
+    fitted ``curve`` the curve, its 95% band and the interval as a bar along the threshold.
+    ``scale``: x units per load unit.
+    """
+    if curve is not None:
+        x = curve.loads * scale
+        lo, hi = curve.band()
+        ax.plot(x, curve.fit, color=colour, lw=1.5)
+        ax.fill_between(x, lo, hi, color=colour, alpha=0.15, lw=0)
+    if cap.below_range:
+        return
+    if cap.above_range:
+        ax.plot([cap.top * scale], [0.97], marker=">", color=colour, ms=8,
+                transform=ax.get_xaxis_transform(), clip_on=False)
+    else:
+        ax.axvline(cap.value * scale, color=colour, ls=":", lw=1.2)
+    if curve is not None:
+        ax.plot([cap.inside(cap.lo) * scale, cap.inside(cap.hi) * scale], [cap.threshold] * 2,
+                color=colour, lw=4, alpha=0.7, solid_capstyle="butt")
+
+
 def plot_metric(rows: list[dict], key: str, ylabel: str, path: Path,
                 threshold: float | None = None, capacities: dict | None = None,
-                log_y: bool = False) -> Path:
+                log_y: bool = False, curves: dict | None = None) -> Path:
     """One metric against traffic density, a panel per obstacle density, every controller on it.
 
     The x axis is UAVs per 100 km^2 (the dimensionless traffic density on the top axis); 95%
     bands where the metric has them. With ``threshold`` a horizontal line marks it, and
-    ``capacities`` ((controller, density) -> ``Capacity``) marks each controller's capacity with
-    a vertical line (a triangle on the top edge when it lies above the swept range).
+    ``capacities`` ((controller, density) -> ``sweep.capacity.Capacity``) marks each
+    controller's capacity (``mark_capacity``); ``curves`` (the same keys -> ``Curve``) draws
+    the fitted success curves and the capacities' intervals too.
     """
     densities = list(dict.fromkeys(r["density"] for r in rows))
     controllers = list(dict.fromkeys(r["controller"] for r in rows))
     fig, axes = plt.subplots(1, len(densities), figsize=(4.6 * len(densities), 4.2), sharey=True,
                              squeeze=False)
     per_density = rows[0]["uavs_per_100km2"] / max(rows[0]["traffic_density"], 1e-12)
+    per_n = rows[0]["uavs_per_100km2"] / rows[0]["n_uavs"]  # UAVs per 100 km^2 per UAV
     power = _power_of_ten(max(r["traffic_density"] for r in rows))
     for ax, dens in zip(axes[0], densities, strict=True):
         for ctrl in controllers:
@@ -249,17 +275,15 @@ def plot_metric(rows: list[dict], key: str, ylabel: str, path: Path,
             x = np.array([r["uavs_per_100km2"] for r in cell])
             y, lo, hi = _metric_series(cell, key)
             colour = controller_colour(ctrl)
-            line, = ax.plot(x, y, marker=".", color=colour, label=ctrl)
-            if lo is not None:
+            curve = (curves or {}).get((ctrl, dens))
+            line, = ax.plot(x, y, marker=".", color=colour, label=ctrl,
+                            ls="none" if curve is not None else "-")  # the fit is the line
+            if lo is not None and curve is None:
                 ax.fill_between(x, lo, hi, where=np.isfinite(y), color=line.get_color(),
                                 alpha=0.12, lw=0)
             cap = (capacities or {}).get((ctrl, dens))
-            if cap is not None and cap.n_uavs > 0:
-                if cap.above_range:  # a triangle on the top edge, at the largest swept density
-                    ax.plot([cap.uavs_per_100km2], [0.97], marker=">", color=line.get_color(),
-                            ms=8, transform=ax.get_xaxis_transform(), clip_on=False)
-                else:
-                    ax.axvline(cap.uavs_per_100km2, color=line.get_color(), ls=":", lw=1.2)
+            if cap is not None:
+                mark_capacity(ax, cap, line.get_color(), per_n, curve)
         if threshold is not None:
             ax.axhline(threshold, color="k", ls="--", lw=0.8)
         if log_y:
@@ -271,8 +295,9 @@ def plot_metric(rows: list[dict], key: str, ylabel: str, path: Path,
     axes[0, 0].legend(fontsize=8)
     note = ""
     if capacities is not None:
-        note = "\n" + (f"dashed: threshold {threshold:g} on the lower 95% bound of success; "
-                       if threshold is not None else "") + "dotted: capacity; >: above the range"
+        note = "\n" + (f"dashed: threshold {threshold:g}; dots: cells; line and band: fitted "
+                       "non-increasing curve (95%); bar: the capacity's 95% interval; "
+                       if curves else "") + "dotted: capacity; >: above the range"
     for ax in axes[0]:
         ax.grid(alpha=0.3)
     fig.suptitle(f"{ylabel} against traffic density{note}", y=1.06 + 0.07 * bool(note))
@@ -304,17 +329,19 @@ def _density_axis(ax, per_density: float, power: int) -> None:
 
 
 def plot_density_metrics(rows: list[dict], out_dir: Path, threshold: float,
-                         capacities: dict) -> list[Path]:
+                         capacities: dict, curves: dict | None = None) -> list[Path]:
     """Every ``DENSITY_METRICS`` figure of a sweep into ``out_dir``.
 
     Every figure marks the ``capacities`` (found at ``threshold``); the success figure also the
-    threshold itself.
+    threshold itself and the fitted success ``curves`` with the capacities' intervals.
     """
     paths = []
     for (key, label, _), name in zip(DENSITY_METRICS, METRIC_FIGURES, strict=True):
+        success = key == "success"
         paths.append(plot_metric(rows, key, label, Path(out_dir) / name,
-                                 threshold if key == "success" else None, capacities,
-                                 log_y=key.endswith("per_flight_hour")))
+                                 threshold if success else None, capacities,
+                                 log_y=key.endswith("per_flight_hour"),
+                                 curves=curves if success else None))
     return paths
 
 

@@ -161,6 +161,19 @@ def rate(hits: np.ndarray, trials: np.ndarray) -> dict:
     return {"rate": k / n if n else float("nan"), "ci95": [lo, hi], "count": k, "deff": deff}
 
 
+BY_AIRSPACE = "success_by_airspace"
+"""The cell-row key of each airspace's arrivals and flights (``success_by_airspace``): the
+capacity's bootstrap resamples them (``sweep.capacity``); ``sweep.json`` keeps them, ``cells.csv``
+does not."""
+
+
+def success_by_airspace(status: np.ndarray) -> dict[str, list[int]]:
+    """Each airspace's arrivals (``hits``) and flights (``flights``), from ``status`` (K, U)."""
+    status = np.asarray(status)
+    return {"hits": ended(status, "success").sum(axis=1).astype(int).tolist(),
+            "flights": (status != ABSENT).sum(axis=1).astype(int).tolist()}
+
+
 def min_flight_time_s(trip_m: np.ndarray, physics) -> np.ndarray:
     """Shortest time to fly a straight trip from rest to the arrival radius, seconds.
 

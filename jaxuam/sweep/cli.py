@@ -80,8 +80,8 @@ def parser() -> argparse.ArgumentParser:
         f"{n} ({REGISTRY[n].description})" for n in names) + "; a policy controller may name "
         "its run folder, e.g. ddpg,ddpg=runs/new/traffic, to compare policies on the same episodes")
     p.add_argument("--threshold", type=float, default=sweep_spec.DEFAULT_THRESHOLDS[0],
-                   help="capacity threshold on the lower 95%% bound of UAV success (0.95 is always "
-                   "reported too)")
+                   help="capacity threshold of UAV success: the capacity is where the fitted "
+                   "success curve crosses it, with a 95%% interval (0.95 is always reported too)")
     p.add_argument("--policy", default=None, metavar="RUN",
                    help="run folder of the ddpg policy (default: the policy shipped in the package)")
     p.add_argument("--seed", type=int, default=d.seed, help="PRNG seed of the episodes")
@@ -129,6 +129,9 @@ def spec_from_args(args: argparse.Namespace) -> SweepSpec:
         raise cli.InputError(str(err)) from err
     if not 0.0 < args.threshold < 1.0:
         raise cli.InputError(f"--threshold must be in (0, 1), got {args.threshold}")
+    if args.demand is None and len(spec.ns) < 2:
+        raise cli.InputError(f"--n {args.n}: a capacity is read off success against N, so a "
+                             "sweep needs at least two UAV counts (e.g. --n 1..20)")
     return spec
 
 
@@ -233,17 +236,18 @@ def estimate(spec: SweepSpec, policies: dict, devices: list, figures: bool,
 def format_table(spec: SweepSpec, rows: list[dict], caps: dict[float, dict]) -> str:
     """Success rate (%) per N, and the capacities, one line per controller and density."""
     head = f"{'controller':<9} {'density':<9} " + " ".join(f"{n:>4d}" for n in spec.ns)
-    head += "  " + "  ".join(f"cap@{t:g}" for t in caps)
-    lines = ["UAV success rate (%) against N; capacity = largest N up to which the lower 95% bound "
-             "stays >= the threshold (>=N: not reached inside the swept range)", head]
+    widths = {t: max(len(f"cap@{t:g}"), *(len(c.label) for c in caps[t].values())) for t in caps}
+    head += "  " + "  ".join(f"{f'cap@{t:g}':<{widths[t]}}" for t in caps)
+    from jaxuam.sweep.capacity import WORDS
+
+    lines = [f"UAV success rate (%) against N; {WORDS}", head]
     for ctrl in spec.controllers:
         for dens in spec.densities:
             by_n = {r["n_uavs"]: r for r in rows
                     if r["controller"] == ctrl and r["density"] == spec.label(dens)}
             cells = " ".join(f"{100 * by_n[n]['success']['rate']:4.0f}" for n in spec.ns)
             label = spec.label(dens)
-            capstr = "  ".join(f"{caps[t][(ctrl, label)].label:>{len(f'cap@{t:g}')}}"
-                               for t in caps)
+            capstr = "  ".join(f"{caps[t][(ctrl, label)].label:<{widths[t]}}" for t in caps)
             lines.append(f"{ctrl:<9} {label:<9} {cells}  {capstr}")
     return "\n".join(lines)
 
@@ -259,8 +263,9 @@ def undecidable(rows: list[dict], caps: dict) -> list[str]:
         if best < t:
             need = next(n for n in range(1, 10**6) if wilson_interval(n, n)[0] >= t)
             notes.append(f"note: a cell of {fewest} UAV flights cannot show {t:g} (all arriving "
-                         f"gives a lower bound of {best:.3f}); the "
-                         f"{t:g} capacity needs >= {need} flights per cell (--flights)")
+                         f"gives a lower 95% bound of {best:.3f}), so the {t:g} capacity's "
+                         f"interval understates its uncertainty there; it needs >= {need} "
+                         "flights per cell (--flights)")
     return notes
 
 
@@ -272,6 +277,7 @@ def summary(spec: SweepSpec, rows: list[dict], caps: dict, outcome: dict, timing
     """
     from jaxuam.config import LOS_SEPARATION_M
     from jaxuam.evaluation.intervals import INTERVAL_METHOD
+    from jaxuam.sweep.capacity import capacity_json, rule_json
 
     return {
         "spec": {"ns": spec.ns, "densities": [d.__dict__ for d in spec.densities],
@@ -293,12 +299,18 @@ def summary(spec: SweepSpec, rows: list[dict], caps: dict, outcome: dict, timing
         "grid_redone": grid_redone or {},
         "timing_s": {**timing, "per_cell": timing["run_s"] / len(spec.cells())},
         "loop_steps": int(outcome["steps"].max()),
-        "capacity": {f"{t:g}": [{"controller": c, "density": d, "capacity": v.n_uavs,
-                                 "above_range": v.above_range,
-                                 "uavs_per_100km2": v.uavs_per_100km2}
-                                for (c, d), v in caps[t].items()] for t in caps},
+        "capacity_rule": rule_json(),
+        "capacity": per_100km2(capacity_json(caps), spec.area_m2),
         "cells": rows,
     }
+
+
+def per_100km2(entries: dict, area_m2: float) -> dict:
+    """Capacity entries (N) with their value and interval also as UAVs per 100 km²."""
+    for by_key in entries.values():
+        for e in by_key:
+            e["uavs_per_100km2"] = {k: e[k] * 1e8 / area_m2 for k in ("value", "lo", "hi")}
+    return entries
 
 
 def pair_paths(spec: SweepSpec) -> dict[str, object]:
@@ -372,13 +384,17 @@ def write_run(args: argparse.Namespace, folder: OutputFolder, spec: SweepSpec, p
               devices: list, flown: tuple, estimated: dict, t0: float) -> None:
     """Write and print a flown sweep's tables, figures and times (``flown``: ``run_batch``'s)."""
     from jaxuam.runtime.runio import write_csv, write_json
+    from jaxuam.sweep.capacity import capacities, fit_curves
     from jaxuam.sweep.run import peak_rss_bytes
-    from jaxuam.sweep.stats import capacity, cell_stats, flat_row
+    from jaxuam.sweep.stats import cell_stats, flat_row
 
     batch, outcome, timing = flown
     rows = cell_stats(spec, batch, outcome)
-    caps = {t: capacity(rows, t) for t in dict.fromkeys([args.threshold,
-                                                         *sweep_spec.DEFAULT_THRESHOLDS])}
+    t_cap = time.perf_counter()
+    curves = fit_curves(rows, "n_uavs")
+    caps = capacities(curves, list(dict.fromkeys([args.threshold,
+                                                  *sweep_spec.DEFAULT_THRESHOLDS])))
+    timing["capacity_s"] = time.perf_counter() - t_cap
     redone, programs, slices = (timing.pop(k) for k in ("grid_redone", "programs", "slices"))
     memory = {"estimated_bytes": estimated["estimated_bytes"],
               "peak_rss_compiled_bytes": timing.pop("peak_rss_compiled"),
@@ -399,7 +415,7 @@ def write_run(args: argparse.Namespace, folder: OutputFolder, spec: SweepSpec, p
     if not args.no_figures:
         t_fig = time.perf_counter()
         paths = write_figures(spec, rows, folder.path, policies, args.threshold,
-                              caps[args.threshold])
+                              caps[args.threshold], curves)
         record["timing_s"]["figures_s"] = time.perf_counter() - t_fig
         print("figures: " + ", ".join(str(p) for p in paths))
     record["timing_s"]["wall_s"] = time.perf_counter() - t0
@@ -412,10 +428,11 @@ def write_run(args: argparse.Namespace, folder: OutputFolder, spec: SweepSpec, p
 
 
 def write_figures(spec: SweepSpec, rows: list[dict], out: Path, policies: dict, threshold: float,
-                  capacities: dict) -> list[Path]:
+                  capacities: dict, curves: dict | None = None) -> list[Path]:
     """Every figure of a sweep; returns their paths.
 
-    Every metric against density (the ``capacities`` at ``threshold`` marked); the paper's Figures 10
+    Every metric against density (the ``capacities`` at ``threshold`` marked, the fitted success
+    ``curves`` drawn on the success figure); the paper's Figures 10
     and 11 from the sweep, 8-9 (crossing) and 12-13 (five UAVs) from recorded flights. The
     recorded flights use the first controller of the sweep that needs a policy, else the first
     controller.
@@ -427,7 +444,7 @@ def write_figures(spec: SweepSpec, rows: list[dict], out: Path, policies: dict, 
     from jaxuam.control import make_controller
     from jaxuam.evaluation.trajectory import record_episode
 
-    paths = plots.plot_density_metrics(rows, out, threshold, capacities)
+    paths = plots.plot_density_metrics(rows, out, threshold, capacities, curves)
     paths += [
         plots.plot_rate_vs_n(rows, "success", "UAV success rate (Fig. 10)", out / "fig10_success.png"),
         plots.plot_rate_vs_n(rows, "collision", "UAV collision rate (Fig. 11)",

@@ -1,13 +1,11 @@
-"""From per-airspace outcomes to per-cell statistics and the capacity."""
+"""From per-airspace outcomes to per-cell statistics (the capacity: ``sweep.capacity``)."""
 
 from __future__ import annotations
-
-from dataclasses import dataclass
 
 import numpy as np
 
 from jaxuam.config import LOS_SEPARATION_M
-from jaxuam.evaluation.tally import TALLY_FIELDS, tally
+from jaxuam.evaluation.tally import BY_AIRSPACE, TALLY_FIELDS, success_by_airspace, tally
 from jaxuam.sweep.batch import Batch
 from jaxuam.sweep.spec import SweepSpec, base_params
 
@@ -35,6 +33,7 @@ def cell_stats(spec: SweepSpec, batch: Batch, out: dict[str, np.ndarray]) -> lis
             "n_uavs": n,
             **traffic_density(n, spec.area_m2),
             **counted,
+            BY_AIRSPACE: success_by_airspace(out["status"][sel]),
             # Mean entities actually placed per airspace (placement leaves out an entity that has
             # no candidate spot clear of every origin and destination).
             "placed_static": float(placed[:, 0].mean()),
@@ -113,53 +112,16 @@ def add_domino_effect(rows: list[dict]) -> None:
         r["dep"] = (r["conflicts"] - base) / base if base else float("nan")
 
 
-@dataclass(frozen=True)
-class Capacity:
-    """The capacity of one (controller, density).
-
-    Attributes:
-        n_uavs: the largest N up to which the lower 95% bound on UAV success stays at or above
-            the threshold (every swept N up to it qualifies); 0 if the smallest N already fails.
-        above_range: the largest swept N still qualifies, so the capacity is at least
-            ``n_uavs`` and was not found inside the sweep's range.
-        uavs_per_100km2: ``n_uavs`` as a density.
-    """
-
-    n_uavs: int
-    above_range: bool
-    uavs_per_100km2: float
-
-    @property
-    def label(self) -> str:
-        """``12``, or ``>=64`` when the capacity lies above the swept range."""
-        return f">={self.n_uavs}" if self.above_range else str(self.n_uavs)
-
-
-def capacity(rows: list[dict], threshold: float) -> dict[tuple[str, str], Capacity]:
-    """Per (controller, density): the ``Capacity`` at ``threshold``."""
-    out: dict[tuple[str, str], Capacity] = {}
-    groups: dict[tuple[str, str], list[dict]] = {}
-    for r in rows:
-        groups.setdefault((r["controller"], r["density"]), []).append(r)
-    for key, group in groups.items():
-        group = sorted(group, key=lambda r: r["n_uavs"])
-        cap, density = 0, 0.0
-        for r in group:
-            if r["success"]["ci95"][0] < threshold:
-                break
-            cap, density = r["n_uavs"], r["uavs_per_100km2"]
-        out[key] = Capacity(cap, cap == group[-1]["n_uavs"], density)
-    return out
-
-
 def flat_row(row: dict) -> dict:
-    """A cell row flattened for CSV: ``success`` becomes four columns.
+    """A cell row flattened for CSV: ``success`` becomes four columns; no per-airspace lists.
 
     ``success``, ``success_lo``, ``success_hi`` and ``success_deff`` (the design effect its
     interval by airspace carries).
     """
     flat = {}
     for k, v in row.items():
+        if k == BY_AIRSPACE:  # per airspace: sweep.json only
+            continue
         if isinstance(v, dict) and "rate" in v:
             flat[k] = v["rate"]
             flat[f"{k}_lo"], flat[f"{k}_hi"] = v["ci95"]

@@ -20,6 +20,9 @@ from jaxuam.sweep.describe import describe_map, describe_policy
 TABLES = ("cells.csv", "demand.json")
 """The tables a demand sweep writes."""
 
+LOAD_KEY = "demand_per_h_100km2"
+"""The load a demand sweep's capacity is read against (in log demand, ``sweep.capacity``)."""
+
 DEFAULT_OUT = "runs/demand"
 """Where a demand sweep writes unless ``--out`` says otherwise."""
 
@@ -47,6 +50,9 @@ def parse_demands(text: str) -> tuple[float, ...]:
                              "e.g. 250,500,1000") from err
     if not values:
         raise cli.InputError("--demand is empty; give e.g. 250,500,1000")
+    if len(values) < 2:
+        raise cli.InputError(f"--demand {text}: a capacity is read off success against demand, "
+                             "so a demand sweep needs at least two demands (e.g. 250,500,1000)")
     return values
 
 
@@ -71,19 +77,22 @@ def format_table(spec: DemandSpec, rows: list[dict], caps: dict) -> str:
     """Success (%), density held and 95th-percentile ground delay per demand; the capacities."""
     p95 = next(k for k in rows[0] if k.startswith("ground_delay_p"))
     by = {(r["controller"], r["density"], r["demand_per_h_100km2"]): r for r in rows}
+    from jaxuam.sweep.capacity import WORDS
+
     demands = " ".join(f"{d:>7g}" for d in spec.demands)
-    lines = [f"UAV success (%) / UAVs airborne per 100 km² / ground delay p95 (s) against demand "
-             f"(flights per hour per 100 km²); capacity at {next(iter(caps)):g}: point [95% "
-             "interval]",
-             f"{'controller':<9} {'density':<9} {'':<9} {demands}  capacity"]
+    widths = {t: max(len(f"cap@{t:g}"), *(len(c.label) for c in caps[t].values())) for t in caps}
+    lines = ["UAV success (%) / UAVs airborne per 100 km² / ground delay p95 (s) against demand "
+             "(flights per hour per 100 km²)", WORDS,
+             f"{'controller':<9} {'density':<9} {'':<9} {demands}  "
+             + "  ".join(f"{f'cap@{t:g}':<{widths[t]}}" for t in caps)]
     for ctrl in spec.sweep.controllers:
         for dens in spec.sweep.densities:
             label = spec.sweep.label(dens)
             cells = [by[(ctrl, label, d)] for d in spec.demands]
-            cap = caps[next(iter(caps))][(ctrl, label)]
+            capstr = "  ".join(f"{caps[t][(ctrl, label)].label:<{widths[t]}}" for t in caps)
             lines.append(f"{ctrl:<9} {label:<9} {'success':<9} "
                          + " ".join(f"{100 * c['success']['rate']:7.1f}" for c in cells)
-                         + f"  {cap.label}")
+                         + f"  {capstr}")
             lines.append(f"{'':<19} {'airborne':<9} "
                          + " ".join(f"{c['density_held_per_100km2']:7.1f}" for c in cells))
             lines.append(f"{'':<19} {'delay p95':<9} " + " ".join(f"{c[p95]:7.0f}" for c in cells))
@@ -115,6 +124,7 @@ def summary(spec: DemandSpec, rows: list[dict], caps: dict, timing: dict, polici
             devices: list) -> dict:
     """The JSON record of a finished demand sweep."""
     from jaxuam.evaluation.intervals import INTERVAL_METHOD
+    from jaxuam.sweep.capacity import capacity_json, rule_json
 
     sw, times = spec.sweep, spec.times
     return {
@@ -136,9 +146,8 @@ def summary(spec: DemandSpec, rows: list[dict], caps: dict, timing: dict, polici
         "interval": INTERVAL_METHOD,
         "devices": [str(d) for d in devices],
         "timing_s": timing,
-        "capacity": {f"{t:g}": [{"controller": c, "density": d, "point": v.point, "lo": v.lo,
-                                 "hi": v.hi, "conservative": v.conservative, "label": v.label}
-                                for (c, d), v in caps[t].items()] for t in caps},
+        "capacity_rule": rule_json(),
+        "capacity": capacity_json(caps),
         "cells": rows,
     }
 
@@ -166,9 +175,10 @@ def run(args: argparse.Namespace, spec: DemandSpec, policies: dict) -> int:
     from jaxuam.plots import MAP_FIGURE
     from jaxuam.runtime import distributed
     from jaxuam.runtime.runio import write_csv, write_json
+    from jaxuam.sweep.capacity import capacities, fit_curves
     from jaxuam.sweep.demand.figures import FIGURES, write_figures
     from jaxuam.sweep.demand.run import run_demand
-    from jaxuam.sweep.demand.stats import capacity, cell_stats
+    from jaxuam.sweep.demand.stats import cell_stats
     from jaxuam.sweep.spec import DEFAULT_THRESHOLDS
     from jaxuam.sweep.stats import flat_row
 
@@ -195,7 +205,8 @@ def run(args: argparse.Namespace, spec: DemandSpec, policies: dict) -> int:
         return 0
     table = cell_stats(spec, rows, outs)
     thresholds = list(dict.fromkeys([DEFAULT_THRESHOLDS[1], args.threshold]))
-    caps = {t: capacity(table, t) for t in thresholds}
+    curves = fit_curves(table, LOAD_KEY, log_load=True)
+    caps = capacities(curves, thresholds)
     write_csv(folder.path / "cells.csv", [flat_row(r) for r in table])
     record = summary(spec, table, caps, timing, policies, devices)
     write_json(folder.path / "demand.json", record)
@@ -206,7 +217,7 @@ def run(args: argparse.Namespace, spec: DemandSpec, policies: dict) -> int:
           f"{timing['wall_including_compile']:.1f} s; wrote cells.csv and demand.json in "
           f"{folder.path}", flush=True)
     if not args.no_figures:
-        paths = write_figures(table, folder.path, thresholds[0], caps[thresholds[0]])
+        paths = write_figures(table, folder.path, thresholds[0], caps[thresholds[0]], curves)
         print("figures: " + ", ".join(str(p) for p in paths))
     record["timing_s"]["wall_s"] = time.perf_counter() - t0
     write_json(folder.path / "demand.json", record)

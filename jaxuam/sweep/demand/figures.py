@@ -7,7 +7,7 @@ from pathlib import Path
 from matplotlib.ticker import NullLocator, ScalarFormatter
 
 from jaxuam import plots  # first: it selects matplotlib's Agg backend
-from jaxuam.sweep.demand.stats import DemandCapacity
+from jaxuam.sweep.capacity import Capacity, Curve
 
 FIGURES = ("demand_success.png", "demand_uav_collision.png", "demand_density_held.png",
            "demand_ground_delay.png")
@@ -30,12 +30,13 @@ def _series(rows: list[dict], ctrl: str, dens: str, get):
 
 def plot_against_demand(rows: list[dict], path: Path, ylabel: str, value, band=None,
                         threshold: float | None = None,
-                        caps: dict[tuple[str, str], DemandCapacity] | None = None,
-                        dashed=None) -> Path:
+                        caps: dict[tuple[str, str], Capacity] | None = None,
+                        dashed=None, curves: dict[tuple[str, str], Curve] | None = None) -> Path:
     """``value(row)`` against demand, a panel per density.
 
     ``band(row) -> (lo, hi)``: its interval, shaded; ``dashed(row)``: a second value drawn
-    dashed in the same colour; ``threshold``: a line; ``caps``: each capacity's point estimate.
+    dashed in the same colour; ``threshold``: a line; ``caps``: each capacity
+    (``plots.mark_capacity``), with the fitted success ``curves`` and the intervals if given.
     """
     densities, fig, axes = _panels(rows)
     controllers = list(dict.fromkeys(r["controller"] for r in rows))
@@ -43,16 +44,18 @@ def plot_against_demand(rows: list[dict], path: Path, ylabel: str, value, band=N
         for ctrl in controllers:
             colour = plots.controller_colour(ctrl)
             x, y = _series(rows, ctrl, dens, value)
-            line, = ax.plot(x, y, marker=".", color=colour, label=ctrl)
+            curve = (curves or {}).get((ctrl, dens))
+            line, = ax.plot(x, y, marker=".", color=colour, label=ctrl,
+                            ls="none" if curve is not None else "-")  # the fit is the line
             if dashed is not None:
                 ax.plot(x, _series(rows, ctrl, dens, dashed)[1], ls="--", color=line.get_color())
-            if band is not None:
+            if band is not None and curve is None:
                 _, b = _series(rows, ctrl, dens, band)
                 ax.fill_between(x, [v[0] for v in b], [v[1] for v in b], color=line.get_color(),
                                 alpha=0.15, lw=0)
             cap = (caps or {}).get((ctrl, dens))
-            if cap is not None and cap.point is not None:
-                ax.axvline(cap.point, color=line.get_color(), ls=":", lw=1)
+            if cap is not None:
+                plots.mark_capacity(ax, cap, line.get_color(), curve=curve)
         if threshold is not None:
             ax.axhline(threshold, color="grey", lw=0.8, ls="--")
         ax.set_xscale("log")
@@ -70,13 +73,14 @@ def plot_against_demand(rows: list[dict], path: Path, ylabel: str, value, band=N
 
 
 def write_figures(rows: list[dict], out: Path, threshold: float,
-                  caps: dict[tuple[str, str], DemandCapacity]) -> list[Path]:
+                  caps: dict[tuple[str, str], Capacity],
+                  curves: dict[tuple[str, str], Curve] | None = None) -> list[Path]:
     """Every figure of a demand sweep (``FIGURES``) into ``out``; returns their paths."""
     p95 = next(k for k in rows[0] if k.startswith("ground_delay_p"))
     return [
         plot_against_demand(rows, out / FIGURES[0], "UAV success rate",
                             lambda r: r["success"]["rate"], lambda r: r["success"]["ci95"],
-                            threshold, caps),
+                            threshold, caps, curves=curves),
         plot_against_demand(rows, out / FIGURES[1], "UAV-UAV collision rate",
                             lambda r: r["collision_uav"]["rate"],
                             lambda r: r["collision_uav"]["ci95"]),

@@ -40,8 +40,11 @@ oldest flight in the air departed after the start)."""
 DEFAULT_EPISODES = 16
 """Airspaces per cell: the intervals come from the variation between airspaces."""
 
-DEFAULT_CONTROLLERS = ("mvp", "planner")
-"""The controllers of a demand sweep unless ``--controllers`` says otherwise."""
+DEFAULT_CONTROLLERS = ("ddpg", "mvp", "mvp_radar", "planner")
+"""The controllers of a demand sweep unless ``--controllers`` says otherwise: the learned pilot,
+MVP with full and with the pilot's information, the planner (all six would take about 19 min on
+the 2-core machine by the estimate, these four about 13; straight flight and APF fail well below
+the range)."""
 
 MIN_EPISODES = 2
 """Fewest airspaces per cell: an interval by airspace needs at least two."""

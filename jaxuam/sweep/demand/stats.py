@@ -6,24 +6,17 @@ conflicts and LoS are those that began in the window, per flight hour flown in i
 flight that never ended (still on the ground or in the air at the run's cap) counts as a time-out
 and as ``unfinished``.
 
-The **capacity** of a (controller, density) is where UAV success falls through the threshold as
-the demand grows, read off the swept demands by interpolation in log demand (``crossing``: the
-demands double, and the figures draw them on a log axis, so the line drawn is the line read):
-the point estimate where the success rate crosses, the interval where its upper and lower 95% bounds
-cross (the demands at which the cell's interval holds the threshold; pointwise bounds inverted,
-as a calibration curve's inverse prediction interval is read). ``conservative`` is the burst
-sweep's rule: the highest swept demand up to which every lower bound stays at the threshold.
+The capacity in flights per hour per 100 km² is read off these rows by ``sweep.capacity`` (the
+rule of every sweep, in log demand).
 """
 
 from __future__ import annotations
-
-from dataclasses import dataclass
 
 import numpy as np
 
 from jaxuam.airspace.state import ABSENT, ARRIVED, TIMED_OUT
 from jaxuam.evaluation.demand import DemandTimes
-from jaxuam.evaluation.tally import ground_delay, tally
+from jaxuam.evaluation.tally import BY_AIRSPACE, ground_delay, success_by_airspace, tally
 from jaxuam.sweep.demand.run import Rows
 from jaxuam.sweep.demand.spec import DemandSpec
 
@@ -65,6 +58,7 @@ def cell_row(spec: DemandSpec, out: dict[str, np.ndarray]) -> dict:
     in_window = (out["depart_step"] >= times.warmup_steps) & (out["depart_step"] < times.horizon_steps)
     return {
         **counted,
+        BY_AIRSPACE: success_by_airspace(status),
         "measured_flights": int(m.sum()),
         "unfinished": int((m & ~ended).sum()),
         "unplaced": int((in_window & ~out["placed"]).sum()),
@@ -118,74 +112,3 @@ def cell_stats(spec: DemandSpec, rows: Rows, outs: dict[tuple[str, float], dict]
                       "placed_dynamic": float(placed[:, 1].mean()),
                       "placed_ppz": float(placed[:, 2].mean())})
     return table
-
-
-def crossing(demands: np.ndarray, values: np.ndarray, threshold: float) -> float | None:
-    """The demand where ``values`` first fall below ``threshold``, interpolated in log demand.
-
-    ``None``: they never do in the swept range; ``demands[0]`` when the first is already below
-    (the crossing lies at or under the lowest demand).
-    """
-    below = np.flatnonzero(values < threshold)
-    if below.size == 0:
-        return None
-    i = int(below[0])
-    if i == 0:
-        return float(demands[0])
-    d0, d1, v0, v1 = demands[i - 1], demands[i], values[i - 1], values[i]
-    return float(d0 * (d1 / d0) ** ((v0 - threshold) / (v0 - v1)))
-
-
-@dataclass(frozen=True)
-class DemandCapacity:
-    """The capacity of one (controller, density), flights per hour per 100 km².
-
-    ``point``, ``lo``, ``hi``: the crossings of the success rate and of its lower and upper 95%
-    bounds (``None``: above the swept range); ``conservative``: the highest demand up to which
-    every lower bound holds the threshold (0: not even the lowest); ``top``, ``bottom``: the
-    swept range.
-    """
-
-    point: float | None
-    lo: float | None
-    hi: float | None
-    conservative: float
-    top: float
-    bottom: float
-
-    @staticmethod
-    def _fmt(v: float | None, top: float, bottom: float) -> str:
-        if v is None:
-            return f">{top:g}"
-        return f"<={bottom:g}" if v == bottom else f"{v:.0f}"
-
-    @property
-    def label(self) -> str:
-        """``830 [610, 1150]``; ``>2000`` above the range; ``<=250`` at or under its bottom."""
-        if self.point is None and self.lo is None:
-            return f">{self.top:g}"
-        f = self._fmt
-        return (f"{f(self.point, self.top, self.bottom)} [{f(self.lo, self.top, self.bottom)}, "
-                f"{f(self.hi, self.top, self.bottom)}]")
-
-
-def capacity(rows: list[dict], threshold: float) -> dict[tuple[str, str], DemandCapacity]:
-    """Per (controller, density): its ``DemandCapacity`` at ``threshold``."""
-    groups: dict[tuple[str, str], list[dict]] = {}
-    for r in rows:
-        groups.setdefault((r["controller"], r["density"]), []).append(r)
-    out = {}
-    for key, group in groups.items():
-        group = sorted(group, key=lambda r: r["demand_per_h_100km2"])
-        d = np.array([r["demand_per_h_100km2"] for r in group], float)
-        p = np.array([r["success"]["rate"] for r in group])
-        lo = np.array([r["success"]["ci95"][0] for r in group])
-        hi = np.array([r["success"]["ci95"][1] for r in group])
-        cons = 0.0
-        for r, low in zip(group, lo, strict=True):
-            if low < threshold:
-                break
-            cons = r["demand_per_h_100km2"]
-        out[key] = DemandCapacity(crossing(d, p, threshold), crossing(d, lo, threshold),
-                                  crossing(d, hi, threshold), cons, float(d[-1]), float(d[0]))
-    return out
