@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 
@@ -25,7 +26,7 @@ from jaxuam.control import make_controller
 from jaxuam.evaluation.demand import DemandTimes, fly_demand, measured
 from jaxuam.evaluation.rollout import reset_airspaces
 from jaxuam.sweep import cli as sweep_cli
-from jaxuam.sweep.demand.stats import DemandCapacity, capacity, crossing
+from jaxuam.sweep.capacity import RULE
 
 # ----------------------------------------------------------------------------- the stream ---
 
@@ -179,46 +180,25 @@ def test_no_slot_ever_holds_two_flights_and_every_flight_is_accounted_for(engine
         assert np.all(f.flight_steps[k][m] == f.ended_step[k][m] - f.released_step[k][m])
 
 
-# ------------------------------------------------------------------------------ capacity ---
-
-
-def test_capacity_is_read_where_success_and_its_bounds_cross_the_threshold():
-    d = np.array([100.0, 200.0, 400.0])
-    # In log demand: halfway from 200 to 400 is 200 * sqrt(2).
-    assert crossing(d, np.array([0.99, 0.97, 0.93]), 0.95) == pytest.approx(200 * 2**0.5)
-    assert crossing(d, np.array([0.99, 0.98, 0.96]), 0.95) is None
-    assert crossing(d, np.array([0.90, 0.98, 0.96]), 0.95) == 100.0
-
-    def row(demand, p, lo, hi):
-        return {"controller": "mvp", "density": "0s0d0p", "demand_per_h_100km2": demand,
-                "success": {"rate": p, "ci95": [lo, hi]}}
-
-    rows = [row(100, 0.99, 0.97, 1.0), row(200, 0.97, 0.94, 0.99), row(400, 0.93, 0.90, 0.96)]
-    cap = capacity(rows, 0.95)[("mvp", "0s0d0p")]
-    assert cap.point == pytest.approx(200 * 2**0.5) and cap.conservative == 100.0
-    assert cap.lo == pytest.approx(100 * 2 ** ((0.97 - 0.95) / (0.97 - 0.94)))
-    assert cap.hi is None and cap.label.endswith(">400]")
-    assert DemandCapacity(None, None, None, 400.0, 400.0, 100.0).label == ">400"
-
-
 # ----------------------------------------------------------------------------- the sweep ---
 
-DEMAND_ARGS = ["--demand", "600", "--hours", "0.04", "--warmup", "0.01", "--episodes", "2",
+DEMAND_ARGS = ["--demand", "300,600", "--hours", "0.04", "--warmup", "0.01", "--episodes", "2",
                "--static", "3", "--dynamic", "1", "--no-figures", "--no-progress"]
 
 
 @pytest.mark.parametrize("args, fragment", [
     (["--demand", "abc"], "--demand: cannot read 'abc'"),
     (["--demand", "500,250"], "ascending"),
-    (["--demand", "-5"], "> 0"),
+    (["--demand=-5,10"], "> 0"),
     (["--demand", "0,500"], "0 flies nothing"),
-    (["--demand", "10", "--map", str(ROOT / "examples" / "city.geojson"), "--static", "2"],
+    (["--demand", "500"], "--demand 500: a capacity is read off success against demand"),
+    (["--demand", "10,20", "--map", str(ROOT / "examples" / "city.geojson"), "--static", "2"],
      "flies the map's own zones"),
-    (["--demand", "500", "--n", "1..4"], "--n and --flights size a burst sweep"),
-    (["--demand", "500", "--hours", "0"], "--hours must be > 0"),
-    (["--demand", "500", "--episodes", "1"], "--episodes must be >= 2"),
-    (["--demand", "500", "--placement", "trip"], "places obstacles uniformly"),
-    (["--demand", "100000"], "UAV slots per airspace"),
+    (["--demand", "500,1000", "--n", "1..4"], "--n and --flights size a burst sweep"),
+    (["--demand", "500,1000", "--hours", "0"], "--hours must be > 0"),
+    (["--demand", "500,1000", "--episodes", "1"], "--episodes must be >= 2"),
+    (["--demand", "500,1000", "--placement", "trip"], "places obstacles uniformly"),
+    (["--demand", "50000,100000"], "UAV slots per airspace"),
     (["--hours", "1"], "give --demand too"),
 ])
 def test_bad_demand_input_is_one_line_and_exit_2(capsys, tmp_path, args, fragment):
@@ -256,7 +236,7 @@ def test_every_controller_flies_the_same_streams(demand_sweep_one_device):
 def test_a_demand_sweep_writes_sound_cells(demand_sweep_one_device):
     one_dir, _, _, _ = demand_sweep_one_device
     rows = read_cells(one_dir)
-    assert len(rows) == 2
+    assert len(rows) == 4
     for r in rows:
         outcomes = sum(float(r[k]) for k in ("success", "collision", "ppz_entry", "exit", "timeout"))
         assert outcomes == pytest.approx(1.0) and int(r["measured_flights"]) > 20
@@ -272,6 +252,9 @@ def _demand_script(out, n_devices: int):
                           text=True, timeout=600, cwd=ROOT)
     assert proc.returncode == 0, proc.stderr
     assert f"on {n_devices} device(s)" in proc.stdout and (out / "demand.json").exists()
+    (entry,) = json.loads((out / "demand.json").read_text())["capacity"]["0.95"]
+    assert entry["rule"] == RULE and entry["lo"] <= entry["value"] <= entry["hi"]
+    assert {"above_range", "below_range", "lo_below_range", "hi_above_range"} <= set(entry)
     return read_cells(out)
 
 

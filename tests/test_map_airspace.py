@@ -194,7 +194,7 @@ def test_a_map_sweep_gives_the_same_cells_on_one_and_two_devices(town, tmp_path)
     from conftest import ROOT, read_cells, subprocess_env
 
     path, _ = town
-    args = ["--map", path, "--n", "5", "--static", "0,3", "--dynamic", "0,1", "--flights", "10",
+    args = ["--map", path, "--n", "1,5", "--static", "0,3", "--dynamic", "0,1", "--flights", "10",
             "--controllers", "straight,mvp_radar", "--no-figures", "--no-progress", "--seed", "7"]
     runs = {}
     for devices in (1, 2):
@@ -205,8 +205,8 @@ def test_a_map_sweep_gives_the_same_cells_on_one_and_two_devices(town, tmp_path)
         assert proc.returncode == 0, proc.stderr
         assert f"on {devices} device(s)" in proc.stdout
         runs[devices] = read_cells(out)
-    assert runs[1] == runs[2] and len(runs[1]) == 2 * 2  # 2 densities x 2 controllers
-    assert {int(r["episodes"]) for r in runs[1]} == {20}  # ceil(10 / 5), at least 20 airspaces
+    assert runs[1] == runs[2] and len(runs[1]) == 2 * 2 * 2  # 2 loads x 2 densities x 2 controllers
+    assert {int(r["episodes"]) for r in runs[1]} == {20}  # ceil(10 / N), at least 20 airspaces
     for r in runs[1]:  # the map's 2 obstacles, 1 PPZ and 1 dynamic one, and those drawn on top
         assert float(r["placed_static"]) == int(r["n_static"]) and int(r["n_static"]) in (2, 5)
         assert float(r["placed_ppz"]) == int(r["n_ppz"]) == 1

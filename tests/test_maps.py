@@ -194,7 +194,7 @@ def test_every_crowded_vertiport_is_its_own_line_and_the_sweep_refuses_it(tmp_pa
 
     data = _metres_map(*_PADS, _point("obstacle", 19_000, 9_000), _point("vertiport", 1_000, 1_050))
     path = _write(tmp_path, data)
-    assert sweep_cli.main(["--map", path, "--n", "2", "--out", str(tmp_path / "out")]) == 2
+    assert sweep_cli.main(["--map", path, "--n", "1,2", "--out", str(tmp_path / "out")]) == 2
     lines = capsys.readouterr().err.strip().splitlines()
     assert len(lines) == 2 and "(north): 50 m from the vertiport" in lines[0]
     assert "feature 2: inside the obstacle feature 3" in lines[1]

@@ -102,25 +102,6 @@ def test_poisson_interval_close_to_exact():
     assert poisson_interval(3, 0.0) == (0.0, math.inf)
 
 
-def _row(ctrl, dens, n, lo):
-    return {"controller": ctrl, "density": dens, "n_uavs": n, "uavs_per_100km2": float(n),
-            "success": {"rate": lo, "ci95": [lo, 1.0]}}
-
-
-def test_capacity_rule():
-    rows = [_row("mvp", "a", n, lo) for n, lo in ((1, 0.99), (2, 0.9), (5, 0.85), (10, 0.7), (20, 0.9))]
-    rows += [_row("ddpg", "a", n, lo) for n, lo in ((1, 0.5), (2, 0.99))]
-
-    def caps(t):
-        return {k: (c.n_uavs, c.above_range) for k, c in stats.capacity(rows, t).items()}
-
-    assert caps(0.8) == {("mvp", "a"): (5, False), ("ddpg", "a"): (0, False)}
-    assert caps(0.95) == {("mvp", "a"): (1, False), ("ddpg", "a"): (0, False)}
-    # A later N recovering above the threshold does not count: capacity is where it first fails.
-    assert caps(0.6)[("mvp", "a")] == (20, True)  # every swept N passes: above the range
-    assert stats.capacity(rows, 0.8)[("mvp", "a")].uavs_per_100km2 == pytest.approx(5.0)
-
-
 # ------------------------------------------------------------------------------ the batch -----
 
 
@@ -272,11 +253,14 @@ def _bad(capsys, *argv):
     (["--n", "29", "--ppz", "3", "--static", "0", "--dynamic", "0"], "left out over 256 resets"),
     (["--static", "0,9", "--dynamic", "0,1,2"], "equal length"),
     (["--area", "10x20"], "square"),
-    (["--threshold", "1.5"], "threshold"),
+    (["--threshold", "1.5"], "--threshold must be in (0, 1), got 1.5"),
+    (["--threshold", "0"], "--threshold must be in (0, 1), got 0.0"),
+    (["--n", "7"], "--n 7: a capacity is read off success against N, so a sweep needs at least two"),
+    (["--n", "5..5"], "at least two UAV counts"),
     (["--episodes", "0"], "episodes"),
     (["--episodes", "10000000"], "needs about"),
     (["--n", "1..3000000000"], "at most 10,000"),
-    (["--area", "1000x1000", "--n", "100000"], "needs about"),
+    (["--area", "1000x1000", "--n", "99999,100000"], "needs about"),
     (["--seed", str(2**70)], "--seed must be in [0, 2147483647]"),
     (["--controllers", "straight,mvp", "--policy", "runs/x"], "none of the controllers"),
 ])
@@ -353,6 +337,11 @@ def test_small_sweep_end_to_end_and_two_devices_equal_one(tmp_path, small_sweep_
         assert float(r["placed_static"]) == float(r["n_static"])  # 3 obstacles always fit
     summary = json.loads((one_dir / "sweep.json").read_text())
     assert {c["controller"] for c in summary["capacity"]["0.8"]} == set(controller_names())
+    for entry in summary["capacity"]["0.95"]:
+        assert entry["rule"] == summary["capacity_rule"]["rule"]
+        assert 1 <= entry["lo"] <= entry["value"] <= entry["hi"] <= 4
+        assert entry["above_range"] == (entry["label"].startswith(">="))
+    assert "success_by_airspace" not in read_cells(one_dir)[0]  # cells.csv keeps its columns
     for name in ("fig08_crossing_distances", "fig09_crossing_speed_accel", "fig10_success",
                  "fig11_collision", "fig12_swarm_itineraries", "fig13_swarm_time_series"):
         assert (one_dir / f"{name}.png").stat().st_size > 10_000
@@ -379,12 +368,12 @@ def test_bad_sizes_are_refused_within_seconds(capsys, tmp_path):
     t0 = time.perf_counter()
     _bad(capsys, "--n", "1..3000000000", "--out", str(tmp_path / "a"))
     _bad(capsys, "--episodes", "10000000", "--out", str(tmp_path / "b"))
-    _bad(capsys, "--area", "1000x1000", "--n", "100000", "--out", str(tmp_path / "c"))
+    _bad(capsys, "--area", "1000x1000", "--n", "99999,100000", "--out", str(tmp_path / "c"))
     assert time.perf_counter() - t0 < 30
     assert not any((tmp_path / d).exists() for d in "abc")
 
 
-TINY = ["--n", "2", "--static", "0", "--dynamic", "0", "--episodes", "2", "--controllers",
+TINY = ["--n", "1,2", "--static", "0", "--dynamic", "0", "--episodes", "2", "--controllers",
         "straight", "--no-progress"]
 
 
@@ -475,9 +464,9 @@ def test_policies_of_two_layouts_compare_in_one_sweep(capsys, tmp_path, monkeypa
                                 "action_size": 2, "hidden": [16, 16]})
     labels = ["ddpg", f"ddpg={PRETRAINED_DIR}", f"ddpg={other}"]
     out = tmp_path / "sweep"
-    assert main(["--n", "2", "--static", "2", "--dynamic", "1", "--episodes", "4", "--controllers",
+    assert main(["--n", "1,2", "--static", "2", "--dynamic", "1", "--episodes", "4", "--controllers",
                  ",".join(labels), "--no-figures", "--no-progress", "--out", str(out)]) == 0
-    rows = {r["controller"]: r for r in read_cells(out)}
+    rows = {r["controller"]: r for r in read_cells(out) if r["n_uavs"] == "2"}
     assert sorted(rows) == sorted(labels)
     same = {k: v for k, v in rows["ddpg"].items() if k != "controller"}
     assert same == {k: v for k, v in rows[labels[1]].items() if k != "controller"}

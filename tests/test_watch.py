@@ -211,7 +211,7 @@ def test_a_density_that_cannot_fit_a_map_is_refused_before_placement_is_measured
             [[0, 0], [side, 0], [side, side], [0, side], [0, 0]]]}},
         *SQUARE["features"][1:3]]}))
     monkeypatch.setattr(sizing, "available_memory_bytes", lambda: 16 * 2**30)
-    assert sweep_cli.main(["--map", str(big), "--static", "100000", "--n", "2",
+    assert sweep_cli.main(["--map", str(big), "--static", "100000", "--n", "1,2",
                            "--out", str(tmp_path / "b")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "can be placed (256 resets) needs at least 90.8 GiB" in err[0], err

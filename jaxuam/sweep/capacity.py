@@ -16,8 +16,7 @@ sweeps): per (controller, density),
    the 95% interval is the 2.5% and 97.5% percentiles of those capacities (a replicate read outside
    the range counts as beyond its end, so an interval end may itself be ``< bottom`` or
    ``>= top``). The draws are seeded (``BOOTSTRAP_SEED`` and the cell's index), so the same sweep
-   gives the same interval on any machine; the controllers of a cell are resampled alike (they fly
-   the same airspaces). Its coverage is checked by simulation
+   gives the same interval on any machine. Its coverage is checked by simulation
    (``benchmarks/capacity_coverage.py``). Why this rule: ``docs/design.md``, "The capacity".
 """
 
@@ -34,8 +33,8 @@ RULE = "antitonic fit, cluster bootstrap"
 """The rule's name, recorded with every capacity."""
 
 BOOTSTRAP_REPLICATES = 2000
-"""Bootstrap resamples per (controller, density): the percentile bounds move by about 0.3 of a
-cell's step between seeds of the bootstrap at this count (measured, ``docs/capacity.md``)."""
+"""Bootstrap resamples per (controller, density). The 2.5% percentile of B resamples is itself
+the 2.5 +- 100 sqrt(0.025 x 0.975 / B) percentile of the bootstrap law: +-0.35 points at 2000."""
 
 BOOTSTRAP_SEED = 0
 """Seed of the resampling (with each cell's index along the load)."""
@@ -135,11 +134,14 @@ def fit_curve(loads: np.ndarray, by_airspace: list[dict], deffs: np.ndarray, log
     """Fit one success curve from each cell's airspaces (``tally.success_by_airspace``).
 
     ``loads`` (J,) ascending and distinct; ``deffs`` (J,) the cells' design effects of success.
-    Cells without flights are left out.
+    Cells without flights are left out; at least two must remain (``ValueError``).
     """
     hits = [np.asarray(a["hits"], np.float64) for a in by_airspace]
     flights = [np.asarray(a["flights"], np.float64) for a in by_airspace]
     keep = np.array([f.sum() > 0 for f in flights])
+    if keep.sum() < 2:
+        raise ValueError(f"a capacity needs at least two cells with flights; the loads "
+                         f"{np.asarray(loads).tolist()} have {int(keep.sum())}")
     loads = np.asarray(loads, np.float64)[keep]
     hits = [h for h, k in zip(hits, keep, strict=True) if k]
     flights = [f for f, k in zip(flights, keep, strict=True) if k]

@@ -75,10 +75,10 @@ def spec_from_args(args: argparse.Namespace, sweep) -> DemandSpec:
 
 def format_table(spec: DemandSpec, rows: list[dict], caps: dict) -> str:
     """Success (%), density held and 95th-percentile ground delay per demand; the capacities."""
-    p95 = next(k for k in rows[0] if k.startswith("ground_delay_p"))
-    by = {(r["controller"], r["density"], r["demand_per_h_100km2"]): r for r in rows}
     from jaxuam.sweep.capacity import WORDS
 
+    p95 = next(k for k in rows[0] if k.startswith("ground_delay_p"))
+    by = {(r["controller"], r["density"], r[LOAD_KEY]): r for r in rows}
     demands = " ".join(f"{d:>7g}" for d in spec.demands)
     widths = {t: max(len(f"cap@{t:g}"), *(len(c.label) for c in caps[t].values())) for t in caps}
     lines = ["UAV success (%) / UAVs airborne per 100 km² / ground delay p95 (s) against demand "
