@@ -102,6 +102,48 @@ def test_a_frozen_actor_does_not_move_while_the_critic_learns():
     assert any(changed)
 
 
+def _leaves_equal(a, b) -> bool:
+    return all(np.array_equal(np.asarray(x), np.asarray(y)) for x, y in
+               zip(jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b), strict=True))
+
+
+def test_a_frozen_actor_with_adam_moments_from_an_earlier_run_stays_where_it_is():
+    """A zero loss does not freeze Adam: its moments keep moving the actor they were built for."""
+    from conftest import small_ddpg
+
+    from jaxuam.agents.ddpg import DDPG
+    from jaxuam.agents.replay import Transition, add, init_buffer
+    from jaxuam.training.config import TrainConfig
+    from jaxuam.training.loop import _learn
+
+    cfg = small_ddpg().replace(policy_delay=1, actor_freeze_steps=1000)
+    learner = DDPG(cfg, 8)
+    n = 64
+    k = jax.random.split(jax.random.PRNGKey(1), 3)
+    batch = Transition(obs=jax.random.normal(k[0], (n, 8)), action=jnp.zeros((n, 2)),
+                       reward=jax.random.normal(k[1], (n,)),
+                       next_obs=jax.random.normal(k[2], (n, 8)), discount=jnp.full((n,), 0.9))
+    # As a run resumed from a folder: an actor that has moved, so Adam's moments are not zero.
+    agent = learner.init(jax.random.PRNGKey(0))
+    for i in range(3):
+        agent, _ = learner.update(agent, batch, jax.random.PRNGKey(i), 0.0, 1.0)
+    assert any(np.any(np.asarray(x) != 0) for x in jax.tree_util.tree_leaves(agent.actor_opt))
+    drifted, _ = learner.update(agent, batch, jax.random.PRNGKey(9), 0.0, 0.0)
+    assert not _leaves_equal(drifted.actor, agent.actor)  # what a zero loss alone does
+    held, _ = learner.update(agent, batch, jax.random.PRNGKey(9), 0.0, 0.0, actor_moves=False)
+    for name in ("actor", "actor_opt", "target_actor"):
+        assert _leaves_equal(getattr(held, name), getattr(agent, name)), name
+    assert not _leaves_equal(held.critic, agent.critic)  # the critic still learns
+    # The training loop holds it during the freeze, and moves it after.
+    config = TrainConfig(ddpg=cfg, learning_starts=n)
+    buffer = add(init_buffer(1000, 8, 2), batch, jnp.ones((n,), bool))
+    during, _ = _learn(learner, config, agent, buffer, jax.random.PRNGKey(5), jnp.asarray(10))
+    after, _ = _learn(learner, config, agent, buffer, jax.random.PRNGKey(5), jnp.asarray(1000))
+    assert _leaves_equal(during.actor, agent.actor) and _leaves_equal(during.actor_opt,
+                                                                      agent.actor_opt)
+    assert not _leaves_equal(after.actor, agent.actor)
+
+
 def test_the_radar_teacher_ignores_a_uav_its_radar_does_not_show():
     """Two UAVs 3 km apart on a collision course: full knowledge resolves, the radar's view not."""
     limits, params = make_stage("swarm", limits_overrides={"obs_layout": "radar", "max_uavs": 2},

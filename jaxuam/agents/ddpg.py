@@ -334,14 +334,18 @@ class DDPG:
     def update(self, state: AgentState, batch: Transition, key: jax.Array | None = None,
                bc: jax.Array | float = 0.0,
                q_weight: jax.Array | float = 1.0,
-               anchor: dict | None = None) -> tuple[AgentState, dict]:
+               anchor: dict | None = None,
+               actor_moves: jax.Array | bool = True) -> tuple[AgentState, dict]:
         """One critic step; every ``policy_delay``-th call also an actor step and the targets.
 
         ``key`` draws the target-smoothing noise (needed when ``target_noise > 0``). With
         cloning (``config.clones``) the actor loss is ``q_weight * -Q / mean|Q| + bc * cloning``
         (``training.teacher.schedule`` gives both); with ``anchor_weight`` it adds the pull toward
-        ``anchor``, the start policy's actor parameters. Returns (new state, metrics: critic_loss,
-        actor_loss, q_mean).
+        ``anchor``, the start policy's actor parameters. Where ``actor_moves`` is false (a frozen
+        actor, ``teacher.actor_moves``) the actor, its optimiser state and its target are held
+        as they are: a zero loss alone would not hold them, since Adam's moments keep moving an
+        actor they were built up for. Returns (new state, metrics: critic_loss, actor_loss,
+        q_mean).
         """
         cfg = self.config
         key = jax.random.PRNGKey(0) if key is None else key
@@ -350,20 +354,17 @@ class DDPG:
         def move_actor(_):
             actor, actor_opt, a_loss = self._actor_step(state, critic, batch, bc, q_weight,
                                                         anchor)
-            targets = (soft_update(state.target_actor, actor, cfg.tau),
-                       soft_update(state.target_critic, critic, cfg.tau))
-            return actor, actor_opt, targets, a_loss
+            return actor, actor_opt, soft_update(state.target_actor, actor, cfg.tau), a_loss
 
         def hold_actor(_):
-            return (state.actor, state.actor_opt, (state.target_actor, state.target_critic),
-                    jnp.zeros((), jnp.float32))
+            return state.actor, state.actor_opt, state.target_actor, jnp.zeros((), jnp.float32)
 
-        if cfg.policy_delay == 1:
-            actor, actor_opt, (t_actor, t_critic), a_loss = move_actor(None)
-        else:
-            actor, actor_opt, (t_actor, t_critic), a_loss = jax.lax.cond(
-                state.updates % cfg.policy_delay == cfg.policy_delay - 1,
-                move_actor, hold_actor, None)
+        due = state.updates % cfg.policy_delay == cfg.policy_delay - 1
+        actor, actor_opt, t_actor, a_loss = jax.lax.cond(
+            due & jnp.asarray(actor_moves), move_actor, hold_actor, None)
+        t_critic = jax.tree_util.tree_map(lambda new, old: jnp.where(due, new, old),
+                                          soft_update(state.target_critic, critic, cfg.tau),
+                                          state.target_critic)
         new = state.replace(
             actor=actor, critic=critic, target_actor=t_actor, target_critic=t_critic,
             actor_opt=actor_opt, critic_opt=critic_opt, updates=state.updates + 1,

@@ -216,16 +216,18 @@ def _learn(learner: DDPG, config: TrainConfig, agent: AgentState, buffer: Replay
            anchor: dict | None = None) -> tuple[AgentState, dict]:
     """``updates_per_step`` sampled updates once the buffer holds ``learning_starts``.
 
-    The cloning weight and the critic's warm-up follow ``teacher.schedule`` at ``env_steps``.
+    The cloning weight and the critic's warm-up follow ``teacher.schedule`` at ``env_steps``;
+    the actor is held during its freeze (``teacher.actor_moves``).
     """
     n_updates = config.ddpg.updates_per_step
     bc, q_weight, _ = teacher.schedule(config.ddpg, env_steps)
+    moves = teacher.actor_moves(config.ddpg, env_steps)
 
     def updates(agent):
         def one(agent, k):
             k_batch, k_noise = jax.random.split(k)
             batch = sample(buffer, k_batch, config.ddpg.batch_size)
-            return learner.update(agent, batch, k_noise, bc, q_weight, anchor)
+            return learner.update(agent, batch, k_noise, bc, q_weight, anchor, moves)
 
         agent, m = jax.lax.scan(one, agent, jax.random.split(key, n_updates))
         return agent, jax.tree_util.tree_map(jnp.sum, m)

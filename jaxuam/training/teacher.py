@@ -104,8 +104,13 @@ def schedule(config: DDPGConfig, env_steps: jax.Array) -> tuple[jax.Array, jax.A
     left = jnp.clip(1.0 - env_steps / config.teacher_decay_steps, 0.0, 1.0)
     q_weight = jnp.where(env_steps < config.critic_warmup_steps, 0.0, 1.0)
     bc = config.bc_floor + (config.bc_weight - config.bc_floor) * left
-    moving = jnp.where(env_steps < config.actor_freeze_steps, 0.0, 1.0)
+    moving = jnp.where(actor_moves(config, env_steps), 1.0, 0.0)
     return bc * moving, q_weight * moving, config.roll_in_steps * left
+
+
+def actor_moves(config: DDPGConfig, env_steps: jax.Array) -> jax.Array:
+    """Whether the actor is updated at ``env_steps`` parallel steps (not during its freeze)."""
+    return env_steps >= config.actor_freeze_steps
 
 
 def teacher_flies(config: DDPGConfig, teacher: TeacherState, state: AirspaceState,
