@@ -18,6 +18,7 @@ from jaxuam.sweep.capacity import (
     crossing,
     fit_curve,
     fit_curves,
+    missing,
     read_capacity,
 )
 
@@ -134,7 +135,19 @@ def test_a_cell_without_flights_is_left_out_of_the_fit():
                                                                                       "0s0d0p")]
     assert curve.loads.tolist() == [1.0, 5.0]
     with pytest.raises(ValueError, match="cells with flights"):
-        fit_curves([_row("mvp", 1, 0.99), empty], "n_uavs")
+        fit_curve(np.array([1.0, 3.0]), [_row("mvp", 1, 0.99)[BY_AIRSPACE], empty[BY_AIRSPACE]],
+                  np.ones(2), False)
+
+
+def test_a_controller_with_one_measured_cell_has_no_capacity_and_is_named():
+    empty = {**_row("apf", 3, 1.0), BY_AIRSPACE: {"hits": [0, 0], "flights": [0, 0]}}
+    rows = [_row("mvp", 1, 0.99), _row("mvp", 3, 0.9), _row("apf", 1, 0.99), empty]
+    curves = fit_curves(rows, "n_uavs")
+    assert list(curves) == [("mvp", "0s0d0p")]
+    assert list(capacities(curves, [0.95])[0.95]) == [("mvp", "0s0d0p")]
+    assert missing(rows, curves) == [
+        "no capacity for apf at 0s0d0p: fewer than two of its cells measured a flight "
+        "(a longer --hours measures more)"]
 
 
 def test_the_simulated_coverage_of_a_small_run_is_near_its_level():

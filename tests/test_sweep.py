@@ -497,3 +497,14 @@ def test_two_processes_write_the_cells_of_one(tmp_path, small_sweep_one_device):
     assert [p.returncode for p in procs] == [0, 0], [o[1][-2000:] for o in outs]
     assert "2 device(s) in 2 process(es)" in outs[0][0]
     assert read_cells(tmp_path / "two") == one
+
+
+def test_cells_too_small_for_the_capacity_interval_get_a_note():
+    from jaxuam.sweep.cli import undecidable
+
+    rows = [{"uav_flights": 1000, "episodes": 50}, {"uav_flights": 40, "episodes": 2}]
+    notes = undecidable(rows, {0.8: {}, 0.95: {}})
+    assert len(notes) == 2
+    assert "cell of 40 UAV flights cannot show 0.95" in notes[0]
+    assert "cell of 2 airspace(s)" in notes[1] and "at least 20" in notes[1]
+    assert undecidable([{"uav_flights": 1000, "episodes": 20}], {0.8: {}, 0.95: {}}) == []

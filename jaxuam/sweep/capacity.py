@@ -234,7 +234,9 @@ def fit_curves(rows: list[dict], load_key: str, log_load: bool = False) -> dict[
     """Per (controller, density) of a sweep's cell rows: its fitted success ``Curve``.
 
     ``load_key``: the rows' load (``n_uavs``, ``demand_per_h_100km2``); each row carries its
-    airspaces' arrivals (``tally.BY_AIRSPACE``) and its success's design effect.
+    airspaces' arrivals (``tally.BY_AIRSPACE``) and its success's design effect. A (controller,
+    density) with fewer than two cells with flights has no curve, and so no capacity (a demand
+    sweep's window may measure no flight; ``missing`` names them).
     """
     groups: dict[tuple[str, str], list[dict]] = {}
     for r in rows:
@@ -246,9 +248,18 @@ def fit_curves(rows: list[dict], load_key: str, log_load: bool = False) -> dict[
         if len(loads) < 2 or np.any(np.diff(loads) <= 0):
             raise ValueError(f"a capacity needs at least two distinct loads per controller and "
                              f"density; {key} has {loads.tolist()}")
+        if sum(sum(r[BY_AIRSPACE]["flights"]) > 0 for r in group) < 2:
+            continue
         curves[key] = fit_curve(loads, [r[BY_AIRSPACE] for r in group],
                                 np.array([r["success"]["deff"] for r in group]), log_load)
     return curves
+
+
+def missing(rows: list[dict], curves: dict[tuple[str, str], Curve]) -> list[str]:
+    """One line per (controller, density) of ``rows`` that ``fit_curves`` could not fit."""
+    keys = dict.fromkeys((r["controller"], r["density"]) for r in rows)
+    return [f"no capacity for {c} at {d}: fewer than two of its cells measured a flight "
+            f"(a longer --hours measures more)" for c, d in keys if (c, d) not in curves]
 
 
 def capacities(curves: dict[tuple[str, str], Curve],

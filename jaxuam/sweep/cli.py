@@ -253,7 +253,12 @@ def format_table(spec: SweepSpec, rows: list[dict], caps: dict[float, dict]) -> 
 
 
 def undecidable(rows: list[dict], caps: dict) -> list[str]:
-    """A note per threshold that some cell has too few flights to reach even when all arrive."""
+    """Notes on cells too small for the capacity's interval to mean its level.
+
+    One per threshold that some cell has too few flights to tell it from 1 when all arrive (the
+    bootstrap sees no spread where every flight arrived), and one if a cell has fewer than
+    ``MIN_EPISODES`` airspaces to resample.
+    """
     from jaxuam.evaluation.intervals import wilson_interval
 
     fewest = min(r["uav_flights"] for r in rows)
@@ -263,9 +268,14 @@ def undecidable(rows: list[dict], caps: dict) -> list[str]:
         if best < t:
             need = next(n for n in range(1, 10**6) if wilson_interval(n, n)[0] >= t)
             notes.append(f"note: a cell of {fewest} UAV flights cannot show {t:g} (all arriving "
-                         f"gives a lower 95% bound of {best:.3f}), so the {t:g} capacity's "
-                         f"interval understates its uncertainty there; it needs >= {need} "
+                         f"gives a Wilson lower 95% bound of {best:.3f}), so the {t:g} "
+                         f"capacity's interval understates its uncertainty there; it needs >= {need} "
                          "flights per cell (--flights)")
+    few = min(r["episodes"] for r in rows)
+    if few < sweep_spec.MIN_EPISODES:
+        notes.append(f"note: a cell of {few} airspace(s) gives the capacity's bootstrap over "
+                     "airspaces little to resample, so its interval understates the uncertainty; "
+                     f"the default sizing flies at least {sweep_spec.MIN_EPISODES} (--episodes)")
     return notes
 
 

@@ -51,7 +51,7 @@ a handful of them is too narrow (a Student t with 4 degrees of freedom is 1.42 t
 width; with 19, 1.07). It decides from N = 51 on at 1,000 flights."""
 
 DEFAULT_THRESHOLDS = (0.8, 0.95)
-"""Capacity thresholds on the lower 95% bound of UAV success (the paper's level, and a strict one)."""
+"""Capacity thresholds of the fitted UAV success curve (the paper's level, and a strict one)."""
 
 
 UAV_CLASS_FACTOR = 2

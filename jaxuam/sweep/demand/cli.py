@@ -80,7 +80,8 @@ def format_table(spec: DemandSpec, rows: list[dict], caps: dict) -> str:
     p95 = next(k for k in rows[0] if k.startswith("ground_delay_p"))
     by = {(r["controller"], r["density"], r[LOAD_KEY]): r for r in rows}
     demands = " ".join(f"{d:>7g}" for d in spec.demands)
-    widths = {t: max(len(f"cap@{t:g}"), *(len(c.label) for c in caps[t].values())) for t in caps}
+    widths = {t: max([len(f"cap@{t:g}"), *(len(c.label) for c in caps[t].values())])
+              for t in caps}
     lines = ["UAV success (%) / UAVs airborne per 100 km² / ground delay p95 (s) against demand "
              "(flights per hour per 100 km²)", WORDS,
              f"{'controller':<9} {'density':<9} {'':<9} {demands}  "
@@ -89,7 +90,8 @@ def format_table(spec: DemandSpec, rows: list[dict], caps: dict) -> str:
         for dens in spec.sweep.densities:
             label = spec.sweep.label(dens)
             cells = [by[(ctrl, label, d)] for d in spec.demands]
-            capstr = "  ".join(f"{caps[t][(ctrl, label)].label:<{widths[t]}}" for t in caps)
+            capstr = "  ".join(f"{_label(caps[t].get((ctrl, label))):<{widths[t]}}"
+                               for t in caps)
             lines.append(f"{ctrl:<9} {label:<9} {'success':<9} "
                          + " ".join(f"{100 * c['success']['rate']:7.1f}" for c in cells)
                          + f"  {capstr}")
@@ -97,6 +99,11 @@ def format_table(spec: DemandSpec, rows: list[dict], caps: dict) -> str:
                          + " ".join(f"{c['density_held_per_100km2']:7.1f}" for c in cells))
             lines.append(f"{'':<19} {'delay p95':<9} " + " ".join(f"{c[p95]:7.0f}" for c in cells))
     return "\n".join(lines)
+
+
+def _label(cap) -> str:
+    """A capacity's table label, ``-`` where there is none (``capacity.missing``)."""
+    return "-" if cap is None else cap.label
 
 
 def warnings(rows: list[dict]) -> list[str]:
@@ -175,7 +182,7 @@ def run(args: argparse.Namespace, spec: DemandSpec, policies: dict) -> int:
     from jaxuam.plots import MAP_FIGURE
     from jaxuam.runtime import distributed
     from jaxuam.runtime.runio import write_csv, write_json
-    from jaxuam.sweep.capacity import capacities, fit_curves
+    from jaxuam.sweep.capacity import capacities, fit_curves, missing
     from jaxuam.sweep.demand.figures import FIGURES, write_figures
     from jaxuam.sweep.demand.run import run_demand
     from jaxuam.sweep.demand.stats import cell_stats
@@ -211,7 +218,7 @@ def run(args: argparse.Namespace, spec: DemandSpec, policies: dict) -> int:
     record = summary(spec, table, caps, timing, policies, devices)
     write_json(folder.path / "demand.json", record)
     print(format_table(spec, table, caps))
-    for line in warnings(table):
+    for line in warnings(table) + missing(table, curves):
         print(line)
     print(f"compile {timing['compile_s']:.1f} s, run {timing['run_s']:.1f} s, wall "
           f"{timing['wall_including_compile']:.1f} s; wrote cells.csv and demand.json in "
