@@ -564,8 +564,9 @@ def test_resume_of_a_finished_run_with_a_damaged_checkpoint_changes_nothing(tiny
     out = tmp_path / "run"
     shutil.copytree(run, out)
     ckpt = out / "checkpoint.msgpack"
-    if damage == "missing":
+    if damage == "missing":  # with its release checkpoint too (without, that one is resumed)
         ckpt.unlink()
+        (out / "release.msgpack").unlink()
     else:
         ckpt.write_bytes(ckpt.read_bytes()[: ckpt.stat().st_size // 2] if damage == "truncated"
                          else b"")
@@ -673,3 +674,40 @@ def test_init_from_a_policy_of_another_network_is_refused(capsys, tmp_path):
     assert not out.exists()
     rc, _, err = run_main(capsys, "--stage", "free", "--init-from", tmp_path, "--out", out)
     assert_bad_input(rc, err, "no trained run there", "no policy")
+
+
+def test_a_run_carried_by_its_release_checkpoint_resumes_from_that_state(capsys, monkeypatch,
+                                                                        tmp_path):
+    """The small checkpoint alone (as committed and cloned elsewhere) continues the same learner."""
+    from jaxuam.training.release import KEPT, RELEASE_FILE, load_release
+
+    out = tmp_path / "run"
+    rc, _, err = _small_main(capsys, monkeypatch, "--steps", "400", "--max-minutes", "1e-6",
+                             "--out", out)  # stops after chunk 1 of 2
+    assert rc == 0, err
+    assert (out / RELEASE_FILE).stat().st_size < (out / "checkpoint.msgpack").stat().st_size / 10
+    moved = tmp_path / "moved"
+    shutil.copytree(out, moved, ignore=shutil.ignore_patterns("checkpoint.msgpack"))
+    seen = {}
+    real = driver.run_chunks
+
+    def spy(s, config, ts, history, start_chunk, *args, **kwargs):
+        seen.update(ts=jax.device_get(ts), start=start_chunk)
+        return real(s, config, ts, history, start_chunk, *args, **kwargs)
+
+    monkeypatch.setattr(driver, "run_chunks", spy)
+    rc, printed, err = run_main(capsys, "--resume", moved, "--no-progress")
+    assert rc == 0, err
+    assert f"from {RELEASE_FILE}: the learner as it was" in printed + err
+    saved, meta = load_release(out / RELEASE_FILE, seen["ts"])
+    assert seen["start"] == meta["chunks_done"] == 1
+    for name in KEPT:
+        assert all(np.array_equal(a, b) for a, b in zip(
+            jax.tree_util.tree_leaves(saved[name]),
+            jax.tree_util.tree_leaves(getattr(seen["ts"], name)), strict=True)), name
+    assert np.all(np.asarray(seen["ts"].env_steps) == 200)
+    assert np.all(np.asarray(seen["ts"].buffer.size) == 0)  # refilled by flying the policy
+    first = read_metrics(out / "metrics.csv")
+    rows = read_metrics(moved / "metrics.csv")
+    assert rows[:len(first)] == first and len(rows) == 2 * len(first)
+    assert (moved / "eval.json").is_file() and not (moved / "INCOMPLETE").exists()

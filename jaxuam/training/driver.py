@@ -50,12 +50,14 @@ from jaxuam.training.inloop_eval import EvalSet, make_eval_set
 from jaxuam.training.lanes import lane_mesh, lanes_of, per_lane
 from jaxuam.training.loop import TrainState, make_train, uses_teacher
 from jaxuam.training.mixture import BuiltGroup, build, mixture_of
+from jaxuam.training.release import RELEASE_FILE, load_release, save_release
 from jaxuam.training.stopping import StopRule
 
 LAST_POLICY_DIR = "last"
 """Sub-folder of a run with the policy at the end of training (the run folder's own is the best)."""
 
-RUN_FILES = ("config.json", "metrics.csv", "checkpoint.msgpack", "policy.msgpack", "policy.json",
+RUN_FILES = ("config.json", "metrics.csv", "checkpoint.msgpack", RELEASE_FILE, "policy.msgpack",
+             "policy.json",
              f"{LAST_POLICY_DIR}/policy.msgpack", f"{LAST_POLICY_DIR}/policy.json",
              "eval.json", *TRAINING_FIGURES)
 """The files a training run writes."""
@@ -221,6 +223,10 @@ def start(config: TrainConfig, s: Setup, out_dir: Path, resumed: tuple | None, s
     if resumed is not None:
         ts, history, done = resumed
         log(f"resuming {out_dir} after chunk {done}/{s.n_chunks}")
+        if isinstance(ts, dict):  # a release checkpoint: fresh airspaces and replay buffer
+            log(f"from {RELEASE_FILE}: the learner as it was; the replay buffer refills by flying "
+                f"the policy ({config.learning_starts:,} transitions before learning goes on)")
+            ts = s.init(lane_keys(s), s.lane_params).replace(**ts)
         return put(ts, s.sharding), history, done
     ts = s.init(lane_keys(s), s.lane_params)
     if is_writer():
@@ -242,15 +248,22 @@ def read_resume_point(s: Setup, out_dir: Path) -> tuple[Any, list[dict], int]:
     """(state, metrics history, chunks done) of ``out_dir``'s checkpoint; ``RunError`` if unusable.
 
     The checkpoint is read and checked against the run's shapes without compiling anything.
+    Without ``checkpoint.msgpack`` the small ``release.msgpack`` is read instead (a run carried
+    to another machine, ``training.release``): the state is then the dict of its kept fields.
 
     A finished run (no ``INCOMPLETE`` marker) whose checkpoint holds every chunk is refused:
     nothing is left to resume. One stopped by ``--max-minutes`` continues to its last chunk.
     """
     template = jax.eval_shape(s.init, lane_keys(s), s.lane_params)
-    ts, meta = load_checkpoint(out_dir / "checkpoint.msgpack", template)
+    path = out_dir / "checkpoint.msgpack"
+    if not path.is_file() and (out_dir / RELEASE_FILE).is_file():
+        path = out_dir / RELEASE_FILE
+        ts, meta = load_release(path, template)
+    else:
+        ts, meta = load_checkpoint(path, template)
     done, history = meta.get("chunks_done"), meta.get("history")
     if not (isinstance(done, int) and 0 < done <= s.n_chunks and isinstance(history, list)):
-        raise RunError(f"checkpoint {out_dir / 'checkpoint.msgpack'} does not match this run "
+        raise RunError(f"checkpoint {path} does not match this run "
                        f"(chunks done {done!r} of {s.n_chunks})")
     if done == s.n_chunks and not (out_dir / INCOMPLETE).exists():
         raise RunError(f"{out_dir} is a finished run (all {done} chunks and its evaluation): "
@@ -291,7 +304,9 @@ def run_chunks(s: Setup, config: TrainConfig, ts: TrainState, history: list[dict
         if due or reason or c + 1 == s.n_chunks:
             state = gather(ts)  # every process takes part; process 0 writes
             if is_writer():
-                save_checkpoint(ckpt, state, {"chunks_done": c + 1, "history": history})
+                meta = {"chunks_done": c + 1, "history": history}
+                save_checkpoint(ckpt, state, meta)
+                save_release(out_dir / RELEASE_FILE, state, meta)
             saved_chunk, saved_at = c + 1, time.perf_counter()
             if status is not None:
                 status.checkpoint_chunk = saved_chunk
