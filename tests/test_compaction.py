@@ -57,7 +57,7 @@ def test_the_sweep_compacts_large_classes_off_maps_only():
     default = SweepSpec(ns=tuple(range(1, 21)), densities=spec.densities, controllers=("mvp",))
     assert compaction.sweep_uav_factors(default.class_limits(20)) == ()  # its program unchanged
     city = Path(__file__).resolve().parents[1] / "examples" / "city.geojson"
-    on_map = cli.spec_from_args(cli.parser().parse_args(["--map", str(city), "--n", "64"]))
+    on_map = cli.spec_from_args(cli.parser().parse_args(["--map", str(city), "--n", "1,64"]))
     assert on_map.scene is not None
     assert compaction.sweep_uav_factors(on_map.class_limits(64)) == ()  # departures go on
 
