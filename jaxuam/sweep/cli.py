@@ -238,7 +238,8 @@ def format_table(spec: SweepSpec, rows: list[dict], caps: dict[float, dict]) -> 
     from jaxuam.sweep.capacity import WORDS
 
     head = f"{'controller':<9} {'density':<9} " + " ".join(f"{n:>4d}" for n in spec.ns)
-    widths = {t: max(len(f"cap@{t:g}"), *(len(c.label) for c in caps[t].values())) for t in caps}
+    widths = {t: max([len(f"cap@{t:g}"), *(len(c.label) for c in caps[t].values())])
+              for t in caps}
     head += "  " + "  ".join(f"{f'cap@{t:g}':<{widths[t]}}" for t in caps)
     lines = [f"UAV success rate (%) against N; {WORDS}", head]
     for ctrl in spec.controllers:
