@@ -42,9 +42,9 @@ DEFAULT_EPISODES = 16
 
 DEFAULT_CONTROLLERS = ("ddpg", "mvp", "mvp_radar", "planner")
 """The controllers of a demand sweep unless ``--controllers`` says otherwise: the learned pilot,
-MVP with full and with the pilot's information, the planner (all six would take about 19 min on
-the 2-core machine by the estimate, these four about 13; straight flight and APF fail well below
-the range)."""
+MVP with full and with the pilot's information, the planner. The default sweep of these four took
+9.5 min on the 2-core machine (estimated 12.8); all six estimate 18.8 min, too near the 15 min a
+default may take, and straight flight and APF fail well below the range."""
 
 MIN_EPISODES = 2
 """Fewest airspaces per cell: an interval by airspace needs at least two."""
