@@ -118,13 +118,17 @@ ROWS = {
         FINE_TUNE, {**FROZEN, **RADAR_TEACHER}),
     "fine-tune + separation cost + radar-view teacher (the release recipe)": (
         {**FINE_TUNE, **SEPARATION_COST}, {**FROZEN, **RADAR_TEACHER}),
+    "fine-tune + separation cost + teacher cloned only where the radar shows no UAV": (
+        {**FINE_TUNE, **SEPARATION_COST}, {**FROZEN, **RADAR_TEACHER, "teacher_where": "alone"}),
+    "fine-tune + separation cost + radar-view teacher, plain cloning (no Q-filter)": (
+        {**FINE_TUNE, **SEPARATION_COST}, {**FROZEN, **RADAR_TEACHER, "bc_q_filter": False}),
 }
 """Row name -> (TrainConfig changes, DDPGConfig changes) on top of the default preset with Eq. 7
 and ``BASE_DDPG`` (rows name the route reward and the teacher where they use them). A "staged"
 row trains ``STAGED`` one after the other (each from the last: the paper's transfer learning),
 a third of the budget each, instead of ``--stage``. ``init_from`` starts a row from a policy or
-run folder (rows 21-24: the shipped pilot, ``docs/training.md``, "A pilot that keeps its
-separation")."""
+run folder (rows 21-26: the shipped pilot, ``docs/training.md``, "A pilot that keeps its
+separation"; rows 25-26 split the teaching by situation, issue 43)."""
 
 STAGED = ("ppz", "dense", "traffic")
 

@@ -77,6 +77,32 @@ def test_the_cloning_weight_shrinks_to_its_floor():
         DDPGConfig(bc_weight=0.1, bc_floor=0.2)
     with pytest.raises(ValueError, match="teacher_traffic"):
         DDPGConfig(teacher_traffic="psychic")
+    with pytest.raises(ValueError, match="teacher_where must be one of everywhere, alone"):
+        DDPGConfig(bc_weight=0.5, teacher_where="nowhere")
+    with pytest.raises(ValueError, match="teacher_where 'alone' needs bc_weight > 0"):
+        DDPGConfig(teacher_where="alone")
+    with pytest.raises(ValueError, match="teacher_where 'alone' reads other UAVs"):
+        TrainConfig(stage="free", obs_layout="paper",
+                    ddpg=DDPGConfig(bc_weight=0.5, teacher_where="alone"))
+
+
+def test_the_obstacle_teacher_is_cloned_only_where_the_radar_shows_no_uav():
+    from types import SimpleNamespace
+
+    from jaxuam.training.loop import _labelled
+
+    alone = DDPGConfig(bc_weight=0.5, teacher_where="alone")
+    everywhere = DDPGConfig(bc_weight=0.5)
+    known, pending = SimpleNamespace(pending=jnp.array([False])), SimpleNamespace(
+        pending=jnp.array([True]))
+    for gap_m, shown in ((100.0, True), (5000.0, False)):
+        limits, params, obs = _two_uavs(gap_m, 40.0)
+        g, valid = SimpleNamespace(limits=limits), jnp.ones((1, 2), bool)
+        assert bool(jnp.any(uav_neighbours(limits.layout, obs, params)[2])) == shown
+        got = np.asarray(_labelled(alone, g, params, known, obs[None], valid))
+        assert got.tolist() == [[not shown, not shown]], gap_m
+        assert np.asarray(_labelled(everywhere, g, params, known, obs[None], valid)).all()
+        assert not np.asarray(_labelled(alone, g, params, pending, obs[None], valid)).any()
 
 
 def test_a_frozen_actor_does_not_move_while_the_critic_learns():

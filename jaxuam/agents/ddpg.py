@@ -80,6 +80,10 @@ class DDPGConfig:
         teacher_traffic: what the teacher's MVP resolves against other UAVs: ``"full"`` (every
             UAV, the ``planner``'s full knowledge) or ``"radar"`` (only what the pilot's radar
             shows, ``control.mvp_radar``'s view: the ``planner_radar`` controller).
+        teacher_where: which labels are cloned: ``"everywhere"``, or ``"alone"``, only those of a
+            UAV whose radar shows no other UAV (``training.separation_cost.uav_neighbours``), so
+            the teacher keeps the obstacle skills and another signal, the separation cost, owns
+            the traffic (needs ``bc_weight > 0`` and a layout with radar slots).
     """
 
     hidden: tuple[int, ...] = (300, 400)
@@ -112,6 +116,7 @@ class DDPGConfig:
     bc_q_filter: bool = False
     bc_floor: float = 0.0
     teacher_traffic: str = "full"
+    teacher_where: str = "everywhere"
     actor_freeze_steps: int = 0
     anchor_weight: float = 0.0
 
@@ -162,6 +167,12 @@ class DDPGConfig:
         if not 0.0 <= self.bc_floor <= self.bc_weight:
             raise ValueError(f"bc_floor must be in [0, bc_weight = {self.bc_weight}], got "
                              f"{self.bc_floor}")
+        if self.teacher_where not in TEACHER_WHERE:
+            raise ValueError(f"teacher_where must be one of {', '.join(TEACHER_WHERE)}, got "
+                             f"{self.teacher_where!r}")
+        if self.teacher_where != "everywhere" and not self.bc_weight:
+            raise ValueError("teacher_where 'alone' needs bc_weight > 0: it picks which labels "
+                             "are cloned")
         if self.teacher_traffic not in TRAFFIC_VIEWS:
             raise ValueError(f"teacher_traffic must be one of {', '.join(TRAFFIC_VIEWS)}, got "
                              f"{self.teacher_traffic!r}")
@@ -207,6 +218,10 @@ class AgentState:
 def _optimizer(lr: float, max_grad_norm: float) -> optax.GradientTransformation:
     adam = optax.adam(lr)
     return optax.chain(optax.clip_by_global_norm(max_grad_norm), adam) if max_grad_norm else adam
+
+
+TEACHER_WHERE = ("everywhere", "alone")
+"""Where the teacher's labels are cloned (``DDPGConfig.teacher_where``)."""
 
 
 class DDPG:

@@ -105,6 +105,9 @@ class TrainConfig:
         if (self.los_cost or self.conflict_cost) and not has_uav_slots(layout):
             raise ValueError(f"the separation cost reads other UAVs from the radar's slots; the "
                              f"{self.obs_layout!r} layout has none (use radar or route)")
+        if self.ddpg.teacher_where == "alone" and not has_uav_slots(layout):
+            raise ValueError(f"teacher_where 'alone' reads other UAVs from the radar's slots; the "
+                             f"{self.obs_layout!r} layout has none (use radar or route)")
 
     @staticmethod
     def for_stage(stage: str, steps: int | None = None, target: float | None | str = "stage",

@@ -32,7 +32,7 @@ from jaxuam.training import teacher
 from jaxuam.training.config import TrainConfig
 from jaxuam.training.inloop_eval import EvalSet, evaluate_greedy
 from jaxuam.training.mixture import BuiltGroup, draw_rows, pick
-from jaxuam.training.separation_cost import separation_cost
+from jaxuam.training.separation_cost import separation_cost, uav_neighbours
 from jaxuam.training.shaping import shaping
 from jaxuam.training.teacher import TeacherState, init_teacher, make_teacher
 
@@ -153,6 +153,19 @@ def _teach(cfg: DDPGConfig, g: BuiltGroup, base, t: TeacherState, state: Airspac
     return t, label, jnp.where(flies[:, None, None], noisy, action)
 
 
+def _labelled(cfg: DDPGConfig, g: BuiltGroup, base, t: TeacherState, obs: jax.Array,
+              valid: jax.Array) -> jax.Array:
+    """(E, U) which UAVs' labels are cloned.
+
+    Those of the airspaces whose route is known, and with ``teacher_where="alone"`` only of the
+    UAVs whose radar (``obs``) shows no other UAV.
+    """
+    known = jnp.broadcast_to(~t.pending[:, None], valid.shape)
+    if cfg.teacher_where == "everywhere":
+        return known
+    return known & ~jnp.any(uav_neighbours(g.limits.layout, obs, base)[2], axis=-1)
+
+
 def _planned(g: BuiltGroup, base, t: TeacherState, obs: jax.Array, pos: jax.Array,
              state: AirspaceState) -> jax.Array:
     """``obs`` (E, U, size) of UAVs at ``pos`` with the teacher's routes as their flight plans.
@@ -201,7 +214,7 @@ def _step_group(learner: DDPG, config: TrainConfig, g: BuiltGroup, env: AutoRese
     ep_return = gs.ep_return + jnp.where(valid, reward, 0.0)
     if not config.ddpg.clones:  # the buffer keeps labels only for the cloning term
         label = None
-    labelled = None if label is None else jnp.broadcast_to(~t.pending[:, None], valid.shape)
+    labelled = None if label is None else _labelled(config.ddpg, g, base, t, gs.obs, valid)
     if t is not None:  # the next observation under the same plan (before a reset replans it)
         info = {**info, "final_obs": _planned(g, base, t, info["final_obs"], info["final_pos"],
                                               gs.env_state)}
