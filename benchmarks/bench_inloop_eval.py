@@ -30,12 +30,8 @@ SUCCESS = 0.93
 """The single-UAV success whose interval half-width is printed (the pilot's ``ppz``/``dense``)."""
 
 
-def time_one(stage: str, episodes: int, repeats: int) -> dict:
-    """Compile and run the in-loop evaluation of ``stage`` at ``episodes`` per cell."""
-    policy = load_policy_dir(PRETRAINED_DIR)
-    config = TrainConfig.for_stage(stage, obs_layout=policy.meta.get("obs_layout", "radar"),
-                                   reward="route")
-    groups = build_groups(config)
+def time_one(policy, config: TrainConfig, groups: tuple, episodes: int, repeats: int) -> dict:
+    """Compile and run the in-loop evaluation of ``groups`` at ``episodes`` per cell."""
     evals = make_eval_set(groups, policy.net, episodes, config.seed, 1)
     run = jax.jit(lambda p: evaluate_greedy(evals, p))
     t0 = time.perf_counter()
@@ -69,8 +65,12 @@ def main(argv: list[str] | None = None) -> int:
     print(f"| episodes per cell | cells | compile (s) | one evaluation (s) | +- at {SUCCESS:.0%} "
           "(points) |")
     print("|---:|---:|---:|---:|---:|")
+    policy = load_policy_dir(PRETRAINED_DIR)
+    config = TrainConfig.for_stage(args.stage, obs_layout=policy.meta.get("obs_layout", "radar"),
+                                   reward="route")
+    groups = build_groups(config)
     for n in counts:
-        r = time_one(args.stage, n, args.repeats)
+        r = time_one(policy, config, groups, n, args.repeats)
         print(f"| {n} | {r['cells']} | {r['compile_s']:.1f} | {r['run_s']:.2f} | "
               f"{r['half_width_pts']:.1f} |", flush=True)
     return 0
