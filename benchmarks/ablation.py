@@ -221,17 +221,23 @@ def traffic_stages(stages: tuple[str, ...]) -> tuple[str, ...]:
 
 
 def best_step(folder: Path) -> int | None:
-    """The parallel steps at which a run folder's kept policy was evaluated in the loop: its first
-    highest in-loop score (the trainer keeps a policy only when it scores higher), or None
-    without a ``metrics.csv`` (a staged row's folder holds one per stage)."""
+    """The parallel steps at which a run folder's kept policy was evaluated in the loop.
+
+    Its first highest in-loop summary by the run's ``keep_by`` (``config.json``; the score
+    without one): the trainer keeps a policy only when that is higher. None without a
+    ``metrics.csv`` (a staged row's folder holds one per stage).
+    """
     path = folder / "metrics.csv"
     if not path.is_file():
         return None
-    evals = [r for r in csv.DictReader(path.open()) if r.get("eval_score")]
+    config = folder / "config.json"
+    keep_by = json.loads(config.read_text()).get("keep_by", "score") if config.is_file() else "score"
+    key = f"eval_{keep_by}"
+    evals = [r for r in csv.DictReader(path.open()) if r.get(key)]
     if not evals:
         return None
-    top = max(float(r["eval_score"]) for r in evals)
-    return int(next(r for r in evals if float(r["eval_score"]) == top)["parallel_steps"])
+    top = max(float(r[key]) for r in evals)
+    return int(next(r for r in evals if float(r[key]) == top)["parallel_steps"])
 
 
 def _mean_and_each(rates: list[float]) -> str:

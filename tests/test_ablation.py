@@ -61,6 +61,11 @@ def test_the_kept_step_is_the_first_highest_in_loop_score(tmp_path):
     assert ab.best_step(tmp_path / "row22-seed1") is None
     line = ab._table_row([_result(0, 0.9, 0.02)], STAGES, tmp_path)
     assert "(kept: 4,000)" in line
+    # a run kept by its margin: the first highest eval_margin, not the score
+    (folder / "metrics.csv").write_text("parallel_steps,eval_score,eval_margin\n"
+                                        "2000,0.9,-0.01\n4000,0.95,-0.05\n6000,0.8,-0.01\n")
+    (folder / "config.json").write_text('{"keep_by": "margin"}')
+    assert ab.best_step(folder) == 2000
 
 
 def test_side_by_side_refuses_more_seeds_than_cores():

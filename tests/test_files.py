@@ -18,6 +18,7 @@ from jaxuam.runtime.runio import (
     atomic_write_bytes,
     atomic_write_text,
     load_policy_dir,
+    write_csv,
     write_json,
 )
 
@@ -139,3 +140,11 @@ def test_a_corrupt_policy_file_is_refused_in_one_line(tmp_path, data):
     with pytest.raises(RunError, match="policy.msgpack") as err:
         load_policy_dir(tmp_path)
     assert "\n" not in str(err.value)
+
+
+def test_a_history_whose_later_rows_log_a_new_metric_is_written_whole(tmp_path):
+    # A run resumed by a version that logs one more column: the old rows leave it blank.
+    write_csv(tmp_path / "m.csv", [{"chunk": 1, "eval_score": 0.5},
+                                   {"chunk": 2, "eval_score": 0.6, "eval_margin": -0.1}])
+    assert (tmp_path / "m.csv").read_text().splitlines() == [
+        "chunk,eval_score,eval_margin", "1,0.5,", "2,0.6,-0.1"]

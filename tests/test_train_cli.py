@@ -143,9 +143,13 @@ def test_a_run_on_its_stage_budget_stops_at_the_stage_target():
     (["--target", "1.5"], "expected a success rate in [0, 1] or 'none'"),
     (["--target", "nan"], "expected a success rate"),
     (["--target", "0.9", "--eval-every", "0"], "--target needs the in-loop evaluation"),
+    (["--keep-by", "margin", "--eval-every", "0"], "--keep-by needs the in-loop evaluation"),
+    (["--eval-flights", "256", "--eval-every", "0"], "--eval-flights needs the in-loop"),
+    (["--eval-flights", "-1"], "eval_flights must be an integer >= 0"),
+    (["--keep-by", "luck"], "invalid choice: 'luck'"),
 ])
 def test_bad_targets_are_refused(capsys, argv, fragment):
-    if "needs" in fragment:
+    if "needs" in fragment or "must be" in fragment:
         assert_bad_input(*run_main(capsys, *argv)[::2], fragment)
         return
     with pytest.raises(SystemExit) as exit_info:  # argparse's own refusal of the value
@@ -158,6 +162,8 @@ def test_ddpg_overrides_layout_and_evaluation_flags():
     cfg = cli.config_from_args(parse(["--ddpg", "twin_critics=true,n_step=3,hidden=32x16,tau=0.5",
                                       "--obs-layout", "radar", "--eval-every", "0",
                                       "--eval-during", "7"]), "ppz")
+    kept = cli.config_from_args(parse(["--eval-flights", "256", "--keep-by", "margin"]), "ppz")
+    assert (kept.eval_flights, kept.keep_by) == (256, "margin")
     assert (cfg.ddpg.twin_critics, cfg.ddpg.n_step, cfg.ddpg.hidden, cfg.ddpg.tau) == (
         True, 3, (32, 16), 0.5)
     assert (cfg.obs_layout, cfg.eval_every, cfg.eval_during) == ("radar", 0, 7)

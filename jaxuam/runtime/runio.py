@@ -95,10 +95,15 @@ def read_json(path: Path) -> Any:
 
 
 def write_csv(path: Path, rows: list[dict]) -> None:
-    """Write ``rows`` (dicts with the same keys) as CSV, atomically."""
+    """Write ``rows`` as CSV, atomically.
+
+    The columns are every key of any row, in the order they first appear; a row without one
+    leaves it blank (a run resumed by a version that logs a new metric).
+    """
     buf = io.StringIO()
     if rows:
-        writer = csv.DictWriter(buf, fieldnames=list(rows[0]))
+        columns = list(dict.fromkeys(k for row in rows for k in row))
+        writer = csv.DictWriter(buf, fieldnames=columns, restval="")
         writer.writeheader()
         writer.writerows(rows)
     atomic_write_text(path, buf.getvalue())

@@ -22,6 +22,7 @@ from jaxuam.runtime import cli, compile_cache, distributed, sizing
 from jaxuam.runtime.folder import INCOMPLETE, OutputFolder
 from jaxuam.training.config import TrainConfig
 from jaxuam.training.driver import RunStatus
+from jaxuam.training.inloop_eval import KEEP_BY
 from jaxuam.training.presets import PRESET_LAYOUTS, PRESET_REWARDS, PRESETS
 from jaxuam.training.stopping import TARGET_HOLD_EVALS
 
@@ -74,7 +75,15 @@ def parser() -> argparse.ArgumentParser:
                    help="chunks between evaluations inside training (0: none); the best policy "
                    "is kept (policy.*) beside the last (last/policy.*)")
     p.add_argument("--eval-during", type=int, default=d.eval_during,
-                   help="episodes per stage (mixture cell) of those evaluations")
+                   help="episodes per stage (mixture cell) of those evaluations, at least")
+    p.add_argument("--eval-flights", type=int, default=d.eval_flights, metavar="FLIGHTS",
+                   help="UAV flights per cell of those evaluations, at least: a cell of n UAVs "
+                   "flies max(--eval-during, FLIGHTS / n) airspaces (default %(default)s: "
+                   "--eval-during everywhere)")
+    p.add_argument("--keep-by", default=d.keep_by, choices=KEEP_BY,
+                   help="which in-loop summary keeps a policy: score (mean success over the "
+                   "groups) or margin (the weakest stage's lower 95%% bound less its target; "
+                   "docs/training.md) (default %(default)s)")
     targets = ", ".join(f"{s.name} {100 * s.target_success:g}%%" for s in STAGE_REGISTRY.values()
                         if s.target_success is not None)  # %% in argparse help is one %
     p.add_argument("--target", type=_target, default="stage", metavar="SUCCESS|none",
@@ -155,6 +164,7 @@ def _flags(names) -> str:
 
 
 TRAINING_FLAGS = ("steps", "envs", "seeds", "obs_layout", "ddpg", "eval_every", "eval_during",
+                  "eval_flights", "keep_by",
                   "target", "updates_per_step", "chunk_steps", "checkpoint_every_s",
                   "max_minutes", "los_cost", "conflict_cost")
 """Flags of how a run trains: none applies to ``--evaluate``."""
@@ -249,6 +259,10 @@ def check_args(args: argparse.Namespace) -> None:
         raise cli.InputError("--eval-every must be >= 0")
     if args.target not in ("stage", None) and args.eval_every == 0:
         raise cli.InputError("--target needs the in-loop evaluation (--eval-every > 0)")
+    for flag, unused in (("--eval-flights", args.eval_flights != TrainConfig.eval_flights),
+                         ("--keep-by", args.keep_by != TrainConfig.keep_by)):
+        if unused and args.eval_every == 0:
+            raise cli.InputError(f"{flag} needs the in-loop evaluation (--eval-every > 0)")
     if args.max_minutes is not None and not args.max_minutes > 0:
         raise cli.InputError("--max-minutes must be > 0")
     for name in ("envs", "seeds", "chunk_steps", "eval_episodes", "eval_during", "steps",
@@ -326,7 +340,8 @@ def config_from_args(args: argparse.Namespace, stage: str) -> TrainConfig:
             learning_starts=min(TrainConfig.learning_starts, ddpg.buffer_size),
             seeds=args.seeds, seed=args.seed, eval_episodes=args.eval_episodes,
             obs_layout=args.obs_layout, eval_every=args.eval_every, target=args.target,
-            eval_during=args.eval_during, checkpoint_every_s=args.checkpoint_every_s, ddpg=ddpg,
+            eval_during=args.eval_during, eval_flights=args.eval_flights, keep_by=args.keep_by,
+            checkpoint_every_s=args.checkpoint_every_s, ddpg=ddpg,
             los_cost=args.los_cost, conflict_cost=args.conflict_cost, **map_record(args.map),
         )
     except ValueError as err:

@@ -9,6 +9,7 @@ from jaxuam.agents.ddpg import DDPGConfig
 from jaxuam.airspace.stages import get_stage, stage_names
 from jaxuam.config import REWARD_KINDS
 from jaxuam.layouts import get_layout
+from jaxuam.training.inloop_eval import KEEP_BY
 from jaxuam.training.presets import PRESET_LAYOUTS, PRESET_REWARDS, PRESETS
 from jaxuam.training.separation_cost import has_uav_slots
 
@@ -35,7 +36,12 @@ class TrainConfig:
             unless given, ``presets.PRESET_LAYOUTS``).
         eval_every: chunks between two evaluations inside the training program (0: none); the
             best-scoring policy is kept beside the last (``training.inloop_eval``).
-        eval_during: episodes per cell of those evaluations.
+        eval_during: episodes (airspaces) per cell of those evaluations, at least.
+        eval_flights: UAV flights per cell of those evaluations, at least: a cell of ``n`` UAVs
+            flies ``max(eval_during, ceil(eval_flights / n))`` airspaces (0: ``eval_during``).
+        keep_by: which summary of those evaluations keeps a policy: "score" (mean success) or
+            "margin" (the weakest targeted stage's lower bound over its target;
+            ``training.inloop_eval.KEEP_BY``).
         checkpoint_every_s: seconds between two checkpoints (0: after every chunk); the last
             chunk is always saved. A checkpoint holds the replay buffer (hundreds of MB), so
             writing one after every chunk can cost more than the chunk.
@@ -63,6 +69,8 @@ class TrainConfig:
     obs_layout: str = PRESET_LAYOUTS["default"]
     eval_every: int = 4
     eval_during: int = 32
+    eval_flights: int = 0
+    keep_by: str = KEEP_BY[0]
     checkpoint_every_s: float = 60.0
     ddpg: DDPGConfig = field(default_factory=lambda: PRESETS["default"])
     target: float | None = get_stage("free").target_success
@@ -74,7 +82,7 @@ class TrainConfig:
 
     def __post_init__(self) -> None:
         choices = {"stage": stage_names(trainable=True), "reward": tuple(REWARD_KINDS),
-                   "preset": tuple(PRESETS)}
+                   "preset": tuple(PRESETS), "keep_by": KEEP_BY}
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:
                 raise ValueError(f"{name} must be one of {', '.join(allowed)}, got "
@@ -83,6 +91,7 @@ class TrainConfig:
             _check_int(name, getattr(self, name), 1)
         _check_int("learning_starts", self.learning_starts, 0)
         _check_int("eval_every", self.eval_every, 0)
+        _check_int("eval_flights", self.eval_flights, 0)
         value = self.checkpoint_every_s
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not value >= 0:
             raise ValueError(f"checkpoint_every_s must be a number >= 0, got {value!r}")

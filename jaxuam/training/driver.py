@@ -157,7 +157,8 @@ def make_program(config: TrainConfig, groups: tuple[BuiltGroup, ...]):
     n_chunks = math.ceil(config.steps / config.chunk_steps)
     evals = None
     if config.eval_every > 0:
-        evals = make_eval_set(groups, policy_net(config), config.eval_during, config.seed, n_chunks)
+        evals = make_eval_set(groups, policy_net(config), config.eval_during, config.seed, n_chunks,
+                              config.eval_flights)
     init, chunk = make_train(config, groups, evals)
     return init, chunk, evals
 

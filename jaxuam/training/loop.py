@@ -63,7 +63,8 @@ class TrainState:
     """Everything a run needs to continue: one pytree per lane.
 
     ``best`` is the policy (actor variables) with the best in-loop evaluation so far and
-    ``best_score`` its score (-1 before the first evaluation); ``chunks`` counts chunks done.
+    ``best_score`` its summary by ``TrainConfig.keep_by`` (-1 before the first evaluation);
+    ``chunks`` counts chunks done.
     ``anchor``: the actor the run started from, which ``DDPGConfig.anchor_weight`` pulls toward
     (``None`` without it; a transfer source replaces the fresh actor it starts as).
     """
@@ -254,13 +255,19 @@ def _learn(learner: DDPG, config: TrainConfig, agent: AgentState, buffer: Replay
     return agent, {**m, "updates": jnp.where(ready, float(n_updates), 0.0)}
 
 
-def _evaluate_and_keep(learner: DDPG, evals: EvalSet, ts: TrainState) -> tuple[TrainState, dict]:
-    """The in-loop evaluation of the current policy; it becomes ``best`` if it scores higher."""
+def _evaluate_and_keep(learner: DDPG, evals: EvalSet, ts: TrainState,
+                       keep_by: str) -> tuple[TrainState, dict]:
+    """The in-loop evaluation of the current policy, kept as ``best`` if it is better.
+
+    Better: its ``keep_by`` summary (``eval_score`` or ``eval_margin``) is higher than the kept
+    policy's.
+    """
     policy = learner.policy_variables(ts.agent)
     m = evaluate_greedy(evals, policy)
-    better = m["eval_score"] > ts.best_score
+    value = m[f"eval_{keep_by}"]
+    better = value > ts.best_score
     best = jax.tree_util.tree_map(lambda new, old: jnp.where(better, new, old), policy, ts.best)
-    return ts.replace(best=best, best_score=jnp.maximum(ts.best_score, m["eval_score"])), m
+    return ts.replace(best=best, best_score=jnp.maximum(ts.best_score, value)), m
 
 
 def make_train(config: TrainConfig, groups: tuple[BuiltGroup, ...], evals: EvalSet | None = None):
@@ -315,8 +322,9 @@ def make_train(config: TrainConfig, groups: tuple[BuiltGroup, ...], evals: EvalS
         ts = ts.replace(chunks=ts.chunks + 1)
         if evals is not None:
             due = (ts.chunks % config.eval_every == 0) | (ts.chunks == evals.last_chunk)
-            ts, m_eval = jax.lax.cond(due, lambda s: _evaluate_and_keep(learner, evals, s),
-                                      lambda s: (s, evals.skipped()), ts)
+            ts, m_eval = jax.lax.cond(
+                due, lambda s: _evaluate_and_keep(learner, evals, s, config.keep_by),
+                lambda s: (s, evals.skipped()), ts)
             m = {**m, **m_eval}
         return ts, m
 
