@@ -8,7 +8,9 @@ mixture; and (rows 10-20) the recipe shipped before them (Eq. 7) against the rou
 the planner as a teacher, each way and all together, all together on the ``pilot`` mixture, and
 the route reward with cloning, Q-filtered or not, and on the ``pilot`` mixture; rows 21-24
 fine-tune the shipped pilot on the ``separation`` mixture alone, with the separation cost, with
-the radar-view teacher and with both. Every (row, seed)
+the radar-view teacher and with both; rows 25-27 with the cost and the teacher only where the
+radar shows no UAV, with plain cloning, and with half of every batch from the single-UAV
+airspaces. Every (row, seed)
 trains in its own process, from its seed, with the default preset changed as the row says, for
 ``--budget-s`` seconds of wall-clock (compilation included), keeping the best policy of its
 in-loop evaluation; then that policy flies ``--episodes`` greedy airspaces of every evaluation
@@ -82,6 +84,10 @@ RADAR_TEACHER = {"bc_weight": 0.25, "bc_floor": 0.25, "bc_q_filter": True,
                  "teacher_traffic": "radar"}
 """The teacher at the pilot's information, cloned where its critic rates it higher, never fading."""
 
+SOLO_HALF = {"solo_share": 0.5}
+"""Half of every batch from the single-UAV airspaces' own replay (``training.solo_replay``):
+drawn uniformly they are 6% of the separation mixture's transitions."""
+
 ROWS = {
     "paper obs, default learner": ({"obs_layout": "paper"}, {}),
     "radar, default learner": ({"obs_layout": "radar"}, {}),
@@ -122,13 +128,15 @@ ROWS = {
         {**FINE_TUNE, **SEPARATION_COST}, {**FROZEN, **RADAR_TEACHER, "teacher_where": "alone"}),
     "fine-tune + separation cost + radar-view teacher, plain cloning (no Q-filter)": (
         {**FINE_TUNE, **SEPARATION_COST}, {**FROZEN, **RADAR_TEACHER, "bc_q_filter": False}),
+    "fine-tune + separation cost + half of every batch from the single-UAV airspaces": (
+        {**FINE_TUNE, **SEPARATION_COST}, {**FROZEN, **SOLO_HALF}),
 }
 """Row name -> (TrainConfig changes, DDPGConfig changes) on top of the default preset with Eq. 7
 and ``BASE_DDPG`` (rows name the route reward and the teacher where they use them). A "staged"
 row trains ``STAGED`` one after the other (each from the last: the paper's transfer learning),
 a third of the budget each, instead of ``--stage``. ``init_from`` starts a row from a policy or
-run folder (rows 21-26: the shipped pilot, ``docs/training.md``, "A pilot that keeps its
-separation"; rows 25-26 split the teaching by situation, issue 43)."""
+run folder (rows 21-27: the shipped pilot, ``docs/training.md``, "A pilot that keeps its
+separation"; rows 25-26 split the teaching by situation, row 27 the replay, issue 43)."""
 
 STAGED = ("ppz", "dense", "traffic")
 

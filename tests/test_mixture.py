@@ -161,3 +161,29 @@ def test_a_run_stops_once_its_in_loop_evaluation_holds_the_target(tmp_path, monk
     assert any(m.startswith("stopped after chunk 2 of 3: the in-loop evaluation") for m in messages)
     assert summary["parallel_steps"] == 200 and load_policy_dir(tmp_path).meta["which"] == "best"
 
+
+
+def test_a_split_replay_holds_the_same_transitions_with_the_solo_ones_apart(tiny):
+    # Before learning starts both runs fly alike: the split replay holds the one buffer's
+    # transitions, the single-UAV airspaces' in the solo part.
+    from jaxuam.training.loop import make_train
+
+    runs = {}
+    for share in (0.0, 0.5):
+        base = _config(tiny, learning_starts=5000, eval_every=0)
+        config = base.replace(ddpg=base.ddpg.replace(solo_share=share))
+        groups = build_groups(config)
+        init, chunk = make_train(config, groups)
+        tables = tuple(g.table for g in groups)
+        ts, _ = jax.jit(chunk)(jax.jit(init)(jax.random.PRNGKey(0), tables), tables)
+        runs[share] = ts.buffer
+    one, (solo, rest) = runs[0.0], runs[0.5]
+    assert int(solo.size) > 0 and int(rest.size) > 0
+    assert int(solo.size) + int(rest.size) == int(one.size)
+    n = int(one.size)
+    kept = np.sort(np.asarray(one.data.reward[:n]))
+    split = np.sort(np.concatenate([np.asarray(solo.data.reward[:int(solo.size)]),
+                                    np.asarray(rest.data.reward[:int(rest.size)])]))
+    np.testing.assert_allclose(kept, split, atol=1e-5)  # two programs: fused differently
+    solo_envs = build_groups(config)[0].n_envs  # the solo group: one UAV slot per airspace
+    assert int(solo.size) <= config.chunk_steps * solo_envs < int(rest.size)

@@ -176,6 +176,8 @@ def test_ddpg_overrides_layout_and_evaluation_flags():
     ("twin=true", "KEY one of"), ("n_step", "KEY=VALUE"), ("n_step=three", "cannot read"),
     ("obs_norm=maybe", "cannot read"), ("n_step=0", "n_step must be an integer >= 1"),
     ("bc_weight=1,bc_weight=2", "--ddpg bc_weight is given twice"),
+    ("solo_share=0.5", "has one kind (train a mixture of both)"),
+    ("solo_share=1", "solo_share must be in [0, 1)"),
 ])
 def test_bad_ddpg_overrides_are_refused(capsys, value, fragment):
     rc, _, err = run_main(capsys, "--ddpg", value)

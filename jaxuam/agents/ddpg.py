@@ -84,6 +84,11 @@ class DDPGConfig:
             UAV whose radar shows no other UAV (``training.separation_cost.uav_neighbours``), so
             the teacher keeps the obstacle skills and another signal, the separation cost, owns
             the traffic (needs ``bc_weight > 0`` and a layout with radar slots).
+        solo_share: share of every batch (and of the replay's capacity) kept for the
+            transitions of the single-UAV airspaces of a mixture: a mixture with dense traffic
+            writes 20 UAVs' transitions for every single UAV's, so without it the obstacle
+            stages are a few percent of the updates (0: one buffer drawn uniformly; a split
+            replay, ``agents.replay.sample_split``, needs a mixture with both kinds).
     """
 
     hidden: tuple[int, ...] = (300, 400)
@@ -119,6 +124,7 @@ class DDPGConfig:
     teacher_where: str = "everywhere"
     actor_freeze_steps: int = 0
     anchor_weight: float = 0.0
+    solo_share: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("obs_norm", "critic_layernorm", "twin_critics", "bc_q_filter"):
@@ -128,7 +134,7 @@ class DDPGConfig:
                           "encoder_features", "policy_delay", "n_step", "teacher_decay_steps"), 1)
         for name in ("gamma", "tau", "lr_actor", "lr_critic", "max_grad_norm", "noise_std",
                      "eps_start", "eps_end", "target_noise", "target_noise_clip", "bc_weight",
-                     "teacher_share", "bc_floor", "anchor_weight"):
+                     "teacher_share", "bc_floor", "anchor_weight", "solo_share"):
             value = getattr(self, name)
             number = isinstance(value, (int, float)) and not isinstance(value, bool)
             if not number or not math.isfinite(value):
@@ -137,6 +143,8 @@ class DDPGConfig:
             raise ValueError(f"hidden must be a list of layer widths >= 1, got {self.hidden!r}")
         if self.exploration not in ("gaussian", "epsilon"):
             raise ValueError(f"exploration must be 'gaussian' or 'epsilon', got {self.exploration!r}")
+        if not 0.0 <= self.solo_share < 1.0:
+            raise ValueError(f"solo_share must be in [0, 1), got {self.solo_share}")
         if not 0.0 < self.tau <= 1.0:
             raise ValueError(f"tau must be in (0, 1], got {self.tau}")
         if not 0.0 <= self.gamma < 1.0:

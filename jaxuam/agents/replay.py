@@ -2,13 +2,17 @@
 
 Writes compact the valid transitions of a batch (``cumsum`` positions, ``mode="drop"`` for the
 rest); samples are uniform over the written slots with ``randint`` (with replacement), never a
-sort or ``choice`` over the buffer.
+sort or ``choice`` over the buffer. A *split* replay is a tuple of such buffers, each written by
+a static part of every batch and sampled for a fixed share of every draw (``add_split``,
+``sample_split``): a kind of transition that is rare in the stream keeps its share of the
+updates.
 """
 
 from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 
 
@@ -89,3 +93,39 @@ def sample(buffer: ReplayBuffer, key: jax.Array, batch_size: int) -> Transition:
     """``batch_size`` transitions drawn uniformly, with replacement, from the written slots."""
     idx = jax.random.randint(key, (batch_size,), 0, jnp.maximum(buffer.size, 1))
     return jax.tree_util.tree_map(lambda x: x[idx], buffer.data)
+
+
+Replay = ReplayBuffer | tuple[ReplayBuffer, ...]
+"""One buffer, or a split replay: one buffer per part."""
+
+
+def split_capacities(capacity: int, shares: tuple[float, ...]) -> tuple[int, ...]:
+    """``capacity`` slots split by ``shares`` (summing to 1), the last part taking the rest."""
+    first = [int(round(capacity * share)) for share in shares[:-1]]
+    return (*first, capacity - sum(first))
+
+
+def split_batch_sizes(batch_size: int, shares: tuple[float, ...]) -> tuple[int, ...]:
+    """``batch_size`` draws split by ``shares`` (summing to 1), the last part taking the rest."""
+    return split_capacities(batch_size, shares)
+
+
+def add_split(buffers: tuple[ReplayBuffer, ...], batch: Transition, valid: jax.Array,
+              part: np.ndarray) -> tuple[ReplayBuffer, ...]:
+    """Write row ``i`` of ``batch`` (where ``valid``) to buffer ``part[i]`` (static, (N,))."""
+    return tuple(add(b, batch, valid & jnp.asarray(part == k)) for k, b in enumerate(buffers))
+
+
+def sample_split(buffers: tuple[ReplayBuffer, ...], key: jax.Array,
+                 sizes: tuple[int, ...]) -> Transition:
+    """``sizes[k]`` transitions from buffer ``k`` each (``sample``), concatenated in that order."""
+    keys = jax.random.split(key, len(buffers))
+    draws = [sample(b, k, n) for b, k, n in zip(buffers, keys, sizes, strict=True) if n > 0]
+    return jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs), *draws)
+
+
+def stored(replay: Replay) -> jax.Array:
+    """Transitions held, over every part of a split replay."""
+    if isinstance(replay, ReplayBuffer):
+        return replay.size
+    return sum(b.size for b in replay)

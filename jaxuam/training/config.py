@@ -10,6 +10,7 @@ from jaxuam.airspace.stages import get_stage, stage_names
 from jaxuam.config import REWARD_KINDS
 from jaxuam.layouts import get_layout
 from jaxuam.training.inloop_eval import KEEP_BY
+from jaxuam.training.mixture import is_solo, mixture_of
 from jaxuam.training.presets import PRESET_LAYOUTS, PRESET_REWARDS, PRESETS
 from jaxuam.training.separation_cost import has_uav_slots
 
@@ -114,6 +115,10 @@ class TrainConfig:
         if (self.los_cost or self.conflict_cost) and not has_uav_slots(layout):
             raise ValueError(f"the separation cost reads other UAVs from the radar's slots; the "
                              f"{self.obs_layout!r} layout has none (use radar or route)")
+        if self.ddpg.solo_share and len({is_solo(g, self.obs_layout)
+                                         for g in mixture_of(self.stage).groups}) < 2:
+            raise ValueError(f"solo_share splits the replay between single-UAV airspaces and the "
+                             f"others; {self.stage!r} has one kind (train a mixture of both)")
         if self.ddpg.teacher_where == "alone" and not has_uav_slots(layout):
             raise ValueError(f"teacher_where 'alone' reads other UAVs from the radar's slots; the "
                              f"{self.obs_layout!r} layout has none (use radar or route)")

@@ -20,7 +20,7 @@ from flax import struct
 from jaxuam.agents.ddpg import DDPG, AgentState, DDPGConfig
 from jaxuam.agents.networks import NetSpec
 from jaxuam.agents.nstep import Window, init_window, push
-from jaxuam.agents.replay import ReplayBuffer, Transition, add, init_buffer, sample
+from jaxuam.agents.replay import Replay, Transition
 from jaxuam.airspace.env import AirspaceEnv, AutoResetEnv
 from jaxuam.airspace.sensing import world_action
 from jaxuam.airspace.state import AirspaceState
@@ -28,7 +28,7 @@ from jaxuam.config import ACTION_SIZE, REWARD_KINDS
 from jaxuam.control.policy import read_plan
 from jaxuam.evaluation.tally import OUTCOMES
 from jaxuam.layouts import get_layout
-from jaxuam.training import teacher
+from jaxuam.training import solo_replay, teacher
 from jaxuam.training.config import TrainConfig
 from jaxuam.training.inloop_eval import EvalSet, evaluate_greedy
 from jaxuam.training.mixture import BuiltGroup, draw_rows, pick
@@ -70,7 +70,7 @@ class TrainState:
     """
 
     agent: AgentState
-    buffer: ReplayBuffer
+    buffer: Replay
     groups: tuple[GroupState, ...]
     window: Window | None
     env_steps: jax.Array
@@ -225,7 +225,7 @@ def _step_group(learner: DDPG, config: TrainConfig, g: BuiltGroup, env: AutoRese
     return new, batch, valid.reshape(-1), ended.reshape(-1), step_metrics(info, ended, ep_return)
 
 
-def _learn(learner: DDPG, config: TrainConfig, agent: AgentState, buffer: ReplayBuffer,
+def _learn(learner: DDPG, config: TrainConfig, agent: AgentState, buffer: Replay,
            key: jax.Array, env_steps: jax.Array,
            anchor: dict | None = None) -> tuple[AgentState, dict]:
     """``updates_per_step`` sampled updates once the buffer holds ``learning_starts``.
@@ -240,7 +240,7 @@ def _learn(learner: DDPG, config: TrainConfig, agent: AgentState, buffer: Replay
     def updates(agent):
         def one(agent, k):
             k_batch, k_noise = jax.random.split(k)
-            batch = sample(buffer, k_batch, config.ddpg.batch_size)
+            batch = solo_replay.draw(buffer, k_batch, config.ddpg)
             return learner.update(agent, batch, k_noise, bc, q_weight, anchor, moves)
 
         agent, m = jax.lax.scan(one, agent, jax.random.split(key, n_updates))
@@ -250,7 +250,7 @@ def _learn(learner: DDPG, config: TrainConfig, agent: AgentState, buffer: Replay
         zero = jnp.zeros((), jnp.float32)
         return agent, {"critic_loss": zero, "actor_loss": zero, "q_mean": zero}
 
-    ready = buffer.size >= config.learning_starts
+    ready = solo_replay.ready(buffer, config.learning_starts)
     agent, m = jax.lax.cond(ready, updates, no_updates, agent)
     return agent, {**m, "updates": jnp.where(ready, float(n_updates), 0.0)}
 
@@ -281,6 +281,7 @@ def make_train(config: TrainConfig, groups: tuple[BuiltGroup, ...], evals: EvalS
     envs = tuple(AutoResetEnv(AirspaceEnv(g.limits)) for g in groups)
     n_step = config.ddpg.n_step
     slots = sum(g.n_envs * g.limits.max_uavs for g in groups)
+    part = solo_replay.parts(config.ddpg, groups)
 
     def init(key: jax.Array, tables: tuple) -> TrainState:
         k_agent, k_run, *k_groups = jax.random.split(key, 2 + len(groups))
@@ -290,7 +291,7 @@ def make_train(config: TrainConfig, groups: tuple[BuiltGroup, ...], evals: EvalS
         labels = config.ddpg.clones
         window = (init_window(n_step, slots, layout.size, ACTION_SIZE, labels)
                   if n_step > 1 else None)
-        buffer = init_buffer(config.ddpg.buffer_size, layout.size, ACTION_SIZE, labels)
+        buffer = solo_replay.init_replay(config.ddpg, part, layout.size, ACTION_SIZE, labels)
         return TrainState(
             agent=agent, buffer=buffer,
             groups=states, window=window, env_steps=jnp.zeros((), jnp.int32), key=k_run,
@@ -310,7 +311,7 @@ def make_train(config: TrainConfig, groups: tuple[BuiltGroup, ...], evals: EvalS
         if window is not None:
             window, batch_n, valid_n = push(window, batch, valid, ended)
         agent = learner.update_obs_stats(ts.agent, batch.obs, valid)
-        buffer = add(ts.buffer, batch_n, valid_n)
+        buffer = solo_replay.write(ts.buffer, batch_n, valid_n, part)
         agent, m = _learn(learner, config, agent, buffer, k_upd, ts.env_steps, ts.anchor)
         new = ts.replace(agent=agent, buffer=buffer, groups=tuple(o[0] for o in out),
                          window=window, env_steps=ts.env_steps + 1, key=key)

@@ -65,6 +65,11 @@ def _union_limits(group: CellGroup, obs_layout: str) -> EnvLimits:
                      scene=scene)
 
 
+def is_solo(group: CellGroup, obs_layout: str) -> bool:
+    """Whether every airspace of ``group`` holds one UAV (its limits have one UAV slot)."""
+    return _union_limits(group, obs_layout).max_uavs == 1
+
+
 def build(stage: str, obs_layout: str, n_envs: int, reward: str = "dot") -> tuple[BuiltGroup, ...]:
     """The groups of ``stage`` for a run of ``n_envs`` airspaces in ``obs_layout``.
 
