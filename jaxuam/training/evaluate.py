@@ -10,13 +10,14 @@ import functools
 from typing import Any
 
 import jax
+import numpy as np
 
 from jaxuam.agents.networks import PolicyNet
 from jaxuam.airspace.stages import make_stage
 from jaxuam.config import EnvLimits, EnvParams
 from jaxuam.control.policy import PolicyController
 from jaxuam.evaluation.rollout import make_rollout
-from jaxuam.evaluation.tally import OUTCOMES, outcome_counts, tally_flown
+from jaxuam.evaluation.tally import OUTCOMES, outcome_arrays, outcome_counts, tally_flown
 from jaxuam.runtime import sizing
 
 
@@ -43,6 +44,18 @@ def fly_policy(actor_params: Any, net: PolicyNet, limits: EnvLimits, params: Env
     compiled = rollout.lower(keys, params, actor_params).compile()
     progress.phase(f"flying {keys.shape[0]:,d} airspaces")
     return tally_flown(compiled(keys, params, actor_params), params)
+
+
+def stage_outcomes(actor_params: Any, net: PolicyNet, stage: str, episodes: int,
+                   seed: int) -> dict[str, np.ndarray]:
+    """The greedy policy's outcome arrays (``tally.outcome_arrays``), airspaces first.
+
+    The airspaces are the ``episodes`` of ``stage`` drawn from ``seed``, those ``evaluate`` flies.
+    """
+    limits, params = make_stage(stage, limits_overrides={"obs_layout": net.obs_layout})
+    keys = jax.random.split(jax.random.PRNGKey(seed), episodes)
+    flown = _runner(limits, PolicyController(net))(keys, params, actor_params)
+    return {k: np.asarray(v) for k, v in jax.device_get(outcome_arrays(flown)).items()}
 
 
 def return_of(reward: str) -> str:
