@@ -11,8 +11,7 @@ from jaxuam.agents.replay import (
     add_split,
     init_buffer,
     sample_split,
-    split_batch_sizes,
-    split_capacities,
+    split_by_shares,
     stored,
 )
 from jaxuam.training import solo_replay
@@ -27,8 +26,8 @@ def _batch(n: int):
 
 
 def test_capacities_and_batches_split_by_share_and_sum_to_the_whole():
-    assert split_capacities(1000, (0.25, 0.75)) == (250, 750)
-    assert split_batch_sizes(256, (0.3, 0.7)) == (77, 179) and sum(split_batch_sizes(7, (0.5, 0.5))) == 7
+    assert split_by_shares(1000, (0.25, 0.75)) == (250, 750)
+    assert split_by_shares(256, (0.3, 0.7)) == (77, 179) and sum(split_by_shares(7, (0.5, 0.5))) == 7
 
 
 def test_each_row_goes_to_its_part_and_each_part_fills_its_share_of_a_draw():

@@ -99,15 +99,10 @@ Replay = ReplayBuffer | tuple[ReplayBuffer, ...]
 """One buffer, or a split replay: one buffer per part."""
 
 
-def split_capacities(capacity: int, shares: tuple[float, ...]) -> tuple[int, ...]:
-    """``capacity`` slots split by ``shares`` (summing to 1), the last part taking the rest."""
-    first = [int(round(capacity * share)) for share in shares[:-1]]
-    return (*first, capacity - sum(first))
-
-
-def split_batch_sizes(batch_size: int, shares: tuple[float, ...]) -> tuple[int, ...]:
-    """``batch_size`` draws split by ``shares`` (summing to 1), the last part taking the rest."""
-    return split_capacities(batch_size, shares)
+def split_by_shares(total: int, shares: tuple[float, ...]) -> tuple[int, ...]:
+    """``total`` (slots or draws) split by ``shares`` (summing to 1), the last part the rest."""
+    first = [int(round(total * share)) for share in shares[:-1]]
+    return (*first, total - sum(first))
 
 
 def add_split(buffers: tuple[ReplayBuffer, ...], batch: Transition, valid: jax.Array,

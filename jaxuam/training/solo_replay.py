@@ -24,8 +24,7 @@ from jaxuam.agents.replay import (
     init_buffer,
     sample,
     sample_split,
-    split_batch_sizes,
-    split_capacities,
+    split_by_shares,
     stored,
 )
 from jaxuam.training.mixture import BuiltGroup
@@ -49,7 +48,7 @@ def parts(cfg: DDPGConfig, groups: tuple[BuiltGroup, ...]) -> np.ndarray | None:
     if len(set(part.tolist())) < 2:
         raise ValueError("solo_share splits the replay between single-UAV airspaces and the "
                          "others; this run's airspaces are all of one kind")
-    caps = split_capacities(cfg.buffer_size, (cfg.solo_share, 1.0 - cfg.solo_share))
+    caps = split_by_shares(cfg.buffer_size, (cfg.solo_share, 1.0 - cfg.solo_share))
     for k, cap in enumerate(caps):
         if cap < int(np.sum(part == k)):
             raise ValueError(f"buffer_size {cfg.buffer_size} at solo_share {cfg.solo_share} "
@@ -62,7 +61,7 @@ def init_replay(cfg: DDPGConfig, part: np.ndarray | None, obs_size: int, action_
     """The empty replay: one buffer of ``buffer_size``, or a solo and a rest buffer."""
     if part is None:
         return init_buffer(cfg.buffer_size, obs_size, action_size, labels)
-    caps = split_capacities(cfg.buffer_size, (cfg.solo_share, 1.0 - cfg.solo_share))
+    caps = split_by_shares(cfg.buffer_size, (cfg.solo_share, 1.0 - cfg.solo_share))
     return tuple(init_buffer(c, obs_size, action_size, labels) for c in caps)
 
 
@@ -77,7 +76,7 @@ def draw(replay: Replay, key: jax.Array, cfg: DDPGConfig) -> Transition:
     """One batch of ``batch_size``: uniform, or ``solo_share`` of it from the solo part."""
     if isinstance(replay, ReplayBuffer):
         return sample(replay, key, cfg.batch_size)
-    sizes = split_batch_sizes(cfg.batch_size, (cfg.solo_share, 1.0 - cfg.solo_share))
+    sizes = split_by_shares(cfg.batch_size, (cfg.solo_share, 1.0 - cfg.solo_share))
     return sample_split(replay, key, sizes)
 
 
