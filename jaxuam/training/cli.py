@@ -71,19 +71,7 @@ def parser() -> argparse.ArgumentParser:
         p.add_argument(f"--{flag}-cost", type=float, default=getattr(d, f"{flag}_cost"),
                        metavar="REWARD", help=f"charge per step for each {what}, times its depth "
                        "(default %(default)s: none; a radar layout)")
-    p.add_argument("--eval-every", type=int, default=d.eval_every,
-                   help="chunks between evaluations inside training (0: none); the best policy "
-                   "is kept (policy.*) beside the last (last/policy.*)")
-    p.add_argument("--eval-during", type=int, default=d.eval_during,
-                   help="episodes per stage (mixture cell) of those evaluations, at least")
-    p.add_argument("--eval-flights", type=int, default=d.eval_flights, metavar="FLIGHTS",
-                   help="UAV flights per cell of those evaluations, at least: a cell of n UAVs "
-                   "flies max(--eval-during, FLIGHTS / n) airspaces (default %(default)s: "
-                   "--eval-during everywhere)")
-    p.add_argument("--keep-by", default=d.keep_by, choices=KEEP_BY,
-                   help="which in-loop summary keeps a policy: score (mean success over the "
-                   "groups) or margin (the weakest stage's lower 95%% bound less its target; "
-                   "docs/training.md) (default %(default)s)")
+    add_eval_flags(p, d)
     targets = ", ".join(f"{s.name} {100 * s.target_success:g}%%" for s in STAGE_REGISTRY.values()
                         if s.target_success is not None)  # %% in argparse help is one %
     p.add_argument("--target", type=_target, default="stage", metavar="SUCCESS|none",
@@ -100,6 +88,23 @@ def parser() -> argparse.ArgumentParser:
     add_run_flags(p, d)
     distributed.add_flags(p)
     return p
+
+
+def add_eval_flags(p: argparse.ArgumentParser, d: TrainConfig) -> None:
+    """The flags of ``parser`` that say how the in-loop evaluation flies and keeps a policy."""
+    p.add_argument("--eval-every", type=int, default=d.eval_every,
+                   help="chunks between evaluations inside training (0: none); the best policy "
+                   "is kept (policy.*) beside the last (last/policy.*)")
+    p.add_argument("--eval-during", type=int, default=d.eval_during,
+                   help="episodes per stage (mixture cell) of those evaluations, at least")
+    p.add_argument("--eval-flights", type=int, default=d.eval_flights, metavar="FLIGHTS",
+                   help="UAV flights per cell of those evaluations, at least: a cell of n UAVs "
+                   "flies max(--eval-during, FLIGHTS / n) airspaces (default %(default)s: "
+                   "--eval-during everywhere)")
+    p.add_argument("--keep-by", default=d.keep_by, choices=KEEP_BY,
+                   help="which in-loop summary keeps a policy: score (mean success over the "
+                   "groups) or margin (the weakest stage's lower 95%% bound less its target; "
+                   "docs/training.md) (default %(default)s)")
 
 
 def add_run_flags(p: argparse.ArgumentParser, d: TrainConfig) -> None:
