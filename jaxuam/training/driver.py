@@ -48,7 +48,7 @@ from jaxuam.training.evaluate import estimate as evaluate_estimate
 from jaxuam.training.evaluate import evaluate
 from jaxuam.training.inloop_eval import EvalSet, make_eval_set
 from jaxuam.training.lanes import lane_mesh, lanes_of, per_lane
-from jaxuam.training.loop import TrainState, make_train, uses_teacher
+from jaxuam.training.loop import TrainState, make_train, uses_teacher, was_evaluated
 from jaxuam.training.mixture import BuiltGroup, build, mixture_of
 from jaxuam.training.release import RELEASE_FILE, load_release, save_release
 from jaxuam.training.stopping import StopRule
@@ -210,7 +210,7 @@ def chunk_rows(metrics: dict, chunk_index: int, config: TrainConfig, lanes: list
             "updates": int(m["updates"]),
             "steps_per_s": steps_per_s,
             # In-loop evaluation (blank in chunks without one).
-            **{k: (v if v >= 0 else "") for k, v in m.items() if k.startswith("eval_")},
+            **{k: (v if v == v else "") for k, v in m.items() if k.startswith("eval_")},
         })
     return rows
 
@@ -353,7 +353,7 @@ def lane_policies(s: Setup, ts: TrainState) -> list[dict]:
     for i in range(len(s.lanes)):
         take = lambda tree, i=i: jax.tree_util.tree_map(lambda x: x[i], tree)  # noqa: E731
         last = take(final)
-        best = take(kept) if score[i] >= 0 else last
+        best = take(kept) if was_evaluated(float(score[i]), s.config.keep_by) else last
         out.append({"best": best, "last": last, "best_score": float(score[i])})
     return out
 

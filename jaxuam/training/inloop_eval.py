@@ -82,8 +82,8 @@ class EvalSet:
         return ("eval_score", "eval_margin", "eval_collided", *(f"eval_{c}" for c in self.cells))
 
     def skipped(self) -> dict:
-        """The metrics of a chunk without evaluation: -1 everywhere."""
-        return {k: jnp.full((), -1.0) for k in self.keys}
+        """The metrics of a chunk without evaluation: NaN everywhere (a margin may be < 0)."""
+        return {k: jnp.full((), jnp.nan) for k in self.keys}
 
 
 def airspaces_per_cell(g: BuiltGroup, episodes: int, flights: int) -> np.ndarray:

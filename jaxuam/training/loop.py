@@ -43,6 +43,19 @@ METRIC_KEYS = (
 """Per-chunk sums produced inside ``jit`` (losses and Q summed over updates)."""
 
 
+UNSCORED = -2.0
+"""``TrainState.best_score`` before the first in-loop evaluation: below every score (>= 0) and
+every margin (>= -1)."""
+
+
+def was_evaluated(best_score: float, keep_by: str) -> bool:
+    """Whether a lane's kept policy is one an in-loop evaluation chose.
+
+    A run written before ``UNSCORED`` marked an unevaluated score with -1.
+    """
+    return best_score >= 0.0 if keep_by == "score" else best_score > UNSCORED
+
+
 @struct.dataclass
 class GroupState:
     """One group's airspaces: their states, observations, running returns and teacher.
@@ -63,7 +76,7 @@ class TrainState:
     """Everything a run needs to continue: one pytree per lane.
 
     ``best`` is the policy (actor variables) with the best in-loop evaluation so far and
-    ``best_score`` its summary by ``TrainConfig.keep_by`` (-1 before the first evaluation);
+    ``best_score`` its summary by ``TrainConfig.keep_by`` (``UNSCORED`` before the first);
     ``chunks`` counts chunks done.
     ``anchor``: the actor the run started from, which ``DDPGConfig.anchor_weight`` pulls toward
     (``None`` without it; a transfer source replaces the fresh actor it starts as).
@@ -274,7 +287,7 @@ def make_train(config: TrainConfig, groups: tuple[BuiltGroup, ...], evals: EvalS
     """Build ``init(key, tables) -> TrainState`` and ``chunk(state, tables) -> (state, metrics)``.
 
     Both are pure and unbatched (one lane). ``metrics`` holds the per-chunk sums of
-    ``METRIC_KEYS``, and with ``evals`` the in-loop evaluation (``eval_*``; -1 in chunks without).
+    ``METRIC_KEYS``, and with ``evals`` the in-loop evaluation (``eval_*``; NaN in chunks without).
     """
     layout = groups[0].limits.layout
     learner = DDPG(config.ddpg, NetSpec.of(layout))
@@ -295,7 +308,7 @@ def make_train(config: TrainConfig, groups: tuple[BuiltGroup, ...], evals: EvalS
         return TrainState(
             agent=agent, buffer=buffer,
             groups=states, window=window, env_steps=jnp.zeros((), jnp.int32), key=k_run,
-            best=learner.policy_variables(agent), best_score=jnp.full((), -1.0),
+            best=learner.policy_variables(agent), best_score=jnp.full((), UNSCORED),
             chunks=jnp.zeros((), jnp.int32),
             anchor=agent.actor if config.ddpg.anchor_weight > 0 else None,
         )
