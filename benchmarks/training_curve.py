@@ -2,13 +2,16 @@
 
     python benchmarks/training_curve.py runs/a runs/b --stages score,ppz,traffic40 --out curve.png
     python benchmarks/training_curve.py runs/a runs/b --x steps --out curve.png
+    python benchmarks/training_curve.py runs/part1 runs/part2 --chain --out whole.png
 
 Reads each run's ``metrics.csv``: a chunk's seconds are its environment steps over its rate
 (``steps_per_s``; the first chunk's include the compilation; checkpoint writes are not counted),
 summed over the chunks. ``--x steps`` draws against parallel steps instead (for runs whose chunks
 ran on different machines or core counts, where minutes do not compare). Draws one panel per
 ``--stages`` column (``eval_<stage>``, ``score`` for the mean) with one line per run, and prints
-a markdown table of every in-loop evaluation.
+a markdown table of every in-loop evaluation. ``--chain``: the runs are the parts of one training,
+each started from the last (``--init-from`` or ``--resume`` in a fresh folder), drawn as one line
+with each part's minutes and steps counted on from the end of the one before.
 """
 
 from __future__ import annotations
@@ -40,6 +43,17 @@ def curve(run: Path) -> list[dict]:
 X_AXES = {"minutes": ("train_min", "training time (min, compilation included)"),
           "steps": ("parallel_steps", "parallel steps (each steps every airspace once)")}
 """``--x`` choices: the ``curve`` row key drawn on the horizontal axis, and its axis label."""
+
+
+def chained(parts: list[list[dict]]) -> list[dict]:
+    """The ``curve`` rows of consecutive runs as one: minutes and steps counted on from the last."""
+    out, minutes, steps = [], 0.0, 0
+    for rows in parts:
+        out += [{**r, "train_min": r["train_min"] + minutes,
+                 "parallel_steps": r["parallel_steps"] + steps} for r in rows]
+        if rows:
+            minutes, steps = out[-1]["train_min"], out[-1]["parallel_steps"]
+    return out
 
 
 def plot(curves: dict[str, list[dict]], stages: list[str], out: Path, x: str = "minutes") -> None:
@@ -74,16 +88,23 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--x", choices=sorted(X_AXES), default="minutes",
                    help="horizontal axis (default: minutes)")
     p.add_argument("--out", default=None, help="figure file (PNG); none: print only")
+    p.add_argument("--chain", action="store_true",
+                   help="the runs are consecutive parts of one training: draw them as one line")
     args = p.parse_args(argv)
     runs = [Path(r) for r in args.runs]
     names = args.names.split(";") if args.names else [r.name for r in runs]
-    if len(names) != len(runs):
+    if args.chain:
+        names = [" + ".join(names)]
+    if len(names) != (1 if args.chain else len(runs)):
         p.error(f"--names: {len(names)} labels for {len(runs)} runs")
     missing = [str(r / "metrics.csv") for r in runs if not (r / "metrics.csv").is_file()]
     if missing:
         p.error(f"no metrics.csv: {', '.join(missing)}")
     stages = args.stages.split(",")
-    curves = {n: curve(r) for n, r in zip(names, runs, strict=True)}
+    if args.chain:
+        curves = {names[0]: chained([curve(r) for r in runs])}
+    else:
+        curves = {n: curve(r) for n, r in zip(names, runs, strict=True)}
     for name, rows in curves.items():
         print(f"\n{name}\n\n| min | steps | " + " | ".join(stages) + " |")
         print("|---:|---:|" + "---:|" * len(stages))

@@ -50,3 +50,12 @@ def test_the_figure_draws_against_steps_and_an_unknown_axis_is_refused(tmp_path,
     with pytest.raises(SystemExit) as missing:
         module.main([str(tmp_path / "no-run")])
     assert missing.value.code == 2 and "no metrics.csv" in capsys.readouterr().err
+
+
+def test_chained_runs_count_on_from_the_end_of_the_part_before():
+    first = [{"train_min": 1.0, "parallel_steps": 500, "ppz": 0.5},
+             {"train_min": 2.0, "parallel_steps": 1000, "ppz": 0.6}]
+    second = [{"train_min": 0.5, "parallel_steps": 250, "ppz": 0.7}]
+    rows = _curve_module().chained([first, [], second])
+    assert [(r["train_min"], r["parallel_steps"], r["ppz"]) for r in rows] == [
+        (1.0, 500, 0.5), (2.0, 1000, 0.6), (2.5, 1250, 0.7)]
