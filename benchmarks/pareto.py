@@ -22,11 +22,11 @@ from pathlib import Path
 
 import numpy as np
 
-from jaxuam.airspace.stages import make_stage
+from jaxuam.airspace.stages import make_stage, stage_names
 from jaxuam.airspace.state import ABSENT
 from jaxuam.evaluation.intervals import Z95, share_interval
 from jaxuam.evaluation.tally import ended
-from jaxuam.runtime.runio import load_policy_dir
+from jaxuam.runtime.runio import RunError, load_policy_dir
 from jaxuam.training.evaluate import stage_outcomes
 
 STAGES = ("free", "ppz", "dense", "crossing", "traffic", "traffic40")
@@ -76,8 +76,15 @@ def main(argv: list[str] | None = None) -> int:
     folders = [Path(x) for x in args.policies.split(",") if x]
     if len(folders) < 2 or args.episodes < 2:
         p.error("--policies: at least two; --episodes >= 2")
-    policies = [load_policy_dir(f) for f in folders]
+    try:
+        policies = [load_policy_dir(f) for f in folders]
+    except RunError as err:
+        p.error(str(err))
     stages = [s for s in args.stages.split(",") if s]
+    unknown = [s for s in stages if s not in stage_names(mixture=False)]
+    if unknown or not stages:
+        p.error(f"--stages: {', '.join(unknown) or 'none given'}; choose from "
+                f"{', '.join(stage_names(mixture=False))}")
     print(f"{args.episodes} greedy airspaces per stage, seed {args.seed}; the reference: "
           f"{folders[0]}\n")
     print("| stage | " + " | ".join(str(f) for f in folders) + " | "
