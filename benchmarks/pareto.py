@@ -74,6 +74,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", default=None, help="a JSON file for every number")
     args = p.parse_args(argv)
     folders = [Path(x) for x in args.policies.split(",") if x]
+    if args.out and Path(args.out).exists():
+        p.error(f"--out {args.out} exists; give a new file")
     if len(folders) < 2 or args.episodes < 2:
         p.error("--policies: at least two; --episodes >= 2")
     try:

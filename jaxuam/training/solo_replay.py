@@ -33,6 +33,11 @@ SOLO, REST = 0, 1
 """The parts of a split replay: the single-UAV airspaces' transitions, and the others'."""
 
 
+def _shares(cfg: DDPGConfig) -> tuple[float, float]:
+    """The solo and the rest part's shares of the capacity and of every batch."""
+    return cfg.solo_share, 1.0 - cfg.solo_share
+
+
 def parts(cfg: DDPGConfig, groups: tuple[BuiltGroup, ...]) -> np.ndarray | None:
     """(slots,) the part each UAV slot's transitions go to; ``None`` for one buffer.
 
@@ -48,7 +53,7 @@ def parts(cfg: DDPGConfig, groups: tuple[BuiltGroup, ...]) -> np.ndarray | None:
     if len(set(part.tolist())) < 2:
         raise ValueError("solo_share splits the replay between single-UAV airspaces and the "
                          "others; this run's airspaces are all of one kind")
-    caps = split_by_shares(cfg.buffer_size, (cfg.solo_share, 1.0 - cfg.solo_share))
+    caps = split_by_shares(cfg.buffer_size, _shares(cfg))
     for k, cap in enumerate(caps):
         if cap < int(np.sum(part == k)):
             raise ValueError(f"buffer_size {cfg.buffer_size} at solo_share {cfg.solo_share} "
@@ -61,7 +66,7 @@ def init_replay(cfg: DDPGConfig, part: np.ndarray | None, obs_size: int, action_
     """The empty replay: one buffer of ``buffer_size``, or a solo and a rest buffer."""
     if part is None:
         return init_buffer(cfg.buffer_size, obs_size, action_size, labels)
-    caps = split_by_shares(cfg.buffer_size, (cfg.solo_share, 1.0 - cfg.solo_share))
+    caps = split_by_shares(cfg.buffer_size, _shares(cfg))
     return tuple(init_buffer(c, obs_size, action_size, labels) for c in caps)
 
 
@@ -76,7 +81,7 @@ def draw(replay: Replay, key: jax.Array, cfg: DDPGConfig) -> Transition:
     """One batch of ``batch_size``: uniform, or ``solo_share`` of it from the solo part."""
     if isinstance(replay, ReplayBuffer):
         return sample(replay, key, cfg.batch_size)
-    sizes = split_by_shares(cfg.batch_size, (cfg.solo_share, 1.0 - cfg.solo_share))
+    sizes = split_by_shares(cfg.batch_size, _shares(cfg))
     return sample_split(replay, key, sizes)
 
 
