@@ -25,6 +25,7 @@ import sys
 import tempfile
 from pathlib import Path
 
+from jaxuam.maps import read_map_arg
 from jaxuam.runtime import cli, compile_cache
 from jaxuam.sweep import spec as sweep_spec
 
@@ -127,7 +128,7 @@ def spec_of(args: argparse.Namespace) -> tuple[sweep_spec.SweepSpec, sweep_spec.
             args.map = saved.map_path
         else:
             where = {"area_m": saved.area_m}
-    on_map = cli.read_map_arg(args.map, args.area, "--area")
+    on_map = read_map_arg(args.map, args.area, "--area")
     fixed = (0, 0, 0) if on_map is None else (len(on_map.static), len(on_map.dyn_a),
                                               len(on_map.ppz))
     density = parse_density(args.density, fixed)

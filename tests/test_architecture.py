@@ -79,6 +79,65 @@ def test_config_and_layouts_import_nothing_of_the_simulator():
     assert graph["jaxuam.config"] == {"jaxuam.layouts"}
 
 
+LAYERS = (
+    {"registry", "layouts", "config", "errors", "host"},
+    {"airspace", "agents"},
+    {"runtime"},
+    {"maps"},
+    {"control"},
+    {"evaluation"},
+    {"render"},
+    {"plots"},
+    {"sweep", "training"},
+    {"replay", "demo", "gym_env", "reference"},
+    {"jaxuam"},
+)
+"""The house from the bottom up, by top-level module or package: a module imports only from its
+own layer or below (``jaxuam`` is the package's ``__init__``, which the commands enter by)."""
+
+
+def _layer(module: str) -> int:
+    """The index in ``LAYERS`` of ``module``'s top-level part."""
+    parts = module.split(".")
+    top = parts[1] if len(parts) > 1 else parts[0]
+    found = [i for i, layer in enumerate(LAYERS) if top in layer]
+    assert found, f"{module}: add its top-level part to LAYERS"
+    return found[0]
+
+
+def upward_imports(graph: dict[str, set[str]]) -> list[str]:
+    """Every edge of ``graph`` from a module to one of a higher layer."""
+    return sorted(f"{m} -> {t}" for m, ts in graph.items() for t in ts if _layer(t) > _layer(m))
+
+
+def test_every_import_runs_down_the_layers():
+    graph = import_graph()
+    assert upward_imports(graph) == []
+
+
+def test_an_upward_import_is_found():
+    graph = {"jaxuam.runtime.cli": {"jaxuam.maps.geojson"}, "jaxuam.maps.geojson": {"jaxuam.config"}}
+    assert upward_imports(graph) == ["jaxuam.runtime.cli -> jaxuam.maps.geojson"]
+
+
+def test_every_user_error_is_one_line_and_exit_2():
+    from jaxuam.errors import UserError
+    from jaxuam.maps import MapError
+    from jaxuam.runtime.cli import InputError, main_wrapper
+    from jaxuam.runtime.distributed import JoinError
+    from jaxuam.runtime.folder import FolderError
+    from jaxuam.runtime.runio import RunError
+    from jaxuam.runtime.sizing import TooLargeError
+
+    for kind in (InputError, FolderError, RunError, TooLargeError, JoinError):
+        assert issubclass(kind, UserError)
+
+        def fail(kind=kind):
+            raise kind("bad")
+        assert main_wrapper("prog", fail) == 2
+    assert issubclass(MapError, UserError)
+
+
 MAX_FUNCTION_LINES = 60
 """The style's limit: a function short enough to read at once."""
 

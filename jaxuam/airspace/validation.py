@@ -19,6 +19,8 @@ import numpy as np
 from jaxuam.airspace.mapped import draw_airspace
 from jaxuam.airspace.neighbours import environment_reach_m
 from jaxuam.config import REWARD_KINDS, EnvLimits, EnvParams, as_float32
+from jaxuam.errors import TooLargeError
+from jaxuam.host import MEMORY_SHARE, available_memory_bytes
 
 MAX_UNPLACED_SHARE = 0.01
 """A configuration in which more than this share of any kind of entity would be left out by
@@ -285,8 +287,6 @@ def measure_bytes_at_least(limits: EnvLimits, params: EnvParams,
 
 def _check_measure_fits(need_bytes: float, about: str = "") -> None:
     """``TooLargeError`` (a ``ValueError``) for a placement measurement that cannot fit in memory."""
-    from jaxuam.runtime.sizing import MEMORY_SHARE, TooLargeError, available_memory_bytes
-
     have = available_memory_bytes()
     if need_bytes > MEMORY_SHARE * have:
         raise TooLargeError(

@@ -34,6 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from jaxuam.config import FixedScene, Physics
+from jaxuam.errors import InputError, UserError
 from jaxuam.maps.clearance import crowded_vertiports
 from jaxuam.maps.projection import Projection, local_projection
 
@@ -68,7 +69,7 @@ LATITUDE_RANGE = (-90.0, 90.0)
 """The longitudes and latitudes of a map in degrees (WGS 84)."""
 
 
-class MapError(ValueError):
+class MapError(UserError, ValueError):
     """A map file that cannot be used: ``problems`` holds one line per problem."""
 
     def __init__(self, path: str, problems: list[str]):
@@ -391,3 +392,16 @@ def check_map(m: AirspaceMap, found: dict, bounds: tuple[float, ...]) -> list[st
                               labels("obstacle"), m.ppz, m.ppz_radius_m, labels("ppz"), m.dyn_a,
                               m.dyn_b, labels("dynamic"))
     return out
+
+
+def read_map_arg(path: str | None, conflicting: object = None, flag: str = "") -> AirspaceMap | None:
+    """The map a command's ``--map`` names, or ``None`` without one.
+
+    ``MapError`` (one line per problem) for a file that cannot be used; ``InputError`` when
+    ``flag`` (which the map replaces) is given too (``conflicting`` not ``None``).
+    """
+    if path is None:
+        return None
+    if conflicting is not None:
+        raise InputError(f"{flag} and --map: the map gives the airspace; give one of them")
+    return read_map(path)

@@ -1,8 +1,9 @@
 """What both command-line tools share: bad input as one line, progress, help, the exit status.
 
 * ``InputError``: bad input in the CLI's own terms (a flag). ``main_wrapper`` prints it, and every
-  error of ``USER_ERRORS`` the library raises for input it cannot use (an output folder, a run
-  folder, a run too large, a cluster that cannot be joined), as one line and exits with status 2.
+  ``jaxuam.errors.UserError`` the library raises for input it cannot use (a map, an output
+  folder, a run folder, a run too large, a cluster that cannot be joined), as one line and exits
+  with status 2.
 * ``Progress``: a live line on a terminal; on a pipe or file one plain line every few seconds.
   The library takes it as its progress callback (``phase``, ``update``, ``close``).
 """
@@ -19,12 +20,9 @@ from collections.abc import Callable
 from pathlib import Path
 
 from jaxuam import config
-from jaxuam.maps.geojson import MapError, read_map
+from jaxuam.errors import InputError, UserError
 from jaxuam.runtime import compile_cache
-from jaxuam.runtime.distributed import JoinError
-from jaxuam.runtime.folder import FolderError
-from jaxuam.runtime.runio import RunError
-from jaxuam.runtime.sizing import LONG_RUN_S, TooLargeError, format_duration
+from jaxuam.runtime.sizing import LONG_RUN_S, format_duration
 
 
 def prog_name(script: str) -> str:
@@ -35,10 +33,6 @@ def prog_name(script: str) -> str:
     """
     name = Path(sys.argv[0]).name
     return name if name.startswith("jaxuam-") else script
-
-
-class InputError(Exception):
-    """Bad input: one line for the user, exit status 2."""
 
 
 def check_seed(seed: int, lanes: int = 1) -> None:
@@ -52,26 +46,9 @@ def check_seed(seed: int, lanes: int = 1) -> None:
 LONG_RUN_HELP = f"run even if estimated to take over {format_duration(LONG_RUN_S)}"
 """Help of both commands' ``--accept-long-run``."""
 
-def read_map_arg(path: str | None, conflicting: object = None, flag: str = ""):
-    """The map ``--map`` names (a ``jaxuam.maps.AirspaceMap``), or ``None`` without one.
-
-    ``MapError`` (one line per problem) for a file that cannot be used; ``InputError`` when
-    ``flag`` (which the map replaces) is given too (``conflicting`` not ``None``).
-    """
-    if path is None:
-        return None
-    if conflicting is not None:
-        raise InputError(f"{flag} and --map: the map gives the airspace; give one of them")
-    return read_map(path)
-
-
 def add_compile_cache_flag(p: argparse.ArgumentParser) -> None:
     """``--no-compile-cache`` (``jaxuam.runtime.compile_cache``)."""
     p.add_argument("--no-compile-cache", action="store_true", help=compile_cache.help_text())
-
-
-USER_ERRORS = (InputError, FolderError, RunError, TooLargeError, JoinError, MapError)
-"""The errors that are the user's input, not a bug: one line and exit status 2."""
 
 
 HEARTBEAT_S = 10.0
@@ -191,7 +168,7 @@ def main_wrapper(prog: str, run: Callable[[], int],
     """Run ``run()``; bad input becomes one line and exit status 2, Ctrl-C exit status 130."""
     try:
         return run()
-    except USER_ERRORS as err:
+    except UserError as err:
         print(f"{prog}: error: {err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

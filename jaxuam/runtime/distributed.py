@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from jaxuam.errors import UserError
 from jaxuam.runtime import rendezvous
 
 ENV_COORDINATOR = "JAX_COORDINATOR_ADDRESS"
@@ -120,7 +121,7 @@ def initialize(cluster: Cluster | None, timeout_s: float = INIT_TIMEOUT_S) -> No
                                initialization_timeout=max(int(timeout_s), 1))
 
 
-class JoinError(RuntimeError):
+class JoinError(UserError, RuntimeError):
     """A cluster that is described wrongly or cannot be joined."""
 
 

@@ -10,11 +10,13 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
+from jaxuam.errors import UserError
+
 INCOMPLETE = "INCOMPLETE"
 """Marker file of an output folder whose run has not finished writing."""
 
 
-class FolderError(ValueError):
+class FolderError(UserError, ValueError):
     """An output folder that cannot be used: a file, another run's folder, or not writable."""
 
 

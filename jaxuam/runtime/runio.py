@@ -19,6 +19,8 @@ import jax
 import numpy as np
 from flax import serialization
 
+from jaxuam.errors import UserError
+
 POLICY_FORMAT = "jaxuam-policy-2"
 """Identifies a policy file's format: ``obs_layout`` names the observation layout it was trained on
 (``jaxuam-policy-1`` files predate layouts and were all trained on the paper's)."""
@@ -31,7 +33,7 @@ PRETRAINED_DIR = Path(__file__).resolve().parent.parent / "pretrained"
 """The shipped policy (``policy.msgpack`` + ``policy.json``; how it was made: ``PROVENANCE.md``)."""
 
 
-class RunError(Exception):
+class RunError(UserError):
     """A run folder, checkpoint or policy that cannot be used (the CLI exits with status 2)."""
 
 

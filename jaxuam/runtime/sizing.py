@@ -15,6 +15,8 @@ from collections.abc import Sequence
 from jaxuam.agents.ddpg import DDPGConfig
 from jaxuam.agents.networks import NetSpec
 from jaxuam.config import ACTION_SIZE, EnvLimits
+from jaxuam.errors import TooLargeError
+from jaxuam.host import MEMORY_SHARE, available_memory_bytes
 from jaxuam.runtime.speed import slowdown
 
 JAX_BASE_BYTES = 1.5 * 2**30
@@ -284,27 +286,8 @@ def training(ddpg: DDPGConfig, spec: NetSpec, steps: int, groups: Sequence[tuple
     return need, slowdown() * (before_s + steps * n_lanes * step_s) + eval_s
 
 
-MEMORY_SHARE = 0.8
-"""A run may use at most this share of the memory available when it starts."""
-
 LONG_RUN_S = 6 * 3600.0
 """A run estimated to take longer than this (seconds) is refused unless accepted knowingly."""
-
-
-class TooLargeError(ValueError):
-    """A run that would not fit in memory, or would run longer than ``LONG_RUN_S``."""
-
-
-def available_memory_bytes() -> int:
-    """Physical memory available now (Linux ``MemAvailable``), bytes; a large number elsewhere."""
-    try:
-        with open("/proc/meminfo") as f:
-            for line in f:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
-    except OSError:
-        pass
-    return 1 << 62
 
 
 def format_duration(seconds: float) -> str:

@@ -14,6 +14,7 @@ import time
 from pathlib import Path
 
 from jaxuam.control import REGISTRY, controller_names
+from jaxuam.maps import read_map_arg
 from jaxuam.runtime import cli, compile_cache, distributed, sizing
 from jaxuam.runtime.folder import OutputFolder
 from jaxuam.sweep import spec as sweep_spec
@@ -101,7 +102,7 @@ def parser() -> argparse.ArgumentParser:
 def spec_from_args(args: argparse.Namespace) -> SweepSpec:
     """The ``SweepSpec`` the arguments describe; ``InputError`` for anything malformed."""
     cli.check_seed(args.seed)
-    on_map = cli.read_map_arg(args.map, args.area, "--area")
+    on_map = read_map_arg(args.map, args.area, "--area")
     defaults = {"static": sweep_spec.DEFAULT_STATIC, "dynamic": sweep_spec.DEFAULT_DYNAMIC,
                 "ppz": sweep_spec.DEFAULT_PPZ}
     try:

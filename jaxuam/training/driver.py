@@ -20,7 +20,9 @@ import numpy as np
 from jaxuam.agents.ddpg import DDPG, AgentState
 from jaxuam.agents.networks import NetSpec, PolicyNet
 from jaxuam.config import ACTION_SIZE, EnvLimits
+from jaxuam.errors import TooLargeError
 from jaxuam.evaluation.tally import OUTCOMES
+from jaxuam.host import MEMORY_SHARE, available_memory_bytes
 from jaxuam.plots import TRAINING_FIGURES
 from jaxuam.runtime import sizing
 from jaxuam.runtime.distributed import gather, is_writer, put
@@ -36,13 +38,7 @@ from jaxuam.runtime.runio import (
     write_csv,
     write_json,
 )
-from jaxuam.runtime.sizing import (
-    MEMORY_SHARE,
-    TooLargeError,
-    available_memory_bytes,
-    check_fits,
-    format_duration,
-)
+from jaxuam.runtime.sizing import check_fits, format_duration
 from jaxuam.training.config import TrainConfig
 from jaxuam.training.evaluate import estimate as evaluate_estimate
 from jaxuam.training.evaluate import evaluate
