@@ -7,9 +7,10 @@ alone and all together; the progress reward against Eq. 7; the staged transfer a
 mixture; and (rows 10-20) the recipe shipped before them (Eq. 7) against the route reward and
 the planner as a teacher, each way and all together, all together on the ``pilot`` mixture, and
 the route reward with cloning, Q-filtered or not, and on the ``pilot`` mixture; rows 21-24
-fine-tune the shipped pilot on the ``separation`` mixture alone, with the separation cost, with
-the radar-view teacher and with both; rows 25-27 with the cost and the teacher only where the
-radar shows no UAV, with plain cloning, and with half of every batch from the single-UAV
+fine-tune the generalist pilot (``releases/generalist``, shipped before issue 43) on the
+``separation`` mixture alone, with the separation cost, with the radar-view teacher and with
+both; rows 25-27 with the cost and the teacher only where the radar shows no UAV, with plain
+cloning, and with half of every batch from the single-UAV
 airspaces. Every (row, seed)
 trains in its own process, from its seed, with the default preset changed as the row says, for
 ``--budget-s`` seconds of wall-clock (compilation included), keeping the best policy of its
@@ -39,7 +40,6 @@ from pathlib import Path
 
 from jaxuam.airspace.stages import make_stage
 from jaxuam.runtime.folder import OutputFolder
-from jaxuam.runtime.runio import PRETRAINED_DIR
 from jaxuam.training.config import TrainConfig
 from jaxuam.training.driver import (
     RUN_FILES,
@@ -68,13 +68,16 @@ TEACHER_ALL = {"bc_weight": 0.5, "critic_warmup_steps": 2_000, "roll_in_steps": 
                "teacher_share": 0.25}
 """Every way of the planner as teacher at once (``training.teacher``)."""
 
+GENERALIST_DIR = Path(__file__).resolve().parent.parent / "releases" / "generalist"
+"""The pilot shipped before issue 43 (the radar generalist), where rows 21-27 start from."""
+
 FINE_TUNE = {"obs_layout": "radar", "reward": "route", "stage": "separation",
-             "init_from": str(PRETRAINED_DIR)}
-"""Rows 21-24 start from the shipped pilot (its actor; fresh critics) on the separation mixture."""
+             "init_from": str(GENERALIST_DIR)}
+"""Rows 21-27 start from the generalist pilot (its actor; fresh critics) on the separation mixture."""
 
 FROZEN = {"actor_freeze_steps": 4_000, "lr_actor": 3e-4, "anchor_weight": 0.3}
 """The fine-tuning rows' actor stands still while the fresh critics learn its returns, then moves
-held near the shipped pilot (without the anchor it collapsed within 2,000 steps; at weight 1 it
+held near the generalist pilot (without the anchor it collapsed within 2,000 steps; at weight 1 it
 hardly moved, at 0.3 it moved without collapsing: ``docs/training.md``, "Why the anchor")."""
 
 SEPARATION_COST = {"los_cost": 1.0, "conflict_cost": 0.3}
@@ -117,7 +120,7 @@ ROWS = {
         {"obs_layout": "radar", "reward": "route"}, {"bc_weight": 0.5}),
     "+ route reward, + teacher: cloning, on the pilot mixture": (
         {"obs_layout": "radar", "reward": "route", "stage": "pilot"}, {"bc_weight": 0.5}),
-    "fine-tune the shipped pilot on the separation mixture (route reward, anchored)": (
+    "fine-tune the generalist pilot on the separation mixture (route reward, anchored)": (
         FINE_TUNE, FROZEN),
     "fine-tune + separation cost (LoS 1, conflict 0.3)": ({**FINE_TUNE, **SEPARATION_COST}, FROZEN),
     "fine-tune + radar-view teacher, Q-filtered cloning at a floor of 0.25": (
@@ -135,7 +138,7 @@ ROWS = {
 and ``BASE_DDPG`` (rows name the route reward and the teacher where they use them). A "staged"
 row trains ``STAGED`` one after the other (each from the last: the paper's transfer learning),
 a third of the budget each, instead of ``--stage``. ``init_from`` starts a row from a policy or
-run folder (rows 21-27: the shipped pilot, ``docs/training.md``, "A pilot that keeps its
+run folder (rows 21-27: the generalist pilot, ``docs/training.md``, "A pilot that keeps its
 separation"; rows 25-26 split the teaching by situation, row 27 the replay, issue 43)."""
 
 STAGED = ("ppz", "dense", "traffic")
