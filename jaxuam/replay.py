@@ -58,8 +58,9 @@ def parser() -> argparse.ArgumentParser:
     """The command-line interface."""
     p = argparse.ArgumentParser(prog=PROG, formatter_class=cli.HelpFormatter,
                                 description=__doc__.split("\n")[0])
-    p.add_argument("--map", default=None, metavar="GEOJSON", help="the map to fly (jaxuam.maps)")
-    p.add_argument("--sweep", default=None, metavar="RUN",
+    p.add_argument("--map", default=None, metavar="GEOJSON", type=cli.path_arg,
+                   help="the map to fly (jaxuam.maps)")
+    p.add_argument("--sweep", default=None, metavar="RUN", type=cli.path_arg,
                    help="replay a cell of this finished sweep (its map, area, seed, placement)")
     p.add_argument("--area", default=None, help="airspace size in km without a map (10x10)")
     p.add_argument("--n", type=int, default=10, help="UAVs in the airspace")
@@ -78,9 +79,9 @@ def parser() -> argparse.ArgumentParser:
                    "--sweep the sweep's)")
     p.add_argument("--controllers", default="ddpg,mvp",
                    help="comma list of controllers, each flown on the same episode")
-    p.add_argument("--policy", default=None, metavar="RUN",
+    p.add_argument("--policy", default=None, metavar="RUN", type=cli.path_arg,
                    help="run folder of the ddpg policy (default: the shipped one)")
-    p.add_argument("--out", default="replay.gif", help="the animation: .gif or .mp4")
+    p.add_argument("--out", default="replay.gif", type=cli.path_arg, help="the animation: .gif or .mp4")
     p.add_argument("--fps", type=int, default=12, help="frames per second")
     p.add_argument("--every", type=int, default=None,
                    help=f"steps per frame (default: at most {MAX_FRAMES} frames)")

@@ -202,3 +202,19 @@ def test_a_bug_is_not_dressed_as_bad_input():
 
     with pytest.raises(ValueError, match="internal mistake"):
         cli.main_wrapper("tool", bug)
+
+
+@pytest.mark.parametrize("command, flags", [
+    ("sweep", ["--out", "--policy", "--map"]),
+    ("replay", ["--out", "--sweep", "--policy", "--map"]),
+])
+def test_an_empty_path_flag_is_refused_by_every_command(capsys, command, flags):
+    from jaxuam import replay
+    from jaxuam.sweep import cli as sweep_cli
+
+    parser = sweep_cli.parser() if command == "sweep" else replay.parser()
+    for flag in flags:
+        with pytest.raises(SystemExit) as exit_info:
+            parser.parse_args([flag, " "])
+        assert exit_info.value.code == 2
+        assert f"argument {flag}: expected a path" in capsys.readouterr().err

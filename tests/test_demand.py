@@ -200,12 +200,30 @@ DEMAND_ARGS = ["--demand", "300,600", "--hours", "0.04", "--warmup", "0.01", "--
     (["--demand", "500,1000", "--placement", "trip"], "places obstacles uniformly"),
     (["--demand", "50000,100000"], "UAV slots per airspace"),
     (["--hours", "1"], "give --demand too"),
+    (["--demand", "1,,2"], "an empty item between commas"),
+    (["--demand", "500,1000", "--hours", "1e306"], "a run may fly at most 24 h"),
+    (["--demand", "500,1000", "--warmup", "1e306"], "a run may fly at most 24 h"),
+    (["--demand", "10,20", "--hours", "0.01", "--episodes", "2", "--static", "0", "--dynamic",
+      "0"], "expects 0.2 measured flights per cell, fewer than 1"),
+    (["--demand", "1e-300,1"], "fewer than 1: give more demand"),
 ])
 def test_bad_demand_input_is_one_line_and_exit_2(capsys, tmp_path, args, fragment):
     code = sweep_cli.main([*args, "--out", str(tmp_path / "out")])
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) == 1 and fragment in err[0]
     assert not (tmp_path / "out").exists()
+
+
+def test_a_cell_that_measured_no_flight_is_named_in_a_note():
+    from jaxuam.sweep.demand.cli import warnings
+
+    counts = dict.fromkeys(("no_slot", "beyond_window", "not_released", "stream_short",
+                            "unfinished", "unplaced"), 0)
+    rows = [{"controller": "mvp", "density": "0s0d0p", "demand_per_h_100km2": d,
+             "measured_flights": n, **counts} for d, n in ((10.0, 0), (20.0, 3))]
+    assert warnings(rows) == ["note: 1 cell(s) measured no flight, so no success and no part in "
+                              "a capacity (mvp 0s0d0p at 10): a longer --hours or more "
+                              "--episodes measures more"]
 
 
 @pytest.fixture(scope="module")

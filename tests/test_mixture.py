@@ -11,7 +11,7 @@ from conftest import quiet, read_metrics, small_ddpg
 from jaxuam.airspace import stages
 from jaxuam.airspace.env import AirspaceEnv, AutoResetEnv
 from jaxuam.airspace.stages import Cell, CellGroup, Mixture, Stage, make_stage
-from jaxuam.runtime.runio import load_policy_dir, read_json
+from jaxuam.runtime.runio import RunError, load_policy_dir, read_json
 from jaxuam.training import mixture
 from jaxuam.training.config import TrainConfig
 from jaxuam.training.driver import build_groups, policy_net, train
@@ -160,6 +160,11 @@ def test_a_run_stops_once_its_in_loop_evaluation_holds_the_target(tmp_path, monk
     assert "in 2 evaluations in a row (chunks 1, 2" in stopped["reason"]
     assert any(m.startswith("stopped after chunk 2 of 3: the in-loop evaluation") for m in messages)
     assert summary["parallel_steps"] == 200 and load_policy_dir(tmp_path).meta["which"] == "best"
+    # resumed, it would train on past its target and overwrite what it wrote: refused unchanged
+    before = {p.name: p.read_bytes() for p in tmp_path.iterdir() if p.is_file()}
+    with pytest.raises(RunError, match="is a finished run: the in-loop evaluation reached"):
+        train(_config("tiny", target=0.0), tmp_path, resume=True, log=messages.append)
+    assert {p.name: p.read_bytes() for p in tmp_path.iterdir() if p.is_file()} == before
 
 
 

@@ -61,8 +61,26 @@ def test_the_cost_needs_a_layout_that_shows_uavs():
         TrainConfig(obs_layout="paper", los_cost=1.0)
     with pytest.raises(ValueError, match="conflict_cost"):
         TrainConfig(conflict_cost=-1.0)
-    assert TrainConfig(los_cost=1.0).to_json()["los_cost"] == 1.0
-    assert TrainConfig.from_json(TrainConfig(conflict_cost=0.3).to_json()).conflict_cost == 0.3
+    assert TrainConfig(stage="traffic", los_cost=1.0).to_json()["los_cost"] == 1.0
+    cfg = TrainConfig(stage="traffic", conflict_cost=0.3)
+    assert TrainConfig.from_json(cfg.to_json()).conflict_cost == 0.3
+
+
+def test_the_cost_is_refused_where_it_cannot_apply():
+    with pytest.raises(ValueError, match="one UAV per airspace"):
+        TrainConfig(stage="ppz", los_cost=1.0)
+    with pytest.raises(ValueError, match=r"los_cost must be a number in \[0, 1000\]"):
+        TrainConfig(stage="traffic", los_cost=1e308)  # finite in float64, inf in float32
+    assert TrainConfig(stage="separation", los_cost=1000.0).los_cost == 1000.0
+
+
+def test_a_teacher_view_without_a_teacher_and_a_freeze_past_the_run_are_refused():
+    with pytest.raises(ValueError, match="needs a teacher"):
+        DDPGConfig(bc_weight=0.0, teacher_traffic="radar")
+    assert DDPGConfig(bc_weight=0.5, teacher_traffic="radar").teaches
+    with pytest.raises(ValueError, match="the actor would never move"):
+        TrainConfig(steps=10, chunk_steps=10, ddpg=DDPGConfig(actor_freeze_steps=10))
+    assert TrainConfig(steps=11, chunk_steps=11, ddpg=DDPGConfig(actor_freeze_steps=10)).steps == 11
 
 
 def test_the_cloning_weight_shrinks_to_its_floor():

@@ -157,6 +157,24 @@ def test_bad_targets_are_refused(capsys, argv, fragment):
     assert exit_info.value.code == 2 and fragment in capsys.readouterr().err
 
 
+@pytest.mark.parametrize("flag", ["--out", "--init-from", "--resume", "--evaluate", "--map"])
+def test_an_empty_path_is_refused_not_read_as_the_default(capsys, flag):
+    with pytest.raises(SystemExit) as exit_info:  # argparse's own refusal, before anything runs
+        cli.parser().parse_args([flag, ""])
+    err = capsys.readouterr().err
+    assert exit_info.value.code == 2 and f"argument {flag}: expected a path" in err
+
+
+@pytest.mark.parametrize("argv, fragment", [
+    (["--stage", "ppz", "--los-cost", "1"], "one UAV per airspace"),
+    (["--stage", "traffic", "--conflict-cost", "1e308"], "conflict_cost must be a number in"),
+    (["--preset", "paper", "--ddpg", "teacher_traffic=radar"], "needs a teacher"),
+    (["--ddpg", "actor_freeze_steps=999999999", "--steps", "10"], "the actor would never move"),
+])
+def test_flags_that_cannot_apply_are_refused(capsys, argv, fragment):
+    assert_bad_input(*run_main(capsys, *argv)[::2], fragment)
+
+
 def test_ddpg_overrides_layout_and_evaluation_flags():
     parse = cli.parser().parse_args
     cfg = cli.config_from_args(parse(["--ddpg", "twin_critics=true,n_step=3,hidden=32x16,tau=0.5",

@@ -184,6 +184,9 @@ class DDPGConfig:
         if self.teacher_traffic not in TRAFFIC_VIEWS:
             raise ValueError(f"teacher_traffic must be one of {', '.join(TRAFFIC_VIEWS)}, got "
                              f"{self.teacher_traffic!r}")
+        if self.teacher_traffic != TRAFFIC_VIEWS[0] and not self.teaches:
+            raise ValueError(f"teacher_traffic {self.teacher_traffic!r} needs a teacher (bc_weight, "
+                             "roll_in_steps or teacher_share > 0): without one it changes nothing")
 
     @property
     def clones(self) -> bool:

@@ -35,6 +35,16 @@ def prog_name(script: str) -> str:
     return name if name.startswith("jaxuam-") else script
 
 
+def path_arg(text: str) -> str:
+    """An argparse ``type`` for a path flag: an empty one (``--out ""``) is refused.
+
+    Left alone it would read as the flag not given and fall back to the default.
+    """
+    if not text.strip():
+        raise argparse.ArgumentTypeError("expected a path, got an empty string")
+    return text
+
+
 def check_seed(seed: int, lanes: int = 1) -> None:
     """``--seed``: an ``InputError`` for a seed that ``jaxuam.config.check_seed`` refuses."""
     try:

@@ -40,7 +40,7 @@ def _add_airspace_flags(p: argparse.ArgumentParser, d: SweepSpec) -> None:
     p.add_argument("--ppz", default=None,
                    help="PPZs per airspace, one per density (default "
                    f"{sweep_spec.DEFAULT_PPZ}: scenario 2 has none)")
-    p.add_argument("--map", default=None, metavar="GEOJSON",
+    p.add_argument("--map", default=None, metavar="GEOJSON", type=cli.path_arg,
                    help="fly a map's airspace (its vertiports, PPZs and obstacles; "
                    "jaxuam.maps): UAVs between its vertiports, random densities on top")
     p.add_argument("--vertiports", default="free", choices=("free", "sequenced"),
@@ -83,10 +83,10 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--threshold", type=float, default=sweep_spec.DEFAULT_THRESHOLDS[0],
                    help="capacity threshold of UAV success: the capacity is where the fitted "
                    "success curve crosses it, with a 95%% interval (0.95 is always reported too)")
-    p.add_argument("--policy", default=None, metavar="RUN",
+    p.add_argument("--policy", default=None, metavar="RUN", type=cli.path_arg,
                    help="run folder of the ddpg policy (default: the policy shipped in the package)")
     p.add_argument("--seed", type=int, default=d.seed, help="PRNG seed of the episodes")
-    p.add_argument("--out", default=None,
+    p.add_argument("--out", default=None, type=cli.path_arg,
                    help="output folder (CSV, JSON, figures; default runs/sweep, with --demand "
                    "runs/demand)")
     p.add_argument("--overwrite", action="store_true", help="replace the run in --out")

@@ -43,7 +43,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--stage", default=d.stage, action=_Given, help="stage to train on: "
                    + ", ".join(stage_names(trainable=True)) + "; --evaluate also takes "
                    + ", ".join(stage_names(trainable=False, mixture=False)))
-    p.add_argument("--map", default=None, metavar="GEOJSON",
+    p.add_argument("--map", default=None, metavar="GEOJSON", type=cli.path_arg,
                    help="train (or --evaluate) on a map's airspace instead of a stage: --uavs "
                    "UAVs flying between its vertiports among its zones and obstacles")
     p.add_argument("--uavs", type=int, default=MAP_UAVS, help="UAVs per airspace on --map")
@@ -109,18 +109,20 @@ def add_eval_flags(p: argparse.ArgumentParser, d: TrainConfig) -> None:
 
 def add_run_flags(p: argparse.ArgumentParser, d: TrainConfig) -> None:
     """The flags of ``parser`` that say what a run does with its folders, checkpoints and time."""
-    p.add_argument("--out", default=None, help="run folder (default: runs/<stage>-<reward>-seed<seed>; "
+    p.add_argument("--out", default=None, type=cli.path_arg,
+                   help="run folder (default: runs/<stage>-<reward>-seed<seed>; "
                    "with --evaluate: runs/eval-<stage>-seed<seed>)")
     p.add_argument("--overwrite", action="store_true", help="replace the run in --out")
-    p.add_argument("--init-from", default=None, metavar="RUN",
+    p.add_argument("--init-from", default=None, metavar="RUN", type=cli.path_arg,
                    help="start from the trained agent of run folder RUN (transfer learning), or "
                    "from the actor of a policy folder such as jaxuam/pretrained (fresh critics)")
     p.add_argument("--curriculum", default=None, metavar="S1,S2",
                    help="train stages one after another, each from the last (e.g. ppz,dense)")
-    p.add_argument("--resume", default=None, metavar="RUN", help="continue the stopped run RUN")
+    p.add_argument("--resume", default=None, metavar="RUN", type=cli.path_arg,
+                   help="continue the stopped run RUN")
     p.add_argument("--compare-rewards", action="store_true",
                    help="train with both rewards in one call and draw the paper's Figure 3")
-    p.add_argument("--evaluate", default=None, metavar="RUN",
+    p.add_argument("--evaluate", default=None, metavar="RUN", type=cli.path_arg,
                    help="evaluate the policy of RUN on --stage instead of training (writes to --out)")
     p.add_argument("--checkpoint-every-s", type=float, default=d.checkpoint_every_s,
                    help="seconds between checkpoints (0: after every chunk; the last is always "

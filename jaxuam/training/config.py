@@ -14,6 +14,10 @@ from jaxuam.training.mixture import is_solo, mixture_of
 from jaxuam.training.presets import PRESET_LAYOUTS, PRESET_REWARDS, PRESETS
 from jaxuam.training.separation_cost import has_uav_slots
 
+MAX_SEPARATION_COST = 1000.0
+"""The largest ``los_cost`` / ``conflict_cost``, reward per step: 20 times a collision's -50. More
+drowns every other term, and near 1e38 it is infinite in float32, where the loop computes."""
+
 
 @dataclass(frozen=True)
 class TrainConfig:
@@ -105,16 +109,24 @@ class TrainConfig:
             raise ValueError(f"target must be a success rate in [0, 1] or None, got {t!r}")
         if not isinstance(self.ddpg, DDPGConfig):
             raise ValueError(f"ddpg must be a DDPGConfig, got {type(self.ddpg).__name__}")
+        if self.ddpg.actor_freeze_steps >= self.steps:
+            raise ValueError(f"actor_freeze_steps {self.ddpg.actor_freeze_steps:,} is not below "
+                             f"the run's {self.steps:,} steps: the actor would never move")
 
     def _check_separation(self, layout) -> None:
         for name in ("los_cost", "conflict_cost"):
             value = getattr(self, name)
             if (isinstance(value, bool) or not isinstance(value, (int, float))
-                    or not 0.0 <= value < float("inf")):
-                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+                    or not 0.0 <= value <= MAX_SEPARATION_COST):
+                raise ValueError(f"{name} must be a number in [0, {MAX_SEPARATION_COST:g}], got "
+                                 f"{value!r}")
         if (self.los_cost or self.conflict_cost) and not has_uav_slots(layout):
             raise ValueError(f"the separation cost reads other UAVs from the radar's slots; the "
                              f"{self.obs_layout!r} layout has none (use radar or route)")
+        if (self.los_cost or self.conflict_cost) and all(
+                is_solo(g, self.obs_layout) for g in mixture_of(self.stage).groups):
+            raise ValueError(f"the separation cost is paid for other UAVs; {self.stage!r} flies "
+                             "one UAV per airspace (train a stage with traffic)")
         if self.ddpg.solo_share and len({is_solo(g, self.obs_layout)
                                          for g in mixture_of(self.stage).groups}) < 2:
             raise ValueError(f"solo_share splits the replay between single-UAV airspaces and the "

@@ -47,7 +47,7 @@ from jaxuam.training.lanes import lane_mesh, lanes_of, per_lane
 from jaxuam.training.loop import TrainState, make_train, uses_teacher, was_evaluated
 from jaxuam.training.mixture import BuiltGroup, build, mixture_of
 from jaxuam.training.release import RELEASE_FILE, load_release, save_release
-from jaxuam.training.stopping import StopRule
+from jaxuam.training.stopping import StopRule, target_reached
 
 LAST_POLICY_DIR = "last"
 """Sub-folder of a run with the policy at the end of training (the run folder's own is the best)."""
@@ -241,15 +241,17 @@ def lane_keys(s: Setup) -> jax.Array:
     return put(jnp.stack([jax.random.PRNGKey(lane["seed"]) for lane in s.lanes]), s.sharding)
 
 
-def read_resume_point(s: Setup, out_dir: Path) -> tuple[Any, list[dict], int]:
+def read_resume_point(s: Setup, out_dir: Path,
+                      target: float | None = None) -> tuple[Any, list[dict], int]:
     """(state, metrics history, chunks done) of ``out_dir``'s checkpoint; ``RunError`` if unusable.
 
     The checkpoint is read and checked against the run's shapes without compiling anything.
     Without ``checkpoint.msgpack`` the small ``release.msgpack`` is read instead (a run carried
     to another machine, ``training.release``): the state is then the dict of its kept fields.
 
-    A finished run (no ``INCOMPLETE`` marker) whose checkpoint holds every chunk is refused:
-    nothing is left to resume. One stopped by ``--max-minutes`` continues to its last chunk.
+    A finished run (no ``INCOMPLETE`` marker) whose checkpoint holds every chunk, or that
+    stopped at its success target, is refused: nothing is left to resume. One stopped by
+    ``--max-minutes`` continues to its last chunk.
     """
     template = jax.eval_shape(s.init, lane_keys(s), s.lane_params)
     path = out_dir / "checkpoint.msgpack"
@@ -265,6 +267,10 @@ def read_resume_point(s: Setup, out_dir: Path) -> tuple[Any, list[dict], int]:
     if done == s.n_chunks and not (out_dir / INCOMPLETE).exists():
         raise RunError(f"{out_dir} is a finished run (all {done} chunks and its evaluation): "
                        f"nothing to resume; --init-from {out_dir} starts a new run from it")
+    reached = None if target is None else target_reached(history, target)
+    if reached is not None and not (out_dir / INCOMPLETE).exists():
+        raise RunError(f"{out_dir} is a finished run: {reached}; nothing to resume; "
+                       f"--init-from {out_dir} starts a new run from it")
     return ts, history, done
 
 
@@ -440,7 +446,7 @@ def train(config: TrainConfig, out_dir: Path, *, init_from: Path | None = None,
     rewards = lane_rewards(config, rewards)
     seconds = check_run_fits(config, rewards, max_train_s, accept_long_run)
     s = setup(config, rewards)
-    resumed = read_resume_point(s, out_dir) if resume else None
+    resumed = read_resume_point(s, out_dir, config.target) if resume else None
     if resumed is not None:  # announce the chunks left, not the whole run
         left = max(config.steps - resumed[2] * config.chunk_steps, 1)
         seconds = estimate(config.replace(steps=left), s.groups, len(s.lanes))[1]

@@ -43,8 +43,12 @@ def add_flags(parser: argparse.ArgumentParser) -> None:
 
 def parse_demands(text: str) -> tuple[float, ...]:
     """``250,500,1000`` -> (250.0, 500.0, 1000.0); ``InputError`` for anything else."""
+    items = [v.strip() for v in text.split(",")]
+    if any(items) and not all(items):
+        raise cli.InputError(f"--demand {text}: an empty item between commas; give e.g. "
+                             "250,500,1000")
     try:
-        values = tuple(float(v) for v in text.split(",") if v.strip())
+        values = tuple(float(v) for v in items if v)
     except ValueError as err:
         raise cli.InputError(f"--demand: cannot read {text!r}; give flights per hour per 100 km^2, "
                              "e.g. 250,500,1000") from err
@@ -124,6 +128,12 @@ def warnings(rows: list[dict]) -> list[str]:
         total = sum(r[key] for r in rows)
         if total:
             notes.append(f"note: {total} {what}")
+    empty = [f"{r['controller']} {r['density']} at {r[LOAD_KEY]:g}" for r in rows
+             if r["measured_flights"] == 0]
+    if empty:
+        notes.append(f"note: {len(empty)} cell(s) measured no flight, so no success and no "
+                     f"part in a capacity ({'; '.join(empty)}): a longer --hours or more "
+                     "--episodes measures more")
     return notes
 
 

@@ -46,6 +46,14 @@ MVP with full and with the pilot's information, the planner. The default sweep o
 9.5 min on the 2-core machine (estimated 12.8); all six estimate 18.8 min, too near the 15 min a
 default may take, and straight flight and APF fail well below the range."""
 
+MAX_RUN_HOURS = 24.0
+"""The longest run an airspace may fly, warm-up and measured hours together: a day of traffic
+(86,400 steps of 1 s; far longer is a typo, and 1e306 hours is no count of steps)."""
+
+MIN_EXPECTED_FLIGHTS = 1.0
+"""The flights a cell's airspaces must expect to start in the measured window, together: fewer
+measures nothing (the Poisson mean: demand x area x measured hours x airspaces)."""
+
 MIN_EPISODES = 2
 """Fewest airspaces per cell: an interval by airspace needs at least two."""
 
@@ -175,11 +183,20 @@ def check_demand_spec(spec: DemandSpec) -> None:
         raise ValueError(f"--hours must be > 0, got {spec.hours}")
     if not (math.isfinite(spec.warmup_h) and spec.warmup_h >= 0):
         raise ValueError(f"--warmup must be >= 0 hours, got {spec.warmup_h}")
+    if spec.hours + spec.warmup_h > MAX_RUN_HOURS:
+        raise ValueError(f"--warmup {spec.warmup_h:g} + --hours {spec.hours:g}: a run may fly at "
+                         f"most {MAX_RUN_HOURS:g} h")
     if spec.times.horizon_steps <= spec.times.warmup_steps:
         raise ValueError(f"--hours {spec.hours} is shorter than one time step")
     if spec.episodes < MIN_EPISODES:
         raise ValueError(f"--episodes must be >= {MIN_EPISODES} for a demand sweep (an interval "
                          f"by airspace needs two), got {spec.episodes}")
+    expected = min(spec.demands) * spec.area_100km2 * spec.hours * spec.episodes
+    if expected < MIN_EXPECTED_FLIGHTS:
+        raise ValueError(f"--demand {min(spec.demands):g} over --hours {spec.hours:g} in "
+                         f"{spec.episodes} airspaces of {spec.area_100km2 * 100:g} km^2 expects "
+                         f"{expected:.2g} measured flights per cell, fewer than "
+                         f"{MIN_EXPECTED_FLIGHTS:g}: give more demand, --hours or --episodes")
     if spec.sweep.scene is None and spec.sweep.placement != "uniform":
         raise ValueError("a demand sweep places obstacles uniformly (--placement uniform): along "
                          "trips has no meaning when the trips come and go")
