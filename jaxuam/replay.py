@@ -62,6 +62,9 @@ def parser() -> argparse.ArgumentParser:
                    help="the map to fly (jaxuam.maps)")
     p.add_argument("--sweep", default=None, metavar="RUN", type=cli.path_arg,
                    help="replay a cell of this finished sweep (its map, area, seed, placement)")
+    p.add_argument("--vertiports", default=None, choices=sweep_spec.VERTIPORT_MODES,
+                   help="on a map: free pads or pads that sequence (as the sweep's --vertiports; "
+                   f"default {sweep_spec.VERTIPORT_MODES[0]}; with --sweep, the sweep's)")
     p.add_argument("--area", default=None, help="airspace size in km without a map (10x10)")
     p.add_argument("--n", type=int, default=10, help="UAVs in the airspace")
     p.add_argument("--density", default=None,
@@ -120,10 +123,11 @@ def spec_of(args: argparse.Namespace) -> tuple[sweep_spec.SweepSpec, sweep_spec.
     controllers = tuple(c.strip() for c in args.controllers.split(",") if c.strip())
     seed = DEFAULT_SEED if args.seed is None else args.seed
     placement, where, saved = args.placement or DEFAULT_PLACEMENT, {}, None
+    vertiports = args.vertiports or sweep_spec.VERTIPORT_MODES[0]
     if args.episode < 0 or args.n < 1:
         raise cli.InputError("--episode must be >= 0 and --n >= 1")
     if args.sweep is not None:
-        saved = sweep_of(args)
+        saved, vertiports = sweep_of(args)
         seed, placement = saved.seed, saved.placement
         if saved.map_path:
             args.map = saved.map_path
@@ -138,7 +142,7 @@ def spec_of(args: argparse.Namespace) -> tuple[sweep_spec.SweepSpec, sweep_spec.
     cli.check_seed(seed)
     try:
         if on_map is not None or not where:
-            where = sweep_spec.airspace_fields(on_map, args.map, args.area)
+            where = sweep_spec.airspace_fields(on_map, args.map, args.area, vertiports)
         spec = sweep_spec.SweepSpec(ns=(args.n,), densities=(density,), controllers=controllers,
                                     episodes=args.episode + 1, seed=seed, placement=placement,
                                     **where)
@@ -148,23 +152,25 @@ def spec_of(args: argparse.Namespace) -> tuple[sweep_spec.SweepSpec, sweep_spec.
     return spec, density
 
 
-def sweep_of(args: argparse.Namespace) -> sweep_spec.SweepSpec:
-    """The ``SweepSpec`` of ``--sweep``; ``InputError`` for a flag the sweep decides.
+def sweep_of(args: argparse.Namespace) -> tuple[sweep_spec.SweepSpec, str]:
+    """The ``SweepSpec`` of ``--sweep`` and its vertiports; ``InputError`` for a flag it decides.
 
-    Those are ``--map`` and ``--area``, and a ``--seed`` or ``--placement`` other than its own.
+    Those are ``--map`` and ``--area``, and a ``--seed``, ``--placement`` or ``--vertiports``
+    other than its own.
     """
     run = Path(args.sweep)
-    saved = _sweep_spec(run)
+    saved, vertiports = _sweep_spec(run)
     for flag in ("map", "area"):
         if getattr(args, flag) is not None:
             raise cli.InputError(f"--{flag} and --sweep: the sweep gives the airspace ("
                                  f"{_airspace(saved)}); give one of them")
-    for flag, own in (("seed", saved.seed), ("placement", saved.placement)):
+    for flag, own in (("seed", saved.seed), ("placement", saved.placement),
+                      ("vertiports", vertiports)):
         given = getattr(args, flag)
         if given is not None and given != own:
             raise cli.InputError(f"--{flag} {given}: the sweep {run} flew {flag} {own}; leave "
                                  f"--{flag} out to replay it")
-    return saved
+    return saved, vertiports
 
 
 def check_cell(saved: sweep_spec.SweepSpec, args: argparse.Namespace,
@@ -175,8 +181,6 @@ def check_cell(saved: sweep_spec.SweepSpec, args: argparse.Namespace,
     The message says what the sweep had (densities labelled with the map's ``fixed`` counts).
     """
     run = Path(args.sweep)
-
-
     if args.n not in saved.ns:
         raise cli.InputError(f"--n {args.n}: the sweep {run} flew N = {_ranges(saved.ns)}")
     if density not in saved.densities:
@@ -210,8 +214,11 @@ def _airspace(spec: sweep_spec.SweepSpec) -> str:
     return f"{spec.area_m / 1000:g} km x {spec.area_m / 1000:g} km"
 
 
-def _sweep_spec(run: Path) -> sweep_spec.SweepSpec:
-    """The ``SweepSpec`` a finished sweep's ``sweep.json`` records (without a map's scene).
+def _sweep_spec(run: Path) -> tuple[sweep_spec.SweepSpec, str]:
+    """The ``SweepSpec`` a finished sweep's ``sweep.json`` records, and its vertiports.
+
+    The spec is without a map's scene; the vertiports are a ``VERTIPORT_MODES`` entry (a sweep
+    without a map, or from before they were recorded, had free ones).
 
     ``InputError`` if there is none, or if it does not say what the sweep flew.
     """
@@ -221,7 +228,7 @@ def _sweep_spec(run: Path) -> sweep_spec.SweepSpec:
         raise cli.InputError(f"--sweep {run}: no finished sweep there ({err})") from None
     saved = data.get("spec") if isinstance(data, dict) else None
     try:
-        return _saved_spec(saved)
+        return _saved_spec(saved), _saved_vertiports(saved)
     except ValueError as err:
         raise cli.InputError(f"--sweep {run}: {run / 'sweep.json'} does not record a sweep's spec "
                              f"({err})") from None
@@ -270,6 +277,14 @@ def _saved_spec(saved) -> sweep_spec.SweepSpec:
         min_episodes=field("min_episodes", int, True) or sweep_spec.MIN_EPISODES,
         area_m=float(field("area_m", int | float)), seed=field("seed", int), placement=placement,
         map_path=field("map", str, True))
+
+
+def _saved_vertiports(saved: dict) -> str:
+    """``sweep.json``'s ``spec.vertiports``; ``ValueError`` for one that is not a mode."""
+    value = saved.get("vertiports") or sweep_spec.VERTIPORT_MODES[0]
+    if value not in sweep_spec.VERTIPORT_MODES:
+        raise ValueError(f"'vertiports' is {value!r}")
+    return value
 
 
 def last_step(traj: dict) -> int:

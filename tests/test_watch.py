@@ -288,3 +288,23 @@ def test_replay_sizes_are_refused_before_flying(square, tmp_path, capsys, monkey
     assert "this replay needs about" in _replay_refuses(
         ["--map", city, "--every", "1", "--width-px", "4000", *out], capsys)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_replay_of_a_sweep_flies_its_vertiports_as_the_sweep_did(tmp_path, capsys):
+    city = str(ROOT / "examples" / "city.geojson")
+    sequenced = {**SWEEP_SPEC, "map": city, "vertiports": "sequenced"}  # the map's zones only
+    (tmp_path / "sweep.json").write_text(json.dumps({"spec": sequenced}))
+    argv = ["--sweep", str(tmp_path), "--n", "1", "--controllers", "straight", "--density",
+            "180s6d5p"]
+    spec, _ = replay.spec_of(replay.parser().parse_args(argv))
+    assert spec.scene.sequenced
+    line = _replay_refuses([*argv, "--vertiports", "free", "--out", str(tmp_path / "a.gif")],
+                           capsys)
+    assert "--vertiports free: the sweep" in line and "flew vertiports sequenced" in line
+    (tmp_path / "sweep.json").write_text(json.dumps({"spec": {**sequenced, "vertiports": None}}))
+    spec, _ = replay.spec_of(replay.parser().parse_args(argv))
+    assert not spec.scene.sequenced  # recorded before vertiports were, or free: free pads
+    assert not replay.spec_of(replay.parser().parse_args(
+        ["--map", city, "--density", "180s6d5p"]))[0].scene.sequenced
+    assert replay.spec_of(replay.parser().parse_args(
+        ["--map", city, "--density", "180s6d5p", "--vertiports", "sequenced"]))[0].scene.sequenced

@@ -43,7 +43,8 @@ def _add_airspace_flags(p: argparse.ArgumentParser, d: SweepSpec) -> None:
     p.add_argument("--map", default=None, metavar="GEOJSON", type=cli.path_arg,
                    help="fly a map's airspace (its vertiports, PPZs and obstacles; "
                    "jaxuam.maps): UAVs between its vertiports, random densities on top")
-    p.add_argument("--vertiports", default="free", choices=("free", "sequenced"),
+    p.add_argument("--vertiports", default=sweep_spec.VERTIPORT_MODES[0],
+                   choices=sweep_spec.VERTIPORT_MODES,
                    help="on a map: UAVs land on arrival however many at once (free), or each "
                    "vertiport is one pad that sequences landings and take-offs, arrivals holding "
                    "at an approach fix (sequenced; jaxuam.airspace.pads)")
@@ -117,12 +118,7 @@ def spec_from_args(args: argparse.Namespace) -> SweepSpec:
         given = ",".join(default) if args.controllers is None else args.controllers
         controllers = tuple(c.strip() for c in given.split(",") if c.strip())
         sizes = {} if args.demand is not None else evidence(args)
-        fields = sweep_spec.airspace_fields(on_map, args.map, args.area)
-        if args.vertiports == "sequenced":
-            if on_map is None:
-                raise ValueError("--vertiports sequenced needs a map (--map): a random airspace "
-                                 "has no vertiports")
-            fields["scene"] = dataclasses.replace(fields["scene"], sequenced=True)
+        fields = sweep_spec.airspace_fields(on_map, args.map, args.area, args.vertiports)
         spec = SweepSpec(ns=ns, densities=dens, controllers=controllers, **sizes,
                          seed=args.seed, placement=args.placement, **fields)
         sweep_spec.check_spec(spec)
@@ -301,8 +297,7 @@ def summary(spec: SweepSpec, rows: list[dict], caps: dict, outcome: dict, timing
                  "map_sha256": spec.map_sha256,
                  "map_projection_error_m": spec.map_projection_error_m,
                  "seed": spec.seed, "placement": spec.placement,
-                 "vertiports": None if spec.scene is None else (
-                     "sequenced" if spec.scene.sequenced else "free")},
+                 "vertiports": sweep_spec.vertiports_of(spec)},
         "policies": {label: describe_policy(p) for label, p in policies.items()},
         "los_separation_m": LOS_SEPARATION_M,
         "interval": INTERVAL_METHOD,

@@ -126,17 +126,40 @@ def parse_area_km(spec: str) -> float:
     return w * 1000.0
 
 
-def airspace_fields(on_map, map_path: str | None, area: str | None) -> dict:
+VERTIPORT_MODES = ("free", "sequenced")
+"""How a map's vertiports work (``--vertiports``): UAVs land however many at once, or each is one
+pad that sequences its landings and take-offs (``jaxuam.airspace.pads``)."""
+
+
+def airspace_fields(on_map, map_path: str | None, area: str | None,
+                    vertiports: str = VERTIPORT_MODES[0]) -> dict:
     """``SweepSpec``'s airspace fields: a map's extent and scene, or a square of ``--area`` km.
 
-    ``on_map``: the ``jaxuam.maps.AirspaceMap`` read from ``map_path``, or ``None``. ``ValueError``
-    for an ``--area`` that cannot be read.
+    ``on_map``: the ``jaxuam.maps.AirspaceMap`` read from ``map_path``, or ``None``;
+    ``vertiports``: one of ``VERTIPORT_MODES``, the map's. ``ValueError`` for an ``--area`` that
+    cannot be read, or sequenced vertiports without a map.
     """
+    if vertiports not in VERTIPORT_MODES:
+        raise ValueError(f"--vertiports must be one of {', '.join(VERTIPORT_MODES)}, got "
+                         f"{vertiports!r}")
     if on_map is not None:
-        return {"area_m": on_map.width_m, "height_m": on_map.height_m, "scene": on_map.scene(),
+        scene = on_map.scene()
+        if vertiports == "sequenced":
+            scene = dataclasses.replace(scene, sequenced=True)
+        return {"area_m": on_map.width_m, "height_m": on_map.height_m, "scene": scene,
                 "map_path": map_path, "map_sha256": on_map.sha256,
                 "map_projection_error_m": on_map.projection_error_m}
+    if vertiports == "sequenced":
+        raise ValueError("--vertiports sequenced needs a map (--map): a random airspace has no "
+                         "vertiports")
     return {"area_m": parse_area_km(area or DEFAULT_AREA)}
+
+
+def vertiports_of(spec: SweepSpec) -> str | None:
+    """The ``VERTIPORT_MODES`` entry of ``spec``'s map, ``None`` without one (``sweep.json``)."""
+    if spec.scene is None:
+        return None
+    return VERTIPORT_MODES[1] if spec.scene.sequenced else VERTIPORT_MODES[0]
 
 
 @dataclass(frozen=True)

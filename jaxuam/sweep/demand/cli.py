@@ -16,6 +16,7 @@ from jaxuam.runtime.folder import OutputFolder
 from jaxuam.sweep.demand import spec as demand_spec
 from jaxuam.sweep.demand.spec import DemandSpec
 from jaxuam.sweep.describe import describe_map, describe_policy
+from jaxuam.sweep.spec import vertiports_of
 
 TABLES = ("cells.csv", "demand.json")
 """The tables a demand sweep writes."""
@@ -152,8 +153,7 @@ def summary(spec: DemandSpec, rows: list[dict], caps: dict, timing: dict, polici
                  "controllers": sw.controllers, "area_m": sw.area_m, "height_m": sw.height_m,
                  "map": sw.map_path, "map_sha256": sw.map_sha256, "seed": sw.seed,
                  "placement": sw.placement,
-                 "vertiports": None if sw.scene is None else (
-                     "sequenced" if sw.scene.sequenced else "free"),
+                 "vertiports": vertiports_of(sw),
                  "steps": {"warmup": times.warmup_steps, "horizon": times.horizon_steps,
                            "cap": times.cap_steps, "flight_time_out": times.max_flight_steps},
                  "uav_slots": {f"{d:g}": spec.slots(d) for d in spec.demands},
