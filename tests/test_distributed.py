@@ -86,11 +86,11 @@ def test_coordinator_auto_outside_a_cluster_job_is_one_line(tmp_path):
     assert not (tmp_path / "x").exists()
 
 
-def _process(tmp_path, port: int, pid: int, *extra: str) -> subprocess.Popen:
+def _process(tmp_path, port: int, pid: int, *extra: str, processes: int = 2) -> subprocess.Popen:
     return subprocess.Popen(
         [sys.executable, str(ROOT / "sweep_capacity.py"), *ARGS, "--out", str(tmp_path / "run"),
-         "--coordinator", f"localhost:{port}", "--num-processes", "2", "--process-id", str(pid),
-         *extra], env=subprocess_env(1, share_cache=False), stdout=subprocess.PIPE,
+         "--coordinator", f"localhost:{port}", "--num-processes", str(processes), "--process-id",
+         str(pid), *extra], env=subprocess_env(1, share_cache=False), stdout=subprocess.PIPE,
         stderr=subprocess.PIPE, text=True, cwd=ROOT)
 
 
@@ -106,6 +106,25 @@ def test_a_taken_coordinator_port_is_one_line(tmp_path):
     assert proc.returncode == 2 and "Traceback" not in err, err
     assert len(err.strip().splitlines()) == 1 and f"port {port} on localhost cannot be used" in err
     assert not (tmp_path / "run").exists()
+
+
+def test_a_taken_port_for_a_run_of_one_process_is_one_line_every_time(tmp_path, clean_env):
+    # JAX's service, left to bind a taken port alone, crashed with a segmentation fault in 4 of
+    # 6 runs: the port is tried before it, every time.
+    import socket
+
+    with socket.socket() as taken:
+        taken.bind(("localhost", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        args = _args(coordinator=f"localhost:{port}", num_processes=1, process_id=0)
+        for _ in range(20):
+            with pytest.raises(distributed.JoinError, match=f"port {port} on localhost cannot"):
+                distributed.join(args)
+        proc = _process(tmp_path, port, 0, processes=1)
+        _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 2 and "Traceback" not in err, err
+    assert len(err.strip().splitlines()) == 1 and f"port {port} on localhost cannot be used" in err
 
 
 @pytest.mark.parametrize("pid, message", [

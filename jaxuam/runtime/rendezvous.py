@@ -4,6 +4,7 @@ Left to itself, JAX's distributed service turns a partner that never starts, or 
 into a C++ fatal log and a SIGABRT a minute or two later, and a taken coordinator port into a
 traceback. So before JAX joins, the processes meet over plain TCP on the coordinator's address:
 
+* (one process alone only checks that ``HOST:PORT`` is free, as JAX's service binds it next)
 * process 0 listens on ``HOST:PORT`` (a taken port is a ``JoinError`` at once, naming it) and
   waits up to ``timeout_s`` for every other process to say its id (one that does not is named in
   a ``JoinError``); then it answers each with the port of a second, ephemeral listener, closes the
@@ -129,10 +130,15 @@ def _meet_as_member(host: str, port: int, pid: int, timeout_s: float) -> list[so
 
 
 def meet(coordinator: str, n: int, pid: int, timeout_s: float) -> None:
-    """Meet the other processes (module docstring) and start watching them; ``RendezvousError``."""
-    if n < 2:
-        return
+    """Meet the other processes (module docstring) and start watching them; ``RendezvousError``.
+
+    A run of one process has no one to meet, but JAX's service still binds the coordinator's
+    port, and a taken one crashed it (a segmentation fault, most times): the port is tried first.
+    """
     host, port = coordinator.rsplit(":", 1)
+    if n < 2:
+        _listen(host, int(port)).close()
+        return
     if pid == 0:
         peers = _meet_as_coordinator(host, int(port), n, timeout_s)
         names = []
