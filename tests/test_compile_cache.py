@@ -148,3 +148,120 @@ def test_the_estimate_leaves_out_the_compiler_when_every_program_is_kept():
     assert kept < 0.1 * fresh
     on_map = sizing.sweep_compile([(None, 0, False), ("planner", 2, False)], 191)
     assert on_map > sizing.sweep_compile([(None, 0, False), ("planner", 2, False)], 0)
+
+
+def test_a_key_holds_the_versions_and_the_devices_kind(monkeypatch):
+    from importlib.metadata import version
+
+    key = program_cache.platform_key()
+    for part in (jax.__version__, version("flax"), version("optax"), jax.devices()[0].device_kind):
+        assert part in key
+    x = jnp.zeros(3)
+    base = program_cache.program_key("p", (), (x,))
+    monkeypatch.setattr(program_cache, "platform_key", lambda: key + "|another platform version")
+    assert program_cache.program_key("p", (), (x,)) != base
+    assert f"|{sorted(d.id for d in x.sharding.device_set)}" in program_cache._signature((x,)).decode()
+
+
+def test_a_damaged_entry_is_not_counted_as_kept_nor_loaded():
+    x = jnp.arange(4.0)
+    key = program_cache.program_key("test-zeroed", (), (x,))
+    program_cache.compiled("test-zeroed", key, _program(7.0), (x,))
+    path = program_cache.path_of("test-zeroed", key)
+    path.write_bytes(bytes(path.stat().st_size))  # zeroed in place, its size unchanged
+    assert not program_cache.is_kept("test-zeroed", key)  # the estimate then counts a compile
+
+
+def test_an_entry_that_cannot_be_removed_or_is_a_folder_never_stops_a_run(monkeypatch):
+    x = jnp.arange(3.0)
+    key = program_cache.program_key("test-folder", (), (x,))
+    path = program_cache.path_of("test-folder", key)
+    path.mkdir(parents=True)
+    (path / "inside").write_text("not a program")
+    program, loaded = program_cache.compiled("test-folder", key, _program(2.5), (x,))
+    assert not loaded and np.allclose(program(x), _program(2.5)(x))
+    key = program_cache.program_key("test-stuck", (), (x,))
+    path = program_cache.path_of("test-stuck", key)
+    path.write_bytes(b"damaged")
+
+    def refuse(*_, **__):
+        raise PermissionError(13, "Permission denied")
+    with monkeypatch.context() as m:  # a read-only folder: nothing removed, nothing renamed
+        m.setattr(Path, "unlink", refuse)
+        m.setattr(os, "replace", refuse)
+        program, loaded = program_cache.compiled("test-stuck", key, _program(3.5), (x,))
+    assert not loaded and np.allclose(program(x), _program(3.5)(x))
+    for tmp in path.parent.glob("*.tmp"):
+        tmp.unlink()
+    key = program_cache.program_key("test-full", (), (x,))
+    with monkeypatch.context() as m:  # a full disk, or a kill, at the rename
+        m.setattr(os, "replace", refuse)
+        program_cache.compiled("test-full", key, _program(4.5), (x,))
+    assert not list(path.parent.glob("*.tmp"))  # the failed write left nothing behind
+
+
+def test_programs_live_in_one_folder_per_source_and_old_ones_go_past_the_limit(tmp_path):
+    import time
+
+    root, current = tmp_path / "programs", tmp_path / "programs" / "current"
+    for age, name in enumerate(("newest", "middle", "oldest")):
+        (root / name).mkdir(parents=True)
+        (root / name / f"p{SUFFIX}").write_bytes(bytes(1000))
+        os.utime(root / name, (time.time() - 100 * (age + 1),) * 2)
+    current.mkdir()
+    (current / f"p{SUFFIX}").write_bytes(bytes(1000))
+    (current / f"fresh{SUFFIX}.tmp").write_bytes(b"being written")
+    stale = current / f"stale{SUFFIX}.tmp"
+    stale.write_bytes(b"left by a kill")
+    os.utime(stale, (time.time() - 2 * program_cache.STALE_TMP_S,) * 2)
+    (root / f"flat{SUFFIX}").write_bytes(b"an entry of format 2")
+    program_cache.prune(root, current, max_bytes=2500)
+    assert sorted(p.name for p in root.iterdir()) == ["current", "newest"]
+    assert sorted(p.name for p in current.iterdir()) == [f"fresh{SUFFIX}.tmp", f"p{SUFFIX}"]
+    assert program_cache.path_of("p", "k").parent.name == program_cache.source_digest()[:16]
+
+
+SUFFIX = program_cache.SUFFIX
+
+
+def test_a_cache_folder_is_created_owner_only_and_one_others_may_write_is_refused(tmp_path):
+    fresh = tmp_path / "a" / "cache"
+    assert compile_cache.folder_problem(fresh) is None and fresh.stat().st_mode & 0o777 == 0o700
+    shared = tmp_path / "shared"
+    shared.mkdir()
+    shared.chmod(0o777)
+    assert "may be written by other users (chmod go-w" in compile_cache.folder_problem(shared)
+    afile = tmp_path / "programs"
+    afile.write_text("")
+    assert "is a file, not a folder" in compile_cache.folder_problem(afile)
+
+
+def test_a_cache_folder_that_cannot_be_used_is_one_line_and_the_run_goes_on(tmp_path):
+    shared = tmp_path / "shared"
+    shared.mkdir()
+    shared.chmod(0o777)
+    env = {k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}
+    probe = "from jaxuam.runtime import compile_cache; print(compile_cache.enable())"
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True,
+                         env={**env, compile_cache.CACHE_ENV: str(shared)})
+    assert out.stdout.strip() == "None"
+    assert out.stderr.strip().splitlines() == [
+        f"compilation cache off: {shared} may be written by other users (chmod go-w {shared})"]
+
+
+def test_jaxs_own_damaged_entries_are_removed_once_and_whole_ones_read_once(tmp_path, monkeypatch):
+    from jax._src import compilation_cache as jax_cache
+
+    whole = jax_cache.compress_executable(b"a compiled program" * 100)
+    (tmp_path / "jit_f-good-cache").write_bytes(whole)
+    (tmp_path / "jit_f-empty-cache").write_bytes(b"")  # a kill during JAX's write
+    (tmp_path / "jit_f-cut-cache").write_bytes(whole[: len(whole) // 2])
+    (tmp_path / "jit_f-zeroed-cache").write_bytes(bytes(len(whole)))
+    removed = compile_cache.check_entries(tmp_path)
+    assert sorted(removed) == ["jit_f-cut-cache", "jit_f-empty-cache", "jit_f-zeroed-cache"]
+    assert sorted(p.name for p in tmp_path.glob("*-cache")) == ["jit_f-good-cache"]
+
+    def unread(_):
+        raise AssertionError("an entry found whole before was read again")
+    monkeypatch.setattr(jax_cache, "decompress_executable", unread)
+    assert compile_cache.check_entries(tmp_path) == []
