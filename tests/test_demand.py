@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 
@@ -273,6 +274,9 @@ def _demand_script(out, n_devices: int):
     (entry,) = json.loads((out / "demand.json").read_text())["capacity"]["0.95"]
     assert entry["rule"] == RULE and entry["lo"] <= entry["value"] <= entry["hi"]
     assert {"above_range", "below_range", "lo_below_range", "hi_above_range"} <= set(entry)
+    memory = json.loads((out / "demand.json").read_text())["memory"]
+    assert memory["peak_rss_bytes"] > 0 and memory["estimated_bytes"] > 0
+    assert re.search(r"peak memory [\d.]+ GiB \(estimated [\d.]+ GiB\)", proc.stdout)
     return read_cells(out)
 
 

@@ -451,6 +451,7 @@ def test_tiny_training_run_writes_the_run_folder(tiny_run):
     assert [(r["chunk"], r["lane"]) for r in rows] == [("1", "0"), ("1", "1"), ("2", "0"), ("2", "1")]
     ev = json.loads((run / "eval.json").read_text())
     assert len(ev["lanes"]) == 2 and all(lane["uav_flights"] == 64 for lane in ev["lanes"])
+    assert ev["memory"]["peak_rss_bytes"] > 0 and ev["memory"]["estimated_bytes"] > 0
     assert json.loads((run / "policy.json").read_text())["format"] == POLICY_FORMAT
 
 

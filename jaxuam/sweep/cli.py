@@ -390,9 +390,9 @@ def announce(spec: SweepSpec, policies: dict, devices: list, estimated: str) -> 
 def write_run(args: argparse.Namespace, folder: OutputFolder, spec: SweepSpec, policies: dict,
               devices: list, flown: tuple, estimated: dict, t0: float) -> None:
     """Write and print a flown sweep's tables, figures and times (``flown``: ``run_batch``'s)."""
+    from jaxuam.host import peak_rss_bytes
     from jaxuam.runtime.runio import write_csv, write_json
     from jaxuam.sweep.capacity import capacities, fit_curves
-    from jaxuam.sweep.run import peak_rss_bytes
     from jaxuam.sweep.stats import cell_stats, flat_row
 
     batch, outcome, timing = flown

@@ -38,6 +38,7 @@ from jaxuam.evaluation.compaction import sweep_factors, sweep_uav_factors
 from jaxuam.evaluation.neighbourhood import OVERFLOW_FACTOR
 from jaxuam.evaluation.rollout import fly, reset_airspaces
 from jaxuam.evaluation.tally import outcome_arrays, pad_uavs
+from jaxuam.host import peak_rss_bytes
 from jaxuam.runtime import program_cache
 from jaxuam.runtime.distributed import gather, global_array
 from jaxuam.sweep.batch import Batch, UavClass, build_batch
@@ -351,11 +352,3 @@ def check_programs_fit(programs: list[dict]) -> None:
             f"this sweep's largest program holds {largest / 2**30:,.1f} GiB while it runs "
             f"(XLA's memory analysis, once compiled) but {have / 2**30:.1f} GiB is available; "
             "make it smaller (fewer --flights, --episodes or N)")
-
-
-def peak_rss_bytes() -> int:
-    """The largest resident memory this process has held so far (bytes; Linux and macOS)."""
-    import resource
-
-    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    return int(peak if sys.platform == "darwin" else peak * 1024)

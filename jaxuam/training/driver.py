@@ -22,7 +22,7 @@ from jaxuam.agents.networks import NetSpec, PolicyNet
 from jaxuam.config import ACTION_SIZE, EnvLimits
 from jaxuam.errors import TooLargeError
 from jaxuam.evaluation.tally import OUTCOMES
-from jaxuam.host import MEMORY_SHARE, available_memory_bytes
+from jaxuam.host import MEMORY_SHARE, available_memory_bytes, peak_rss_bytes
 from jaxuam.plots import TRAINING_FIGURES
 from jaxuam.runtime import sizing
 from jaxuam.runtime.distributed import gather, is_writer, put
@@ -373,10 +373,12 @@ def _evaluate_lane(config: TrainConfig, policy: dict, lane: dict) -> dict:
 
 
 def finish(config: TrainConfig, s: Setup, ts: TrainState, history: list[dict], out_dir: Path,
-           train_wall_s: float, stopped: dict | None = None) -> dict:
+           train_wall_s: float, stopped: dict | None = None,
+           estimated_bytes: float | None = None) -> dict:
     """Evaluate every lane's best policy, keep the best lane's (and its last), write eval.json.
 
-    ``stopped``: why and where the run stopped before its last chunk (``eval.json`` keeps it).
+    ``stopped``: why and where the run stopped before its last chunk (``eval.json`` keeps it);
+    ``eval.json``'s ``memory`` holds the process's peak so far beside ``estimated_bytes``.
     """
     from jaxuam.plots import plot_training
 
@@ -392,6 +394,7 @@ def finish(config: TrainConfig, s: Setup, ts: TrainState, history: list[dict], o
         "success_rate_mean": float(rates.mean()), "success_rate_std": float(rates.std()),
         "train_wall_s": train_wall_s, "eval_wall_s": time.perf_counter() - t0,
         **({"stopped_early": stopped} if stopped is not None else {}),
+        "memory": {"estimated_bytes": estimated_bytes, "peak_rss_bytes": peak_rss_bytes()},
     }
     if not is_writer():  # every process evaluates (on its own devices); process 0 writes
         return summary
@@ -404,8 +407,12 @@ def finish(config: TrainConfig, s: Setup, ts: TrainState, history: list[dict], o
     return summary
 
 
-def announce(config: TrainConfig, s: Setup, rewards: list[str], seconds: float, log) -> None:
-    """Say what the run trains, on what, for how long, and when it would stop early."""
+def announce(config: TrainConfig, s: Setup, rewards: list[str], seconds: float, log,
+             need_bytes: float | None = None) -> None:
+    """Say what the run trains, on what, for how long, and when it would stop early.
+
+    ``need_bytes``: its estimated memory, said beside the time.
+    """
     if config.ddpg.tau == 1.0:
         log("note: tau = 1 (as printed in the paper's Table 1): the target networks are copies of "
             "the online networks after every update")
@@ -413,6 +420,7 @@ def announce(config: TrainConfig, s: Setup, rewards: list[str], seconds: float, 
         f"{len(s.lanes)} lane(s) x {config.n_envs} airspaces, {config.steps:,} steps in "
         f"{s.n_chunks} chunks on {s.sharding.mesh.devices.size} device(s); estimated "
         f"{format_duration(seconds)} with compilation and the final evaluation"
+        + ("" if need_bytes is None else f", {need_bytes / 2**30:.1f} GiB of memory")
         + ("" if config.target is None else
            f"; it stops early once its in-loop success holds {config.target:.1%}"))
 
@@ -444,7 +452,7 @@ def train(config: TrainConfig, out_dir: Path, *, init_from: Path | None = None,
     out_dir = Path(out_dir)
     status = status if status is not None else RunStatus()
     rewards = lane_rewards(config, rewards)
-    seconds = check_run_fits(config, rewards, max_train_s, accept_long_run)
+    need, seconds = check_run_fits(config, rewards, max_train_s, accept_long_run)
     s = setup(config, rewards)
     resumed = read_resume_point(s, out_dir, config.target) if resume else None
     if resumed is not None:  # announce the chunks left, not the whole run
@@ -463,7 +471,7 @@ def train(config: TrainConfig, out_dir: Path, *, init_from: Path | None = None,
     status.n_chunks = s.n_chunks
     status.checkpoint_chunk = resumed[2] if resumed is not None else 0
     ts, history, done = start(config, s, out_dir, resumed, source, rewards, log)
-    announce(config, s, rewards, seconds, log)
+    announce(config, s, rewards, seconds, log, need)
     t0 = time.perf_counter()
     rule = StopRule(config.target, max_train_s, started=t0)
     bar = progress if progress is not None else SilentProgress()
@@ -471,7 +479,9 @@ def train(config: TrainConfig, out_dir: Path, *, init_from: Path | None = None,
     if stopped is not None:
         log(f"stopped after chunk {stopped['after_chunk']} of {stopped['of_chunks']}: "
             f"{stopped['reason']}")
-    summary = finish(config, s, ts, history, out_dir, time.perf_counter() - t0, stopped)
+    summary = finish(config, s, ts, history, out_dir, time.perf_counter() - t0, stopped, need)
+    log(f"peak memory {summary['memory']['peak_rss_bytes'] / 2**30:.1f} GiB (estimated "
+        f"{need / 2**30:.1f} GiB)")
     if is_writer():
         folder.finish()
     return summary
@@ -491,8 +501,10 @@ def lane_rewards(config: TrainConfig, rewards: list[str] | None) -> list[str]:
 
 
 def check_run_fits(config: TrainConfig, rewards: list[str], max_train_s: float | None,
-                   accept_long_run: bool) -> float:
-    """Refuse a run whose buffers or state cannot fit, or that would run too long; its seconds.
+                   accept_long_run: bool) -> tuple[float, float]:
+    """Refuse a run whose buffers or state cannot fit, or that would run too long.
+
+    Returns its estimated (bytes of memory, seconds).
 
     Raises ``TooLargeError`` (``jaxuam.runtime.sizing.check_fits``).
     """
@@ -512,7 +524,7 @@ def check_run_fits(config: TrainConfig, rewards: list[str], max_train_s: float |
         )
     check_fits(f"training {n_lanes} lane(s) x {config.n_envs} airspaces for {config.steps:,} steps",
                need, seconds, accept_long_run)
-    return seconds
+    return need, seconds
 
 
 def _quiet(*_args) -> None:

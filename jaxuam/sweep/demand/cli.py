@@ -189,6 +189,7 @@ def run(args: argparse.Namespace, spec: DemandSpec, policies: dict) -> int:
     """Fly the demand sweep ``spec`` and write it to ``--out``; returns the exit status."""
     import jax
 
+    from jaxuam.host import peak_rss_bytes
     from jaxuam.plots import MAP_FIGURE
     from jaxuam.runtime import distributed
     from jaxuam.runtime.runio import write_csv, write_json
@@ -237,8 +238,10 @@ def run(args: argparse.Namespace, spec: DemandSpec, policies: dict) -> int:
         paths = write_figures(table, folder.path, thresholds[0], caps[thresholds[0]], curves)
         print("figures: " + ", ".join(str(p) for p in paths))
     record["timing_s"]["wall_s"] = time.perf_counter() - t0
+    record["memory"] = {"estimated_bytes": need, "peak_rss_bytes": peak_rss_bytes()}
     write_json(folder.path / "demand.json", record)
     print(f"wall {sizing.format_duration(record['timing_s']['wall_s'])} (estimated "
-          f"{sizing.format_duration(seconds)})")
+          f"{sizing.format_duration(seconds)}), peak memory "
+          f"{record['memory']['peak_rss_bytes'] / 2**30:.1f} GiB (estimated {need / 2**30:.1f} GiB)")
     folder.finish()
     return 0
