@@ -254,18 +254,39 @@ def trees_equal(a, b) -> bool:
 # --------------------------------------------------------------------------------------------
 _COMPILE_CACHE: list[str] = []
 
+SHARED_CACHE_ENV = "JAXUAM_TEST_XLA_CACHE"
+"""Set by the session's first process (``pytest_configure``): the compilation cache folder every
+xdist worker and subprocess of the session shares, so a program one worker compiled is not
+compiled again by the other."""
+
+
+def pytest_configure(config) -> None:
+    """In the controlling process (not an xdist worker): make the session's shared cache folder.
+
+    The workers start after this and inherit it through the environment; it is removed when the
+    controlling process exits.
+    """
+    if hasattr(config, "workerinput") or os.environ.get(SHARED_CACHE_ENV):
+        return
+    path = tempfile.mkdtemp(prefix="jaxuam-test-xla-cache-")
+    atexit.register(shutil.rmtree, path, True)
+    os.environ[SHARED_CACHE_ENV] = path
+
 
 def compilation_cache_dir() -> str:
-    """Turn on JAX's persistent compilation cache in a fresh temporary folder (once a session).
+    """Turn on JAX's persistent compilation cache in the session's shared folder (once a process).
 
     Every ``train()`` call builds new closures, and every subprocess starts cold, so without the
     cache the training tests would compile the same programs again and again. With it each
-    distinct program compiles once per session; subprocesses share it through
-    ``subprocess_env``. The folder is removed when the session ends.
+    distinct program compiles once per session, whichever worker meets it first; subprocesses
+    share it through ``subprocess_env``. JAX writes an entry in place: a worker that reads one
+    while the other still writes it finds it damaged, warns and compiles (the entry's checksum
+    fails), so sharing costs at worst a compilation. The folder is removed when the session ends.
     """
     if not _COMPILE_CACHE:
-        path = tempfile.mkdtemp(prefix="jaxuam-test-xla-cache-")
-        atexit.register(shutil.rmtree, path, True)
+        path = os.environ.get(SHARED_CACHE_ENV) or tempfile.mkdtemp(prefix="jaxuam-test-xla-cache-")
+        if not os.environ.get(SHARED_CACHE_ENV):
+            atexit.register(shutil.rmtree, path, True)
         jax.config.update("jax_compilation_cache_dir", path)
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
         _COMPILE_CACHE.append(path)
