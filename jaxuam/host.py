@@ -6,23 +6,6 @@ MEMORY_SHARE = 0.8
 """A run may use at most this share of the memory available when it starts."""
 
 
-MAX_COMPILE_WORKERS = 4
-"""The most programs compiled at once: XLA compiles one program on one thread, so a machine of
-K cores compiles K independent programs in about the time of one (each takes its own compiler
-memory, ``jaxuam.runtime.sizing.SWEEP_COMPILE_BYTES``)."""
-
-
-def compile_workers() -> int:
-    """Programs to compile at once here (the cores this process may run on, capped)."""
-    import os
-
-    try:
-        cores = len(os.sched_getaffinity(0))
-    except (AttributeError, OSError):
-        cores = os.cpu_count() or 1
-    return max(1, min(cores, MAX_COMPILE_WORKERS))
-
-
 def peak_rss_bytes() -> int:
     """The largest resident memory this process has held so far (bytes; Linux and macOS)."""
     import resource

@@ -134,7 +134,6 @@ def test_a_compiled_program_that_would_not_fit_is_refused_before_flying(monkeypa
 
 
 def test_the_estimate_leaves_out_the_compiler_when_every_program_is_kept():
-    from jaxuam.host import compile_workers
     from jaxuam.runtime import sizing
     from jaxuam.sweep import spec as sweep_spec
 
@@ -142,8 +141,7 @@ def test_the_estimate_leaves_out_the_compiler_when_every_program_is_kept():
                                 controllers=("straight", "mvp"), episodes=5)
     first, fly_s = sweep_spec.estimate(spec, 2)
     again, fly_again = sweep_spec.estimate(spec, 2, [True] * 6)
-    compilers = sizing.SWEEP_COMPILE_BYTES * compile_workers()  # one per program compiling at once
-    assert first - again == pytest.approx(compilers) and fly_s == fly_again
+    assert first - again == pytest.approx(sizing.SWEEP_COMPILE_BYTES) and fly_s == fly_again
     assert sweep_spec.estimate(spec, 2, [True] * 5 + [False])[0] == first  # one still compiles
     kept = sizing.sweep_compile([(None, 0, True), ("mvp", 2, True)], 0)
     fresh = sizing.sweep_compile([(None, 0, False), ("mvp", 2, False)], 0)

@@ -38,7 +38,6 @@ import re
 import shutil
 import sys
 import tempfile
-import threading
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -71,21 +70,14 @@ DIGEST_CHARS = 16
 CACHE_HIT_EVENT = "/jax/compilation_cache/cache_hits"
 """The ``jax.monitoring`` event JAX records when its compilation cache serves a compilation."""
 
-_cache_hits = threading.local()
-"""Compilations JAX's compilation cache served in this thread (``_count_cache_hits``): the
-sweep compiles several programs at once, each in its own thread, and JAX records the event in
-the thread that compiles."""
+_cache_hits = [0]
+"""Compilations JAX's compilation cache served in this process (``_count_cache_hits``)."""
 
 
 def _on_event(event: str, **_: object) -> None:
-    """``jax.monitoring`` listener: count the compilation cache's hits of this thread."""
+    """``jax.monitoring`` listener: count the compilation cache's hits."""
     if event == CACHE_HIT_EVENT:
-        _cache_hits.n = _hits() + 1
-
-
-def _hits() -> int:
-    """The compilation cache's hits of this thread so far."""
-    return getattr(_cache_hits, "n", 0)
+        _cache_hits[0] += 1
 
 
 @functools.cache
@@ -319,9 +311,9 @@ def compiled(name: str, key: str, fn: Callable, args: Sequence[Any]):
     if path.exists() or path.is_symlink():
         _remove(path)  # an entry that did not load is not tried again
     _count_cache_hits()
-    hits = _hits()
+    hits = _cache_hits[0]
     program = fn.lower(*args).compile()
-    if _hits() == hits:
+    if _cache_hits[0] == hits:
         _store(path, program)
     return program, False
 

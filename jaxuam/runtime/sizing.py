@@ -16,7 +16,7 @@ from jaxuam.agents.ddpg import DDPGConfig
 from jaxuam.agents.networks import NetSpec
 from jaxuam.config import ACTION_SIZE, EnvLimits
 from jaxuam.errors import TooLargeError
-from jaxuam.host import MEMORY_SHARE, available_memory_bytes, compile_workers
+from jaxuam.host import MEMORY_SHARE, available_memory_bytes
 from jaxuam.runtime.speed import slowdown
 
 JAX_BASE_BYTES = 1.5 * 2**30
@@ -164,8 +164,7 @@ def sweep(classes: Sequence[tuple[EnvLimits, int, float, float, Sequence[int]]],
     airspaces are held at once, ``HELD_COPIES`` times and ``uav_stage_copies`` more; the step
     temporaries are those of the largest class's step; a class with UAV stages does
     ``UAV_STAGE_WORK`` of its work. Beside them: the process (``SWEEP_RUNTIME_BYTES``), its
-    ``n_programs`` programs, and the compiler when ``compiling`` (once per program compiled at
-    once, ``host.compile_workers``).
+    ``n_programs`` programs, and the compiler when ``compiling``.
     """
     need, seconds, temporaries = 0.0, 0.0, 0.0
     for limits, n_airspaces, at_once, work, uav_factors in classes:
@@ -175,7 +174,7 @@ def sweep(classes: Sequence[tuple[EnvLimits, int, float, float, Sequence[int]]],
         seconds += s * (UAV_STAGE_WORK if uav_factors else 1.0)
         temporaries = max(temporaries, flying(limits, 0, at_once, 0)[0] - JAX_BASE_BYTES)
     process = (SWEEP_RUNTIME_BYTES + SWEEP_PROGRAM_BYTES * n_programs
-               + (SWEEP_COMPILE_BYTES * compile_workers() if compiling else 0.0))
+               + (SWEEP_COMPILE_BYTES if compiling else 0.0))
     return need + temporaries + process, seconds / n_devices
 
 

@@ -23,10 +23,8 @@ from __future__ import annotations
 
 import dataclasses
 import sys
-import threading
 import time
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
 import jax
@@ -40,7 +38,7 @@ from jaxuam.evaluation.compaction import sweep_factors, sweep_uav_factors
 from jaxuam.evaluation.neighbourhood import OVERFLOW_FACTOR
 from jaxuam.evaluation.rollout import fly, reset_airspaces
 from jaxuam.evaluation.tally import outcome_arrays, pad_uavs
-from jaxuam.host import compile_workers, peak_rss_bytes
+from jaxuam.host import peak_rss_bytes
 from jaxuam.runtime import program_cache
 from jaxuam.runtime.distributed import gather, global_array
 from jaxuam.sweep.batch import Batch, UavClass, build_batch
@@ -103,12 +101,7 @@ class Sweep:
 
     def compile(self, inputs: list[tuple], progress: Progress | None = None,
                 ) -> tuple[Sweep, list[dict]]:
-        """(the same sweep with every program compiled, a record per program, in ``keys``' order).
-
-        XLA compiles a program on one thread, so the programs compile ``host.compile_workers()``
-        at a time: every class's reset first, then each class's flights once its reset is
-        compiled (a flight starts from the reset's output shardings). Tracing holds Python's
-        lock; compiling and loading do not.
+        """(the same sweep with every program compiled, a record per program).
 
         A record: ``program`` (the controller's index, -1 for the class's reset), ``uav_class``
         (its index), ``s`` (seconds to compile or load), ``loaded`` (kept from an earlier run,
@@ -117,39 +110,30 @@ class Sweep:
         ``progress`` is told after each program.
         """
         total = len(self.resets) + len(self.flights)
-        keys_of, log, lock = self.keys(inputs), [None] * total, threading.Lock()
-        done = [0]
+        resets, flights, log = [], [], []
+        keys_of = self.keys(inputs)
 
-        def build(at: int, fn, args, g: int, what: int):
+        def build(kind: str, fn, args, g: int, what: int):
             t0 = time.perf_counter()
-            program, loaded = program_cache.compiled(keys_of[at][0], keys_of[at][1], fn, args)
-            record = {"program": what, "uav_class": g, "s": time.perf_counter() - t0,
-                      "loaded": loaded, "peak_rss": peak_rss_bytes(),
-                      "xla_bytes": xla_bytes(program, len(self.sharding.mesh.devices.flat))}
-            with lock:
-                log[at], done[0] = record, done[0] + 1
-                if progress is not None:
-                    progress(done[0], total, g * self.n_controllers + max(what, 0), "compiling")
+            program, loaded = program_cache.compiled(kind, keys_of[len(log)][1], fn, args)
+            log.append({"program": what, "uav_class": g, "s": time.perf_counter() - t0,
+                        "loaded": loaded, "peak_rss": peak_rss_bytes(),
+                        "xla_bytes": xla_bytes(program, len(self.sharding.mesh.devices.flat))})
+            if progress is not None:
+                progress(len(log), total, g * self.n_controllers + max(what, 0), "compiling")
             return program
 
         if progress is not None:
             progress(0, total, 0, "compiling")
-        first = [g * (self.n_controllers + 1) for g in range(len(inputs))]  # keys' order
-        with ThreadPoolExecutor(compile_workers()) as pool:
-            resets = [pool.submit(build, first[g], self.resets[g], (keys, counts), g, -1)
-                      for g, (keys, counts, _) in enumerate(inputs)]
-            flights = []
-            for g, (_, counts, weights) in enumerate(inputs):
-                reset = resets[g].result()
-                # The reset's own output shardings (XLA replicates the arrays of size 0).
-                start = jax.tree_util.tree_map(
-                    lambda a, sh: jax.ShapeDtypeStruct(a.shape, a.dtype, sharding=sh),
-                    reset.out_info, reset.output_shardings)
-                mine = self.flights[g * self.n_controllers:(g + 1) * self.n_controllers]
-                flights += [pool.submit(build, first[g] + 1 + c, fn, (start, counts, weights[c]),
-                                        g, c) for c, fn in enumerate(mine)]
-            resets = [f.result() for f in resets]
-            flights = [f.result() for f in flights]
+        for g, (keys, counts, weights) in enumerate(inputs):
+            resets.append(build(RESET, self.resets[g], (keys, counts), g, -1))
+            # The reset's own output shardings (XLA replicates the arrays of size 0).
+            start = jax.tree_util.tree_map(
+                lambda a, sh: jax.ShapeDtypeStruct(a.shape, a.dtype, sharding=sh),
+                resets[-1].out_info, resets[-1].output_shardings)
+            for c in range(self.n_controllers):
+                k = g * self.n_controllers + c
+                flights.append(build(FLIGHT, self.flights[k], (start, counts, weights[c]), g, c))
         return dataclasses.replace(self, resets=resets, flights=flights), log
 
     def keys(self, inputs: list[tuple]) -> list[tuple[str, str]]:
