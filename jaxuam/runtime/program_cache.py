@@ -58,8 +58,8 @@ FORMAT = "3"
 """Version of what an entry holds, in every key: 3 is a checksummed payload in a digest folder."""
 
 MAX_BYTES = 1 << 30
-"""Kept programs beyond this many bytes (1 GiB; a default sweep's set is about 30 MB) lose their
-least recently used source digests' sub-folders, the current one excepted."""
+"""Kept programs beyond this many bytes (1 GiB; the 20 programs of ``--n 1..64`` take 41 MB)
+lose their least recently used source digests' sub-folders, the current one excepted."""
 
 STALE_TMP_S = 3600.0
 """A temporary entry older than this (seconds) was left by a killed write and is removed."""
