@@ -110,11 +110,12 @@ def folder_problem(path: Path) -> str | None:
         st = path.stat()
     except OSError as err:
         return f"cannot read {path} ({err.strerror})"
-    if hasattr(os, "getuid") and st.st_uid != os.getuid():
-        return f"{path} belongs to another user; give a folder of your own ({CACHE_ENV}=FOLDER)"
-    shared = st.st_mode & 0o002 or (st.st_mode & 0o020 and st.st_gid != os.getgid())
-    if hasattr(os, "getuid") and shared:
-        return f"{path} may be written by other users (chmod go-w {path})"
+    if hasattr(os, "getuid"):  # POSIX owners and modes (elsewhere the user's own folder is taken)
+        if st.st_uid != os.getuid():
+            return (f"{path} belongs to another user; give a folder of your own "
+                    f"({CACHE_ENV}=FOLDER)")
+        if st.st_mode & 0o002 or (st.st_mode & 0o020 and st.st_gid != os.getgid()):
+            return f"{path} may be written by other users (chmod go-w {path})"
     if not os.access(path, os.W_OK | os.X_OK):
         return f"{path} is not writable"
     return None
