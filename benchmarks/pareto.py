@@ -1,6 +1,6 @@
 """Is a new pilot a Pareto improvement on another? Both fly the same greedy episodes per stage.
 
-    python benchmarks/pareto.py --policies jaxuam/pretrained,release/separation --seed 777
+    python benchmarks/pareto.py --policies releases/generalist,jaxuam/pretrained --seed 8128
 
 Every policy (a policy or run folder) flies the same ``--episodes`` airspaces of every stage
 (seed ``--seed``: use one no run trained or was selected on). Printed per stage: each policy's
