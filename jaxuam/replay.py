@@ -64,7 +64,7 @@ def parser() -> argparse.ArgumentParser:
                    help="replay a cell of this finished sweep (its map, area, seed, placement)")
     p.add_argument("--vertiports", default=None, choices=sweep_spec.VERTIPORT_MODES,
                    help="on a map: free pads or pads that sequence (as the sweep's --vertiports; "
-                   f"default {sweep_spec.VERTIPORT_MODES[0]}; with --sweep, the sweep's)")
+                   f"default {sweep_spec.FREE_PADS}; with --sweep, the sweep's)")
     p.add_argument("--area", default=None, help="airspace size in km without a map (10x10)")
     p.add_argument("--n", type=int, default=10, help="UAVs in the airspace")
     p.add_argument("--density", default=None,
@@ -123,7 +123,7 @@ def spec_of(args: argparse.Namespace) -> tuple[sweep_spec.SweepSpec, sweep_spec.
     controllers = tuple(c.strip() for c in args.controllers.split(",") if c.strip())
     seed = DEFAULT_SEED if args.seed is None else args.seed
     placement, where, saved = args.placement or DEFAULT_PLACEMENT, {}, None
-    vertiports = args.vertiports or sweep_spec.VERTIPORT_MODES[0]
+    vertiports = args.vertiports or sweep_spec.FREE_PADS
     if args.episode < 0 or args.n < 1:
         raise cli.InputError("--episode must be >= 0 and --n >= 1")
     if args.sweep is not None:
@@ -281,7 +281,7 @@ def _saved_spec(saved) -> sweep_spec.SweepSpec:
 
 def _saved_vertiports(saved: dict) -> str:
     """``sweep.json``'s ``spec.vertiports``; ``ValueError`` for one that is not a mode."""
-    value = saved.get("vertiports") or sweep_spec.VERTIPORT_MODES[0]
+    value = saved.get("vertiports") or sweep_spec.FREE_PADS
     if value not in sweep_spec.VERTIPORT_MODES:
         raise ValueError(f"'vertiports' is {value!r}")
     return value

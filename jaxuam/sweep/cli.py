@@ -43,7 +43,7 @@ def _add_airspace_flags(p: argparse.ArgumentParser, d: SweepSpec) -> None:
     p.add_argument("--map", default=None, metavar="GEOJSON", type=cli.path_arg,
                    help="fly a map's airspace (its vertiports, PPZs and obstacles; "
                    "jaxuam.maps): UAVs between its vertiports, random densities on top")
-    p.add_argument("--vertiports", default=sweep_spec.VERTIPORT_MODES[0],
+    p.add_argument("--vertiports", default=sweep_spec.FREE_PADS,
                    choices=sweep_spec.VERTIPORT_MODES,
                    help="on a map: UAVs land on arrival however many at once (free), or each "
                    "vertiport is one pad that sequences landings and take-offs, arrivals holding "

@@ -126,13 +126,14 @@ def parse_area_km(spec: str) -> float:
     return w * 1000.0
 
 
-VERTIPORT_MODES = ("free", "sequenced")
+FREE_PADS, SEQUENCED_PADS = "free", "sequenced"
+VERTIPORT_MODES = (FREE_PADS, SEQUENCED_PADS)
 """How a map's vertiports work (``--vertiports``): UAVs land however many at once, or each is one
 pad that sequences its landings and take-offs (``jaxuam.airspace.pads``)."""
 
 
 def airspace_fields(on_map, map_path: str | None, area: str | None,
-                    vertiports: str = VERTIPORT_MODES[0]) -> dict:
+                    vertiports: str = FREE_PADS) -> dict:
     """``SweepSpec``'s airspace fields: a map's extent and scene, or a square of ``--area`` km.
 
     ``on_map``: the ``jaxuam.maps.AirspaceMap`` read from ``map_path``, or ``None``;
@@ -144,12 +145,12 @@ def airspace_fields(on_map, map_path: str | None, area: str | None,
                          f"{vertiports!r}")
     if on_map is not None:
         scene = on_map.scene()
-        if vertiports == "sequenced":
+        if vertiports == SEQUENCED_PADS:
             scene = dataclasses.replace(scene, sequenced=True)
         return {"area_m": on_map.width_m, "height_m": on_map.height_m, "scene": scene,
                 "map_path": map_path, "map_sha256": on_map.sha256,
                 "map_projection_error_m": on_map.projection_error_m}
-    if vertiports == "sequenced":
+    if vertiports == SEQUENCED_PADS:
         raise ValueError("--vertiports sequenced needs a map (--map): a random airspace has no "
                          "vertiports")
     return {"area_m": parse_area_km(area or DEFAULT_AREA)}
@@ -159,7 +160,7 @@ def vertiports_of(spec: SweepSpec) -> str | None:
     """The ``VERTIPORT_MODES`` entry of ``spec``'s map, ``None`` without one (``sweep.json``)."""
     if spec.scene is None:
         return None
-    return VERTIPORT_MODES[1] if spec.scene.sequenced else VERTIPORT_MODES[0]
+    return SEQUENCED_PADS if spec.scene.sequenced else FREE_PADS
 
 
 @dataclass(frozen=True)

@@ -264,11 +264,12 @@ def read_resume_point(s: Setup, out_dir: Path,
     if not (isinstance(done, int) and 0 < done <= s.n_chunks and isinstance(history, list)):
         raise RunError(f"checkpoint {path} does not match this run "
                        f"(chunks done {done!r} of {s.n_chunks})")
-    if done == s.n_chunks and not (out_dir / INCOMPLETE).exists():
+    finished = not (out_dir / INCOMPLETE).exists()
+    if done == s.n_chunks and finished:
         raise RunError(f"{out_dir} is a finished run (all {done} chunks and its evaluation): "
                        f"nothing to resume; --init-from {out_dir} starts a new run from it")
     reached = None if target is None else target_reached(history, target)
-    if reached is not None and not (out_dir / INCOMPLETE).exists():
+    if reached is not None and finished:
         raise RunError(f"{out_dir} is a finished run: {reached}; nothing to resume; "
                        f"--init-from {out_dir} starts a new run from it")
     return ts, history, done
