@@ -58,6 +58,13 @@ SWEEP_CIRCLES = 5
 """Circles covering one dynamic obstacle's path (1 km at the default 500 m half path: circles
 250 m apart of radius sqrt(110^2 + 125^2) = 167 m cover the path's 110 m margin)."""
 
+def graph_size(limits: EnvLimits) -> tuple[int, int]:
+    """(route-graph vertices V, circles C) of an airspace of ``limits``: every zone's ring."""
+    v = (RING_PPZ * limits.max_ppz + RING_OBSTACLE * limits.max_static
+         + RING_OBSTACLE * SWEEP_CIRCLES * limits.max_dynamic)
+    return v, limits.max_ppz + limits.max_static + SWEEP_CIRCLES * limits.max_dynamic
+
+
 def graph_bytes(limits: EnvLimits) -> int:
     """Memory of one airspace's route-graph set-up beyond the sweep's calibrated model, bytes.
 
@@ -65,16 +72,33 @@ def graph_bytes(limits: EnvLimits) -> int:
     (V, V) distances and weights and one piece's tests; 0 below (measured: 100 airspaces of the
     example city's 880 vertices peaked at 1.05 GB RSS, JAX included).
     """
-    v = (RING_PPZ * limits.max_ppz + RING_OBSTACLE * limits.max_static
-         + RING_OBSTACLE * SWEEP_CIRCLES * limits.max_dynamic)
-    circles = limits.max_ppz + limits.max_static + SWEEP_CIRCLES * limits.max_dynamic
+    v, circles = graph_size(limits)
     if v * (v - 1) // 2 * circles <= PAIR_TESTS_AT_ONCE:
         return 0
     return 8 * v * v + PAIR_TESTS_PER_PIECE
 
 
-FLIGHTS_AT_ONCE = 32
-"""Routes planned at once by ``init_flights`` (a sustained-demand stream's thousands of flights)."""
+def routes_bytes(limits: EnvLimits, routes: int) -> int:
+    """Memory of planning ``routes`` routes of one airspace, bytes (at most ``ROUTES_AT_ONCE``).
+
+    A route tests the segments from its start and to its goal to every vertex against every
+    circle, (V, C) each: ``ROUTE_TEST_BYTES`` per vertex and circle while it runs.
+    """
+    v, circles = graph_size(limits)
+    return min(routes, ROUTES_AT_ONCE) * v * circles * ROUTE_TEST_BYTES
+
+
+ROUTE_TEST_BYTES = 2
+"""Bytes XLA holds per vertex and circle of one route being planned. The example city (880
+vertices, 230 circles, two devices): XLA's figures of the planner's flight programs of its
+classes of 25 and 200 slots, 1.37 and 10.4 GB, were this per route for ``INIT_BATCH`` airspaces
+of all their UAVs at once on each device, within 5%; those of 50 and 100 slots (1.65 and 4.08
+GB) were below it."""
+
+ROUTES_AT_ONCE = 32
+"""Routes of one airspace planned at once (``init``, ``init_flights``): a route's search holds
+(V, C) tests while it runs (``routes_bytes``), so an airspace's 200 UAVs, or a sustained-demand
+stream's thousands of flights, are planned this many at a time."""
 
 PURSUIT_M = 150.0
 """The UAV steers for the point this far ahead along its current leg (pure pursuit), metres, so
@@ -215,21 +239,18 @@ class Planner:
 
     def init(self, state: AirspaceState, params: EnvParams) -> Memory:
         """Plan every UAV's route: ``(waypoints (U, W, 2), next waypoint (U,))``."""
-        g, zones = self._graph(state, params)  # one map: one graph for every UAV
-        waypoints = jax.vmap(lambda o, d: plan(g, o, d, *zones).waypoints)(
-            state.origin, state.dest)
-        return waypoints, jnp.zeros(state.pos.shape[:1], jnp.int32)
+        return self.init_flights(state, params, state.origin, state.dest)
 
     def init_flights(self, state: AirspaceState, params: EnvParams, origin: jax.Array,
                      dest: jax.Array) -> Memory:
-        """``init``'s memory for F flights (F, 2) m, planned ``FLIGHTS_AT_ONCE`` at a time.
+        """``init``'s memory for F flights (F, 2) m, planned ``ROUTES_AT_ONCE`` at a time.
 
-        A route's search holds (V, V) numbers while it runs, so thousands of flights at once
-        would not fit; the routes are the ones ``init`` plans.
+        One graph for the map serves every flight; a route's search holds (V, C) numbers while
+        it runs (``routes_bytes``), so not all the flights are planned at once.
         """
         g, zones = self._graph(state, params)
         waypoints = jax.lax.map(lambda od: plan(g, od[0], od[1], *zones).waypoints,
-                                (origin, dest), batch_size=FLIGHTS_AT_ONCE)
+                                (origin, dest), batch_size=ROUTES_AT_ONCE)
         return waypoints, jnp.zeros(origin.shape[:1], jnp.int32)
 
     def act(self, weights, memory: Memory, state: AirspaceState, obs: jax.Array,

@@ -38,11 +38,13 @@ of every live airspace fit. Over the 64-slot class of ``--n 1..64`` they cut eac
 run time to 0.57-0.80 of the airspace stages' alone, for about 4 s more compile per controller
 (``benchmarks/bench_compaction.py``)."""
 
-SMALL_CLASS_FACTORS = (8,)
-"""The sweep's airspace stages for a UAV class of fewer than ``UAV_COMPACT_MIN_SLOTS`` slots: its
-step is cheap, so a stage at 1/2 saves less run than its compiled loops (one per controller, about
-4 s each) cost. Measured on the default sweep (classes of 4 and 20 slots, 6 controllers, this
-2-core machine): compile 114.0 -> 70.1 s, run 147.5 -> 155.5 s, every cell identical."""
+SMALL_CLASS_FACTORS = ()
+"""The sweep's airspace stages for a UAV class of fewer than ``UAV_COMPACT_MIN_SLOTS`` slots: none,
+its step is cheap and every stage compiles another loop per controller. Measured on the default
+sweep (classes of 4 and 20 slots, 6 controllers, this 2-core machine, quiet, fresh caches, one
+run each): stages (2, 8) -> (8,): compile 114.0 -> 70.1 s, run 147.5 -> 155.5 s (issue 29);
+(8,) -> none: compile 106.9 -> 48.4 s, run 91.0 -> 114.0 s, every cell byte-identical (issue 44:
+a first run is what a newcomer meets)."""
 
 UAV_COMPACT_MIN_SLOTS = 32
 """UAV classes of fewer slots are not compacted by the sweep: the step of a small class is mostly
@@ -83,7 +85,7 @@ def schedule(n_airspaces: int, n_uavs: int, airspace_factors: tuple[int, ...] = 
 def sweep_factors(limits: EnvLimits) -> tuple[int, ...]:
     """The airspace stages (``fly``'s ``compact``) the sweep flies a UAV class of ``limits`` in.
 
-    ``COMPACT_FACTORS``, or ``SMALL_CLASS_FACTORS`` below ``UAV_COMPACT_MIN_SLOTS`` slots.
+    ``COMPACT_FACTORS``, or ``SMALL_CLASS_FACTORS`` (none) below ``UAV_COMPACT_MIN_SLOTS`` slots.
     """
     return SMALL_CLASS_FACTORS if limits.max_uavs < UAV_COMPACT_MIN_SLOTS else COMPACT_FACTORS
 

@@ -35,11 +35,11 @@ CHECKS_PER_UAV = 8
 """UAV-entity checks of one UAV-step beside its entities: own dynamics, sensing and reward."""
 
 HELD_COPIES = 2
-"""Copies of every airspace's state and log a sweep holds at its peak (the shared reset, the
-flying slice's carry and the results). The sweep of N = 1..64 peaked at about 6.8 GB RSS; one
-copy was estimated at 4.7 GiB in all. A class flown with UAV stages holds one more copy per stage,
-``1/f`` of it for the stage of ``1/f`` of the slots (``uav_stage_copies``): with them the same
-sweep peaked at 8.7 GB (commit 0babb16)."""
+"""Copies of a UAV class's airspaces (state and log) a sweep holds while the class flies (the
+shared reset and the flying slice's carry). Before the UAV classes, the sweep of N = 1..64
+peaked at about 6.8 GB RSS with one copy estimated at 4.7 GiB in all. A class flown with UAV
+stages holds one more copy per stage, ``1/f`` of it for the stage of ``1/f`` of the slots
+(``uav_stage_copies``): with them the same sweep peaked at 8.7 GB (commit 0babb16)."""
 
 UAV_STAGE_WORK = 0.77
 """The work of a UAV class flown with UAV stages (``jaxuam.evaluation.compaction``), against the
@@ -160,22 +160,22 @@ def sweep(classes: Sequence[tuple[EnvLimits, int, float, float, Sequence[int]]],
     """(bytes, seconds) of a sweep whose UAV classes fly one after the other.
 
     ``classes``: per UAV class, (its limits, its airspaces, airspaces per step of one device,
-    the ``step_checks`` of one step over its airspaces, its UAV stages' factors). Every class's
-    airspaces are held at once, ``HELD_COPIES`` times and ``uav_stage_copies`` more; the step
-    temporaries are those of the largest class's step; a class with UAV stages does
-    ``UAV_STAGE_WORK`` of its work. Beside them: the process (``SWEEP_RUNTIME_BYTES``), its
-    ``n_programs`` programs, and the compiler when ``compiling``.
+    the ``step_checks`` of one step over its airspaces, its UAV stages' factors). A class's
+    airspaces are held ``HELD_COPIES`` times and ``uav_stage_copies`` more while it flies, beside
+    its step's temporaries; the next class starts once they are freed, so the largest class
+    counts. A class with UAV stages does ``UAV_STAGE_WORK`` of its work. Beside them: the process
+    (``SWEEP_RUNTIME_BYTES``), its ``n_programs`` programs, and the compiler when ``compiling``.
     """
-    need, seconds, temporaries = 0.0, 0.0, 0.0
+    device, seconds = 0.0, 0.0
     for limits, n_airspaces, at_once, work, uav_factors in classes:
         held, s = flying(limits, n_airspaces, 0, work)
         copies = HELD_COPIES + uav_stage_copies(uav_factors)
-        need += copies * (held - JAX_BASE_BYTES)
+        temporaries = flying(limits, 0, at_once, 0)[0] - JAX_BASE_BYTES
+        device = max(device, copies * (held - JAX_BASE_BYTES) + temporaries)
         seconds += s * (UAV_STAGE_WORK if uav_factors else 1.0)
-        temporaries = max(temporaries, flying(limits, 0, at_once, 0)[0] - JAX_BASE_BYTES)
     process = (SWEEP_RUNTIME_BYTES + SWEEP_PROGRAM_BYTES * n_programs
                + (SWEEP_COMPILE_BYTES if compiling else 0.0))
-    return need + temporaries + process, seconds / n_devices
+    return device + process, seconds / n_devices
 
 
 SWEEP_LOOP_COMPILE_S = {"ddpg": 4.0, "straight": 2.0, "apf": 2.5, "mvp": 2.8, "mvp_radar": 3.0,

@@ -17,9 +17,10 @@ from jaxuam.airspace.stages import get_stage, make_stage
 from jaxuam.airspace.validation import validate
 from jaxuam.config import EnvLimits, EnvParams, FixedScene, Physics, Scenario, check_seed, limits_fields
 from jaxuam.control import REGISTRY, controller_names
-from jaxuam.control.planner import graph_bytes
+from jaxuam.control.planner import graph_bytes, routes_bytes
 from jaxuam.evaluation.compaction import sweep_uav_factors
 from jaxuam.evaluation.neighbourhood import pick_neighbours
+from jaxuam.evaluation.rollout import INIT_BATCH
 from jaxuam.runtime import sizing
 
 DEFAULT_NS = "1..20"
@@ -409,9 +410,11 @@ def estimate(spec: SweepSpec, n_devices: int, kept: Sequence[bool] | None = None
     Per UAV class: a padded UAV slot costs as much as a flying UAV; the class's airspaces are
     shared among the controllers' slices, which fly one after the other on every device.
     ``kept``: per program, whether an earlier run kept it (``jaxuam.sweep.run.program_plan``;
-    ``None``: every program compiles).
+    ``None``: every program compiles). With the planner, its route set-up of ``INIT_BATCH``
+    airspaces at a time on every device (``planner.graph_bytes`` and ``planner.routes_bytes``)
+    is added, that of the largest class.
     """
-    classes = []
+    classes, setup = [], 0.0
     fixed = sum(spec.fixed_counts)
     for u in spec.uav_classes:
         cells = [(d, n) for _, d, n in spec.cells() if spec.uav_class(n) == u]
@@ -421,9 +424,11 @@ def estimate(spec: SweepSpec, n_devices: int, kept: Sequence[bool] | None = None
         work = sum(spec.episodes_of(n) * sizing.step_checks(u, sizing.checked_entities(
             limits, u + fixed + d.static + d.dynamic + d.ppz)) for d, n in cells)
         classes.append((limits, n_airspaces, at_once, work, sweep_uav_factors(limits)))
+        setup = max(setup, min(at_once, INIT_BATCH) * n_devices
+                    * (graph_bytes(limits) + routes_bytes(limits, u)))
     n_programs = len(classes) * (1 + len(spec.controllers))
     compiling = kept is None or not all(kept)
     need, seconds = sizing.sweep(classes, n_devices, n_programs, compiling)
-    if "planner" in {split_controller(c)[0] for c in spec.controllers}:  # its route graphs
-        need += max(at_once for _, _, at_once, _, _ in classes) * n_devices * graph_bytes(spec.limits)
+    if "planner" in {split_controller(c)[0] for c in spec.controllers}:
+        need += setup
     return need, seconds

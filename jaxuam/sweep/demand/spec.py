@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from jaxuam.config import EnvLimits, EnvParams
-from jaxuam.control.planner import graph_bytes
+from jaxuam.control.planner import graph_bytes, routes_bytes
 from jaxuam.evaluation.demand import DemandTimes
 from jaxuam.evaluation.tally import min_flight_time_s
 from jaxuam.runtime import sizing
@@ -223,9 +223,12 @@ def estimate(spec: DemandSpec, n_devices: int) -> tuple[float, float]:
         # the planner's routes (24 waypoints per flight) and route graphs.
         here = 12 * u * (u + sizing.entity_slots(spec.limits(r))) * 4 + 80 * f
         if planner:
-            here += f * 24 * 2 * 4 + graph_bytes(spec.limits(r))
+            here += (f * 24 * 2 * 4 + graph_bytes(spec.limits(r))
+                     + routes_bytes(spec.limits(r), f))
         per_airspace = max(per_airspace, here)
-    need = sizing.JAX_BASE_BYTES + 2 * rows * per_airspace
     programs = len(spec.demands) * (1 + len(spec.sweep.controllers))
+    # The process, its programs and the compiler, as a capacity sweep's (``sizing.sweep``).
+    need = (sizing.SWEEP_RUNTIME_BYTES + sizing.SWEEP_PROGRAM_BYTES * programs
+            + sizing.SWEEP_COMPILE_BYTES + 2 * rows * per_airspace)
     seconds = spec.slot_steps() * SLOT_STEP_S / n_devices + programs * COMPILE_S_PER_PROGRAM
     return need, seconds
