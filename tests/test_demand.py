@@ -280,6 +280,7 @@ def _demand_script(out, n_devices: int):
     return read_cells(out)
 
 
+@pytest.mark.slow
 def test_one_and_two_devices_give_the_same_cells(tmp_path):
     # The commands' path end to end, compiled as the sweeps compared across devices are.
     assert _demand_script(tmp_path / "one", 1) == _demand_script(tmp_path / "two", 2)

@@ -187,32 +187,48 @@ def test_the_planner_goes_round_a_large_zone_of_the_map(town):
     assert gap[traj["status"] == FLYING].min() > 2_000.0
 
 
-def test_a_map_sweep_gives_the_same_cells_on_one_and_two_devices(town, tmp_path):
+MAP_SWEEP_ARGS = ["--n", "1,5", "--static", "0,3", "--dynamic", "0,1", "--flights", "10",
+                  "--controllers", "straight,mvp_radar", "--no-figures", "--no-progress", "--seed",
+                  "7"]
+"""``sweep_capacity.py`` flags (beside ``--map``) of the map sweep run end to end."""
+
+
+def _map_sweep(path: str, out, devices: int) -> list[dict]:
+    """``sweep_capacity.py --map path MAP_SWEEP_ARGS`` on ``devices`` devices: its cells."""
     import subprocess
     import sys
 
     from conftest import ROOT, read_cells, subprocess_env
 
+    proc = subprocess.run([sys.executable, str(ROOT / "sweep_capacity.py"), "--map", path,
+                           *MAP_SWEEP_ARGS, "--out", str(out)],
+                          env=subprocess_env(devices, shard_equal=True), capture_output=True,
+                          text=True, timeout=600, cwd=ROOT)
+    assert proc.returncode == 0, proc.stderr
+    assert f"on {devices} device(s)" in proc.stdout
+    return read_cells(out)
+
+
+@pytest.fixture(scope="module")
+def map_sweep_one_device(town, tmp_path_factory):
+    """(folder, cells) of the map sweep on one device, compiled as a sweep compared across
+    devices is."""
+    out = tmp_path_factory.mktemp("map_sweep") / "d1"
+    return out, _map_sweep(town[0], out, 1)
+
+
+def test_a_map_sweep_counts_the_maps_entities_and_replays_a_cell(town, map_sweep_one_device,
+                                                                  tmp_path):
     path, _ = town
-    args = ["--map", path, "--n", "1,5", "--static", "0,3", "--dynamic", "0,1", "--flights", "10",
-            "--controllers", "straight,mvp_radar", "--no-figures", "--no-progress", "--seed", "7"]
-    runs = {}
-    for devices in (1, 2):
-        out = tmp_path / f"d{devices}"
-        proc = subprocess.run([sys.executable, str(ROOT / "sweep_capacity.py"), *args, "--out",
-                               str(out)], env=subprocess_env(devices, shard_equal=True),
-                              capture_output=True, text=True, timeout=600, cwd=ROOT)
-        assert proc.returncode == 0, proc.stderr
-        assert f"on {devices} device(s)" in proc.stdout
-        runs[devices] = read_cells(out)
-    assert runs[1] == runs[2] and len(runs[1]) == 2 * 2 * 2  # 2 loads x 2 densities x 2 controllers
-    assert {int(r["episodes"]) for r in runs[1]} == {20}  # ceil(10 / N), at least 20 airspaces
-    for r in runs[1]:  # the map's 2 obstacles, 1 PPZ and 1 dynamic one, and those drawn on top
+    out, cells = map_sweep_one_device
+    assert len(cells) == 2 * 2 * 2  # 2 loads x 2 densities x 2 controllers
+    assert {int(r["episodes"]) for r in cells} == {20}  # ceil(10 / N), at least 20 airspaces
+    for r in cells:  # the map's 2 obstacles, 1 PPZ and 1 dynamic one, and those drawn on top
         assert float(r["placed_static"]) == int(r["n_static"]) and int(r["n_static"]) in (2, 5)
         assert float(r["placed_ppz"]) == int(r["n_ppz"]) == 1
         assert float(r["placed_dynamic"]) == int(r["n_dynamic"])
-    assert {r["density"] for r in runs[1]} == {"2s1d1p", "5s2d1p"}  # the map's entities counted
-    summary = json.loads((tmp_path / "d1" / "sweep.json").read_text())
+    assert {r["density"] for r in cells} == {"2s1d1p", "5s2d1p"}  # the map's entities counted
+    summary = json.loads((out / "sweep.json").read_text())
     assert summary["spec"]["map"] == path and summary["spec"]["height_m"] == 10_000
     import hashlib  # the result names the map's bytes, and its projection error (metres: none)
     from pathlib import Path
@@ -226,11 +242,17 @@ def test_a_map_sweep_gives_the_same_cells_on_one_and_two_devices(town, tmp_path)
     from jaxuam import replay
 
     gif = tmp_path / "cell.gif"
-    assert replay.main(["--sweep", str(tmp_path / "d1"), "--n", "5", "--density", "5s2d1p",
+    assert replay.main(["--sweep", str(out), "--n", "5", "--density", "5s2d1p",
                         "--episode", "2", "--controllers", "straight", "--out", str(gif),
                         "--every", "25", "--width-px", "200"]) == 0
     with Image.open(gif) as img:
         assert img.n_frames > 2
+
+
+@pytest.mark.slow
+def test_a_map_sweep_gives_the_same_cells_on_one_and_two_devices(town, map_sweep_one_device,
+                                                                 tmp_path):
+    assert _map_sweep(town[0], tmp_path / "d2", 2) == map_sweep_one_device[1]
 
 
 def test_a_map_trains_as_a_stage_and_a_saved_run_finds_it_again(town):

@@ -316,17 +316,24 @@ def test_unwritable_output_folder(capsys, tmp_path):
 
 # ---------------------------------------------------------------------- end to end, sharded ---
 
-def test_small_sweep_end_to_end_and_two_devices_equal_one(tmp_path, small_sweep_one_device):
+@pytest.mark.slow
+def test_two_devices_and_two_of_the_controllers_give_the_cells_of_one(tmp_path,
+                                                                      small_sweep_one_device):
+    # A cell's numbers depend neither on the device count nor on the other controllers.
     one_dir, one = small_sweep_one_device
-    # Two devices, two of the controllers: a cell's numbers depend neither on the device count
-    # nor on the other controllers of the sweep.
     two = sweep_script(tmp_path / "two", 2, "--no-figures", "--controllers", "ddpg,planner")
     assert "on 1 device(s)" in one.stdout and "on 2 device(s)" in two.stdout
+
     def without_dep(rows):  # the domino effect needs straight flight in the sweep
         return [{k: v for k, v in r.items() if k != "dep"} for r in rows]
 
     subset = [r for r in read_cells(one_dir) if r["controller"] in ("ddpg", "planner")]
     assert without_dep(subset) == without_dep(read_cells(tmp_path / "two"))
+
+
+def test_small_sweep_end_to_end(small_sweep_one_device):
+    one_dir, one = small_sweep_one_device
+    assert "on 1 device(s)" in one.stdout
     rows = read_cells(one_dir)
     assert len(rows) == 2 * 2 * len(controller_names())
     for r in rows:
@@ -482,6 +489,7 @@ def test_policies_of_two_layouts_compare_in_one_sweep(capsys, tmp_path, monkeypa
 TWO_PROCESS_ARGS = [*SMALL_SWEEP_ARGS, "--controllers", "straight,mvp", "--no-figures"]
 
 
+@pytest.mark.slow
 def test_two_processes_write_the_cells_of_one(tmp_path, small_sweep_one_device):
     # The one-process sweep flew every controller; the cells of straight and mvp (and mvp's
     # domino effect, measured against straight) do not depend on the others (test_sweep).

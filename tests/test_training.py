@@ -421,6 +421,7 @@ def _float_or_str(v: str):
         return v
 
 
+@pytest.mark.slow
 def test_two_seeds_sharded_over_two_devices_match_one_device(two_device_run, one_device_metrics):
     one, one_dir = one_device_metrics
     two_dir = two_device_run()
@@ -440,6 +441,7 @@ def test_two_seeds_sharded_over_two_devices_match_one_device(two_device_run, one
                 assert a == b, k
 
 
+@pytest.mark.slow
 def test_two_seeds_sharded_over_two_devices_equal_one_device_bit_for_bit(two_device_run,
                                                                          one_device_metrics):
     one, one_dir = one_device_metrics
@@ -489,6 +491,7 @@ def _train(out: Path, *extra: str) -> subprocess.Popen:
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
+@pytest.mark.slow
 def test_two_process_training_gives_the_metrics_of_one(tmp_path, two_device_run):
     port = free_port()
     procs = [_train(tmp_path / "two", "--coordinator", f"localhost:{port}", "--num-processes", "2",
