@@ -133,16 +133,23 @@ def test_a_compiled_program_that_would_not_fit_is_refused_before_flying(monkeypa
         check_programs_fit([{"xla_bytes": 2**30}])
 
 
-def test_the_estimate_leaves_out_the_compiler_when_every_program_is_kept():
+def test_a_kept_program_is_estimated_at_a_share_of_a_compiled_one_loop_by_loop():
     from jaxuam.runtime import sizing
     from jaxuam.sweep import spec as sweep_spec
 
     spec = sweep_spec.SweepSpec(ns=(1, 4), densities=(sweep_spec.Density(0, 0, 0),),
                                 controllers=("straight", "mvp"), episodes=5)
     first, fly_s = sweep_spec.estimate(spec, 2)
-    again, fly_again = sweep_spec.estimate(spec, 2, [True] * 6)
-    assert first - again == pytest.approx(sizing.SWEEP_COMPILE_BYTES) and fly_s == fly_again
-    assert sweep_spec.estimate(spec, 2, [True] * 5 + [False])[0] == first  # one still compiles
+    again, fly_again = sweep_spec.estimate(spec, 2, [True] * 3)  # one class: a reset, 2 flights
+    loop = sizing.SWEEP_LOOP_BYTES * (1 - sizing.LOADED_LOOP_SHARE)
+    assert first - again == pytest.approx(3 * loop) and fly_s == fly_again  # one loop each
+    assert sweep_spec.estimate(spec, 2, [True, True, False])[0] == pytest.approx(first - 2 * loop)
+    wide = sweep_spec.SweepSpec(ns=(64,), densities=(sweep_spec.Density(0, 0, 0),),
+                                controllers=("straight",), episodes=5)
+    stages = sizing.sweep([(wide.class_limits(64), 5, 5, 0.0, (2, 4))], 1, [(1, False), (5, False)])
+    assert stages[0] - sizing.sweep([(wide.class_limits(64), 5, 5, 0.0, (2, 4))], 1,
+                                    [(1, False), (1, False)])[0] == pytest.approx(
+        4 * sizing.SWEEP_LOOP_BYTES)  # a flight of five stages holds five loops
     kept = sizing.sweep_compile([(None, 0, True), ("mvp", 2, True)], 0)
     fresh = sizing.sweep_compile([(None, 0, False), ("mvp", 2, False)], 0)
     assert kept < 0.1 * fresh

@@ -141,22 +141,24 @@ def uav_stage_copies(uav_factors: Sequence[int]) -> float:
 
 SWEEP_RUNTIME_BYTES = 0.45e9
 """Resident memory of a sweep's process beside its programs and arrays: Python, JAX, numpy,
-matplotlib. With ``SWEEP_PROGRAM_BYTES`` and ``SWEEP_COMPILE_BYTES``, calibrated so that the
-estimate bounds the measured peak from above on the default sweep (first run 1.40 GB, second
-1.10 GB) and the small city sweep (1.07 GB, 0.69 GB), at 1.06-1.30 times it."""
+matplotlib (0.43-0.49 GiB after the first program of the 50 km sweep, ``--n 1..64`` and the
+example city; docs/benchmarks.md, "The memory estimate against the peak")."""
 
-SWEEP_PROGRAM_BYTES = 25e6
-"""Resident memory of one loaded sweep program: 14 programs after loading held 0.71 GB, 7 held
-0.53 GB (before flying)."""
+SWEEP_LOOP_BYTES = 31e6
+"""Resident memory of one loop of a sweep program compiled in this process, the compiler's
+high-water mark included (a reset counts one loop; a flight one per stage it flies,
+``compaction``). The largest measured per loop, from the peak after each program
+(``sweep.json``'s ``programs``): the 50 km sweep's class of 750 slots (five loops per flight),
+31 loops from 0.49 to 1.39 GiB; its class of 1,500, 31 loops from 1.39 to 2.08 GiB; the default
+sweep, 14 loops in 1.10 GiB with the process and its airspaces; the small example city, 21 loops
+in 0.77 GiB. An upper bound where the programs are small."""
 
-SWEEP_COMPILE_BYTES = 0.45e9
-"""The compiler's memory beyond that while a sweep compiles (its first run; nothing when every
-program is loaded): 1.02 GB after compiling the default sweep's 14 programs, 0.71 GB after
-loading them."""
-
+LOADED_LOOP_SHARE = 0.5
+"""A loop loaded from the program cache holds this share of ``SWEEP_LOOP_BYTES``: ``--n 1..64``
+peaked at 2.08 GiB after compiling its 28 programs and at 1.42 GiB after loading 20 of them."""
 
 def sweep(classes: Sequence[tuple[EnvLimits, int, float, float, Sequence[int]]], n_devices: int,
-          n_programs: int = 0, compiling: bool = True) -> tuple[float, float]:
+          programs: Sequence[tuple[int, bool]] = ()) -> tuple[float, float]:
     """(bytes, seconds) of a sweep whose UAV classes fly one after the other.
 
     ``classes``: per UAV class, (its limits, its airspaces, airspaces per step of one device,
@@ -164,7 +166,8 @@ def sweep(classes: Sequence[tuple[EnvLimits, int, float, float, Sequence[int]]],
     airspaces are held ``HELD_COPIES`` times and ``uav_stage_copies`` more while it flies, beside
     its step's temporaries; the next class starts once they are freed, so the largest class
     counts. A class with UAV stages does ``UAV_STAGE_WORK`` of its work. Beside them: the process
-    (``SWEEP_RUNTIME_BYTES``), its ``n_programs`` programs, and the compiler when ``compiling``.
+    (``SWEEP_RUNTIME_BYTES``) and its ``programs`` (``(loops, kept by an earlier run)`` each:
+    ``SWEEP_LOOP_BYTES`` a loop, ``LOADED_LOOP_SHARE`` of it when kept).
     """
     device, seconds = 0.0, 0.0
     for limits, n_airspaces, at_once, work, uav_factors in classes:
@@ -173,8 +176,8 @@ def sweep(classes: Sequence[tuple[EnvLimits, int, float, float, Sequence[int]]],
         temporaries = flying(limits, 0, at_once, 0)[0] - JAX_BASE_BYTES
         device = max(device, copies * (held - JAX_BASE_BYTES) + temporaries)
         seconds += s * (UAV_STAGE_WORK if uav_factors else 1.0)
-    process = (SWEEP_RUNTIME_BYTES + SWEEP_PROGRAM_BYTES * n_programs
-               + (SWEEP_COMPILE_BYTES if compiling else 0.0))
+    code = sum(loops * (LOADED_LOOP_SHARE if kept else 1.0) for loops, kept in programs)
+    process = SWEEP_RUNTIME_BYTES + SWEEP_LOOP_BYTES * code
     return device + process, seconds / n_devices
 
 
@@ -261,6 +264,12 @@ def update_macs(ddpg: DDPGConfig, spec: NetSpec) -> float:
     return (1 + ddpg.n_critics) * (layers + encoder) + ddpg.hidden[-1] * (ACTION_SIZE + 1)
 
 
+TRAINING_PROGRAMS_BYTES = 0.6e9
+"""Memory of a training run's compiled programs (its chunk, the in-loop and final evaluations)
+and of the compiler, beside the arrays and the evaluation's ``flying`` estimate: ``train.py
+--stage free`` peaked at 2.22 GiB against 1.79 GiB estimated without it (issue 44)."""
+
+
 def training(ddpg: DDPGConfig, spec: NetSpec, steps: int, groups: Sequence[tuple[EnvLimits, int]],
              n_lanes: int, evaluations: Sequence[tuple[float, float]],
              teacher: bool = False) -> tuple[float, float]:
@@ -268,7 +277,8 @@ def training(ddpg: DDPGConfig, spec: NetSpec, steps: int, groups: Sequence[tuple
 
     ``groups``: (limits, airspaces per lane) of each group; ``evaluations``: the ``evaluation``
     estimate of each stage the run evaluates at its end; ``teacher``: the run carries the
-    planner (``TEACHER_STEP_FACTOR``).
+    planner (``TEACHER_STEP_FACTOR``). Memory: the replay buffers, the airspaces, the largest
+    evaluation and the programs (``TRAINING_PROGRAMS_BYTES``).
     """
     env_bytes, step_s = 0.0, 0.0
     env_factor = 1.0 + (TEACHER_STEP_FACTOR if teacher else 0.0)
@@ -279,7 +289,7 @@ def training(ddpg: DDPGConfig, spec: NetSpec, steps: int, groups: Sequence[tuple
     eval_bytes = max((b for b, _ in evaluations), default=0.0)
     eval_s = sum(t for _, t in evaluations)
     need = (replay_bytes(ddpg.buffer_size, spec.size, n_lanes, ddpg.clones) + env_bytes
-            + eval_bytes)
+            + eval_bytes + TRAINING_PROGRAMS_BYTES)
     update_s = 10 * ddpg.batch_size * update_macs(ddpg, spec) / UPDATE_FLOP_RATE
     step_s += ddpg.updates_per_step * update_s
     before_s = (SETUP_S_PER_GROUP + CHUNK_COMPILE_S_PER_GROUP) * len(groups)

@@ -18,7 +18,7 @@ from jaxuam.airspace.validation import validate
 from jaxuam.config import EnvLimits, EnvParams, FixedScene, Physics, Scenario, check_seed, limits_fields
 from jaxuam.control import REGISTRY, controller_names
 from jaxuam.control.planner import graph_bytes, routes_bytes
-from jaxuam.evaluation.compaction import sweep_uav_factors
+from jaxuam.evaluation.compaction import sweep_factors, sweep_uav_factors
 from jaxuam.evaluation.neighbourhood import pick_neighbours
 from jaxuam.evaluation.rollout import INIT_BATCH
 from jaxuam.runtime import sizing
@@ -426,9 +426,12 @@ def estimate(spec: SweepSpec, n_devices: int, kept: Sequence[bool] | None = None
         classes.append((limits, n_airspaces, at_once, work, sweep_uav_factors(limits)))
         setup = max(setup, min(at_once, INIT_BATCH) * n_devices
                     * (graph_bytes(limits) + routes_bytes(limits, u)))
-    n_programs = len(classes) * (1 + len(spec.controllers))
-    compiling = kept is None or not all(kept)
-    need, seconds = sizing.sweep(classes, n_devices, n_programs, compiling)
+    loops = [1 + len(sweep_factors(limits)) + len(uav_factors)
+             for limits, *_, uav_factors in classes]  # one per stage of a flight
+    shape = [lp for n in loops for lp in (1, *[n] * len(spec.controllers))]  # a reset, flights
+    kept = [False] * len(shape) if kept is None else list(kept)
+    programs = list(zip(shape, kept, strict=True))
+    need, seconds = sizing.sweep(classes, n_devices, programs)
     if "planner" in {split_controller(c)[0] for c in spec.controllers}:
         need += setup
     return need, seconds

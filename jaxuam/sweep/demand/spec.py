@@ -227,8 +227,7 @@ def estimate(spec: DemandSpec, n_devices: int) -> tuple[float, float]:
                      + routes_bytes(spec.limits(r), f))
         per_airspace = max(per_airspace, here)
     programs = len(spec.demands) * (1 + len(spec.sweep.controllers))
-    # The process, its programs and the compiler, as a capacity sweep's (``sizing.sweep``).
-    need = (sizing.SWEEP_RUNTIME_BYTES + sizing.SWEEP_PROGRAM_BYTES * programs
-            + sizing.SWEEP_COMPILE_BYTES + 2 * rows * per_airspace)
+    # The process and its programs (one loop each), as a capacity sweep's.
+    need = sizing.SWEEP_RUNTIME_BYTES + sizing.SWEEP_LOOP_BYTES * programs + 2 * rows * per_airspace
     seconds = spec.slot_steps() * SLOT_STEP_S / n_devices + programs * COMPILE_S_PER_PROGRAM
     return need, seconds
