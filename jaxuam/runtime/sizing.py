@@ -157,6 +157,7 @@ LOADED_LOOP_SHARE = 0.5
 """A loop loaded from the program cache holds this share of ``SWEEP_LOOP_BYTES``: ``--n 1..64``
 peaked at 2.08 GiB after compiling its 28 programs and at 1.42 GiB after loading 20 of them."""
 
+
 def sweep(classes: Sequence[tuple[EnvLimits, int, float, float, Sequence[int]]], n_devices: int,
           programs: Sequence[tuple[int, bool]] = ()) -> tuple[float, float]:
     """(bytes, seconds) of a sweep whose UAV classes fly one after the other.
