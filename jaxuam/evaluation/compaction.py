@@ -41,10 +41,10 @@ run time to 0.57-0.80 of the airspace stages' alone, for about 4 s more compile 
 SMALL_CLASS_FACTORS = ()
 """The sweep's airspace stages for a UAV class of fewer than ``UAV_COMPACT_MIN_SLOTS`` slots: none,
 its step is cheap and every stage compiles another loop per controller. Measured on the default
-sweep (classes of 4 and 20 slots, 6 controllers, this 2-core machine, quiet, fresh caches, one
-run each): stages (2, 8) -> (8,): compile 114.0 -> 70.1 s, run 147.5 -> 155.5 s (issue 29);
-(8,) -> none: compile 106.9 -> 48.4 s, run 91.0 -> 114.0 s, every cell byte-identical (issue 44:
-a first run is what a newcomer meets)."""
+sweep (classes of 4 and 20 slots, 6 controllers, this 2-core machine): stages (2, 8) -> (8,),
+compile 114.0 -> 70.1 s, run 147.5 -> 155.5 s (commit 2a90858); (8,) -> none, quiet, fresh
+caches, one run each, compile 106.9 -> 48.4 s, run 91.0 -> 114.0 s (issue 44: the first run is
+what a newcomer meets); every cell byte-identical both times."""
 
 UAV_COMPACT_MIN_SLOTS = 32
 """UAV classes of fewer slots are not compacted by the sweep: the step of a small class is mostly
