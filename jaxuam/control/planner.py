@@ -58,6 +58,7 @@ SWEEP_CIRCLES = 5
 """Circles covering one dynamic obstacle's path (1 km at the default 500 m half path: circles
 250 m apart of radius sqrt(110^2 + 125^2) = 167 m cover the path's 110 m margin)."""
 
+
 def graph_size(limits: EnvLimits) -> tuple[int, int]:
     """(route-graph vertices V, circles C) of an airspace of ``limits``: every zone's ring."""
     v = (RING_PPZ * limits.max_ppz + RING_OBSTACLE * limits.max_static
@@ -86,6 +87,11 @@ def routes_bytes(limits: EnvLimits, routes: int) -> int:
     """
     v, circles = graph_size(limits)
     return min(routes, ROUTES_AT_ONCE) * v * circles * ROUTE_TEST_BYTES
+
+
+def setup_bytes(limits: EnvLimits, routes: int) -> int:
+    """Memory of one airspace's route set-up while it runs, bytes: its graph and ``routes`` routes."""
+    return graph_bytes(limits) + routes_bytes(limits, routes)
 
 
 ROUTE_TEST_BYTES = 2

@@ -17,7 +17,7 @@ from jaxuam.airspace.stages import get_stage, make_stage
 from jaxuam.airspace.validation import validate
 from jaxuam.config import EnvLimits, EnvParams, FixedScene, Physics, Scenario, check_seed, limits_fields
 from jaxuam.control import REGISTRY, controller_names
-from jaxuam.control.planner import graph_bytes, routes_bytes
+from jaxuam.control.planner import setup_bytes
 from jaxuam.evaluation.compaction import sweep_factors, sweep_uav_factors
 from jaxuam.evaluation.neighbourhood import pick_neighbours
 from jaxuam.evaluation.rollout import INIT_BATCH
@@ -411,8 +411,7 @@ def estimate(spec: SweepSpec, n_devices: int, kept: Sequence[bool] | None = None
     shared among the controllers' slices, which fly one after the other on every device.
     ``kept``: per program, whether an earlier run kept it (``jaxuam.sweep.run.program_plan``;
     ``None``: every program compiles). With the planner, its route set-up of ``INIT_BATCH``
-    airspaces at a time on every device (``planner.graph_bytes`` and ``planner.routes_bytes``)
-    is added, that of the largest class.
+    airspaces at a time on every device (``planner.setup_bytes``) is added, the largest class's.
     """
     classes, setup = [], 0.0
     fixed = sum(spec.fixed_counts)
@@ -425,7 +424,7 @@ def estimate(spec: SweepSpec, n_devices: int, kept: Sequence[bool] | None = None
             limits, u + fixed + d.static + d.dynamic + d.ppz)) for d, n in cells)
         classes.append((limits, n_airspaces, at_once, work, sweep_uav_factors(limits)))
         setup = max(setup, min(at_once, INIT_BATCH) * n_devices
-                    * (graph_bytes(limits) + routes_bytes(limits, u)))
+                    * setup_bytes(limits, u))
     loops = [1 + len(sweep_factors(limits)) + len(uav_factors)
              for limits, *_, uav_factors in classes]  # one per stage of a flight
     shape = [lp for n in loops for lp in (1, *[n] * len(spec.controllers))]  # a reset, flights

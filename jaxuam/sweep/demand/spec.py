@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from jaxuam.config import EnvLimits, EnvParams
-from jaxuam.control.planner import graph_bytes, routes_bytes
+from jaxuam.control.planner import setup_bytes
 from jaxuam.evaluation.demand import DemandTimes
 from jaxuam.evaluation.tally import min_flight_time_s
 from jaxuam.runtime import sizing
@@ -223,8 +223,7 @@ def estimate(spec: DemandSpec, n_devices: int) -> tuple[float, float]:
         # the planner's routes (24 waypoints per flight) and route graphs.
         here = 12 * u * (u + sizing.entity_slots(spec.limits(r))) * 4 + 80 * f
         if planner:
-            here += (f * 24 * 2 * 4 + graph_bytes(spec.limits(r))
-                     + routes_bytes(spec.limits(r), f))
+            here += f * 24 * 2 * 4 + setup_bytes(spec.limits(r), f)
         per_airspace = max(per_airspace, here)
     programs = len(spec.demands) * (1 + len(spec.sweep.controllers))
     # The process and its programs (one loop each), as a capacity sweep's.
